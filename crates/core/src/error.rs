@@ -1,0 +1,118 @@
+//! The common error vocabulary.
+
+use std::error::Error as StdError;
+
+/// A boxed error from a backend (a tensor library, a driver, a server) carried through the
+/// core traits without the core crate knowing its type.
+pub type BoxError = Box<dyn StdError + Send + Sync + 'static>;
+
+/// Errors shared by every NestDex crate. Each variant names what was wrong.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A slice, vector or tensor had the wrong length or shape.
+    #[error("{what}: expected {expected}, got {got}")]
+    Shape {
+        /// What was measured (for example "hand command").
+        what: String,
+        /// The expected length or shape, as text.
+        expected: String,
+        /// The length or shape that arrived.
+        got: String,
+    },
+    /// A value was NaN or infinite.
+    #[error("{what}: element {index} is not finite ({value})")]
+    NonFinite {
+        /// What carried the value.
+        what: String,
+        /// Position of the first offending element.
+        index: usize,
+        /// The offending value.
+        value: f64,
+    },
+    /// A configuration value is invalid.
+    #[error("invalid configuration: {0}")]
+    Config(String),
+    /// A name (skill, joint, link, column) is not known.
+    #[error("unknown {kind} '{name}'")]
+    Unknown {
+        /// The kind of name ("skill", "joint", …).
+        kind: &'static str,
+        /// The name given.
+        name: String,
+    },
+    /// An operation was asked for in a state that does not allow it.
+    #[error("{0}")]
+    State(String),
+    /// Not enough data to do what was asked (an empty sample, a window longer than the signal).
+    #[error("insufficient data: {0}")]
+    Insufficient(String),
+    /// An error from a backend, with what was being done.
+    #[error("{context}: {source}")]
+    Backend {
+        /// What was being done.
+        context: String,
+        /// The backend's error.
+        #[source]
+        source: BoxError,
+    },
+}
+
+/// `Result` with the core [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    /// A [`Error::Shape`] for a length mismatch.
+    pub fn len_mismatch(what: impl Into<String>, expected: usize, got: usize) -> Self {
+        Error::Shape {
+            what: what.into(),
+            expected: expected.to_string(),
+            got: got.to_string(),
+        }
+    }
+
+    /// Wraps a backend error with what was being done.
+    pub fn backend(context: impl Into<String>, source: impl Into<BoxError>) -> Self {
+        Error::Backend {
+            context: context.into(),
+            source: source.into(),
+        }
+    }
+}
+
+/// Checks that `values` has length `expected`.
+pub fn check_len(what: &str, values: &[f64], expected: usize) -> Result<()> {
+    if values.len() == expected {
+        Ok(())
+    } else {
+        Err(Error::len_mismatch(what, expected, values.len()))
+    }
+}
+
+/// Checks that every element of `values` is finite.
+pub fn check_finite(what: &str, values: &[f64]) -> Result<()> {
+    match values.iter().position(|v| !v.is_finite()) {
+        None => Ok(()),
+        Some(index) => Err(Error::NonFinite {
+            what: what.to_string(),
+            index,
+            value: values[index],
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn messages_name_the_problem() {
+        let e = check_len("hand command", &[0.0; 3], 20).unwrap_err();
+        assert_eq!(e.to_string(), "hand command: expected 20, got 3");
+        let e = check_finite("effort", &[0.0, f64::NAN]).unwrap_err();
+        assert_eq!(e.to_string(), "effort: element 1 is not finite (NaN)");
+        assert!(check_finite("q", &[1.0, -2.0]).is_ok());
+        let e = Error::backend("loading weights", "file truncated");
+        assert_eq!(e.to_string(), "loading weights: file truncated");
+    }
+}

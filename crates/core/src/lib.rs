@@ -1,0 +1,55 @@
+//! # nestdex-core
+//!
+//! The shared vocabulary of NestDex and the small traits its crates meet through. It depends on
+//! no other NestDex crate and on no tensor library, so a team can use the temporal ensembler or
+//! the clutch executor without pulling candle.
+//!
+//! * states: [`JointState`] (positions + efforts), [`ProprioHistory`] (the last h states of
+//!   Eq. 4, a fixed-capacity ring buffer), [`ActionChunk`] (H actions, Eq. 1);
+//! * meaning-carrying newtypes: [`ExecIndex`], [`SkillId`], [`ClutchReading`], [`Progress`];
+//! * [`SkillSpec`]: name, selector text, start posture, T_max (Eq. 5), h, H_in, joint names;
+//! * the seams: [`ChunkPolicy`], [`Ensembler`], [`ActionCodec`] (with [`IdentityCodec`]),
+//!   [`SkillSelector`], [`ImageEncoder`];
+//! * [`Error`], the common error vocabulary: every error names what was wrong.
+//!
+//! ```
+//! use nestdex_core::{ActionChunk, ChunkPolicy, Observation, ProprioHistory, Result};
+//!
+//! /// A policy that predicts "stay where you are" for every future index.
+//! struct Hold { dof: usize, horizon: usize }
+//!
+//! impl ChunkPolicy for Hold {
+//!     fn horizon(&self) -> usize { self.horizon }
+//!     fn action_dim(&self) -> usize { self.dof }
+//!     fn predict(&mut self, obs: &Observation<'_>, out: &mut ActionChunk) -> Result<()> {
+//!         let latest = obs.history.latest().expect("history is filled before predicting");
+//!         for i in 0..self.horizon {
+//!             out.row_mut(i).copy_from_slice(&latest[..self.dof]); // the q part of [q, effort]
+//!         }
+//!         Ok(())
+//!     }
+//! }
+//!
+//! let mut history = ProprioHistory::new(2, 4)?; // h = 2 states of [q (2), effort (2)]
+//! history.push_parts(&[&[0.1, 0.2], &[0.0, 0.5]])?;
+//! let mut policy = Hold { dof: 2, horizon: 3 };
+//! let mut chunk = ActionChunk::zeros(3, 2);
+//! policy.predict(&Observation::proprio(&history), &mut chunk)?;
+//! assert_eq!(chunk.row(2), &[0.1, 0.2]);
+//! # Ok::<(), nestdex_core::Error>(())
+//! ```
+
+pub mod error;
+pub mod skill;
+pub mod state;
+pub mod traits;
+pub mod types;
+
+pub use error::{BoxError, Error, Result, check_finite, check_len};
+pub use skill::SkillSpec;
+pub use state::{ActionChunk, JointState, ProprioHistory};
+pub use traits::{
+    ActionCodec, ChunkPolicy, Ensembler, IdentityCodec, ImageEncoder, ImageView, Observation,
+    SkillSelector, Tokens,
+};
+pub use types::{ClutchReading, ExecIndex, Progress, SkillId};

@@ -1,0 +1,237 @@
+//! The small traits through which the crates meet.
+
+use crate::error::{Error, Result, check_len};
+use crate::state::{ActionChunk, ProprioHistory};
+use crate::types::SkillId;
+
+/// A borrowed RGB image, 8 bits per channel, row-major `height × width × 3`.
+#[derive(Clone, Copy, Debug)]
+pub struct ImageView<'a> {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `height · width · 3` bytes.
+    pub rgb: &'a [u8],
+}
+
+impl<'a> ImageView<'a> {
+    /// A view over `rgb`, checking its length.
+    pub fn new(width: usize, height: usize, rgb: &'a [u8]) -> Result<Self> {
+        if rgb.len() != width * height * 3 {
+            return Err(Error::Shape {
+                what: "RGB image".into(),
+                expected: format!("{height}×{width}×3 = {} bytes", width * height * 3),
+                got: rgb.len().to_string(),
+            });
+        }
+        Ok(ImageView { width, height, rgb })
+    }
+}
+
+/// What a chunk policy sees at one control step.
+///
+/// An inner (proprioceptive) policy reads only `history`; a visuomotor outer policy also reads
+/// `images` (one per camera) and uses the latest history entry as its robot state.
+#[derive(Clone, Copy, Debug)]
+pub struct Observation<'a> {
+    /// Proprioceptive states, oldest first (Eq. 4).
+    pub history: &'a ProprioHistory,
+    /// Camera images, in the policy's camera order; empty for proprioceptive policies.
+    pub images: &'a [ImageView<'a>],
+}
+
+impl<'a> Observation<'a> {
+    /// A proprioception-only observation.
+    pub fn proprio(history: &'a ProprioHistory) -> Self {
+        Observation {
+            history,
+            images: &[],
+        }
+    }
+}
+
+/// An action-chunk policy: given an observation at index k, predicts the actions for
+/// k + 1 … k + H (Eq. 1).
+///
+/// Implemented by the transformers, by replay of a fixed command trajectory and by test doubles.
+/// `predict` writes into a chunk the caller owns, so a control loop allocates nothing per step.
+pub trait ChunkPolicy {
+    /// Chunk horizon H.
+    fn horizon(&self) -> usize;
+    /// Dimension of one action.
+    fn action_dim(&self) -> usize;
+    /// Writes the chunk for `obs` into `out`, which has shape `horizon() × action_dim()`.
+    fn predict(&mut self, obs: &Observation<'_>, out: &mut ActionChunk) -> Result<()>;
+    /// Forgets any internal state (called when a new episode or skill starts).
+    fn reset(&mut self) {}
+}
+
+impl<P: ChunkPolicy + ?Sized> ChunkPolicy for &mut P {
+    fn horizon(&self) -> usize {
+        (**self).horizon()
+    }
+    fn action_dim(&self) -> usize {
+        (**self).action_dim()
+    }
+    fn predict(&mut self, obs: &Observation<'_>, out: &mut ActionChunk) -> Result<()> {
+        (**self).predict(obs, out)
+    }
+    fn reset(&mut self) {
+        (**self).reset()
+    }
+}
+
+impl<P: ChunkPolicy + ?Sized> ChunkPolicy for Box<P> {
+    fn horizon(&self) -> usize {
+        (**self).horizon()
+    }
+    fn action_dim(&self) -> usize {
+        (**self).action_dim()
+    }
+    fn predict(&mut self, obs: &Observation<'_>, out: &mut ActionChunk) -> Result<()> {
+        (**self).predict(obs, out)
+    }
+    fn reset(&mut self) {
+        (**self).reset()
+    }
+}
+
+/// Turns overlapping chunks into one command per execution index.
+///
+/// Protocol: a chunk added while the ensembler's next index is k + 1 is the chunk made at k (its
+/// row 0 is the prediction for k + 1); [`next`](Self::next) writes the command for k + 1 and
+/// advances to k + 2. [`clear`](Self::clear) drops every stored prediction (used on reversal).
+pub trait Ensembler {
+    /// Action dimension.
+    fn dim(&self) -> usize;
+    /// Adds a chunk made at the current index.
+    fn add(&mut self, chunk: &ActionChunk) -> Result<()>;
+    /// Writes the command for the next index into `out` and advances. Errors when no stored
+    /// prediction covers that index.
+    fn next(&mut self, out: &mut [f64]) -> Result<()>;
+    /// Drops every stored prediction.
+    fn clear(&mut self);
+    /// True when no stored prediction covers the next index.
+    fn is_empty(&self) -> bool;
+}
+
+impl<E: Ensembler + ?Sized> Ensembler for Box<E> {
+    fn dim(&self) -> usize {
+        (**self).dim()
+    }
+    fn add(&mut self, chunk: &ActionChunk) -> Result<()> {
+        (**self).add(chunk)
+    }
+    fn next(&mut self, out: &mut [f64]) -> Result<()> {
+        (**self).next(out)
+    }
+    fn clear(&mut self) {
+        (**self).clear()
+    }
+    fn is_empty(&self) -> bool {
+        (**self).is_empty()
+    }
+}
+
+/// Maps a hand command to a (usually lower-dimensional) action the outer policy predicts, and
+/// back. The H-VAE implements it (encode = posterior mean); [`IdentityCodec`] is the "no H-VAE"
+/// ablation.
+pub trait ActionCodec {
+    /// Dimension of a hand command.
+    fn command_dim(&self) -> usize;
+    /// Dimension of a latent action.
+    fn latent_dim(&self) -> usize;
+    /// Encodes one hand command into `latent`.
+    fn encode(&self, command: &[f64], latent: &mut [f64]) -> Result<()>;
+    /// Decodes one latent action into a full hand command.
+    fn decode(&self, latent: &[f64], command: &mut [f64]) -> Result<()>;
+}
+
+/// The identity [`ActionCodec`]: latent = command.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct IdentityCodec {
+    dim: usize,
+}
+
+impl IdentityCodec {
+    /// An identity codec for `dim`-D commands.
+    pub fn new(dim: usize) -> Self {
+        IdentityCodec { dim }
+    }
+}
+
+impl ActionCodec for IdentityCodec {
+    fn command_dim(&self) -> usize {
+        self.dim
+    }
+    fn latent_dim(&self) -> usize {
+        self.dim
+    }
+    fn encode(&self, command: &[f64], latent: &mut [f64]) -> Result<()> {
+        check_len("hand command", command, self.dim)?;
+        check_len("latent output", latent, self.dim)?;
+        latent.copy_from_slice(command);
+        Ok(())
+    }
+    fn decode(&self, latent: &[f64], command: &mut [f64]) -> Result<()> {
+        check_len("latent action", latent, self.dim)?;
+        check_len("hand command output", command, self.dim)?;
+        command.copy_from_slice(latent);
+        Ok(())
+    }
+}
+
+/// Picks one skill from a numbered list of skill descriptions, given the wrist image.
+///
+/// Called at start-up and whenever the active skill is fully reversed to index 0.
+pub trait SkillSelector {
+    /// Returns the index into `descriptions` of the chosen skill. Never a silent default: an
+    /// unusable answer is an error.
+    fn select(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> Result<SkillId>;
+}
+
+/// Embedding tokens of one image: `count × dim` values, row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tokens {
+    /// Number of tokens.
+    pub count: usize,
+    /// Dimension of one token.
+    pub dim: usize,
+    /// `count · dim` values.
+    pub data: Vec<f32>,
+}
+
+/// Image → embedding tokens.
+pub trait ImageEncoder {
+    /// Number of tokens per image.
+    fn token_count(&self) -> usize;
+    /// Dimension of one token.
+    fn token_dim(&self) -> usize;
+    /// Embeds one image.
+    fn encode(&mut self, image: &ImageView<'_>) -> Result<Tokens>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn identity_codec_round_trips_and_checks_lengths() {
+        let c = IdentityCodec::new(3);
+        let mut z = [0.0; 3];
+        c.encode(&[1.0, 2.0, 3.0], &mut z).unwrap();
+        let mut back = [0.0; 3];
+        c.decode(&z, &mut back).unwrap();
+        assert_eq!(back, [1.0, 2.0, 3.0]);
+        assert!(c.encode(&[1.0], &mut z).is_err());
+    }
+
+    #[test]
+    fn image_view_checks_length() {
+        let px = vec![0u8; 4 * 2 * 3];
+        assert!(ImageView::new(4, 2, &px).is_ok());
+        let e = ImageView::new(4, 3, &px).unwrap_err().to_string();
+        assert!(e.contains("36 bytes"), "{e}");
+    }
+}

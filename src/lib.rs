@@ -1,0 +1,2 @@
+//! tmp
+pub use nestdex_core as core;
