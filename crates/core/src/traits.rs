@@ -2,7 +2,7 @@
 
 use crate::error::{Error, Result, check_len};
 use crate::state::{ActionChunk, ProprioHistory};
-use crate::types::SkillId;
+use crate::types::{ExecIndex, SkillId};
 
 /// A borrowed RGB image, 8 bits per channel, row-major `height × width × 3`.
 #[derive(Clone, Copy, Debug)]
@@ -39,6 +39,9 @@ pub struct Observation<'a> {
     pub history: &'a ProprioHistory,
     /// Camera images, in the policy's camera order; empty for proprioceptive policies.
     pub images: &'a [ImageView<'a>],
+    /// The execution index k the chunk is made at (learned policies ignore it; replay of a fixed
+    /// command trajectory needs it).
+    pub index: ExecIndex,
 }
 
 impl<'a> Observation<'a> {
@@ -47,7 +50,13 @@ impl<'a> Observation<'a> {
         Observation {
             history,
             images: &[],
+            index: ExecIndex(0),
         }
+    }
+
+    /// The same observation, made at execution index `index`.
+    pub fn at(self, index: ExecIndex) -> Self {
+        Observation { index, ..self }
     }
 }
 
