@@ -1,2 +1,22 @@
-//! tmp
+//! # NestDex
+//!
+//! Nested policy learning with copilot-assisted teleoperation for dexterous manipulation: the
+//! facade crate re-exporting the NestDex library crates under one name. Depend on a single crate
+//! (say `nestdex-ensemble`) if that is all you need.
+//!
+//! ```
+//! use nestdex::ensemble::TemporalEnsembler;
+//! use nestdex::core::{ActionChunk, Ensembler};
+//!
+//! let mut ens = TemporalEnsembler::new(3, 1, 0.01)?;
+//! ens.add(&ActionChunk::from_rows(3, 1, vec![1.0, 2.0, 3.0])?)?;
+//! let mut cmd = [0.0];
+//! ens.next(&mut cmd)?;
+//! assert_eq!(cmd, [1.0]);
+//! # Ok::<(), nestdex::core::Error>(())
+//! ```
+
+pub use nestdex_clutch as clutch;
 pub use nestdex_core as core;
+pub use nestdex_ensemble as ensemble;
+pub use nestdex_eval as eval;

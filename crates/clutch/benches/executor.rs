@@ -2,7 +2,9 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nestdex_clutch::{ClutchExecutor, ClutchMap, ExecutorConfig, SkillSlot};
-use nestdex_core::{ActionChunk, ChunkPolicy, ClutchReading, Observation, Result, SkillId, SkillSpec};
+use nestdex_core::{
+    ActionChunk, ChunkPolicy, ClutchReading, Observation, Result, SkillId, SkillSpec,
+};
 use nestdex_ensemble::TemporalEnsembler;
 use std::hint::black_box;
 

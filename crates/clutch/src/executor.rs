@@ -140,7 +140,10 @@ impl<P, E> std::fmt::Debug for ClutchExecutor<P, E> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ClutchExecutor")
             .field("config", &self.config)
-            .field("skills", &self.slots.iter().map(|s| &s.spec.name).collect::<Vec<_>>())
+            .field(
+                "skills",
+                &self.slots.iter().map(|s| &s.spec.name).collect::<Vec<_>>(),
+            )
             .field("active", &self.active)
             .field("index", &self.index)
             .field("buffer_len", &(self.buffer.len() / self.dof.max(1)))
@@ -156,10 +159,16 @@ impl<P: ChunkPolicy, E: Ensembler> ClutchExecutor<P, E> {
     /// Checks that every skill is valid, that all skills command the same number of joints, that
     /// each policy's horizon and action dimension match its skill and its ensembler, and that the
     /// history lengths agree.
-    pub fn new(config: ExecutorConfig, slots: Vec<SkillSlot<P, E>>, initial: SkillId) -> Result<Self> {
+    pub fn new(
+        config: ExecutorConfig,
+        slots: Vec<SkillSlot<P, E>>,
+        initial: SkillId,
+    ) -> Result<Self> {
         config.validate()?;
         let Some(first) = slots.first() else {
-            return Err(Error::Config("clutch executor needs at least one skill".into()));
+            return Err(Error::Config(
+                "clutch executor needs at least one skill".into(),
+            ));
         };
         let dof = first.spec.dof();
         let h = first.spec.history_len;

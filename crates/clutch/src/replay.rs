@@ -67,12 +67,11 @@ impl ChunkPolicy for ReplayPolicy {
     }
 
     fn predict(&mut self, obs: &Observation<'_>, out: &mut ActionChunk) -> Result<()> {
-        out.validate(self.horizon, self.dim)
-            .or_else(|e| match e {
-                // A chunk buffer of the right shape whose old contents are not finite is fine.
-                Error::NonFinite { .. } => Ok(()),
-                e => Err(e),
-            })?;
+        out.validate(self.horizon, self.dim).or_else(|e| match e {
+            // A chunk buffer of the right shape whose old contents are not finite is fine.
+            Error::NonFinite { .. } => Ok(()),
+            e => Err(e),
+        })?;
         let k = obs.index.get();
         for j in 0..self.horizon {
             let src = k + 1 + j;
@@ -95,9 +94,11 @@ mod tests {
         let mut p = ReplayPolicy::new(&traj, 3).unwrap();
         let hist = ProprioHistory::new(1, 4).unwrap();
         let mut c = ActionChunk::zeros(3, 2);
-        p.predict(&Observation::proprio(&hist).at(ExecIndex(0)), &mut c).unwrap();
+        p.predict(&Observation::proprio(&hist).at(ExecIndex(0)), &mut c)
+            .unwrap();
         assert_eq!(c.as_slice(), &[1.0, -1.0, 2.0, -2.0, 3.0, -3.0]);
-        p.predict(&Observation::proprio(&hist).at(ExecIndex(3)), &mut c).unwrap();
+        p.predict(&Observation::proprio(&hist).at(ExecIndex(3)), &mut c)
+            .unwrap();
         assert_eq!(c.as_slice(), &[4.0, -4.0, 4.0, -4.0, 4.0, -4.0]);
     }
 

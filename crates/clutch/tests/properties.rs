@@ -16,9 +16,9 @@ fn profile() -> impl Strategy<Value = Vec<f64>> {
             .into_iter()
             .map(|(kind, d)| {
                 match kind {
-                    0..=3 => {}               // hold
-                    4..=7 => c += d * 0.2,    // small move
-                    8 => c += d * 3.0,        // jump
+                    0..=3 => {}                                // hold
+                    4..=7 => c += d * 0.2,                     // small move
+                    8 => c += d * 3.0,                         // jump
                     _ => c = if d > 0.0 { 1.2 } else { -0.2 }, // slam to an end
                 }
                 c = c.clamp(-0.2, 1.2);
@@ -163,7 +163,7 @@ proptest! {
             backs
         };
         prop_assert_eq!(run(0.025), 0);
-        if jitter.iter().any(|j| *j == -1) {
+        if jitter.contains(&-1) {
             prop_assert!(run(0.0) > 0);
         }
     }

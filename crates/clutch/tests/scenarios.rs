@@ -10,7 +10,9 @@ use nestdex_core::{
 use nestdex_ensemble::{FirstAction, TemporalEnsembler};
 
 fn replay_executor(t_max: usize, h: usize) -> ClutchExecutor<ReplayPolicy, FirstAction> {
-    let demo: Vec<Vec<f64>> = (0..t_max).map(|i| vec![i as f64, 10.0 * i as f64]).collect();
+    let demo: Vec<Vec<f64>> = (0..t_max)
+        .map(|i| vec![i as f64, 10.0 * i as f64])
+        .collect();
     let slot = SkillSlot {
         spec: spec("grasp", 2, t_max, h, 5, 0.0),
         policy: ReplayPolicy::new(&demo, 5).unwrap(),
@@ -36,7 +38,9 @@ fn hesitation_and_full_reversal_trace() {
     let idx: Vec<usize> = trace.iter().map(|t| t.0).collect();
     assert_eq!(
         idx,
-        [0, 1, 2, 3, 4, 5, 5, 5, 6, 7, 8, 9, 10, 10, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0, 0, 0]
+        [
+            0, 1, 2, 3, 4, 5, 5, 5, 6, 7, 8, 9, 10, 10, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0, 0, 0
+        ]
     );
     use Event::*;
     let ev: Vec<Event> = trace.iter().map(|t| t.1).collect();
@@ -57,11 +61,21 @@ fn hesitation_and_full_reversal_trace() {
 fn first_forward_step_waits_for_h_states() {
     let mut ex = replay_executor(11, 3);
     let events: Vec<Event> = (0..5)
-        .map(|_| ex.step(ClutchReading(1.0), &[0.0; 2], &[0.0; 2]).unwrap().event)
+        .map(|_| {
+            ex.step(ClutchReading(1.0), &[0.0; 2], &[0.0; 2])
+                .unwrap()
+                .event
+        })
         .collect();
     assert_eq!(
         events,
-        [Event::Reselect, Event::Waiting, Event::Forward, Event::Forward, Event::Forward]
+        [
+            Event::Reselect,
+            Event::Waiting,
+            Event::Forward,
+            Event::Forward,
+            Event::Forward
+        ]
     );
 }
 
@@ -74,14 +88,22 @@ fn forward_can_be_gated() {
     }
     assert_eq!(ex.index(), ExecIndex(0));
     ex.set_forward_enabled(true);
-    assert_eq!(ex.step(ClutchReading(1.0), &[0.0; 2], &[0.0; 2]).unwrap().event, Event::Forward);
+    assert_eq!(
+        ex.step(ClutchReading(1.0), &[0.0; 2], &[0.0; 2])
+            .unwrap()
+            .event,
+        Event::Forward
+    );
 }
 
 #[test]
 fn reselection_only_at_zero_and_starts_a_new_buffer() {
     let mut ex = trace_executor(2, 10, 1, 4, 0.01, 0.0);
     let z = [0.0, 0.0];
-    assert_eq!(ex.step(ClutchReading(0.0), &z, &z).unwrap().event, Event::Reselect);
+    assert_eq!(
+        ex.step(ClutchReading(0.0), &z, &z).unwrap().event,
+        Event::Reselect
+    );
     for _ in 0..4 {
         ex.step(ClutchReading(1.0), &z, &z).unwrap();
     }
@@ -162,9 +184,14 @@ fn a_non_finite_chunk_never_becomes_a_command() {
 fn bad_input_is_an_error_that_changes_nothing() {
     let mut ex = replay_executor(11, 1);
     ex.step(ClutchReading(0.0), &[0.0; 2], &[0.0; 2]).unwrap();
-    assert!(ex.step(ClutchReading(f64::NAN), &[0.0; 2], &[0.0; 2]).is_err());
+    assert!(
+        ex.step(ClutchReading(f64::NAN), &[0.0; 2], &[0.0; 2])
+            .is_err()
+    );
     assert!(ex.step(ClutchReading(1.0), &[0.0; 3], &[0.0; 2]).is_err());
-    let e = ex.step(ClutchReading(1.0), &[0.0, f64::NAN], &[0.0; 2]).unwrap_err();
+    let e = ex
+        .step(ClutchReading(1.0), &[0.0, f64::NAN], &[0.0; 2])
+        .unwrap_err();
     assert!(e.to_string().contains("measured hand positions"), "{e}");
     assert_eq!(ex.history().len(), 1);
     assert_eq!(ex.index(), ExecIndex(0));
@@ -175,14 +202,21 @@ fn construction_checks_the_skills() {
     let cfg = ExecutorConfig::new(ClutchMap::new(0.0, 1.0).unwrap());
     let mk = |dof: usize, horizon: usize| SkillSlot {
         spec: spec("s", dof, 10, 1, horizon, 0.0),
-        policy: TracePolicy { seed: 0, horizon, dim: dof, queries: vec![] },
+        policy: TracePolicy {
+            seed: 0,
+            horizon,
+            dim: dof,
+            queries: vec![],
+        },
         ensembler: TemporalEnsembler::new(horizon, dof, 0.01).unwrap(),
     };
     assert!(ClutchExecutor::new(cfg, vec![mk(2, 3), mk(3, 3)], SkillId(0)).is_err());
     assert!(ClutchExecutor::new(cfg, vec![mk(2, 3)], SkillId(1)).is_err());
     let mut bad = mk(2, 3);
     bad.spec.chunk_horizon = 4;
-    let e = ClutchExecutor::new(cfg, vec![bad], SkillId(0)).unwrap_err().to_string();
+    let e = ClutchExecutor::new(cfg, vec![bad], SkillId(0))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("chunks"), "{e}");
     let empty: Vec<SkillSlot<TracePolicy, TemporalEnsembler>> = vec![];
     assert!(ClutchExecutor::new(cfg, empty, SkillId(0)).is_err());

@@ -44,9 +44,15 @@ impl SkillSpec {
                 self.name
             )));
         }
-        check_finite(&format!("skill '{}' start_posture", self.name), &self.start_posture)?;
+        check_finite(
+            &format!("skill '{}' start_posture", self.name),
+            &self.start_posture,
+        )?;
         if self.t_max < 1 {
-            return Err(Error::Config(format!("skill '{}': t_max must be ≥ 1", self.name)));
+            return Err(Error::Config(format!(
+                "skill '{}': t_max must be ≥ 1",
+                self.name
+            )));
         }
         if self.history_len < 1 || self.chunk_horizon < 1 {
             return Err(Error::Config(format!(
@@ -121,7 +127,10 @@ mod tests {
 
     #[test]
     fn derived_quantities() {
-        assert_eq!(SkillSpec::t_max_from_lengths(&[120, 340, 200]).unwrap(), 340);
+        assert_eq!(
+            SkillSpec::t_max_from_lengths(&[120, 340, 200]).unwrap(),
+            340
+        );
         assert!(SkillSpec::t_max_from_lengths(&[]).is_err());
         let p = SkillSpec::start_posture_from_demos(&[&[0.0, 1.0], &[0.5, 3.0]]).unwrap();
         assert_eq!(p, vec![0.25, 2.0]);
@@ -133,13 +142,23 @@ mod tests {
         assert!(spec().validate().is_ok());
         let mut s = spec();
         s.joint_names.pop();
-        assert!(s.validate().unwrap_err().to_string().contains("joint names"));
+        assert!(
+            s.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("joint names")
+        );
         let mut s = spec();
         s.t_max = 0;
         assert!(s.validate().unwrap_err().to_string().contains("t_max"));
         let mut s = spec();
         s.start_posture[1] = f64::NAN;
-        assert!(s.validate().unwrap_err().to_string().contains("start_posture"));
+        assert!(
+            s.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("start_posture")
+        );
     }
 
     #[test]

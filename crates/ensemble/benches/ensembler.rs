@@ -19,19 +19,27 @@ fn bench(c: &mut Criterion) {
             e.add(&chunk).unwrap();
             e.next(&mut out).unwrap();
         }
-        g.bench_with_input(BenchmarkId::new("temporal", format!("H{h}_D{d}")), &(), |b, _| {
-            b.iter(|| {
-                e.add(black_box(&chunk)).unwrap();
-                e.next(black_box(&mut out)).unwrap();
-            })
-        });
+        g.bench_with_input(
+            BenchmarkId::new("temporal", format!("H{h}_D{d}")),
+            &(),
+            |b, _| {
+                b.iter(|| {
+                    e.add(black_box(&chunk)).unwrap();
+                    e.next(black_box(&mut out)).unwrap();
+                })
+            },
+        );
         let mut f = FirstAction::new(h, d).unwrap();
-        g.bench_with_input(BenchmarkId::new("first_action", format!("H{h}_D{d}")), &(), |b, _| {
-            b.iter(|| {
-                f.add(black_box(&chunk)).unwrap();
-                f.next(black_box(&mut out)).unwrap();
-            })
-        });
+        g.bench_with_input(
+            BenchmarkId::new("first_action", format!("H{h}_D{d}")),
+            &(),
+            |b, _| {
+                b.iter(|| {
+                    f.add(black_box(&chunk)).unwrap();
+                    f.next(black_box(&mut out)).unwrap();
+                })
+            },
+        );
     }
     g.finish();
 }

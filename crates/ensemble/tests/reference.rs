@@ -41,8 +41,11 @@ fn to_chunk(rows: &[Vec<f64>]) -> ActionChunk {
     ActionChunk::from_rows(rows.len(), d, rows.concat()).unwrap()
 }
 
-/// A random run: H, D, m, and for each step a chunk plus whether a clear (reversal) precedes it.
-fn run_strategy() -> impl Strategy<Value = (usize, usize, f64, Vec<(bool, Vec<Vec<f64>>)>)> {
+/// One step of a run: whether a clear (reversal) precedes it, and the chunk's rows.
+type RunStep = (bool, Vec<Vec<f64>>);
+
+/// A random run: H, D, m, and the steps.
+fn run_strategy() -> impl Strategy<Value = (usize, usize, f64, Vec<RunStep>)> {
     (1usize..12, 1usize..6, -0.5f64..1.5).prop_flat_map(|(h, d, m)| {
         let step = (
             prop::bool::weighted(0.1),

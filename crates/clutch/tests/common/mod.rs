@@ -45,7 +45,14 @@ impl ChunkPolicy for TracePolicy {
     }
 }
 
-pub fn spec(name: &str, dof: usize, t_max: usize, h: usize, horizon: usize, start: f64) -> SkillSpec {
+pub fn spec(
+    name: &str,
+    dof: usize,
+    t_max: usize,
+    h: usize,
+    horizon: usize,
+    start: f64,
+) -> SkillSpec {
     SkillSpec {
         name: name.into(),
         description: format!("skill {name}"),
@@ -69,14 +76,24 @@ pub fn trace_executor(
 ) -> TraceExecutor {
     let slot = |name: &str, seed: u64, start: f64| SkillSlot {
         spec: spec(name, dof, t_max, h, horizon, start),
-        policy: TracePolicy { seed, horizon, dim: dof, queries: Vec::new() },
+        policy: TracePolicy {
+            seed,
+            horizon,
+            dim: dof,
+            queries: Vec::new(),
+        },
         ensembler: TemporalEnsembler::new(horizon, dof, m).unwrap(),
     };
     let config = ExecutorConfig {
         clutch: ClutchMap::new(0.0, 1.0).unwrap(),
         deadband,
     };
-    ClutchExecutor::new(config, vec![slot("a", 1, 0.25), slot("b", 2, -0.5)], SkillId(0)).unwrap()
+    ClutchExecutor::new(
+        config,
+        vec![slot("a", 1, 0.25), slot("b", 2, -0.5)],
+        SkillId(0),
+    )
+    .unwrap()
 }
 
 /// A policy that writes the latest measured positions into every row (no allocation).
@@ -103,7 +120,12 @@ impl ChunkPolicy for EchoPolicy {
     }
 }
 
-pub fn echo_executor(dof: usize, t_max: usize, h: usize, horizon: usize) -> ClutchExecutor<EchoPolicy, TemporalEnsembler> {
+pub fn echo_executor(
+    dof: usize,
+    t_max: usize,
+    h: usize,
+    horizon: usize,
+) -> ClutchExecutor<EchoPolicy, TemporalEnsembler> {
     let slot = SkillSlot {
         spec: spec("echo", dof, t_max, h, horizon, 0.0),
         policy: EchoPolicy { horizon, dim: dof },

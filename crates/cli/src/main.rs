@@ -1,0 +1,85 @@
+//! The `nestdex` command. Orchestration only: the algorithms live in the library crates.
+//!
+//! Every subcommand prints human-readable text by default and one JSON object with `--json`.
+//! Bad input is a one-line `error: …` on standard error and exit status 2.
+
+mod jerk;
+mod stats;
+mod table;
+
+use clap::{Parser, Subcommand};
+
+/// NestDex: nested policy learning with copilot-assisted teleoperation for dexterous manipulation.
+#[derive(Parser, Debug)]
+#[command(name = "nestdex", version, about, propagate_version = true)]
+struct Cli {
+    /// Print one JSON object instead of text (for scripts).
+    #[arg(long, global = true)]
+    json: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Statistical tests of the paper's evaluation (two-sided).
+    #[command(subcommand)]
+    Stats(stats::StatsCommand),
+    /// P95 absolute joint jerk of a recorded trajectory (Savitzky–Golay third derivative).
+    Jerk(jerk::JerkArgs),
+}
+
+/// What a subcommand produced: text for people and a JSON value for scripts.
+pub struct Output {
+    text: String,
+    json: serde_json::Value,
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Stats(cmd) => stats::run(cmd),
+        Command::Jerk(args) => jerk::run(args),
+    };
+    match result {
+        Ok(out) => {
+            if cli.json {
+                println!("{}", out.json);
+            } else {
+                println!("{}", out.text);
+            }
+        }
+        Err(e) => {
+            // One line, naming the problem.
+            let msg = e.to_string().replace('\n', " ");
+            eprintln!("error: {msg}");
+            std::process::exit(2);
+        }
+    }
+}
+
+/// Errors of the command line, each one line.
+#[derive(Debug)]
+pub struct CliError(String);
+
+impl std::fmt::Display for CliError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for CliError {}
+
+impl From<nestdex_eval::Error> for CliError {
+    fn from(e: nestdex_eval::Error) -> Self {
+        CliError(e.to_string())
+    }
+}
+
+/// `Result` of a subcommand.
+pub type CliResult<T> = Result<T, CliError>;
+
+/// Builds a [`CliError`] from a message.
+pub fn fail<T>(msg: impl Into<String>) -> CliResult<T> {
+    Err(CliError(msg.into()))
+}

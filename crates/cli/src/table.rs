@@ -1,0 +1,82 @@
+//! Reading and writing numeric CSV tables (header + one row per sample).
+
+use std::path::Path;
+
+use crate::{CliError, CliResult, fail};
+
+/// A numeric table: column names and columns of values.
+pub struct Table {
+    /// Column names from the header.
+    pub names: Vec<String>,
+    /// One vector per column.
+    pub columns: Vec<Vec<f64>>,
+}
+
+impl Table {
+    /// Reads a CSV file with a header row; every cell must be a finite number.
+    pub fn read(path: &Path) -> CliResult<Table> {
+        let file = std::fs::File::open(path)
+            .map_err(|e| CliError(format!("{}: cannot open: {e}", path.display())))?;
+        Self::from_reader(file, &path.display().to_string())
+    }
+
+    /// Reads CSV from any reader; `source` names it in errors.
+    pub fn from_reader<R: std::io::Read>(reader: R, source: &str) -> CliResult<Table> {
+        let mut rdr = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .from_reader(reader);
+        let names: Vec<String> = rdr
+            .headers()
+            .map_err(|e| CliError(format!("{source}: cannot read the header: {e}")))?
+            .iter()
+            .map(str::to_string)
+            .collect();
+        if names.is_empty() || names.iter().all(|n| n.is_empty()) {
+            return fail(format!("{source}: the header is empty"));
+        }
+        let mut columns = vec![Vec::new(); names.len()];
+        for (i, rec) in rdr.records().enumerate() {
+            let line = i + 2;
+            let rec = rec.map_err(|e| CliError(format!("{source}: line {line}: {e}")))?;
+            for (c, cell) in rec.iter().enumerate() {
+                let v: f64 = cell.parse().map_err(|_| {
+                    CliError(format!(
+                        "{source}: line {line}, column '{}': '{cell}' is not a number",
+                        names[c]
+                    ))
+                })?;
+                if !v.is_finite() {
+                    return fail(format!(
+                        "{source}: line {line}, column '{}': value {cell} is not finite",
+                        names[c]
+                    ));
+                }
+                columns[c].push(v);
+            }
+        }
+        Ok(Table { names, columns })
+    }
+
+    /// The column called `name`.
+    pub fn column(&self, name: &str, source: &str) -> CliResult<&[f64]> {
+        match self.names.iter().position(|n| n == name) {
+            Some(i) => Ok(&self.columns[i]),
+            None => fail(format!("{source}: missing column '{name}'")),
+        }
+    }
+}
+
+/// Writes columns with a header to `path`.
+pub fn write_columns(path: &Path, names: &[String], columns: &[&[f64]]) -> CliResult<()> {
+    let mut w = csv::Writer::from_path(path)
+        .map_err(|e| CliError(format!("{}: cannot create: {e}", path.display())))?;
+    let io = |e: csv::Error| CliError(format!("{}: write failed: {e}", path.display()));
+    w.write_record(names).map_err(io)?;
+    let rows = columns.first().map_or(0, |c| c.len());
+    for r in 0..rows {
+        w.write_record(columns.iter().map(|c| format!("{}", c[r])))
+            .map_err(io)?;
+    }
+    w.flush()
+        .map_err(|e| CliError(format!("{}: write failed: {e}", path.display())))
+}

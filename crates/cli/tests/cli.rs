@@ -1,0 +1,158 @@
+//! The `nestdex` binary end to end: outputs with known answers, and one-line errors.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn nestdex(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_nestdex"))
+        .args(args)
+        .output()
+        .expect("run nestdex");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn json(stdout: &str) -> serde_json::Value {
+    serde_json::from_str(stdout.trim()).expect("one JSON object")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("nestdex-cli-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn assert_one_line_error(code: i32, stderr: &str, needle: &str) {
+    assert_eq!(code, 2, "stderr: {stderr}");
+    assert_eq!(
+        stderr.trim_end().lines().count(),
+        1,
+        "not one line: {stderr}"
+    );
+    assert!(stderr.starts_with("error: "), "{stderr}");
+    assert!(stderr.contains(needle), "'{needle}' not in: {stderr}");
+}
+
+#[test]
+fn fisher_reproduces_the_papers_p() {
+    // The paper: fixed-command replay 3/10 vs closed loop with ensembling 9/10, p = 0.0198.
+    let (code, out, _) = nestdex(&["stats", "fisher", "3", "10", "9", "10"]);
+    assert_eq!(code, 0);
+    let last = out.trim_end().lines().last().unwrap();
+    let p: f64 = last.trim_start_matches("p = ").parse().unwrap();
+    assert_eq!(format!("{p:.4}"), "0.0198");
+    let (_, out, _) = nestdex(&["stats", "fisher", "3", "10", "9", "10", "--json"]);
+    assert_eq!(json(&out)["p"].as_f64().unwrap(), p);
+}
+
+#[test]
+fn fisher_rejects_impossible_counts() {
+    let (code, _, err) = nestdex(&["stats", "fisher", "11", "10", "9", "10"]);
+    assert_one_line_error(code, &err, "trials");
+}
+
+#[test]
+fn mann_whitney_small_exact_case() {
+    // Complete separation of 3 vs 3: U_A = 0, exact two-sided p = 2 · 1/C(6,3) = 0.1.
+    let (code, out, _) = nestdex(&[
+        "stats",
+        "mannwhitney",
+        "--a",
+        "1,2,3",
+        "--b",
+        "4,5,6",
+        "--json",
+    ]);
+    assert_eq!(code, 0);
+    let v = json(&out);
+    assert_eq!(v["u"].as_f64().unwrap(), 0.0);
+    assert!((v["p"].as_f64().unwrap() - 0.1).abs() < 1e-12);
+    let (_, text, _) = nestdex(&["stats", "mannwhitney", "--a", "-1.5,2", "--b", "0.3"]);
+    assert!(text.contains("U = "), "{text}");
+}
+
+#[test]
+fn mann_whitney_rejects_bad_samples() {
+    let (code, _, err) = nestdex(&["stats", "mannwhitney", "--a", "", "--b", "1,2"]);
+    assert_one_line_error(code, &err, "empty");
+    let (code, _, err) = nestdex(&["stats", "mannwhitney", "--a", "1,NaN", "--b", "1,2"]);
+    assert_one_line_error(code, &err, "not finite");
+    let (code, _, err) = nestdex(&["stats", "mannwhitney", "--a", "1,x", "--b", "1,2"]);
+    assert_one_line_error(code, &err, "not a number");
+}
+
+fn write_cubic(path: &PathBuf, n: usize) {
+    // q0 = t³ (jerk 6), q1 = −2t³ + t (jerk −12): P95 of |jerk| pooled is 12.
+    let mut s = String::from("t,j0,j1\n");
+    for k in 0..n {
+        let t = k as f64 / 100.0;
+        s.push_str(&format!("{t},{},{}\n", t * t * t, -2.0 * t * t * t + t));
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+#[test]
+fn jerk_of_cubics_is_exact() {
+    let traj = tmp("cubic.csv");
+    let series = tmp("cubic_jerk.csv");
+    write_cubic(&traj, 300);
+    let (code, out, err) = nestdex(&[
+        "jerk",
+        traj.to_str().unwrap(),
+        "--series",
+        series.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v = json(&out);
+    assert!((v["p95"].as_f64().unwrap() - 12.0).abs() < 1e-6, "{v}");
+    assert_eq!(v["window_samples"].as_u64().unwrap(), 21);
+    assert_eq!(v["samples"].as_u64().unwrap(), 300);
+    let written = std::fs::read_to_string(&series).unwrap();
+    let mut lines = written.lines();
+    assert_eq!(lines.next().unwrap(), "t,j0,j1");
+    let row: Vec<f64> = lines
+        .nth(150)
+        .unwrap()
+        .split(',')
+        .map(|c| c.parse().unwrap())
+        .collect();
+    assert!(
+        (row[1] - 6.0).abs() < 1e-6 && (row[2] + 12.0).abs() < 1e-6,
+        "{row:?}"
+    );
+    // 0.11 s → 11 samples.
+    let (_, out, _) = nestdex(&["jerk", traj.to_str().unwrap(), "--window", "0.11", "--json"]);
+    assert_eq!(json(&out)["window_samples"].as_u64().unwrap(), 11);
+}
+
+#[test]
+fn jerk_rejects_bad_trajectories() {
+    let p = tmp("bad_t.csv");
+    std::fs::write(&p, "time,j0\n0,1\n0.01,2\n").unwrap();
+    let (code, _, err) = nestdex(&["jerk", p.to_str().unwrap()]);
+    assert_one_line_error(code, &err, "'t'");
+
+    std::fs::write(&p, "t,j0\n0,1\n0.02,2\n0.01,3\n").unwrap();
+    let (code, _, err) = nestdex(&["jerk", p.to_str().unwrap()]);
+    assert_one_line_error(code, &err, "increasing");
+
+    std::fs::write(&p, "t,j0\n0,1\n0.01,nan\n").unwrap();
+    let (code, _, err) = nestdex(&["jerk", p.to_str().unwrap()]);
+    assert_one_line_error(code, &err, "line 3");
+
+    let short = tmp("short.csv");
+    write_cubic(&short, 10);
+    let (code, _, err) = nestdex(&["jerk", short.to_str().unwrap()]);
+    assert_one_line_error(code, &err, "window");
+
+    let (code, _, err) = nestdex(&["jerk", "/nonexistent/traj.csv"]);
+    assert_one_line_error(code, &err, "cannot open");
+
+    std::fs::write(&p, "t\n0\n0.01\n").unwrap();
+    let (code, _, err) = nestdex(&["jerk", p.to_str().unwrap()]);
+    assert_one_line_error(code, &err, "no joint columns");
+}
