@@ -89,8 +89,26 @@ pub fn check_len(what: &str, values: &[f64], expected: usize) -> Result<()> {
     }
 }
 
+/// True when every element of `values` is finite (branch-free, vectorisable fast path).
+pub fn all_finite(values: &[f64]) -> bool {
+    // x · 0 is 0 for finite x and NaN for NaN or ±∞; eight independent lanes let the compiler
+    // vectorise the sum.
+    let mut acc = [0.0f64; 8];
+    let mut chunks = values.chunks_exact(8);
+    for c in &mut chunks {
+        for (a, v) in acc.iter_mut().zip(c) {
+            *a += v * 0.0;
+        }
+    }
+    let tail: f64 = chunks.remainder().iter().map(|v| v * 0.0).sum();
+    acc.iter().sum::<f64>() + tail == 0.0
+}
+
 /// Checks that every element of `values` is finite.
 pub fn check_finite(what: &str, values: &[f64]) -> Result<()> {
+    if all_finite(values) {
+        return Ok(());
+    }
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
         Some(index) => Err(Error::NonFinite {
@@ -112,6 +130,14 @@ mod tests {
         let e = check_finite("effort", &[0.0, f64::NAN]).unwrap_err();
         assert_eq!(e.to_string(), "effort: element 1 is not finite (NaN)");
         assert!(check_finite("q", &[1.0, -2.0]).is_ok());
+        let mut long = vec![1e300; 37];
+        assert!(all_finite(&long));
+        long[35] = f64::NEG_INFINITY;
+        assert!(!all_finite(&long));
+        let e = check_finite("chunk", &long).unwrap_err().to_string();
+        assert_eq!(e, "chunk: element 35 is not finite (-inf)");
+        long[35] = f64::MAX;
+        assert!(all_finite(&long) && all_finite(&[]));
         let e = Error::backend("loading weights", "file truncated");
         assert_eq!(e.to_string(), "loading weights: file truncated");
     }

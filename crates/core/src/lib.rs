@@ -45,7 +45,7 @@ pub mod state;
 pub mod traits;
 pub mod types;
 
-pub use error::{BoxError, Error, Result, check_finite, check_len};
+pub use error::{BoxError, Error, Result, all_finite, check_finite, check_len};
 pub use skill::SkillSpec;
 pub use state::{ActionChunk, JointState, ProprioHistory};
 pub use traits::{

@@ -157,20 +157,29 @@ impl Ensembler for TemporalEnsembler {
             )));
         }
         let d = self.dim;
-        for j in 0..self.horizon {
-            let slot = (self.head + j) % self.horizon;
-            let n = self.counts[slot];
-            let row = &mut self.means[slot * d..(slot + 1) * d];
-            let x = chunk.row(j);
-            if n == 0 {
-                row.copy_from_slice(x);
-            } else {
-                let g = self.gains[n];
-                for (mean, &v) in row.iter_mut().zip(x) {
-                    *mean += g * (v - *mean);
+        // Chunk row j goes to ring slot (head + j) mod H: two contiguous runs, no modulo inside.
+        let split = self.horizon - self.head;
+        let (rows_tail, rows_wrap) = chunk.as_slice().split_at(split * d);
+        for (slot0, rows) in [(self.head, rows_tail), (0, rows_wrap)] {
+            let n_rows = rows.len() / d;
+            let means = &mut self.means[slot0 * d..(slot0 + n_rows) * d];
+            let counts = &mut self.counts[slot0..slot0 + n_rows];
+            for ((row, x), count) in means
+                .chunks_exact_mut(d)
+                .zip(rows.chunks_exact(d))
+                .zip(counts)
+            {
+                let n = *count;
+                if n == 0 {
+                    row.copy_from_slice(x);
+                } else {
+                    let g = self.gains[n];
+                    for (mean, &v) in row.iter_mut().zip(x) {
+                        *mean += g * (v - *mean);
+                    }
                 }
+                *count = n + 1;
             }
-            self.counts[slot] = n + 1;
         }
         self.covered = self.horizon;
         Ok(())
