@@ -15,7 +15,9 @@ fn trajectory() -> (Vec<f64>, Vec<Vec<f64>>) {
             let f = 0.2 + 0.05 * j as f64;
             times
                 .iter()
-                .map(|&t| (std::f64::consts::TAU * f * t).sin() + 0.01 * (37.0 * t + j as f64).sin())
+                .map(|&t| {
+                    (std::f64::consts::TAU * f * t).sin() + 0.01 * (37.0 * t + j as f64).sin()
+                })
                 .collect()
         })
         .collect();
@@ -26,7 +28,11 @@ fn bench(c: &mut Criterion) {
     let (times, joints) = trajectory();
     let cfg = JerkConfig::default();
     c.bench_function("p95_jerk_10s_20joints_100hz", |b| {
-        b.iter(|| p95_jerk(black_box(&times), black_box(&joints), &cfg).unwrap().p95)
+        b.iter(|| {
+            p95_jerk(black_box(&times), black_box(&joints), &cfg)
+                .unwrap()
+                .p95
+        })
     });
 }
 

@@ -110,10 +110,9 @@ impl ClosedPose<'_> {
             .iter()
             .map(|c| {
                 let c = c.as_ref();
-                c.get(step).copied().ok_or(Error::StepOutOfRange {
-                    step,
-                    len: c.len(),
-                })
+                c.get(step)
+                    .copied()
+                    .ok_or(Error::StepOutOfRange { step, len: c.len() })
             })
             .collect()
     }
@@ -177,7 +176,11 @@ pub fn closing_progress<C: AsRef<[f64]>>(
         return Err(Error::len_mismatch("q_open vs joints", nj, q_open.len()));
     }
     if q_closed.len() != nj {
-        return Err(Error::len_mismatch("q_closed vs joints", nj, q_closed.len()));
+        return Err(Error::len_mismatch(
+            "q_closed vs joints",
+            nj,
+            q_closed.len(),
+        ));
     }
     check_finite("q_open", q_open)?;
     check_finite("q_closed", q_closed)?;
@@ -185,7 +188,11 @@ pub fn closing_progress<C: AsRef<[f64]>>(
     for (j, c) in commands.iter().enumerate() {
         let c = c.as_ref();
         if c.len() != len {
-            return Err(Error::len_mismatch(format!("joint {j} vs joint 0"), len, c.len()));
+            return Err(Error::len_mismatch(
+                format!("joint {j} vs joint 0"),
+                len,
+                c.len(),
+            ));
         }
         check_finite("commands", c)?;
     }
@@ -287,7 +294,11 @@ mod tests {
         let open = [0.5, -1.0, 2.0];
         let closed = [1.5, 1.0, 2.0];
         let cols: Vec<Vec<f64>> = (0..3)
-            .map(|j| (0..=10).map(|k| open[j] + k as f64 / 10.0 * (closed[j] - open[j])).collect())
+            .map(|j| {
+                (0..=10)
+                    .map(|k| open[j] + k as f64 / 10.0 * (closed[j] - open[j]))
+                    .collect()
+            })
             .collect();
         let lambda = closing_progress(&cols, &open, &closed).unwrap();
         for (k, l) in lambda.iter().enumerate() {
@@ -296,7 +307,14 @@ mod tests {
         let phase = closing_phase(&lambda, &ClosingThresholds::default()).unwrap();
         assert_eq!(phase, ClosingPhase { start: 1, end: 10 });
         assert_eq!(phase.len(), 10);
-        let phase = closing_phase(&lambda, &ClosingThresholds { start: 0.25, end: 0.5 }).unwrap();
+        let phase = closing_phase(
+            &lambda,
+            &ClosingThresholds {
+                start: 0.25,
+                end: 0.5,
+            },
+        )
+        .unwrap();
         assert_eq!(phase, ClosingPhase { start: 3, end: 5 });
     }
 
@@ -315,8 +333,23 @@ mod tests {
             Error::DegenerateClosing
         );
         let e = closing_phase(&[0.0, 0.5], &ClosingThresholds::default()).unwrap_err();
-        assert_eq!(e, Error::ThresholdNotReached { threshold: 0.95, max: 0.5 });
-        assert!(closing_phase(&[1.0], &ClosingThresholds { start: 0.9, end: 0.1 }).is_err());
+        assert_eq!(
+            e,
+            Error::ThresholdNotReached {
+                threshold: 0.95,
+                max: 0.5
+            }
+        );
+        assert!(
+            closing_phase(
+                &[1.0],
+                &ClosingThresholds {
+                    start: 0.9,
+                    end: 0.1
+                }
+            )
+            .is_err()
+        );
     }
 
     #[test]
@@ -328,9 +361,20 @@ mod tests {
             Error::ClosureNotReached { last: 5, max: 4 }
         );
         let cols = vec![vec![0.0, 1.0, 2.0, 3.0, 4.0, 4.0, 4.0]];
-        let pose = ClosedPose::ExecIndex { series: &exec, last: 4 };
+        let pose = ClosedPose::ExecIndex {
+            series: &exec,
+            last: 4,
+        };
         assert_eq!(pose.resolve(&cols).unwrap(), vec![4.0]);
-        assert_eq!(ClosureAt::ExecIndex { series: &exec, last: 3 }.resolve().unwrap(), 3);
+        assert_eq!(
+            ClosureAt::ExecIndex {
+                series: &exec,
+                last: 3
+            }
+            .resolve()
+            .unwrap(),
+            3
+        );
         assert!(matches!(
             ClosedPose::Step(9).resolve(&cols).unwrap_err(),
             Error::StepOutOfRange { step: 9, len: 7 }
@@ -363,12 +407,19 @@ mod tests {
         let times: Vec<f64> = (0..=100).map(|i| i as f64 / 100.0).collect();
         let q: Vec<f64> = times.iter().map(|t| t.powi(4)).collect();
         let cfg = JerkConfig::default();
-        let r = closing_p95_jerk(&times, &[&q], ClosedPose::Step(100), &cfg, &Default::default())
-            .unwrap();
+        let r = closing_p95_jerk(
+            &times,
+            &[&q],
+            ClosedPose::Step(100),
+            &cfg,
+            &Default::default(),
+        )
+        .unwrap();
         let whole = crate::savgol::savgol_filter(&q, 21, 3, 3, 0.01).unwrap();
         let cut = &whole[r.phase.range()];
-        let want = crate::quantile::percentile(&cut.iter().map(|v| v.abs()).collect::<Vec<_>>(), 95.0)
-            .unwrap();
+        let want =
+            crate::quantile::percentile(&cut.iter().map(|v| v.abs()).collect::<Vec<_>>(), 95.0)
+                .unwrap();
         assert_eq!(r.p95, want);
         // Filtering only the phase would treat its boundaries as signal edges: a different number.
         let alone = crate::savgol::savgol_filter(&q[r.phase.range()], 21, 3, 3, 0.01).unwrap();

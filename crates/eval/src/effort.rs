@@ -49,7 +49,11 @@ pub fn effort_rms_series<C: AsRef<[f64]>>(efforts: &[C]) -> Result<Vec<f64>> {
     for (j, c) in efforts.iter().enumerate() {
         let c = c.as_ref();
         if c.len() != len {
-            return Err(Error::len_mismatch(format!("effort joint {j} vs joint 0"), len, c.len()));
+            return Err(Error::len_mismatch(
+                format!("effort joint {j} vs joint 0"),
+                len,
+                c.len(),
+            ));
         }
         check_finite("effort", c)?;
         for (s, e) in ss.iter_mut().zip(c) {
@@ -172,7 +176,11 @@ mod tests {
         assert_eq!(w.samples(10, 1000).unwrap(), 60..560);
         assert_eq!(
             w.samples(500, 1000).unwrap_err(),
-            Error::WindowOutOfRange { from: 550, to: 1050, len: 1000 }
+            Error::WindowOutOfRange {
+                from: 550,
+                to: 1050,
+                len: 1000
+            }
         );
     }
 
@@ -181,15 +189,32 @@ mod tests {
         // RMS rises 0, 1, 2, … ; closure at step 3; window 0.1–0.4 s at 10 Hz = steps 4..7.
         let rms: Vec<f64> = (0..10).map(|i| i as f64).collect();
         let exec = [0, 1, 2, 5, 5, 5, 5, 5, 5, 5];
-        let w = PostClosureWindow { from_s: 0.1, to_s: 0.4, rate_hz: 10.0 };
-        let m = post_closure_median(&rms, ClosureAt::ExecIndex { series: &exec, last: 5 }, &w);
+        let w = PostClosureWindow {
+            from_s: 0.1,
+            to_s: 0.4,
+            rate_hz: 10.0,
+        };
+        let m = post_closure_median(
+            &rms,
+            ClosureAt::ExecIndex {
+                series: &exec,
+                last: 5,
+            },
+            &w,
+        );
         assert_eq!(m.unwrap(), 5.0);
-        assert_eq!(post_closure_median(&rms, ClosureAt::Step(4), &w).unwrap(), 6.0);
+        assert_eq!(
+            post_closure_median(&rms, ClosureAt::Step(4), &w).unwrap(),
+            6.0
+        );
     }
 
     #[test]
     fn ratio_errors() {
-        assert_eq!(median_ratio(&[1.0], &[0.0]).unwrap_err(), Error::ZeroDenominator("median ratio"));
+        assert_eq!(
+            median_ratio(&[1.0], &[0.0]).unwrap_err(),
+            Error::ZeroDenominator("median ratio")
+        );
         assert!(median_ratio(&[], &[1.0]).is_err());
         assert_eq!(median_ratio(&[1.0, 3.0], &[1.0]).unwrap(), 2.0);
     }

@@ -29,7 +29,9 @@ pub enum Error {
         value: f64,
     },
     /// Time stamps were not strictly increasing.
-    #[error("time stamps must be strictly increasing: t[{index}] = {next} does not exceed the previous {prev}")]
+    #[error(
+        "time stamps must be strictly increasing: t[{index}] = {next} does not exceed the previous {prev}"
+    )]
     NonIncreasingTime {
         /// Index of the first time stamp that does not exceed its predecessor.
         index: usize,

@@ -13,7 +13,9 @@
 //! let b: Vec<f64> = times.iter().map(|t| 2.0 * t * t * t).collect();
 //! let report = p95_jerk(&times, &[a, b], &JerkConfig::default())?;
 //! assert_eq!(report.window, 21);
-//! assert!(report.p95 > 6.0 && report.p95 < 14.0); // resampling adds a little error
+//! // The pooled P95 is the larger joint's 12, up to the small error that linearly resampling
+//! // jittery stamps adds.
+//! assert!((report.p95 - 12.0).abs() < 0.1);
 //! # Ok::<(), nestdex_eval::Error>(())
 //! ```
 
@@ -148,6 +150,12 @@ mod tests {
         let times: Vec<f64> = (0..10).map(|i| i as f64 / 100.0).collect();
         let q = vec![0.0; 10];
         let e = p95_jerk(&times, &[q], &JerkConfig::default()).unwrap_err();
-        assert_eq!(e, Error::WindowTooLong { window: 21, len: 10 });
+        assert_eq!(
+            e,
+            Error::WindowTooLong {
+                window: 21,
+                len: 10
+            }
+        );
     }
 }

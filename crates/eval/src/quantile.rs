@@ -107,7 +107,10 @@ mod tests {
 
     #[test]
     fn bad_samples_are_rejected() {
-        assert_eq!(percentile(&[], 50.0).unwrap_err(), Error::Empty("percentile sample"));
+        assert_eq!(
+            percentile(&[], 50.0).unwrap_err(),
+            Error::Empty("percentile sample")
+        );
         assert!(matches!(
             percentile(&[1.0, f64::NAN], 50.0).unwrap_err(),
             Error::NonFinite { index: 1, .. }

@@ -168,7 +168,10 @@ mod tests {
         assert_eq!(uni.len(), 8);
         for k in 0..uni.len() {
             let t = uni.time(k);
-            assert!((uni.joints[0][k] - (3.0 * t - 0.25)).abs() < 1e-14, "k = {k}");
+            assert!(
+                (uni.joints[0][k] - (3.0 * t - 0.25)).abs() < 1e-14,
+                "k = {k}"
+            );
         }
     }
 
@@ -182,7 +185,10 @@ mod tests {
     #[test]
     fn bad_inputs_name_the_problem() {
         let e = resample(&[0.0, 0.1, 0.1], &[[1.0, 2.0, 3.0]], 10.0).unwrap_err();
-        assert!(matches!(e, Error::NonIncreasingTime { index: 2, .. }), "{e}");
+        assert!(
+            matches!(e, Error::NonIncreasingTime { index: 2, .. }),
+            "{e}"
+        );
         let e = resample(&[0.0, f64::NAN], &[[1.0, 2.0]], 10.0).unwrap_err();
         assert!(matches!(e, Error::NonFinite { index: 1, .. }), "{e}");
         let e = resample(&[0.0, 1.0], &[vec![1.0]], 10.0).unwrap_err();

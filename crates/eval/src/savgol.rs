@@ -127,7 +127,11 @@ impl SavGol {
     pub fn apply(&self, x: &[f64], out: &mut [f64]) -> Result<()> {
         let (w, n) = (self.window, x.len());
         if out.len() != n {
-            return Err(Error::len_mismatch("Savitzky-Golay output vs input", n, out.len()));
+            return Err(Error::len_mismatch(
+                "Savitzky-Golay output vs input",
+                n,
+                out.len(),
+            ));
         }
         if n < w {
             return Err(Error::WindowTooLong { window: w, len: n });
@@ -286,13 +290,25 @@ mod tests {
 
     #[test]
     fn bad_parameters_name_the_problem() {
-        assert_eq!(SavGol::new(4, 2, 0, 1.0).unwrap_err(), Error::WindowNotOdd(4));
-        assert_eq!(SavGol::new(0, 0, 0, 1.0).unwrap_err(), Error::WindowNotOdd(0));
+        assert_eq!(
+            SavGol::new(4, 2, 0, 1.0).unwrap_err(),
+            Error::WindowNotOdd(4)
+        );
+        assert_eq!(
+            SavGol::new(0, 0, 0, 1.0).unwrap_err(),
+            Error::WindowNotOdd(0)
+        );
         assert_eq!(
             SavGol::new(5, 5, 0, 1.0).unwrap_err(),
-            Error::OrderTooHigh { order: 5, window: 5 }
+            Error::OrderTooHigh {
+                order: 5,
+                window: 5
+            }
         );
-        assert_eq!(SavGol::new(7, 5, 4, 1.0).unwrap_err(), Error::UnsupportedDerivative(4));
+        assert_eq!(
+            SavGol::new(7, 5, 4, 1.0).unwrap_err(),
+            Error::UnsupportedDerivative(4)
+        );
         assert!(matches!(
             SavGol::new(7, 3, 1, 0.0).unwrap_err(),
             Error::InvalidParameter { name: "delta", .. }
@@ -309,6 +325,9 @@ mod tests {
         ));
         let mut x = [0.0; 7];
         x[2] = f64::NAN;
-        assert!(matches!(f.apply_vec(&x).unwrap_err(), Error::NonFinite { index: 2, .. }));
+        assert!(matches!(
+            f.apply_vec(&x).unwrap_err(),
+            Error::NonFinite { index: 2, .. }
+        ));
     }
 }

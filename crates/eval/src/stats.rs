@@ -222,8 +222,9 @@ fn u_pmf(maxu: usize, m: usize, n: usize) -> Vec<f64> {
                 .collect()
         }
         None => {
-            let ln_total =
-                libm::lgamma((m + n) as f64 + 1.0) - libm::lgamma(m as f64 + 1.0) - libm::lgamma(n as f64 + 1.0);
+            let ln_total = libm::lgamma((m + n) as f64 + 1.0)
+                - libm::lgamma(m as f64 + 1.0)
+                - libm::lgamma(n as f64 + 1.0);
             let total = ln_total.exp();
             gauss_binomial::<f64>(maxu, m, n)
                 .into_iter()
@@ -279,9 +280,15 @@ mod tests {
     fn fisher_errors() {
         assert_eq!(
             fisher_exact(11, 10, 0, 10).unwrap_err(),
-            Error::SuccessesExceedTrials { successes: 11, trials: 10 }
+            Error::SuccessesExceedTrials {
+                successes: 11,
+                trials: 10
+            }
         );
-        assert!(matches!(fisher_exact(0, 0, 1, 2).unwrap_err(), Error::Empty(_)));
+        assert!(matches!(
+            fisher_exact(0, 0, 1, 2).unwrap_err(),
+            Error::Empty(_)
+        ));
     }
 
     #[test]
@@ -297,7 +304,10 @@ mod tests {
     #[test]
     fn mann_whitney_small_exact() {
         let r = mann_whitney_u(&[1.0, 2.0, 3.0], &[4.0, 5.0, 6.0]).unwrap();
-        assert_eq!((r.u1, r.u2, r.method, r.ties), (0.0, 9.0, MwuMethod::Exact, false));
+        assert_eq!(
+            (r.u1, r.u2, r.method, r.ties),
+            (0.0, 9.0, MwuMethod::Exact, false)
+        );
         assert!((r.p - 0.1).abs() < 1e-15);
         let r = mann_whitney_u(&[1.0, 2.0, 2.0], &[4.0, 5.0, 6.0]).unwrap();
         assert_eq!((r.method, r.ties), (MwuMethod::Asymptotic, true));
@@ -305,7 +315,10 @@ mod tests {
 
     #[test]
     fn mann_whitney_errors() {
-        assert!(matches!(mann_whitney_u(&[], &[1.0]).unwrap_err(), Error::Empty(_)));
+        assert!(matches!(
+            mann_whitney_u(&[], &[1.0]).unwrap_err(),
+            Error::Empty(_)
+        ));
         assert!(matches!(
             mann_whitney_u(&[1.0], &[f64::NAN]).unwrap_err(),
             Error::NonFinite { index: 0, .. }

@@ -135,11 +135,17 @@ mod tests {
         assert_eq!(success_rate(9, 10).unwrap(), 0.9);
         assert_eq!(
             success_rate(11, 10).unwrap_err(),
-            Error::SuccessesExceedTrials { successes: 11, trials: 10 }
+            Error::SuccessesExceedTrials {
+                successes: 11,
+                trials: 10
+            }
         );
         assert_eq!(success_rate(0, 0).unwrap_err(), Error::Empty("trials"));
         assert_eq!(time_per_success(&[10.0, 20.0], 6.0, 2).unwrap(), 18.0);
-        assert_eq!(time_per_success(&[10.0, 20.0], 0.0, 0).unwrap_err(), Error::NoSuccesses);
+        assert_eq!(
+            time_per_success(&[10.0, 20.0], 0.0, 0).unwrap_err(),
+            Error::NoSuccesses
+        );
         assert!(time_per_success(&[-1.0], 0.0, 1).is_err());
         assert!(time_per_success(&[1.0], 0.0, 2).is_err());
         assert!(amortise(10.0, 0).is_err());
@@ -147,7 +153,10 @@ mod tests {
 
     #[test]
     fn summary_without_successes() {
-        let a = [Attempt { success: false, duration_s: 5.0 }];
+        let a = [Attempt {
+            success: false,
+            duration_s: 5.0,
+        }];
         let s = summarize(&a, 1.0).unwrap();
         assert_eq!(s.rate, 0.0);
         assert_eq!(s.total_time_s, 6.0);
