@@ -69,7 +69,10 @@ fn run<E: Ensembler>(ensembler: E) -> (Vec<f64>, Vec<Vec<f64>>) {
     for cycle in 0..260 {
         let step = ex.step(ClutchReading(1.0), &measured, &measured).unwrap();
         if cycle > 0 {
-            assert!(matches!(step.event, Event::Forward | Event::AtEnd | Event::Waiting));
+            assert!(matches!(
+                step.event,
+                Event::Forward | Event::AtEnd | Event::Waiting
+            ));
         }
         measured.copy_from_slice(step.command);
         t.push(cycle as f64 / 100.0);
@@ -83,19 +86,24 @@ fn run<E: Ensembler>(ensembler: E) -> (Vec<f64>, Vec<Vec<f64>>) {
 
 #[test]
 fn ensembling_smooths_closed_loop_commands() {
-    let horizon_dim = (H, DOF);
-    let (t, ens) = run(EnsembleMode::default().build(horizon_dim.0, horizon_dim.1).unwrap());
+    let (t, ens) = run(EnsembleMode::default().build(H, DOF).unwrap());
     let (_, first) = run(EnsembleMode::FirstAction.build(H, DOF).unwrap());
     let cfg = JerkConfig::default();
     let j_ens = p95_jerk(&t, &ens, &cfg).unwrap().p95;
     let j_first = p95_jerk(&t, &first, &cfg).unwrap().p95;
     // Measured here: first-action P95 jerk is about 4× the ensembled one (81 vs 20 rad/s³) for
     // ±0.01 rad of chunk disagreement; an ensembler that ignores older chunks gives 1×.
-    assert!(j_first > 3.0 * j_ens, "first action {j_first} vs ensembled {j_ens}");
+    assert!(
+        j_first > 3.0 * j_ens,
+        "first action {j_first} vs ensembled {j_ens}"
+    );
     // Both follow the same closing path to within the chunk noise.
     for j in 0..DOF {
         let end = *ens[j].last().unwrap();
-        assert!((end - (1.0 + 0.2 * j as f64)).abs() < 0.02, "joint {j} ends at {end}");
+        assert!(
+            (end - (1.0 + 0.2 * j as f64)).abs() < 0.02,
+            "joint {j} ends at {end}"
+        );
         for (a, b) in ens[j].iter().zip(&first[j]) {
             assert!((a - b).abs() < 0.03);
         }

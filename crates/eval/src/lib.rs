@@ -3,7 +3,7 @@
 //! The NestDex paper's evaluation measurements as a library, numerically matched to the
 //! scipy/numpy calls the paper's numbers come from:
 //!
-//! * [`resample`]: put a timestamped trajectory on a uniform grid by linear interpolation;
+//! * [`resample`](mod@resample): put a timestamped trajectory on a uniform grid by linear interpolation;
 //! * [`savgol`]: Savitzky–Golay smoothing and derivatives, equal to
 //!   `scipy.signal.savgol_filter(..., mode='interp')`, with weights precomputed once;
 //! * [`jerk`]: per-joint jerk (third derivative) and the P95 of `|jerk|` pooled over joints;
