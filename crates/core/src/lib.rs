@@ -7,6 +7,7 @@
 //! * states: [`JointState`] (positions + efforts), [`ProprioHistory`] (the last h states of
 //!   Eq. 4, a fixed-capacity ring buffer), [`ActionChunk`] (H actions, Eq. 1);
 //! * meaning-carrying newtypes: [`ExecIndex`], [`SkillId`], [`ClutchReading`], [`Progress`];
+//! * [`LeaderFollowerMap`]: per-joint sign, offset and limits from a leader device to a follower;
 //! * [`SkillSpec`]: name, selector text, start posture, T_max (Eq. 5), h, H_in, joint names;
 //! * the seams: [`ChunkPolicy`], [`Ensembler`], [`ActionCodec`] (with [`IdentityCodec`]),
 //!   [`SkillSelector`], [`ImageEncoder`];
@@ -40,12 +41,14 @@
 //! ```
 
 pub mod error;
+pub mod mapping;
 pub mod skill;
 pub mod state;
 pub mod traits;
 pub mod types;
 
 pub use error::{BoxError, Error, Result, all_finite, check_finite, check_len};
+pub use mapping::{JointMap, LeaderFollowerMap};
 pub use skill::SkillSpec;
 pub use state::{ActionChunk, JointState, ProprioHistory};
 pub use traits::{
