@@ -20,3 +20,5 @@ pub use nestdex_clutch as clutch;
 pub use nestdex_core as core;
 pub use nestdex_ensemble as ensemble;
 pub use nestdex_eval as eval;
+pub use nestdex_kinematics as kinematics;
+pub use nestdex_retarget as retarget;

@@ -4,6 +4,7 @@
 //! Bad input is a one-line `error: …` on standard error and exit status 2.
 
 mod jerk;
+mod retarget;
 mod stats;
 mod table;
 
@@ -27,6 +28,8 @@ enum Command {
     Stats(stats::StatsCommand),
     /// P95 absolute joint jerk of a recorded trajectory (Savitzky–Golay third derivative).
     Jerk(jerk::JerkArgs),
+    /// Retarget a recorded human landmark sequence onto a robot hand (Eq. 3).
+    Retarget(retarget::RetargetArgs),
 }
 
 /// What a subcommand produced: text for people and a JSON value for scripts.
@@ -40,6 +43,7 @@ fn main() {
     let result = match cli.command {
         Command::Stats(cmd) => stats::run(cmd),
         Command::Jerk(args) => jerk::run(args),
+        Command::Retarget(args) => retarget::run(args),
     };
     match result {
         Ok(out) => {

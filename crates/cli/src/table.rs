@@ -15,15 +15,26 @@ pub struct Table {
 impl Table {
     /// Reads a CSV file with a header row; every cell must be a finite number.
     pub fn read(path: &Path) -> CliResult<Table> {
+        Self::read_with(path, false)
+    }
+
+    /// Reads a CSV file with a header row. With `allow_missing`, empty and NaN cells become NaN
+    /// (a missing value the caller handles); otherwise every cell must be a finite number.
+    pub fn read_with(path: &Path, allow_missing: bool) -> CliResult<Table> {
         let file = std::fs::File::open(path)
             .map_err(|e| CliError(format!("{}: cannot open: {e}", path.display())))?;
-        Self::from_reader(file, &path.display().to_string())
+        Self::from_reader(file, &path.display().to_string(), allow_missing)
     }
 
     /// Reads CSV from any reader; `source` names it in errors.
-    pub fn from_reader<R: std::io::Read>(reader: R, source: &str) -> CliResult<Table> {
+    pub fn from_reader<R: std::io::Read>(
+        reader: R,
+        source: &str,
+        allow_missing: bool,
+    ) -> CliResult<Table> {
         let mut rdr = csv::ReaderBuilder::new()
             .trim(csv::Trim::All)
+            .flexible(true)
             .from_reader(reader);
         let names: Vec<String> = rdr
             .headers()
@@ -38,7 +49,18 @@ impl Table {
         for (i, rec) in rdr.records().enumerate() {
             let line = i + 2;
             let rec = rec.map_err(|e| CliError(format!("{source}: line {line}: {e}")))?;
+            if rec.len() != names.len() {
+                return fail(format!(
+                    "{source}: line {line} has {} cells, the header {}",
+                    rec.len(),
+                    names.len()
+                ));
+            }
             for (c, cell) in rec.iter().enumerate() {
+                if allow_missing && (cell.is_empty() || cell.eq_ignore_ascii_case("nan")) {
+                    columns[c].push(f64::NAN);
+                    continue;
+                }
                 let v: f64 = cell.parse().map_err(|_| {
                     CliError(format!(
                         "{source}: line {line}, column '{}': '{cell}' is not a number",

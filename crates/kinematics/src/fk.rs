@@ -54,24 +54,6 @@ impl FkState {
     }
 }
 
-/// Rotation by `angle` about the unit `axis` (Rodrigues).
-fn axis_angle(axis: &Vector3<f64>, angle: f64) -> Matrix3<f64> {
-    let (s, c) = angle.sin_cos();
-    let t = 1.0 - c;
-    let (x, y, z) = (axis.x, axis.y, axis.z);
-    Matrix3::new(
-        t * x * x + c,
-        t * x * y - s * z,
-        t * x * z + s * y,
-        t * x * y + s * z,
-        t * y * y + c,
-        t * y * z - s * x,
-        t * x * z - s * y,
-        t * y * z + s * x,
-        t * z * z + c,
-    )
-}
-
 impl KinematicTree {
     /// Computes the pose of every link for the independent joint vector `q` (root frame).
     pub fn forward(&self, q: &[f64], state: &mut FkState) -> Result<()> {
@@ -89,8 +71,6 @@ impl KinematicTree {
         for (k, j) in self.joints().iter().enumerate() {
             let pr = state.link_rot[j.parent];
             let pp = state.link_pos[j.parent];
-            let frame_rot = pr * j.origin_rot;
-            let frame_pos = pp + pr * j.origin_pos;
             let theta = match j.actuation {
                 Actuation::None => 0.0,
                 Actuation::Independent { dof } => q[dof],
@@ -101,14 +81,17 @@ impl KinematicTree {
                 } => multiplier * q[dof] + offset,
             };
             state.joint_value[k] = theta;
+            let pos = pp + pr * j.origin_pos;
             let (rot, pos) = match j.kind {
-                JointKind::Fixed => (frame_rot, frame_pos),
+                JointKind::Fixed => (pr * j.origin_rot, pos),
                 JointKind::Revolute | JointKind::Continuous => {
-                    (frame_rot * axis_angle(&j.axis, theta), frame_pos)
+                    let (s, c) = theta.sin_cos();
+                    let (a, b) = &j.rodrigues;
+                    (pr * (j.origin_rot + a * s + b * (1.0 - c)), pos)
                 }
-                JointKind::Prismatic => (frame_rot, frame_pos + frame_rot * (j.axis * theta)),
+                JointKind::Prismatic => (pr * j.origin_rot, pos + pr * (j.axis_in_parent * theta)),
             };
-            state.joint_axis[k] = frame_rot * j.axis;
+            state.joint_axis[k] = pr * j.axis_in_parent;
             state.link_rot[j.child] = rot;
             state.link_pos[j.child] = pos;
         }
@@ -145,11 +128,7 @@ impl KinematicTree {
         let p = state.point(link, local);
         self.accumulate_point(state, link, &p, 1.0, out);
         self.accumulate_base(state, base, &p, -1.0, out);
-        let rt = state.link_rot[base].transpose();
-        for mut c in out.column_iter_mut() {
-            let v = rt * Vector3::new(c[0], c[1], c[2]);
-            c.copy_from(&v);
-        }
+        self.rotate_into(state, base, out);
         Ok(())
     }
 
@@ -180,12 +159,21 @@ impl KinematicTree {
             let mut c = out.column_mut(dof);
             c -= state.joint_axis[k].cross(&v) * m;
         }
+        self.rotate_into(state, base, out);
+        Ok(())
+    }
+
+    /// Expresses every column in `base`'s frame (nothing to do for the root, whose frame is the
+    /// world frame of the FK state).
+    fn rotate_into(&self, state: &FkState, base: usize, out: &mut Matrix3xX<f64>) {
+        if base == self.root() {
+            return;
+        }
         let rt = state.link_rot[base].transpose();
         for mut c in out.column_iter_mut() {
             let v = rt * Vector3::new(c[0], c[1], c[2]);
             c.copy_from(&v);
         }
-        Ok(())
     }
 
     fn check_jacobian(&self, out: &Matrix3xX<f64>) -> Result<()> {

@@ -66,6 +66,12 @@ pub struct Joint {
     pub upper: f64,
     /// How the joint is driven by q.
     pub actuation: Actuation,
+    /// Derived: the axis in the parent link frame, `origin_rot · axis`.
+    pub axis_in_parent: Vector3<f64>,
+    /// Derived: `origin_rot · K` and `origin_rot · K²` with K the axis' cross-product matrix, so
+    /// that the joint's rotation in the parent frame is `origin_rot + sin θ · A + (1 − cos θ) · B`
+    /// (Rodrigues' formula folded into the fixed origin rotation).
+    pub rodrigues: (Matrix3<f64>, Matrix3<f64>),
 }
 
 /// One independent degree of freedom (an entry of q).
@@ -385,7 +391,10 @@ impl KinematicTree {
             .iter()
             .map(|&i| {
                 let r = &raws[i];
+                let k = r.axis.cross_matrix();
                 Joint {
+                    axis_in_parent: r.rot * r.axis,
+                    rodrigues: (r.rot * k, r.rot * k * k),
                     name: r.name.clone(),
                     kind: r.kind,
                     parent: r.parent,

@@ -66,19 +66,32 @@ impl CountingAllocator {
     }
 }
 
-/// The project's `../shared` fixture directory (relative to the workspace root), if present.
+/// The project's `../shared` fixture directory (beside the repository root), if present.
 ///
-/// When it is absent this prints `skipping <test>: ../shared not found` and returns `None`, so a
-/// test can `let Some(dir) = shared_dir("name") else { return };`.
+/// Looked up at run time: `NESTDEX_SHARED` if set, else the first ancestor of the running test's
+/// `CARGO_MANIFEST_DIR` (or of the current directory) that has a `shared/robots` folder. When
+/// none is found this prints `skipping <test>: ../shared not found` and returns `None`, so a test
+/// can `let Some(dir) = shared_dir("name") else { return };`.
 pub fn shared_dir(test: &str) -> Option<PathBuf> {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
-    if root.is_dir() {
-        Some(root)
-    } else {
-        eprintln!(
-            "skipping {test}: fixture directory {} not found",
-            root.display()
-        );
-        None
+    if let Some(p) = std::env::var_os("NESTDEX_SHARED") {
+        let p = PathBuf::from(p);
+        if p.is_dir() {
+            return Some(p);
+        }
     }
+    let start = std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .or_else(|| std::env::current_dir().ok());
+    if let Some(start) = start {
+        for dir in start.ancestors() {
+            let candidate = dir.join("shared");
+            if candidate.join("robots").is_dir() {
+                return Some(candidate);
+            }
+        }
+    }
+    eprintln!(
+        "skipping {test}: fixture directory ../shared not found (set NESTDEX_SHARED to point at it)"
+    );
+    None
 }

@@ -1,0 +1,137 @@
+//! `nestdex retarget` end to end on a synthetic sequence with a known answer.
+
+use std::process::Command;
+
+use nalgebra::Vector3;
+use nestdex_kinematics::robots;
+use nestdex_retarget::RetargetConfig;
+
+fn nestdex(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_nestdex"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn retargets_the_robots_own_key_vectors_back_to_its_posture() {
+    let dir = std::env::temp_dir().join(format!("nestdex-retarget-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = RetargetConfig::builtin_hand();
+    let solver = cfg.build(robots::hand()).unwrap();
+    let mut ws = solver.workspace();
+    let tree = solver.tree().clone();
+    // 30 frames of a slow close; frame 10 has a missing landmark.
+    let mut csv = String::from("frame");
+    for i in 0..21 {
+        csv.push_str(&format!(",x{i},y{i},z{i}"));
+    }
+    csv.push('\n');
+    for t in 0..30 {
+        let s = t as f64 / 29.0;
+        let q: Vec<f64> = tree
+            .dofs()
+            .iter()
+            .map(|d| d.lower + (0.2 + 0.5 * s) * (d.upper - d.lower))
+            .collect();
+        let mut v = vec![Vector3::zeros(); solver.vector_count()];
+        solver.robot_vectors(&q, &mut ws, &mut v).unwrap();
+        let mut lm = [Vector3::zeros(); 21];
+        for (x, &(_, task)) in v.iter().zip(solver.human_pairs()) {
+            lm[task] = x / cfg.scaling_factor;
+        }
+        csv.push_str(&t.to_string());
+        for (i, p) in lm.iter().enumerate() {
+            if t == 10 && i == 8 {
+                csv.push_str(",nan,,");
+            } else {
+                csv.push_str(&format!(",{},{},{}", p.x, p.y, p.z));
+            }
+        }
+        csv.push('\n');
+    }
+    let frames = dir.join("frames.csv");
+    let out = dir.join("joints.csv");
+    std::fs::write(&frames, csv).unwrap();
+    let (code, stdout, stderr) = nestdex(&[
+        "retarget",
+        "--keypoints",
+        frames.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--no-filter",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["frames"], 30);
+    assert_eq!(v["skipped"], 1);
+    assert!(v["mean_error_m"].as_f64().unwrap() < 2e-3, "{v}");
+    assert!(v["median_solve_us"].as_f64().unwrap() > 0.0);
+    let written = std::fs::read_to_string(&out).unwrap();
+    let mut lines = written.lines();
+    let header = lines.next().unwrap();
+    assert!(header.starts_with("frame,thumb_mcp,thumb_abd,thumb_pip,thumb_dip,index_mcp"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|c| c.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 30);
+    // The skipped frame repeats the previous solution.
+    assert_eq!(rows[10][1..], rows[9][1..]);
+    for r in &rows {
+        for (q, d) in r[1..].iter().zip(tree.dofs()) {
+            assert!(*q >= d.lower && *q <= d.upper);
+        }
+    }
+}
+
+#[test]
+fn bad_configs_and_inputs_are_one_line_errors() {
+    let dir = std::env::temp_dir().join(format!("nestdex-retarget-cli-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("bad.yml");
+    std::fs::write(&cfg, "retargeting:\n  type: position\n  target_origin_link_names: [a]\n  target_task_link_names: [b]\n  target_link_human_indices: [[0], [4]]\n").unwrap();
+    let frames = dir.join("f.csv");
+    std::fs::write(&frames, "frame,x0\n0,1\n").unwrap();
+    let out = dir.join("o.csv");
+    let (code, _, err) = nestdex(&[
+        "retarget",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--keypoints",
+        frames.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("'position' is not supported") && err.trim_end().lines().count() == 1,
+        "{err}"
+    );
+    let (code, _, err) = nestdex(&[
+        "retarget",
+        "--keypoints",
+        frames.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("missing column 'y0'"), "{err}");
+    std::fs::write(&cfg, "retargeting:\n  type: vector\n  urdf_path: nowhere.urdf\n  target_origin_link_names: [a]\n  target_task_link_names: [b]\n  target_link_human_indices: [[0], [4]]\n").unwrap();
+    let (code, _, err) = nestdex(&[
+        "retarget",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--keypoints",
+        frames.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("nowhere.urdf"), "{err}");
+}

@@ -1,0 +1,304 @@
+//! Retargeting configuration: dex-retargeting's YAML vector configs, read as they are.
+//!
+//! A config file looks like
+//!
+//! ```yaml
+//! retargeting:
+//!   type: vector
+//!   urdf_path: wuji_hand/right.urdf          # relative to the config file
+//!   target_origin_link_names: [palm, palm]
+//!   target_task_link_names: [index_tip, thumb_tip]
+//!   target_link_human_indices: [[0, 0], [8, 4]] # [origin landmarks], [task landmarks]
+//!   scaling_factor: 1.0                        # α in Eq. 3
+//!   huber_delta: 0.02                          # δ (m)
+//!   normal_delta: 0.004                        # dex-retargeting's smoothness weight
+//!   low_pass_alpha: 0.2                        # output filter, y ← α·x + (1 − α)·y
+//!   target_joint_names: null                   # optimise these joints only (default: all)
+//!   ignore_mimic_joint: false
+//! ```
+//!
+//! ## How dex-retargeting's loss maps onto Eq. 3
+//!
+//! dex-retargeting minimises, over M key vectors with residuals d_i = ‖α·v_i^h − v_i^r(q)‖,
+//! the mean SmoothL1 loss with threshold δ, `(1/M)·Σ_i SmoothL1_δ(d_i) = (1/M)·Σ_i Huber_δ(d_i)/δ`,
+//! and adds `normal_delta·‖q − q_prev‖²` to its gradient (not to the value it reports). Multiplied
+//! by M·δ this is exactly Eq. 3, `Σ_i Huber_δ(d_i) + β‖q − q_prev‖²`, with β = M·δ·normal_delta.
+//! This crate minimises Eq. 3 with that β, so a config means the same optimum in both, and it
+//! reports the full Eq. 3 objective, smoothness term included. Huber_δ(r) = r²/2 for r ≤ δ and
+//! δ·(r − δ/2) beyond.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::landmarks::LANDMARK_COUNT;
+
+/// dex-retargeting's default Huber threshold δ (m).
+pub const DEFAULT_HUBER_DELTA: f64 = 0.02;
+/// dex-retargeting's default smoothness weight `normal_delta`.
+pub const DEFAULT_NORMAL_DELTA: f64 = 4e-3;
+/// dex-retargeting's default low-pass coefficient.
+pub const DEFAULT_LOW_PASS_ALPHA: f64 = 0.1;
+
+fn default_scaling() -> f64 {
+    1.0
+}
+fn default_huber() -> f64 {
+    DEFAULT_HUBER_DELTA
+}
+fn default_normal() -> f64 {
+    DEFAULT_NORMAL_DELTA
+}
+fn default_alpha() -> f64 {
+    DEFAULT_LOW_PASS_ALPHA
+}
+
+/// The `retargeting:` block of a dex-retargeting vector config.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RetargetConfig {
+    /// Must be `vector` (position and DexPilot configs are not supported).
+    #[serde(rename = "type")]
+    pub kind: String,
+    /// The robot hand's URDF, relative to the config file (or absolute).
+    #[serde(default)]
+    pub urdf_path: Option<PathBuf>,
+    /// Origin link of each key vector.
+    pub target_origin_link_names: Vec<String>,
+    /// Task link of each key vector.
+    pub target_task_link_names: Vec<String>,
+    /// `[[origin landmark per vector], [task landmark per vector]]`, MediaPipe indices.
+    pub target_link_human_indices: [Vec<usize>; 2],
+    /// α of Eq. 3 (human → robot hand size).
+    #[serde(default = "default_scaling")]
+    pub scaling_factor: f64,
+    /// Huber threshold δ (m).
+    #[serde(default = "default_huber")]
+    pub huber_delta: f64,
+    /// dex-retargeting's smoothness weight; β = M·δ·normal_delta.
+    #[serde(default = "default_normal")]
+    pub normal_delta: f64,
+    /// First-order low-pass coefficient in (0, 1]; 1 (or a negative value) disables filtering.
+    #[serde(default = "default_alpha")]
+    pub low_pass_alpha: f64,
+    /// Joints to optimise (default: every independent joint); the others stay at zero.
+    #[serde(default)]
+    pub target_joint_names: Option<Vec<String>>,
+    /// Treat mimic joints as independent joints instead of folding them into their source.
+    #[serde(default)]
+    pub ignore_mimic_joint: bool,
+    /// dex-retargeting's virtual floating base; not supported (must be false).
+    #[serde(default)]
+    pub add_dummy_free_joint: bool,
+}
+
+#[derive(Deserialize)]
+struct ConfigFile {
+    retargeting: RetargetConfig,
+}
+
+impl RetargetConfig {
+    /// Reads a YAML config file (the `retargeting:` block) and validates it.
+    pub fn from_yaml_file(path: impl AsRef<Path>) -> Result<(Self, PathBuf)> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| Error::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let cfg = Self::from_yaml_str(&text, &path.display().to_string())?;
+        let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Ok((cfg, dir))
+    }
+
+    /// Parses YAML text; `source` names it in errors.
+    pub fn from_yaml_str(text: &str, source: &str) -> Result<Self> {
+        let file: ConfigFile = serde_saphyr::from_str(text).map_err(|e| Error::Config {
+            source_name: source.to_string(),
+            message: e.to_string().replace('\n', " "),
+        })?;
+        file.retargeting.validate(source)?;
+        Ok(file.retargeting)
+    }
+
+    /// Number of key vectors M.
+    pub fn vector_count(&self) -> usize {
+        self.target_task_link_names.len()
+    }
+
+    /// β of Eq. 3 equivalent to this config: M·δ·normal_delta.
+    pub fn beta(&self) -> f64 {
+        self.vector_count() as f64 * self.huber_delta * self.normal_delta
+    }
+
+    /// The URDF path resolved against the config file's directory.
+    ///
+    /// dex-retargeting resolves `urdf_path` against a URDF directory the caller sets; configs
+    /// shipped beside a `robots/` tree usually name the path relative to that tree. So a relative
+    /// path is tried against the config's directory and then against each of its parents (three
+    /// levels up); the first that exists wins. When none exists, the path relative to the config
+    /// directory is returned, so the error names where it was expected.
+    pub fn resolved_urdf(&self, config_dir: &Path) -> Option<PathBuf> {
+        self.urdf_path.as_ref().map(|p| {
+            if p.is_absolute() {
+                return p.clone();
+            }
+            config_dir
+                .ancestors()
+                .take(4)
+                .map(|d| d.join(p))
+                .find(|c| c.is_file())
+                .unwrap_or_else(|| config_dir.join(p))
+        })
+    }
+
+    /// (origin landmark, task landmark) of each key vector.
+    pub fn human_pairs(&self) -> Vec<(usize, usize)> {
+        self.target_link_human_indices[0]
+            .iter()
+            .copied()
+            .zip(self.target_link_human_indices[1].iter().copied())
+            .collect()
+    }
+
+    /// Checks the fields; errors name the field.
+    pub fn validate(&self, source: &str) -> Result<()> {
+        let bad = |message: String| {
+            Err(Error::Config {
+                source_name: source.to_string(),
+                message,
+            })
+        };
+        if self.kind != "vector" {
+            return bad(format!(
+                "type '{}' is not supported (only 'vector' retargeting is)",
+                self.kind
+            ));
+        }
+        let m = self.target_task_link_names.len();
+        if m == 0 {
+            return bad("target_task_link_names is empty".into());
+        }
+        if self.target_origin_link_names.len() != m {
+            return bad(format!(
+                "target_origin_link_names has {} entries, target_task_link_names {m}",
+                self.target_origin_link_names.len()
+            ));
+        }
+        for (k, row) in self.target_link_human_indices.iter().enumerate() {
+            if row.len() != m {
+                return bad(format!(
+                    "target_link_human_indices[{k}] has {} entries for {m} key vectors",
+                    row.len()
+                ));
+            }
+            if let Some(i) = row.iter().find(|&&i| i >= LANDMARK_COUNT) {
+                return bad(format!(
+                    "target_link_human_indices[{k}] has landmark {i} (MediaPipe has 0…20)"
+                ));
+            }
+        }
+        let positive = [
+            ("scaling_factor", self.scaling_factor),
+            ("huber_delta", self.huber_delta),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!("{name} must be a positive number (got {v})"));
+            }
+        }
+        if !(self.normal_delta.is_finite() && self.normal_delta >= 0.0) {
+            return bad(format!(
+                "normal_delta must be ≥ 0 (got {})",
+                self.normal_delta
+            ));
+        }
+        if !self.low_pass_alpha.is_finite()
+            || self.low_pass_alpha == 0.0
+            || self.low_pass_alpha > 1.0
+        {
+            return bad(format!(
+                "low_pass_alpha must be in (0, 1] (or negative to disable; got {})",
+                self.low_pass_alpha
+            ));
+        }
+        if self.add_dummy_free_joint {
+            return bad("add_dummy_free_joint: true is not supported".into());
+        }
+        Ok(())
+    }
+
+    /// The low-pass coefficient to use, or `None` when filtering is off.
+    pub fn filter_alpha(&self) -> Option<f64> {
+        (self.low_pass_alpha > 0.0 && self.low_pass_alpha < 1.0).then_some(self.low_pass_alpha)
+    }
+}
+
+impl RetargetConfig {
+    /// The vector config of the project's own hand (`nestdex_kinematics::robots::hand`): 15 key
+    /// vectors from the palm to the PIP, DIP and tip links of each finger, against the human
+    /// finger's (MCP, IP, tip) for the thumb and (PIP, DIP, tip) for the others; α = 1.05 (the
+    /// robot's middle finger is about 5 % longer than an adult's), dex-retargeting's default δ
+    /// and normal_delta, low-pass α = 0.2.
+    pub fn builtin_hand() -> Self {
+        let fingers = ["thumb", "index", "middle", "ring", "little"];
+        let mut tasks = Vec::new();
+        let mut human = Vec::new();
+        for (f, name) in fingers.iter().enumerate() {
+            for (k, suffix) in ["link3", "link4", "tip"].iter().enumerate() {
+                tasks.push(format!("{name}_{suffix}"));
+                human.push(2 + 4 * f + k);
+            }
+        }
+        RetargetConfig {
+            kind: "vector".into(),
+            urdf_path: None,
+            target_origin_link_names: vec!["palm".into(); tasks.len()],
+            target_link_human_indices: [vec![0; tasks.len()], human],
+            target_task_link_names: tasks,
+            scaling_factor: 1.05,
+            huber_delta: DEFAULT_HUBER_DELTA,
+            normal_delta: DEFAULT_NORMAL_DELTA,
+            low_pass_alpha: 0.2,
+            target_joint_names: None,
+            ignore_mimic_joint: false,
+            add_dummy_free_joint: false,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const YAML: &str = "retargeting:\n  type: vector\n  urdf_path: hand.urdf\n  target_origin_link_names: [palm, palm]\n  target_task_link_names: [a, b]\n  target_link_human_indices: [[0, 0], [4, 8]]\n  scaling_factor: 1.2\n  low_pass_alpha: 0.2\n";
+
+    #[test]
+    fn reads_a_vector_config_with_defaults() {
+        let c = RetargetConfig::from_yaml_str(YAML, "t.yml").unwrap();
+        assert_eq!(c.vector_count(), 2);
+        assert_eq!(c.huber_delta, 0.02);
+        assert_eq!(c.normal_delta, 4e-3);
+        assert!((c.beta() - 2.0 * 0.02 * 4e-3).abs() < 1e-18);
+        assert_eq!(c.human_pairs(), vec![(0, 4), (0, 8)]);
+        assert_eq!(c.filter_alpha(), Some(0.2));
+        assert_eq!(
+            c.resolved_urdf(Path::new("/cfg")).unwrap(),
+            PathBuf::from("/cfg/hand.urdf")
+        );
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let e = |y: String| {
+            RetargetConfig::from_yaml_str(&y, "t.yml")
+                .unwrap_err()
+                .to_string()
+        };
+        assert!(e(YAML.replace("vector", "position")).contains("'position' is not supported"));
+        assert!(e(YAML.replace("[4, 8]", "[4, 21]")).contains("landmark 21"));
+        assert!(e(YAML.replace("[4, 8]", "[4]")).contains("target_link_human_indices[1]"));
+        assert!(e(YAML.replace("[palm, palm]", "[palm]")).contains("target_origin_link_names"));
+        assert!(e(YAML.replace("1.2", "-1")).contains("scaling_factor"));
+        assert!(e(YAML.replace("retargeting:", "retarget:")).contains("t.yml"));
+    }
+}

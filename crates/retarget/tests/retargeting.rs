@@ -1,0 +1,262 @@
+//! Vector retargeting (Eq. 3): gradient against finite differences, round trips on the
+//! project's hand and the shared hands, limits, missing frames and the recorded sequence.
+
+use nalgebra::Vector3;
+use nestdex_kinematics::{KinematicTree, robots};
+use nestdex_retarget::landmarks::{Landmarks, landmarks_from_flat};
+use nestdex_retarget::{RetargetConfig, SequenceRetargeter, VectorRetargeter};
+use proptest::prelude::*;
+
+/// SplitMix64 in [0, 1).
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+fn random_q(tree: &KinematicTree, rng: &mut Rng) -> Vec<f64> {
+    tree.dofs()
+        .iter()
+        .map(|d| d.lower + rng.next() * (d.upper - d.lower))
+        .collect()
+}
+
+fn builtin() -> VectorRetargeter {
+    RetargetConfig::builtin_hand()
+        .build(robots::hand())
+        .unwrap()
+}
+
+/// Human vectors that the robot reaches exactly at q: v_h = v_r(q) / α.
+fn human_for(solver: &VectorRetargeter, q: &[f64], alpha: f64) -> Vec<Vector3<f64>> {
+    let mut ws = solver.workspace();
+    let mut v = vec![Vector3::zeros(); solver.vector_count()];
+    solver.robot_vectors(q, &mut ws, &mut v).unwrap();
+    v.iter().map(|x| x / alpha).collect()
+}
+
+#[test]
+fn objective_and_gradient_agree_by_finite_differences() {
+    let solver = builtin().with_beta(0.37);
+    let tree = solver.tree().clone();
+    let mut rng = Rng(7);
+    let mut ws = solver.workspace();
+    for case in 0..6 {
+        let q_true = random_q(&tree, &mut rng);
+        // Perturb the targets: small (quadratic Huber region) and large (linear region).
+        let scale = if case % 2 == 0 { 0.005 } else { 0.06 };
+        let human: Vec<Vector3<f64>> = human_for(&solver, &q_true, 1.05)
+            .iter()
+            .map(|v| v + Vector3::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5) * scale)
+            .collect();
+        let q = random_q(&tree, &mut rng);
+        let q_prev = random_q(&tree, &mut rng);
+        let mut g = vec![0.0; 20];
+        solver
+            .gradient(&human, &q, &q_prev, &mut ws, &mut g)
+            .unwrap();
+        let h = 1e-6;
+        for j in 0..20 {
+            let mut qp = q.clone();
+            let mut qm = q.clone();
+            qp[j] += h;
+            qm[j] -= h;
+            let fp = solver.objective(&human, &qp, &q_prev, &mut ws).unwrap();
+            let fm = solver.objective(&human, &qm, &q_prev, &mut ws).unwrap();
+            let fd = (fp - fm) / (2.0 * h);
+            assert!(
+                (fd - g[j]).abs() < 1e-7 * (1.0 + fd.abs()),
+                "case {case} joint {j}: gradient {} vs finite difference {fd}",
+                g[j]
+            );
+        }
+    }
+}
+
+fn round_trip(solver: &VectorRetargeter, alpha: f64, seed: u64, trials: usize) -> f64 {
+    let tree = solver.tree().clone();
+    let mut rng = Rng(seed);
+    let mut ws = solver.workspace();
+    let mut worst: f64 = 0.0;
+    for _ in 0..trials {
+        let q_true = random_q(&tree, &mut rng);
+        let human = human_for(solver, &q_true, alpha);
+        // Start from q_true perturbed by up to ±0.25 rad, clamped.
+        let mut q0: Vec<f64> = q_true
+            .iter()
+            .map(|q| q + 0.5 * (rng.next() - 0.5))
+            .collect();
+        tree.clamp_to_limits(&mut q0);
+        let mut q = vec![0.0; tree.dof()];
+        let r = solver.solve(&human, &q0, &q0, &mut ws, &mut q).unwrap();
+        for (v, d) in q.iter().zip(tree.dofs()) {
+            assert!(
+                *v >= d.lower && *v <= d.upper,
+                "{} = {v} outside its limits",
+                d.name
+            );
+        }
+        worst = worst.max(r.mean_error);
+    }
+    worst
+}
+
+#[test]
+fn round_trip_on_the_project_hand_is_below_a_millimetre() {
+    let solver = builtin().with_beta(0.0);
+    let worst = round_trip(&solver, 1.05, 11, 40);
+    assert!(worst < 1e-3, "worst mean key-vector error {worst} m");
+}
+
+#[test]
+fn round_trip_on_the_shared_hands() {
+    let Some(shared) = nestdex_testkit::shared_dir("round_trip_on_the_shared_hands") else {
+        return;
+    };
+    let dir = shared.join("robots/retarget_configs");
+    for name in [
+        "wuji_hand_right.yml",
+        "allegro_hand_right.yml",
+        "leap_hand_right.yml",
+    ] {
+        let (cfg, cfg_dir) = RetargetConfig::from_yaml_file(dir.join(name)).unwrap();
+        let tree = cfg.load_tree(&cfg_dir, None).unwrap();
+        let solver = cfg.build(tree).unwrap().with_beta(0.0);
+        let worst = round_trip(&solver, cfg.scaling_factor, 3, 20);
+        assert!(
+            worst < 1e-3,
+            "{name}: worst mean key-vector error {worst} m"
+        );
+    }
+}
+
+#[test]
+fn solutions_stay_in_limits_for_unreachable_targets() {
+    let solver = builtin();
+    let tree = solver.tree().clone();
+    let mut ws = solver.workspace();
+    // Targets far outside the workspace push joints into their limits.
+    let human = vec![Vector3::new(0.5, -0.5, 0.3); 15];
+    let q0 = solver.neutral();
+    let mut q = vec![0.0; 20];
+    let r = solver.solve(&human, &q0, &q0, &mut ws, &mut q).unwrap();
+    assert!(r.objective.is_finite());
+    for (v, d) in q.iter().zip(tree.dofs()) {
+        assert!(*v >= d.lower && *v <= d.upper);
+    }
+    assert!(
+        q.iter()
+            .zip(tree.dofs())
+            .any(|(v, d)| *v == d.lower || *v == d.upper)
+    );
+}
+
+#[test]
+fn bad_inputs_are_errors_and_write_nothing() {
+    let solver = builtin();
+    let mut ws = solver.workspace();
+    let q0 = solver.neutral();
+    let mut q = vec![7.0; 20];
+    let mut human = vec![Vector3::new(0.0, 0.0, 0.1); 15];
+    human[3].y = f64::NAN;
+    let e = solver
+        .solve(&human, &q0, &q0, &mut ws, &mut q)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not finite"), "{e}");
+    assert_eq!(q, vec![7.0; 20]);
+    assert!(
+        solver
+            .solve(&human[..14], &q0, &q0, &mut ws, &mut q)
+            .is_err()
+    );
+}
+
+#[test]
+fn sequence_skips_missing_frames_and_keeps_the_last_solution() {
+    let solver = builtin().with_beta(0.0);
+    let q_true = {
+        let mut rng = Rng(5);
+        random_q(solver.tree(), &mut rng)
+    };
+    let human = human_for(&solver, &q_true, 1.05);
+    // Build landmarks whose key vectors (from the wrist, landmark 0 at the origin) are `human`.
+    let mut lm: Landmarks = [Vector3::zeros(); 21];
+    for (v, &(_, task)) in human.iter().zip(solver.human_pairs()) {
+        lm[task] = *v;
+    }
+    let mut seq = SequenceRetargeter::new(solver, Some(0.5));
+    let r = seq.step(Some(&lm)).unwrap().unwrap();
+    assert!(r.mean_error < 2e-3, "{}", r.mean_error);
+    let first = seq.output().to_vec();
+    assert!(seq.step(None).unwrap().is_none());
+    let mut bad = lm;
+    bad[8].x = f64::NAN;
+    assert!(seq.step(Some(&bad)).unwrap().is_none());
+    assert_eq!(seq.output(), &first[..]);
+    seq.step(Some(&lm)).unwrap().unwrap();
+    let s = seq.stats();
+    assert_eq!((s.frames, s.solved, s.skipped), (4, 2, 2));
+    assert!(seq.output().iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn recorded_sequence_on_the_project_hand() {
+    let Some(shared) = nestdex_testkit::shared_dir("recorded_sequence_on_the_project_hand") else {
+        return;
+    };
+    let text = std::fs::read_to_string(shared.join("data/human_hand_right_621.csv")).unwrap();
+    let frames: Vec<Landmarks> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').skip(1).map(|c| c.parse().unwrap()).collect();
+            landmarks_from_flat(&v).unwrap()
+        })
+        .collect();
+    assert_eq!(frames.len(), 621);
+    let mut seq = SequenceRetargeter::new(builtin(), None);
+    for f in &frames {
+        seq.step(Some(f)).unwrap();
+    }
+    let s = seq.stats();
+    let mean = s.mean_error().unwrap();
+    let median_us = s.solve_time_percentile(50.0).unwrap() * 1e6;
+    eprintln!(
+        "recorded sequence: mean key-vector error {:.2} mm, median solve {median_us:.1} µs",
+        mean * 1e3
+    );
+    // The human and robot hands differ in proportions, so the error does not vanish; a few
+    // millimetres per key vector is a good fit (measured: see docs/benchmarks.md).
+    assert!(mean < 0.012, "mean key-vector error {mean} m");
+    assert_eq!(s.solved, 621);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    #[test]
+    fn any_finite_targets_give_a_finite_solution_in_limits(
+        targets in prop::collection::vec(-0.3f64..0.3, 45),
+        beta in 0.0f64..1.0,
+    ) {
+        let solver = builtin().with_beta(beta);
+        let mut ws = solver.workspace();
+        let human: Vec<Vector3<f64>> = targets.chunks(3).map(|c| Vector3::new(c[0], c[1], c[2])).collect();
+        let q0 = solver.neutral();
+        let mut q = vec![0.0; 20];
+        let r = solver.solve(&human, &q0, &q0, &mut ws, &mut q).unwrap();
+        prop_assert!(r.objective.is_finite());
+        // The solution is no worse than the start.
+        let f0 = solver.objective(&human, &q0, &q0, &mut ws).unwrap();
+        prop_assert!(r.objective <= f0 + 1e-15);
+        for (v, d) in q.iter().zip(solver.tree().dofs()) {
+            prop_assert!(v.is_finite() && *v >= d.lower && *v <= d.upper);
+        }
+    }
+}
