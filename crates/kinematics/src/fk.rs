@@ -206,6 +206,8 @@ impl KinematicTree {
         sign: f64,
         out: &mut Matrix3xX<f64>,
     ) {
+        // Column-major 3 × dof storage: column c is out[3c .. 3c + 3].
+        let cols = out.as_mut_slice();
         for &k in self.chain(link) {
             let j = &self.joints()[k];
             let (dof, m) = self.dof_of(k);
@@ -214,8 +216,11 @@ impl KinematicTree {
                 JointKind::Prismatic => a,
                 _ => a.cross(&(p - state.link_pos[j.child])),
             };
-            let mut c = out.column_mut(dof);
-            c += d * (sign * m);
+            let g = sign * m;
+            let c = &mut cols[3 * dof..3 * dof + 3];
+            c[0] += g * d.x;
+            c[1] += g * d.y;
+            c[2] += g * d.z;
         }
     }
 
