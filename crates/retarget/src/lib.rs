@@ -53,8 +53,12 @@ pub mod sequence;
 pub mod triangulate;
 pub mod vector;
 
+pub use camera::{Camera, CameraSet, Intrinsics};
 pub use config::RetargetConfig;
 pub use error::{Error, Result};
 pub use landmarks::{Handedness, LANDMARK_COUNT, Landmark, Landmarks};
 pub use sequence::{SequenceRetargeter, SequenceStats};
+pub use triangulate::{
+    Detection, TriangulatedLandmark, Triangulation, Triangulator, TriangulatorConfig,
+};
 pub use vector::{SolveReport, SolverSettings, VectorRetargeter, Workspace};

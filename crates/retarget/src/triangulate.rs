@@ -11,6 +11,9 @@
 //!    unweighted) are computed, a view in which the point lies behind the camera counting as an
 //!    infinite error. While the worst exceeds [`TriangulatorConfig::max_reprojection_error_px`]
 //!    and more than two views remain, the worst view is dropped and the landmark re-solved.
+//!    (With only three views, one of them wrong, two nearly opposite cameras can share the
+//!    blame almost equally and the worst view may be a good one; four or more views make the
+//!    choice reliable.)
 //! 4. **Refinement** (optional, [`TriangulatorConfig::refine`]) of a view set whose DLT solution
 //!    passes the threshold (or that is down to two views): a few Levenberg–Marquardt steps on the
 //!    confidence-weighted pixel reprojection error Σᵢ cᵢ²‖π_i(X) − (uᵢ, vᵢ)‖². A step is only
