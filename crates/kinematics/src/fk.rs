@@ -107,7 +107,7 @@ impl KinematicTree {
         out: &mut Matrix3xX<f64>,
     ) -> Result<()> {
         self.check_jacobian(out)?;
-        out.fill(0.0);
+        out.as_mut_slice().fill(0.0);
         let p = state.point(link, local);
         self.accumulate_point(state, link, &p, 1.0, out);
         Ok(())
@@ -124,7 +124,7 @@ impl KinematicTree {
         out: &mut Matrix3xX<f64>,
     ) -> Result<()> {
         self.check_jacobian(out)?;
-        out.fill(0.0);
+        out.as_mut_slice().fill(0.0);
         let p = state.point(link, local);
         self.accumulate_point(state, link, &p, 1.0, out);
         self.accumulate_base(state, base, &p, -1.0, out);
@@ -143,7 +143,7 @@ impl KinematicTree {
         out: &mut Matrix3xX<f64>,
     ) -> Result<()> {
         self.check_jacobian(out)?;
-        out.fill(0.0);
+        out.as_mut_slice().fill(0.0);
         let pt = state.link_pos[task_link];
         let po = state.link_pos[origin_link];
         self.accumulate_point(state, task_link, &pt, 1.0, out);
