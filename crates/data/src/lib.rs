@@ -1,0 +1,1 @@
+//! (crate documentation is written when the crate is complete)
