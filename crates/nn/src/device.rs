@@ -1,0 +1,57 @@
+//! Device selection.
+
+use candle_core::Device;
+
+use crate::error::{Error, Result};
+
+/// `"cpu"`, or `"cuda"` / `"cuda:N"` when built with the `cuda` feature.
+pub fn parse_device(name: &str) -> Result<Device> {
+    match name {
+        "cpu" => Ok(Device::Cpu),
+        n if n == "cuda" || n.starts_with("cuda:") => cuda(n),
+        other => Err(Error::Config(format!(
+            "unknown device '{other}' (use cpu or cuda[:N])"
+        ))),
+    }
+}
+
+#[cfg(feature = "cuda")]
+fn cuda(name: &str) -> Result<Device> {
+    let ordinal = match name.strip_prefix("cuda:") {
+        Some(n) => n
+            .parse()
+            .map_err(|_| Error::Config(format!("bad CUDA device '{name}'")))?,
+        None => 0,
+    };
+    Ok(Device::new_cuda(ordinal)?)
+}
+
+#[cfg(not(feature = "cuda"))]
+fn cuda(name: &str) -> Result<Device> {
+    Err(Error::Config(format!(
+        "device '{name}' needs the `cuda` cargo feature (build with --features cuda)"
+    )))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_devices() {
+        assert!(parse_device("cpu").unwrap().is_cpu());
+        assert!(
+            parse_device("tpu")
+                .unwrap_err()
+                .to_string()
+                .contains("unknown device 'tpu'")
+        );
+        #[cfg(not(feature = "cuda"))]
+        assert!(
+            parse_device("cuda")
+                .unwrap_err()
+                .to_string()
+                .contains("cuda")
+        );
+    }
+}

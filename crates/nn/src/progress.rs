@@ -1,0 +1,52 @@
+//! Training progress: a bar with the loss and samples per second (hidden when not a terminal).
+
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+/// A training progress bar.
+pub struct TrainProgress {
+    bar: ProgressBar,
+    start: Instant,
+    samples: u64,
+}
+
+impl TrainProgress {
+    /// A bar for `total` steps labelled `what`; `visible: false` hides it (tests, scripts).
+    pub fn new(what: &str, total: u64, visible: bool) -> Self {
+        let bar = ProgressBar::new(total);
+        if !visible {
+            bar.set_draw_target(ProgressDrawTarget::hidden());
+        }
+        if let Ok(style) = ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed_precise}, eta {eta})",
+        ) {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar.set_prefix(what.to_string());
+        TrainProgress {
+            bar,
+            start: Instant::now(),
+            samples: 0,
+        }
+    }
+
+    /// Records one step of `batch` samples with its loss.
+    pub fn step(&mut self, batch: usize, loss: f64) {
+        self.samples += batch as u64;
+        let rate = self.samples_per_second();
+        self.bar
+            .set_message(format!("loss {loss:.5}, {rate:.0} samples/s"));
+        self.bar.inc(1);
+    }
+
+    /// Samples per second so far.
+    pub fn samples_per_second(&self) -> f64 {
+        self.samples as f64 / self.start.elapsed().as_secs_f64().max(1e-9)
+    }
+
+    /// Ends the bar.
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
