@@ -1,0 +1,185 @@
+//! Model configurations and the named presets.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// The transformer's shape.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TransformerConfig {
+    /// Model width.
+    pub d_model: usize,
+    /// Attention heads.
+    pub heads: usize,
+    /// Feed-forward width.
+    pub ff: usize,
+    /// Encoder layers.
+    pub encoder_layers: usize,
+    /// Decoder layers (the paper's configuration, like the ACT reference, uses one).
+    pub decoder_layers: usize,
+}
+
+impl TransformerConfig {
+    /// Checks the shape.
+    pub fn validate(&self) -> Result<()> {
+        if self.d_model == 0
+            || self.heads == 0
+            || self.d_model % self.heads != 0
+            || self.d_model % 2 != 0
+        {
+            return Err(Error::Config(format!(
+                "d_model {} must be even and divisible by heads {}",
+                self.d_model, self.heads
+            )));
+        }
+        if self.ff == 0 || self.encoder_layers == 0 || self.decoder_layers == 0 {
+            return Err(Error::Config(
+                "ff, encoder_layers and decoder_layers must be ≥ 1".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Training hyper-parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Optimiser steps.
+    pub steps: usize,
+    /// Batch size.
+    pub batch: usize,
+    /// AdamW learning rate.
+    pub lr: f64,
+    /// AdamW weight decay.
+    pub weight_decay: f64,
+    /// Global gradient-norm clip.
+    pub clip_norm: f64,
+    /// Linear warm-up steps (then cosine decay to 10 %); 0 keeps the rate constant.
+    pub warmup: usize,
+    /// Seed for initialisation and batch sampling.
+    pub seed: u64,
+    /// Write a checkpoint every this many steps (0: only at the end).
+    pub checkpoint_every: usize,
+}
+
+/// A named preset: the transformer shape and its training defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Preset {
+    /// The preset's name.
+    pub name: String,
+    /// Transformer shape.
+    pub transformer: TransformerConfig,
+    /// Inner-policy training defaults.
+    pub inner_train: TrainConfig,
+    /// Outer-policy training defaults.
+    pub outer_train: TrainConfig,
+}
+
+fn train(steps: usize, batch: usize, lr: f64, warmup: usize) -> TrainConfig {
+    TrainConfig {
+        steps,
+        batch,
+        lr,
+        weight_decay: 1e-4,
+        clip_norm: 10.0,
+        warmup,
+        seed: 0,
+        checkpoint_every: 0,
+    }
+}
+
+impl Preset {
+    /// The paper's: 4 encoder layers, 1 decoder layer, d_model 512, 8 heads, ff 3200; AdamW
+    /// lr 1e-5; 20 000 inner steps at batch 256 and 50 000 outer steps at batch 8.
+    pub fn paper() -> Self {
+        Preset {
+            name: "paper".into(),
+            transformer: TransformerConfig {
+                d_model: 512,
+                heads: 8,
+                ff: 3200,
+                encoder_layers: 4,
+                decoder_layers: 1,
+            },
+            inner_train: train(20_000, 256, 1e-5, 0),
+            outer_train: train(50_000, 8, 1e-5, 0),
+        }
+    }
+
+    /// A CPU preset: d_model 256, 8 heads, ff 1024, 4 + 1 layers.
+    pub fn small() -> Self {
+        Preset {
+            name: "small".into(),
+            transformer: TransformerConfig {
+                d_model: 256,
+                heads: 8,
+                ff: 1024,
+                encoder_layers: 4,
+                decoder_layers: 1,
+            },
+            inner_train: train(3000, 64, 3e-4, 100),
+            outer_train: train(3000, 16, 3e-4, 100),
+        }
+    }
+
+    /// A tiny preset that trains in about a minute here: d_model 64, 4 heads, ff 256, 2 + 1
+    /// layers (for the pipeline's quick mode and the tests).
+    pub fn tiny() -> Self {
+        Preset {
+            name: "tiny".into(),
+            transformer: TransformerConfig {
+                d_model: 64,
+                heads: 4,
+                ff: 256,
+                encoder_layers: 2,
+                decoder_layers: 1,
+            },
+            inner_train: train(600, 32, 1e-3, 50),
+            outer_train: train(600, 16, 1e-3, 50),
+        }
+    }
+
+    /// The preset called `name` (`paper`, `small`, `tiny`).
+    pub fn named(name: &str) -> Result<Self> {
+        match name {
+            "paper" => Ok(Self::paper()),
+            "small" => Ok(Self::small()),
+            "tiny" => Ok(Self::tiny()),
+            other => Err(Error::Config(format!(
+                "unknown preset '{other}' (paper, small, tiny)"
+            ))),
+        }
+    }
+}
+
+/// Shape of an inner (proprioceptive) policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InnerConfig {
+    /// Transformer shape.
+    pub transformer: TransformerConfig,
+    /// History length h.
+    pub history: usize,
+    /// Chunk horizon H_in.
+    pub horizon: usize,
+    /// Hand joints (the state is [q, effort], 2·dof).
+    pub dof: usize,
+}
+
+/// Shape of an outer (visuomotor) policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OuterConfig {
+    /// Transformer shape.
+    pub transformer: TransformerConfig,
+    /// Chunk horizon H.
+    pub horizon: usize,
+    /// Arm–hand pairs.
+    pub pairs: usize,
+    /// State features per pair (7 arm q + 7 arm effort + 20 hand q + 20 hand effort = 54).
+    pub state_dim: usize,
+    /// Action features per pair (7 arm commands + hand latent or command).
+    pub action_dim: usize,
+    /// Image encoder.
+    pub vision: nestdex_vision::ConvEncoderConfig,
+    /// Cameras (one image per camera per sample).
+    pub cameras: usize,
+}

@@ -1,0 +1,322 @@
+//! The inner (proprioceptive) policy: training on skill demonstrations, checkpoints, and the
+//! [`ChunkPolicy`] that runs it.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::{Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use nestdex_core::{ActionChunk, ChunkPolicy, Observation, SkillSpec};
+use nestdex_data::{Episode, InnerWindows, NormAccumulator, NormStats};
+use serde::{Deserialize, Serialize};
+
+use crate::config::{InnerConfig, TrainConfig, TransformerConfig};
+use crate::error::{Error, Result};
+use crate::model::{DTYPE, InnerModel};
+use crate::train::{self, Batch, TrainReport};
+
+/// Checkpoint file names inside a policy directory.
+pub const MODEL_FILE: &str = "model.safetensors";
+/// The JSON configuration beside the weights.
+pub const CONFIG_FILE: &str = "config.json";
+/// Observation normalisation statistics.
+pub const OBS_STATS_FILE: &str = "obs_stats.json";
+/// Action normalisation statistics.
+pub const ACTION_STATS_FILE: &str = "action_stats.json";
+
+/// The JSON stored beside an inner policy's weights.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InnerCheckpoint {
+    /// Always `"inner"`.
+    pub kind: String,
+    /// Network shape.
+    pub model: InnerConfig,
+    /// Training configuration.
+    pub train: TrainConfig,
+    /// Steps trained so far.
+    pub steps_done: usize,
+    /// The skill: start posture, T_max (Eq. 5), h, H_in, joint names, selector text.
+    pub skill: SkillSpec,
+}
+
+/// What the skill is called and how the selector sees it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SkillInfo {
+    /// Short name.
+    pub name: String,
+    /// Text for the skill selector.
+    pub description: String,
+    /// Hand joint names (empty: unnamed).
+    pub joint_names: Vec<String>,
+}
+
+fn fit_stats(windows: &InnerWindows<'_>) -> Result<(NormStats, NormStats)> {
+    let (h, dof) = (windows.history_len(), windows.dof());
+    let mut obs = vec![0f32; windows.obs_len()];
+    let mut target = vec![0f32; windows.target_len()];
+    let mut acc_obs = NormAccumulator::new(2 * dof)?;
+    let mut acc_act = NormAccumulator::new(dof)?;
+    for i in 0..windows.len() {
+        windows.fill(i, &mut obs, &mut target)?;
+        acc_obs.push_f32(&obs[(h - 1) * 2 * dof..])?;
+        acc_act.push_f32(&target[..dof])?;
+    }
+    Ok((acc_obs.finish(1e-2)?, acc_act.finish(1e-2)?))
+}
+
+/// Trains an inner policy for one skill on its demonstrations (`pair` selects the hand) and
+/// writes the checkpoint directory `out`. An existing checkpoint in `out` with the same shape is
+/// resumed (weights, optimiser state, step count).
+#[allow(clippy::too_many_arguments)]
+pub fn train_inner(
+    episodes: &[Episode],
+    pair: usize,
+    skill: &SkillInfo,
+    transformer: &TransformerConfig,
+    history: usize,
+    horizon: usize,
+    train_cfg: &TrainConfig,
+    device: &Device,
+    out: &Path,
+    progress: bool,
+) -> Result<TrainReport> {
+    transformer.validate()?;
+    let windows = InnerWindows::from_episodes(episodes, pair, history, horizon)?;
+    if windows.is_empty() {
+        return Err(Error::Insufficient(format!(
+            "no demonstration of skill '{}' is longer than h + H_in = {}",
+            skill.name,
+            history + horizon
+        )));
+    }
+    let dof = windows.dof();
+    let lengths: Vec<usize> = episodes.iter().map(|e| e.len()).collect();
+    let firsts: Vec<&[f64]> = episodes
+        .iter()
+        .map(|e| e.pairs[pair].hand_q.row(0))
+        .collect();
+    let spec = SkillSpec {
+        name: skill.name.clone(),
+        description: skill.description.clone(),
+        start_posture: SkillSpec::start_posture_from_demos(&firsts)
+            .map_err(|e| Error::Config(e.to_string()))?,
+        t_max: SkillSpec::t_max_from_lengths(&lengths).map_err(|e| Error::Config(e.to_string()))?,
+        history_len: history,
+        chunk_horizon: horizon,
+        joint_names: skill.joint_names.clone(),
+    };
+    let config = InnerConfig {
+        transformer: transformer.clone(),
+        history,
+        horizon,
+        dof,
+    };
+    std::fs::create_dir_all(out).map_err(|e| Error::Config(format!("{}: {e}", out.display())))?;
+    let (obs_stats, act_stats) = fit_stats(&windows)?;
+    let varmap = VarMap::new();
+    let model = InnerModel::new(
+        &config,
+        nestdex_nn::seeded_builder(&varmap, train_cfg.seed, DTYPE, device),
+    )?;
+    let mut opt = train::optimizer(&varmap, train_cfg)?;
+    let mut start = 0;
+    let ckpt_path = out.join(CONFIG_FILE);
+    if ckpt_path.is_file() && out.join(MODEL_FILE).is_file() {
+        let old: InnerCheckpoint = nestdex_nn::load_json(&ckpt_path)?;
+        if old.model == config {
+            let tensors = nestdex_nn::load_tensors(&out.join(MODEL_FILE), device)?;
+            nestdex_nn::load_into_varmap(
+                &varmap,
+                &tensors,
+                &out.join(MODEL_FILE).display().to_string(),
+            )?;
+            train::load_optimizer(out, &mut opt, old.steps_done, device)?;
+            start = old.steps_done;
+        }
+    }
+    let (h, b_obs, b_tgt) = (history, windows.obs_len(), windows.target_len());
+    let mut obs = vec![0f32; b_obs];
+    let mut tgt = vec![0f32; b_tgt];
+    let make_batch = |idx: &[usize]| -> Result<Batch<Tensor>> {
+        let mut obs_all = Vec::with_capacity(idx.len() * b_obs);
+        let mut tgt_all = Vec::with_capacity(idx.len() * b_tgt);
+        for &i in idx {
+            windows.fill(i, &mut obs, &mut tgt)?;
+            for row in obs.chunks_exact_mut(2 * dof) {
+                obs_stats.normalize_f32(row)?;
+            }
+            for row in tgt.chunks_exact_mut(dof) {
+                act_stats.normalize_f32(row)?;
+            }
+            obs_all.extend_from_slice(&obs);
+            tgt_all.extend_from_slice(&tgt);
+        }
+        let b = idx.len();
+        Ok(Batch {
+            inputs: Tensor::from_vec(obs_all, (b, h, 2 * dof), device)?,
+            target: Tensor::from_vec(tgt_all, (b, horizon, dof), device)?,
+            mask: None,
+        })
+    };
+    let save = |step: usize, opt: &nestdex_nn::AdamW| -> Result<()> {
+        nestdex_nn::save_tensors(&out.join(MODEL_FILE), &nestdex_nn::varmap_tensors(&varmap))?;
+        train::save_optimizer(out, opt)?;
+        obs_stats.save(&out.join(OBS_STATS_FILE))?;
+        act_stats.save(&out.join(ACTION_STATS_FILE))?;
+        let ck = InnerCheckpoint {
+            kind: "inner".into(),
+            model: config.clone(),
+            train: train_cfg.clone(),
+            steps_done: step,
+            skill: spec.clone(),
+        };
+        nestdex_nn::save_json(&ckpt_path, &ck)?;
+        Ok(())
+    };
+    train::run(
+        &format!("inner '{}'", skill.name),
+        &varmap,
+        train_cfg,
+        windows.len(),
+        start,
+        &mut opt,
+        progress,
+        make_batch,
+        |x| model.forward_t(x, true),
+        save,
+    )
+}
+
+/// A trained inner policy, ready to run: implements [`ChunkPolicy`] on raw observations (the
+/// proprioceptive history of [q, effort]) and returns de-normalised joint-position chunks.
+pub struct InnerPolicy {
+    model: InnerModel,
+    checkpoint: InnerCheckpoint,
+    obs_stats: NormStats,
+    act_stats: NormStats,
+    device: Device,
+    obs: Vec<f32>,
+    dir: PathBuf,
+}
+
+impl std::fmt::Debug for InnerPolicy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("InnerPolicy")
+            .field("dir", &self.dir)
+            .field("skill", &self.checkpoint.skill.name)
+            .finish()
+    }
+}
+
+impl InnerPolicy {
+    /// Loads a policy directory written by [`train_inner`]. A missing or mis-shaped tensor is an
+    /// error naming it and the file.
+    pub fn load(dir: &Path, device: &Device) -> Result<Self> {
+        let checkpoint: InnerCheckpoint = nestdex_nn::load_json(&dir.join(CONFIG_FILE))?;
+        if checkpoint.kind != "inner" {
+            return Err(Error::Config(format!(
+                "{}: kind '{}' is not an inner policy",
+                dir.join(CONFIG_FILE).display(),
+                checkpoint.kind
+            )));
+        }
+        let c = &checkpoint.model;
+        let obs_stats = NormStats::load_expecting(&dir.join(OBS_STATS_FILE), 2 * c.dof)?;
+        let act_stats = NormStats::load_expecting(&dir.join(ACTION_STATS_FILE), c.dof)?;
+        let weights = dir.join(MODEL_FILE);
+        let tensors = nestdex_nn::load_tensors(&weights, device)?;
+        let vb = VarBuilder::from_tensors(tensors, DTYPE, device);
+        let model = InnerModel::new(c, vb).map_err(|e| {
+            Error::Nn(nestdex_nn::Error::Checkpoint {
+                path: weights.display().to_string(),
+                message: e.to_string(),
+            })
+        })?;
+        Ok(InnerPolicy {
+            obs: vec![0.0; c.history * 2 * c.dof],
+            model,
+            checkpoint,
+            obs_stats,
+            act_stats,
+            device: device.clone(),
+            dir: dir.to_path_buf(),
+        })
+    }
+
+    /// The skill this policy executes.
+    pub fn skill(&self) -> &SkillSpec {
+        &self.checkpoint.skill
+    }
+
+    /// The stored checkpoint description.
+    pub fn checkpoint(&self) -> &InnerCheckpoint {
+        &self.checkpoint
+    }
+
+    /// Raw chunk for a raw history `obs` (h × 2·dof values, oldest first).
+    pub fn predict_raw(&mut self, history: &[f32]) -> Result<Vec<f32>> {
+        let c = &self.checkpoint.model;
+        if history.len() != self.obs.len() {
+            return Err(Error::Observation(format!(
+                "expected {} × {} history values, got {}",
+                c.history,
+                2 * c.dof,
+                history.len()
+            )));
+        }
+        self.obs.copy_from_slice(history);
+        for row in self.obs.chunks_exact_mut(2 * c.dof) {
+            self.obs_stats.normalize_f32(row)?;
+        }
+        let x = Tensor::from_slice(&self.obs, (1, c.history, 2 * c.dof), &self.device)?;
+        let y = self.model.forward_t(&x, false)?;
+        let mut out: Vec<f32> = y.flatten_all()?.to_vec1()?;
+        for row in out.chunks_exact_mut(c.dof) {
+            self.act_stats.denormalize_f32(row)?;
+        }
+        Ok(out)
+    }
+}
+
+impl ChunkPolicy for InnerPolicy {
+    fn horizon(&self) -> usize {
+        self.checkpoint.model.horizon
+    }
+
+    fn action_dim(&self) -> usize {
+        self.checkpoint.model.dof
+    }
+
+    fn predict(
+        &mut self,
+        obs: &Observation<'_>,
+        out: &mut ActionChunk,
+    ) -> nestdex_core::Result<()> {
+        let c = self.checkpoint.model.clone();
+        let hist = obs.history;
+        if hist.len() != c.history || hist.dim() != 2 * c.dof {
+            return Err(nestdex_core::Error::Shape {
+                what: format!("inner policy '{}' history", self.checkpoint.skill.name),
+                expected: format!("{} states of {}", c.history, 2 * c.dof),
+                got: format!("{} states of {}", hist.len(), hist.dim()),
+            });
+        }
+        let mut flat = vec![0f32; c.history * 2 * c.dof];
+        for (row, s) in flat.chunks_exact_mut(2 * c.dof).zip(hist.iter()) {
+            for (d, v) in row.iter_mut().zip(s) {
+                *d = *v as f32;
+            }
+        }
+        let chunk = self.predict_raw(&flat).map_err(nestdex_core::Error::from)?;
+        if out.horizon() != c.horizon || out.dim() != c.dof {
+            return Err(nestdex_core::Error::Shape {
+                what: "inner policy chunk buffer".into(),
+                expected: format!("{}×{}", c.horizon, c.dof),
+                got: format!("{}×{}", out.horizon(), out.dim()),
+            });
+        }
+        for (d, v) in out.as_mut_slice().iter_mut().zip(&chunk) {
+            *d = f64::from(*v);
+        }
+        nestdex_core::check_finite("inner policy chunk", out.as_slice())
+    }
+}

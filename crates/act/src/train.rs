@@ -1,0 +1,177 @@
+//! The training loop shared by both policies: seeded batches, L1 behaviour cloning, AdamW with
+//! clipping and a schedule, progress, checkpoints and resume.
+
+use std::path::Path;
+
+use candle_core::{Device, Tensor};
+use candle_nn::VarMap;
+use nestdex_nn::{AdamW, AdamWConfig, LrSchedule, SplitMix64, TrainProgress};
+use serde::{Deserialize, Serialize};
+
+use crate::config::TrainConfig;
+use crate::error::{Error, Result};
+
+/// What a training run did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainReport {
+    /// Steps completed in total (including those before a resume).
+    pub steps: usize,
+    /// (step, loss) every few steps.
+    pub losses: Vec<(usize, f64)>,
+    /// Mean loss over the first 10 % of this run's steps.
+    pub initial_loss: f64,
+    /// Mean loss over the last 10 % of this run's steps.
+    pub final_loss: f64,
+    /// Training throughput.
+    pub samples_per_second: f64,
+    /// Steps whose gradient norm was clipped.
+    pub clipped_steps: usize,
+}
+
+/// Masked L1: mean over valid rows of |pred − target| (mask [B, H], or None for all rows).
+pub fn l1_loss(
+    pred: &Tensor,
+    target: &Tensor,
+    mask: Option<&Tensor>,
+) -> candle_core::Result<Tensor> {
+    let diff = (pred - target)?.abs()?;
+    match mask {
+        None => diff.mean_all(),
+        Some(m) => {
+            let d = diff.dim(2)? as f64;
+            let weighted = diff.broadcast_mul(&m.unsqueeze(2)?)?.sum_all()?;
+            let count = (m.sum_all()? * d)?;
+            weighted.broadcast_div(&count.maximum(1.0)?)
+        }
+    }
+}
+
+/// A batch: model inputs (whatever the closure needs), targets and an optional mask.
+pub struct Batch<I> {
+    /// The inputs.
+    pub inputs: I,
+    /// Targets [B, H, D] (normalised).
+    pub target: Tensor,
+    /// Valid-row mask [B, H] (None: every row valid).
+    pub mask: Option<Tensor>,
+}
+
+/// Runs `config.steps` optimiser steps (minus `start_step`, when resuming).
+///
+/// `make_batch(indices)` builds a batch from sample indices; `forward(inputs)` returns
+/// predictions [B, H, D] on the differentiable path. `checkpoint(step, opt)` is called every
+/// `checkpoint_every` steps and at the end.
+#[allow(clippy::too_many_arguments)]
+pub fn run<I>(
+    what: &str,
+    varmap: &VarMap,
+    config: &TrainConfig,
+    samples: usize,
+    start_step: usize,
+    opt: &mut AdamW,
+    progress: bool,
+    mut make_batch: impl FnMut(&[usize]) -> Result<Batch<I>>,
+    forward: impl Fn(&I) -> candle_core::Result<Tensor>,
+    mut checkpoint: impl FnMut(usize, &AdamW) -> Result<()>,
+) -> Result<TrainReport> {
+    if samples == 0 {
+        return Err(Error::Insufficient(format!("{what}: no training samples")));
+    }
+    if config.batch == 0 {
+        return Err(Error::Config("batch size must be ≥ 1".into()));
+    }
+    let _ = varmap;
+    let schedule = if config.warmup > 0 {
+        LrSchedule::WarmupCosine {
+            warmup: config.warmup,
+            total: config.steps,
+            floor: 0.1,
+        }
+    } else {
+        LrSchedule::Constant
+    };
+    let mut rng = SplitMix64::new(config.seed ^ 0x5EED_0F_BA7C4E5 ^ start_step as u64);
+    let todo = config.steps.saturating_sub(start_step);
+    let mut bar = TrainProgress::new(what, todo as u64, progress);
+    let mut losses = Vec::new();
+    let mut all = Vec::with_capacity(todo);
+    let mut clipped = 0;
+    let mut idx = vec![0usize; config.batch];
+    for step in start_step..config.steps {
+        for i in idx.iter_mut() {
+            *i = rng.below(samples);
+        }
+        let batch = make_batch(&idx)?;
+        let pred = forward(&batch.inputs)?;
+        let loss = l1_loss(&pred, &batch.target, batch.mask.as_ref())?;
+        let value = f64::from(loss.to_scalar::<f32>()?);
+        if !value.is_finite() {
+            return Err(Error::Insufficient(format!(
+                "{what}: loss became {value} at step {step}"
+            )));
+        }
+        opt.set_lr(schedule.rate(config.lr, step));
+        let grads = loss.backward()?;
+        let info = opt.step(&grads)?;
+        clipped += usize::from(info.clipped);
+        all.push(value);
+        if step % 10 == 0 || step + 1 == config.steps {
+            losses.push((step, value));
+        }
+        bar.step(config.batch, value);
+        let done = step + 1;
+        if config.checkpoint_every > 0 && done % config.checkpoint_every == 0 && done < config.steps
+        {
+            checkpoint(done, opt)?;
+        }
+    }
+    bar.finish();
+    checkpoint(config.steps.max(start_step), opt)?;
+    let tenth = (all.len() / 10).max(1);
+    let mean = |s: &[f64]| {
+        if s.is_empty() {
+            f64::NAN
+        } else {
+            s.iter().sum::<f64>() / s.len() as f64
+        }
+    };
+    Ok(TrainReport {
+        steps: config.steps.max(start_step),
+        initial_loss: mean(&all[..tenth.min(all.len())]),
+        final_loss: mean(&all[all.len().saturating_sub(tenth)..]),
+        losses,
+        samples_per_second: bar.samples_per_second(),
+        clipped_steps: clipped,
+    })
+}
+
+/// AdamW configured from a training config.
+pub fn optimizer(varmap: &VarMap, config: &TrainConfig) -> Result<AdamW> {
+    Ok(AdamW::new(
+        varmap,
+        AdamWConfig {
+            lr: config.lr,
+            weight_decay: config.weight_decay,
+            clip_norm: Some(config.clip_norm),
+            ..AdamWConfig::default()
+        },
+    )?)
+}
+
+/// Writes the optimiser state beside a model (`optimizer.safetensors`).
+pub fn save_optimizer(dir: &Path, opt: &AdamW) -> Result<()> {
+    let (state, _) = opt.state();
+    nestdex_nn::save_tensors(&dir.join("optimizer.safetensors"), &state)?;
+    Ok(())
+}
+
+/// Restores the optimiser state written by [`save_optimizer`] (if present).
+pub fn load_optimizer(dir: &Path, opt: &mut AdamW, step: usize, device: &Device) -> Result<()> {
+    let path = dir.join("optimizer.safetensors");
+    if path.is_file() {
+        let state = nestdex_nn::load_tensors(&path, device)?;
+        opt.load_state(&state, step)
+            .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,235 @@
+//! The inner policy: gradients reach every parameter, it overfits synthetic closing trajectories
+//! at the tiny preset, runs closed loop through the clutch executor, and save → load is exact.
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarMap;
+use nestdex_act::{
+    InnerConfig, InnerModel, InnerPolicy, Preset, SkillInfo, TrainConfig, train_inner,
+};
+use nestdex_core::{ActionChunk, ChunkPolicy, Observation, ProprioHistory};
+use nestdex_data::{Episode, Signal};
+
+const DOF: usize = 20;
+
+/// A closing demonstration: every joint moves from 0.1 towards its own closed angle along a
+/// smooth profile; the effort rises once the joint passes 70 % of the way ("contact").
+fn demo(len: usize, speed: f64, scale: f64) -> Episode {
+    let q = Signal::from_fn(len, DOF, |t, j| {
+        let s = ((t as f64 * speed) / len as f64).min(1.0);
+        let closed = scale * (0.4 + 0.05 * j as f64);
+        0.1 + (closed - 0.1) * (0.5 - 0.5 * (std::f64::consts::PI * s).cos())
+    });
+    let e = Signal::from_fn(len, DOF, |t, j| {
+        let s = ((t as f64 * speed) / len as f64).min(1.0);
+        if s > 0.7 {
+            (s - 0.7) * (1.0 + 0.02 * j as f64)
+        } else {
+            0.0
+        }
+    });
+    let time = (0..len).map(|t| t as f64 / 100.0).collect();
+    Episode::skill_demo(time, q, e)
+}
+
+fn demos() -> Vec<Episode> {
+    vec![demo(60, 1.2, 1.0), demo(70, 1.3, 0.9), demo(64, 1.25, 1.1)]
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("nestdex-act-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn every_parameter_receives_a_gradient() {
+    let dev = Device::Cpu;
+    let vm = VarMap::new();
+    let cfg = InnerConfig {
+        transformer: Preset::tiny().transformer,
+        history: 5,
+        horizon: 7,
+        dof: DOF,
+    };
+    let model =
+        InnerModel::new(&cfg, nestdex_nn::seeded_builder(&vm, 1, DType::F32, &dev)).unwrap();
+    let obs = (Tensor::arange(0f32, (2 * 5 * 40) as f32, &dev)
+        .unwrap()
+        .reshape((2, 5, 40))
+        .unwrap()
+        / 97.0)
+        .unwrap()
+        .sin()
+        .unwrap();
+    let target = Tensor::ones((2, 7, DOF), DType::F32, &dev).unwrap();
+    let loss = (model.forward_t(&obs, true).unwrap() - target)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .mean_all()
+        .unwrap();
+    let missing = nestdex_nn::params_without_gradient(&vm, &loss.backward().unwrap()).unwrap();
+    assert!(missing.is_empty(), "no gradient reaches {missing:?}");
+    // The fused inference path computes the same function.
+    let a = model.forward_t(&obs, true).unwrap();
+    let b = model.forward_t(&obs, false).unwrap();
+    let d = (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!(d < 1e-4, "{d}");
+}
+
+#[test]
+fn overfits_closing_demos_and_replays_them_closed_loop() {
+    let dev = Device::Cpu;
+    let out = tmp("overfit");
+    let episodes = demos();
+    let preset = Preset::tiny();
+    let train = TrainConfig {
+        steps: 400,
+        batch: 32,
+        lr: 2e-3,
+        warmup: 20,
+        ..preset.inner_train.clone()
+    };
+    let skill = SkillInfo {
+        name: "grasp".into(),
+        description: "close the hand".into(),
+        joint_names: vec![],
+    };
+    let report = train_inner(
+        &episodes,
+        0,
+        &skill,
+        &preset.transformer,
+        4,
+        8,
+        &train,
+        &dev,
+        &out,
+        false,
+    )
+    .unwrap();
+    // Stated bound: normalised L1 below 0.15 (it starts near 0.8).
+    assert!(report.final_loss < 0.15, "{report:?}");
+    assert!(report.final_loss < 0.3 * report.initial_loss, "{report:?}");
+
+    let mut policy = InnerPolicy::load(&out, &dev).unwrap();
+    let spec = policy.skill().clone();
+    assert_eq!(spec.t_max, 70);
+    assert_eq!(spec.history_len, 4);
+    // Start posture = mean of the first q of each demo.
+    assert!((spec.start_posture[0] - 0.1).abs() < 1e-12);
+
+    // Closed loop on the first demo: feed the demo's own states and compare the chunk's first
+    // row with the next demo position.
+    let ep = &episodes[0];
+    let mut hist = ProprioHistory::new(4, 2 * DOF).unwrap();
+    let mut chunk = ActionChunk::zeros(8, DOF);
+    let mut worst: f64 = 0.0;
+    for t in 0..ep.len() - 1 {
+        hist.push_parts(&[ep.pairs[0].hand_q.row(t), ep.pairs[0].hand_effort.row(t)])
+            .unwrap();
+        if !hist.is_full() {
+            continue;
+        }
+        policy
+            .predict(&Observation::proprio(&hist), &mut chunk)
+            .unwrap();
+        let next = ep.pairs[0].hand_q.row(t + 1);
+        for j in 0..DOF {
+            worst = worst.max((chunk.row(0)[j] - next[j]).abs());
+        }
+    }
+    // Joint ranges are about 0.3–1.3 rad; the replayed command stays within 0.08 rad.
+    assert!(worst < 0.08, "worst one-step error {worst} rad");
+
+    // Save → load gives identical outputs.
+    let mut again = InnerPolicy::load(&out, &dev).unwrap();
+    let mut c2 = ActionChunk::zeros(8, DOF);
+    policy
+        .predict(&Observation::proprio(&hist), &mut chunk)
+        .unwrap();
+    again
+        .predict(&Observation::proprio(&hist), &mut c2)
+        .unwrap();
+    assert_eq!(chunk, c2);
+
+    // Resume: asking for more steps continues from the stored step count.
+    let more = TrainConfig {
+        steps: 420,
+        ..train.clone()
+    };
+    let r2 = train_inner(
+        &episodes,
+        0,
+        &skill,
+        &preset.transformer,
+        4,
+        8,
+        &more,
+        &dev,
+        &out,
+        false,
+    )
+    .unwrap();
+    assert_eq!(r2.steps, 420);
+    assert_eq!(r2.losses.first().map(|l| l.0), Some(400));
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn broken_checkpoints_are_errors_naming_the_tensor() {
+    let dev = Device::Cpu;
+    let out = tmp("broken");
+    let preset = Preset::tiny();
+    let train = TrainConfig {
+        steps: 2,
+        batch: 4,
+        ..preset.inner_train.clone()
+    };
+    let skill = SkillInfo {
+        name: "grasp".into(),
+        description: String::new(),
+        joint_names: vec![],
+    };
+    train_inner(
+        &demos(),
+        0,
+        &skill,
+        &preset.transformer,
+        4,
+        8,
+        &train,
+        &dev,
+        &out,
+        false,
+    )
+    .unwrap();
+    // Drop one tensor and change another's shape.
+    let path = out.join("model.safetensors");
+    let mut tensors = nestdex_nn::load_tensors(&path, &dev).unwrap();
+    tensors.remove("action_head.weight").unwrap();
+    nestdex_nn::save_tensors(&path, &tensors).unwrap();
+    let e = InnerPolicy::load(&out, &dev).unwrap_err().to_string();
+    assert!(
+        e.contains("action_head.weight") && e.contains("model.safetensors"),
+        "{e}"
+    );
+    tensors.insert(
+        "action_head.weight".into(),
+        Tensor::zeros((3, 3), DType::F32, &dev).unwrap(),
+    );
+    nestdex_nn::save_tensors(&path, &tensors).unwrap();
+    let e = InnerPolicy::load(&out, &dev).unwrap_err().to_string();
+    assert!(e.contains("action_head.weight"), "{e}");
+    std::fs::write(out.join("config.json"), "{not json").unwrap();
+    let e = InnerPolicy::load(&out, &dev).unwrap_err().to_string();
+    assert!(e.contains("config.json"), "{e}");
+    let _ = std::fs::remove_dir_all(&out);
+}
