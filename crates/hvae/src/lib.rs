@@ -1,0 +1,450 @@
+//! # nestdex-hvae
+//!
+//! The hand-action VAE of NestDex (Section 4.3): a standardised hand command (20-D) → MLP
+//! \[128, 64\] → a 10-D Gaussian latent → the mirrored decoder. Trained with reconstruction
+//! (squared error) + KL weight · KL(q(z|x) ‖ N(0, I)) and the reparameterisation trick; the
+//! paper's defaults are 100 epochs, batch 512, learning rate 1e-3 ([`HvaeConfig::default`]).
+//! [`Hvae::encode`] returns the posterior mean (the outer policy's targets) and
+//! [`Hvae::decode`] the full hand command; [`Hvae`] implements [`nestdex_core::ActionCodec`].
+//! Saved as `model.safetensors` + `config.json` + `stats.json` (the standardisation).
+//!
+//! ```
+//! use candle_core::Device;
+//! use nestdex_core::ActionCodec;
+//! use nestdex_hvae::{Hvae, HvaeConfig};
+//!
+//! // Commands on a 2-D synergy plane of a 6-joint hand.
+//! let commands: Vec<f64> = (0..600)
+//!     .flat_map(|i| {
+//!         let (a, b) = ((i as f64 * 0.37).sin(), (i as f64 * 0.11).cos());
+//!         (0..6).map(move |j| 0.5 + a * (j as f64 * 0.1) + b * (1.0 - j as f64 * 0.15))
+//!     })
+//!     .collect();
+//! let cfg = HvaeConfig { command_dim: 6, latent_dim: 2, hidden: vec![32, 16], epochs: 60, batch: 64, ..HvaeConfig::default() };
+//! let (vae, report) = Hvae::train(&commands, &cfg, &Device::Cpu, false)?;
+//! assert!(report.final_recon < report.initial_recon);
+//! let mut z = [0.0; 2];
+//! vae.encode(&commands[..6], &mut z)?;
+//! let mut back = [0.0; 6];
+//! vae.decode(&z, &mut back)?;
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+use std::path::Path;
+
+use candle_core::{DType, Device, Module, Tensor};
+use candle_nn::{Linear, VarBuilder, VarMap, linear};
+use nestdex_core::{ActionCodec, check_finite, check_len};
+use nestdex_data::{NormAccumulator, NormStats};
+use nestdex_nn::{AdamW, AdamWConfig, SplitMix64, TrainProgress};
+use serde::{Deserialize, Serialize};
+
+/// Weights file.
+pub const MODEL_FILE: &str = "model.safetensors";
+/// Configuration file.
+pub const CONFIG_FILE: &str = "config.json";
+/// Standardisation statistics file.
+pub const STATS_FILE: &str = "stats.json";
+
+/// Errors of the H-VAE.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// Invalid configuration or input.
+    #[error("H-VAE: {0}")]
+    Invalid(String),
+    /// Model plumbing or checkpoint problem.
+    #[error(transparent)]
+    Nn(#[from] nestdex_nn::Error),
+    /// Normalisation statistics problem.
+    #[error(transparent)]
+    Data(#[from] nestdex_data::Error),
+    /// Tensor backend.
+    #[error("tensor backend: {0}")]
+    Candle(#[from] candle_core::Error),
+}
+
+/// `Result` with the H-VAE [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Shape and training settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HvaeConfig {
+    /// Hand command dimension (20 for the paper's hand).
+    pub command_dim: usize,
+    /// Latent dimension (10 in the paper).
+    pub latent_dim: usize,
+    /// Encoder hidden widths; the decoder mirrors them (\[128, 64\] in the paper).
+    pub hidden: Vec<usize>,
+    /// Weight of the KL term.
+    pub kl_weight: f64,
+    /// Training epochs.
+    pub epochs: usize,
+    /// Batch size.
+    pub batch: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Seed for initialisation, shuffling and the reparameterisation noise.
+    pub seed: u64,
+}
+
+impl Default for HvaeConfig {
+    fn default() -> Self {
+        HvaeConfig {
+            command_dim: 20,
+            latent_dim: 10,
+            hidden: vec![128, 64],
+            kl_weight: 1e-3,
+            epochs: 100,
+            batch: 512,
+            lr: 1e-3,
+            seed: 0,
+        }
+    }
+}
+
+/// Training history.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HvaeReport {
+    /// Reconstruction loss (mean squared error per standardised feature) of the first epoch.
+    pub initial_recon: f64,
+    /// … and of the last epoch.
+    pub final_recon: f64,
+    /// KL term (per sample) of the last epoch.
+    pub final_kl: f64,
+    /// Wall-clock seconds of training.
+    pub seconds: f64,
+}
+
+struct Net {
+    enc: Vec<Linear>,
+    mu: Linear,
+    logvar: Linear,
+    dec: Vec<Linear>,
+    out: Linear,
+}
+
+impl Net {
+    fn new(cfg: &HvaeConfig, vb: VarBuilder) -> candle_core::Result<Self> {
+        let mut enc = Vec::new();
+        let mut d = cfg.command_dim;
+        for (i, &h) in cfg.hidden.iter().enumerate() {
+            enc.push(linear(d, h, vb.pp(format!("encoder.{i}")))?);
+            d = h;
+        }
+        let mu = linear(d, cfg.latent_dim, vb.pp("mu"))?;
+        let logvar = linear(d, cfg.latent_dim, vb.pp("logvar"))?;
+        let mut dec = Vec::new();
+        let mut d = cfg.latent_dim;
+        for (i, &h) in cfg.hidden.iter().rev().enumerate() {
+            dec.push(linear(d, h, vb.pp(format!("decoder.{i}")))?);
+            d = h;
+        }
+        let out = linear(d, cfg.command_dim, vb.pp("out"))?;
+        Ok(Net {
+            enc,
+            mu,
+            logvar,
+            dec,
+            out,
+        })
+    }
+
+    fn encode(&self, x: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
+        let mut h = x.clone();
+        for l in &self.enc {
+            h = l.forward(&h)?.relu()?;
+        }
+        Ok((
+            self.mu.forward(&h)?,
+            self.logvar.forward(&h)?.clamp(-10.0, 10.0)?,
+        ))
+    }
+
+    fn decode(&self, z: &Tensor) -> candle_core::Result<Tensor> {
+        let mut h = z.clone();
+        for l in &self.dec {
+            h = l.forward(&h)?.relu()?;
+        }
+        self.out.forward(&h)
+    }
+}
+
+/// A trained hand-action VAE.
+pub struct Hvae {
+    net: Net,
+    config: HvaeConfig,
+    stats: NormStats,
+    device: Device,
+    varmap: Option<VarMap>,
+}
+
+impl std::fmt::Debug for Hvae {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Hvae")
+            .field("config", &self.config)
+            .finish()
+    }
+}
+
+impl Hvae {
+    /// Trains on hand commands (row-major, `command_dim` values per row).
+    pub fn train(
+        commands: &[f64],
+        config: &HvaeConfig,
+        device: &Device,
+        progress: bool,
+    ) -> Result<(Self, HvaeReport)> {
+        let d = config.command_dim;
+        if d == 0 || config.latent_dim == 0 || config.hidden.is_empty() || config.batch == 0 {
+            return Err(Error::Invalid(
+                "command_dim, latent_dim, hidden and batch must be non-empty".into(),
+            ));
+        }
+        if commands.len() % d != 0 || commands.is_empty() {
+            return Err(Error::Invalid(format!(
+                "{} values are not a whole number of {d}-D hand commands",
+                commands.len()
+            )));
+        }
+        check_finite("hand commands", commands).map_err(|e| Error::Invalid(e.to_string()))?;
+        let n = commands.len() / d;
+        let mut acc = NormAccumulator::new(d)?;
+        acc.push_rows(commands)?;
+        let stats = acc.finish(1e-3)?;
+        let mut data: Vec<f32> = commands.iter().map(|&v| v as f32).collect();
+        for row in data.chunks_exact_mut(d) {
+            stats.normalize_f32(row)?;
+        }
+        let varmap = VarMap::new();
+        let net = Net::new(
+            config,
+            nestdex_nn::seeded_builder(&varmap, config.seed, DType::F32, device),
+        )?;
+        let mut opt = AdamW::new(
+            &varmap,
+            AdamWConfig {
+                lr: config.lr,
+                weight_decay: 0.0,
+                clip_norm: None,
+                ..AdamWConfig::default()
+            },
+        )?;
+        let mut rng = SplitMix64::new(config.seed ^ 0xA11CE);
+        let mut order: Vec<usize> = (0..n).collect();
+        let batches = n.div_ceil(config.batch);
+        let bar = TrainProgress::new("H-VAE", (config.epochs * batches) as u64, progress);
+        let mut bar = bar;
+        let start = std::time::Instant::now();
+        let (mut first, mut last, mut last_kl) = (f64::NAN, f64::NAN, f64::NAN);
+        let mut batch_buf = Vec::with_capacity(config.batch * d);
+        for epoch in 0..config.epochs {
+            for i in (1..n).rev() {
+                order.swap(i, rng.below(i + 1));
+            }
+            let (mut sum_rec, mut sum_kl, mut count) = (0.0, 0.0, 0usize);
+            for b in 0..batches {
+                let idx = &order[b * config.batch..((b + 1) * config.batch).min(n)];
+                batch_buf.clear();
+                for &i in idx {
+                    batch_buf.extend_from_slice(&data[i * d..(i + 1) * d]);
+                }
+                let x = Tensor::from_slice(&batch_buf, (idx.len(), d), device)?;
+                let (mu, logvar) = net.encode(&x)?;
+                let eps: Vec<f32> = (0..idx.len() * config.latent_dim)
+                    .map(|_| rng.normal() as f32)
+                    .collect();
+                let eps = Tensor::from_vec(eps, (idx.len(), config.latent_dim), device)?;
+                let z = (&mu + (&logvar * 0.5)?.exp()?.mul(&eps)?)?;
+                let recon = (net.decode(&z)? - &x)?.sqr()?.mean_all()?;
+                let kl = ((mu.sqr()? + logvar.exp()? - &logvar)? - 1.0)?
+                    .sum(1)?
+                    .mean_all()?
+                    .affine(0.5, 0.0)?;
+                let loss = (&recon + (&kl * config.kl_weight)?)?;
+                let grads = loss.backward()?;
+                opt.step(&grads)?;
+                let r = f64::from(recon.to_scalar::<f32>()?);
+                sum_rec += r * idx.len() as f64;
+                sum_kl += f64::from(kl.to_scalar::<f32>()?) * idx.len() as f64;
+                count += idx.len();
+                bar.step(idx.len(), r);
+            }
+            let rec = sum_rec / count as f64;
+            if epoch == 0 {
+                first = rec;
+            }
+            last = rec;
+            last_kl = sum_kl / count as f64;
+        }
+        bar.finish();
+        let report = HvaeReport {
+            initial_recon: first,
+            final_recon: last,
+            final_kl: last_kl,
+            seconds: start.elapsed().as_secs_f64(),
+        };
+        Ok((
+            Hvae {
+                net,
+                config: config.clone(),
+                stats,
+                device: device.clone(),
+                varmap: Some(varmap),
+            },
+            report,
+        ))
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &HvaeConfig {
+        &self.config
+    }
+
+    /// Saves `model.safetensors`, `config.json` and `stats.json` into `dir`.
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        let Some(vm) = &self.varmap else {
+            return Err(Error::Invalid(
+                "only a trained (not a loaded) H-VAE can be saved".into(),
+            ));
+        };
+        nestdex_nn::save_tensors(&dir.join(MODEL_FILE), &nestdex_nn::varmap_tensors(vm))?;
+        nestdex_nn::save_json(&dir.join(CONFIG_FILE), &self.config)?;
+        self.stats.save(&dir.join(STATS_FILE))?;
+        Ok(())
+    }
+
+    /// Loads a directory written by [`Hvae::save`]; a missing or mis-shaped tensor is an error
+    /// naming it and the file.
+    pub fn load(dir: &Path, device: &Device) -> Result<Self> {
+        let config: HvaeConfig = nestdex_nn::load_json(&dir.join(CONFIG_FILE))?;
+        let stats = NormStats::load_expecting(&dir.join(STATS_FILE), config.command_dim)?;
+        let path = dir.join(MODEL_FILE);
+        let tensors = nestdex_nn::load_tensors(&path, device)?;
+        let vb = VarBuilder::from_tensors(tensors, DType::F32, device);
+        let net = Net::new(&config, vb).map_err(|e| {
+            Error::Nn(nestdex_nn::Error::Checkpoint {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            })
+        })?;
+        Ok(Hvae {
+            net,
+            config,
+            stats,
+            device: device.clone(),
+            varmap: None,
+        })
+    }
+
+    /// Posterior means of many commands at once (row-major in and out).
+    pub fn encode_batch(&self, commands: &[f64]) -> Result<Vec<f64>> {
+        let d = self.config.command_dim;
+        if commands.len() % d != 0 {
+            return Err(Error::Invalid(format!(
+                "{} values are not whole {d}-D commands",
+                commands.len()
+            )));
+        }
+        check_finite("hand commands", commands).map_err(|e| Error::Invalid(e.to_string()))?;
+        let mut x: Vec<f32> = commands.iter().map(|&v| v as f32).collect();
+        for row in x.chunks_exact_mut(d) {
+            self.stats.normalize_f32(row)?;
+        }
+        let t = Tensor::from_vec(x, (commands.len() / d, d), &self.device)?;
+        let (mu, _) = self.net.encode(&t)?;
+        Ok(mu
+            .flatten_all()?
+            .to_vec1::<f32>()?
+            .into_iter()
+            .map(f64::from)
+            .collect())
+    }
+
+    /// Full hand commands from many latents at once (row-major in and out).
+    pub fn decode_batch(&self, latents: &[f64]) -> Result<Vec<f64>> {
+        let k = self.config.latent_dim;
+        if latents.len() % k != 0 {
+            return Err(Error::Invalid(format!(
+                "{} values are not whole {k}-D latents",
+                latents.len()
+            )));
+        }
+        check_finite("hand latents", latents).map_err(|e| Error::Invalid(e.to_string()))?;
+        let z: Vec<f32> = latents.iter().map(|&v| v as f32).collect();
+        let t = Tensor::from_vec(z, (latents.len() / k, k), &self.device)?;
+        let mut y: Vec<f32> = self.net.decode(&t)?.flatten_all()?.to_vec1()?;
+        for row in y.chunks_exact_mut(self.config.command_dim) {
+            self.stats.denormalize_f32(row)?;
+        }
+        Ok(y.into_iter().map(f64::from).collect())
+    }
+}
+
+impl ActionCodec for Hvae {
+    fn command_dim(&self) -> usize {
+        self.config.command_dim
+    }
+
+    fn latent_dim(&self) -> usize {
+        self.config.latent_dim
+    }
+
+    fn encode(&self, command: &[f64], latent: &mut [f64]) -> nestdex_core::Result<()> {
+        check_len("hand command", command, self.config.command_dim)?;
+        check_len("latent output", latent, self.config.latent_dim)?;
+        let z = self
+            .encode_batch(command)
+            .map_err(|e| nestdex_core::Error::backend("H-VAE encode", e))?;
+        latent.copy_from_slice(&z);
+        Ok(())
+    }
+
+    fn decode(&self, latent: &[f64], command: &mut [f64]) -> nestdex_core::Result<()> {
+        check_len("hand latent", latent, self.config.latent_dim)?;
+        check_len("hand command output", command, self.config.command_dim)?;
+        let c = self
+            .decode_batch(latent)
+            .map_err(|e| nestdex_core::Error::backend("H-VAE decode", e))?;
+        check_finite("decoded hand command", &c)?;
+        command.copy_from_slice(&c);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_parameter_receives_a_gradient() {
+        let dev = Device::Cpu;
+        let cfg = HvaeConfig::default();
+        let vm = VarMap::new();
+        let net = Net::new(&cfg, nestdex_nn::seeded_builder(&vm, 3, DType::F32, &dev)).unwrap();
+        let x = (Tensor::arange(0f32, 80.0, &dev)
+            .unwrap()
+            .reshape((4, 20))
+            .unwrap()
+            / 13.0)
+            .unwrap()
+            .sin()
+            .unwrap();
+        let (mu, logvar) = net.encode(&x).unwrap();
+        let eps = Tensor::ones((4, 10), DType::F32, &dev).unwrap();
+        let z = (&mu + (&logvar * 0.5).unwrap().exp().unwrap().mul(&eps).unwrap()).unwrap();
+        let recon = (net.decode(&z).unwrap() - &x)
+            .unwrap()
+            .sqr()
+            .unwrap()
+            .mean_all()
+            .unwrap();
+        let kl = ((mu.sqr().unwrap() + logvar.exp().unwrap() - &logvar).unwrap() - 1.0)
+            .unwrap()
+            .mean_all()
+            .unwrap();
+        let loss = (recon + kl).unwrap();
+        let missing = nestdex_nn::params_without_gradient(&vm, &loss.backward().unwrap()).unwrap();
+        assert!(missing.is_empty(), "{missing:?}");
+    }
+}

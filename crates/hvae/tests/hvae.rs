@@ -1,0 +1,85 @@
+//! The H-VAE on synthetic hand commands made of a few postural synergies plus noise.
+
+use candle_core::Device;
+use nestdex_core::ActionCodec;
+use nestdex_hvae::{Hvae, HvaeConfig};
+use nestdex_nn::SplitMix64;
+
+/// 20-D commands = mean posture + 3 synergies with random weights + 0.005 rad noise.
+fn synergy_commands(n: usize, seed: u64) -> Vec<f64> {
+    let mut rng = SplitMix64::new(seed);
+    let syn: Vec<Vec<f64>> = (0..3)
+        .map(|k| {
+            (0..20)
+                .map(|j| ((j as f64 + 1.0) * (k as f64 + 1.0) * 0.7).sin() * 0.4)
+                .collect()
+        })
+        .collect();
+    let mut out = Vec::with_capacity(n * 20);
+    for _ in 0..n {
+        let w: Vec<f64> = (0..3).map(|_| 2.0 * rng.uniform() - 1.0).collect();
+        for j in 0..20 {
+            let v = 0.6 + (0..3).map(|k| w[k] * syn[k][j]).sum::<f64>() + 0.005 * rng.normal();
+            out.push(v);
+        }
+    }
+    out
+}
+
+#[test]
+fn reconstructs_synergy_commands_through_ten_latents() {
+    let dev = Device::Cpu;
+    let train = synergy_commands(4000, 1);
+    let cfg = HvaeConfig {
+        epochs: 40,
+        batch: 256,
+        ..HvaeConfig::default()
+    };
+    let (vae, report) = Hvae::train(&train, &cfg, &dev, false).unwrap();
+    assert!(
+        report.final_recon < 0.2 * report.initial_recon,
+        "{report:?}"
+    );
+    // Held-out commands: encode (posterior mean) → decode.
+    let test = synergy_commands(200, 2);
+    let z = vae.encode_batch(&test).unwrap();
+    assert_eq!(z.len(), 200 * 10);
+    let back = vae.decode_batch(&z).unwrap();
+    let rms = (test
+        .iter()
+        .zip(&back)
+        .map(|(a, b)| (a - b) * (a - b))
+        .sum::<f64>()
+        / test.len() as f64)
+        .sqrt();
+    // Stated bound: RMS reconstruction error below 0.03 rad (the commands span about ±0.8 rad).
+    assert!(rms < 0.03, "held-out RMS reconstruction error {rms} rad");
+
+    // ActionCodec on one command matches the batch path; save → load is exact.
+    let mut zl = [0.0; 10];
+    vae.encode(&test[..20], &mut zl).unwrap();
+    // (f32 matrix products of different batch sizes round differently.)
+    assert!(zl.iter().zip(&z[..10]).all(|(a, b)| (a - b).abs() < 1e-5));
+    let dir = std::env::temp_dir().join(format!("nestdex-hvae-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    vae.save(&dir).unwrap();
+    let loaded = Hvae::load(&dir, &dev).unwrap();
+    let mut c1 = [0.0; 20];
+    let mut c2 = [0.0; 20];
+    vae.decode(&zl, &mut c1).unwrap();
+    loaded.decode(&zl, &mut c2).unwrap();
+    assert_eq!(c1, c2);
+    // Bad inputs are errors.
+    assert!(vae.encode(&test[..19], &mut zl).is_err());
+    let mut nan = test[..20].to_vec();
+    nan[3] = f64::NAN;
+    assert!(vae.encode(&nan, &mut zl).is_err());
+    // A mis-shaped checkpoint names the tensor.
+    let path = dir.join("model.safetensors");
+    let mut t = nestdex_nn::load_tensors(&path, &dev).unwrap();
+    t.remove("mu.weight");
+    nestdex_nn::save_tensors(&path, &t).unwrap();
+    let e = Hvae::load(&dir, &dev).unwrap_err().to_string();
+    assert!(e.contains("mu.weight"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
