@@ -6,7 +6,7 @@
 //! * the **inner** policy: proprioceptive history (h × [q, effort]) → H_in joint positions
 //!   ([`InnerModel`], trained by [`train_inner`], run by [`InnerPolicy`]);
 //! * the **outer** policy: image tokens + per-pair state → H × (arm commands + hand latents or
-//!   commands) per pair ([`OuterModel`]);
+//!   commands) per pair ([`OuterModel`], trained by [`train_outer`], run by [`OuterPolicy`]);
 //! * L1 behaviour cloning, AdamW with clipping and a warm-up/cosine schedule, seeds, a progress
 //!   bar, checkpoints as safetensors + JSON + normalisation statistics, and resume;
 //! * named presets ([`Preset`]): the paper's, a small CPU one and a tiny one for tests.
@@ -32,6 +32,7 @@ mod config;
 mod error;
 mod inner;
 mod model;
+mod outer;
 pub mod train;
 
 pub use config::{InnerConfig, OuterConfig, Preset, TrainConfig, TransformerConfig};
@@ -41,4 +42,5 @@ pub use inner::{
     SkillInfo, train_inner,
 };
 pub use model::{DTYPE, ImageInput, InnerModel, OuterModel};
+pub use outer::{OuterCheckpoint, OuterPolicy, train_outer};
 pub use train::TrainReport;

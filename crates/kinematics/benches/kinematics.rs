@@ -38,18 +38,22 @@ fn bench(c: &mut Criterion) {
 
 criterion_group!(benches, bench);
 
-
 fn bench_parts(c: &mut Criterion) {
     let hand = robots::hand();
     let mut fk = FkState::new(&hand);
     let mut jac = Matrix3xX::zeros(hand.dof());
     let palm = hand.link("palm").unwrap();
     let tip = hand.link("index_tip").unwrap();
-    let q: Vec<f64> = hand.dofs().iter().map(|d| 0.5 * (d.lower + d.upper)).collect();
+    let q: Vec<f64> = hand
+        .dofs()
+        .iter()
+        .map(|d| 0.5 * (d.lower + d.upper))
+        .collect();
     hand.forward(&q, &mut fk).unwrap();
     c.bench_function("one_vector_jacobian", |b| {
         b.iter(|| {
-            hand.vector_jacobian_in(&fk, palm, black_box(tip), palm, &mut jac).unwrap();
+            hand.vector_jacobian_in(&fk, palm, black_box(tip), palm, &mut jac)
+                .unwrap();
             black_box(jac[(0, 0)])
         })
     });

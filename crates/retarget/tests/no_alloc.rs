@@ -10,7 +10,9 @@ static ALLOC: CountingAllocator = CountingAllocator;
 
 #[test]
 fn solve_does_not_allocate() {
-    let solver = RetargetConfig::builtin_hand().build(robots::hand()).unwrap();
+    let solver = RetargetConfig::builtin_hand()
+        .build(robots::hand())
+        .unwrap();
     let mut ws = solver.workspace();
     let mut q = solver.neutral();
     let mut last = q.clone();
