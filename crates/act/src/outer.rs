@@ -92,11 +92,12 @@ pub fn train_outer(
     }
     let cam0 = description.camera_index(&cameras[0])?;
     let cam = &description.cameras[cam0];
-    let grid = if cam.height % 16 == 0 && cam.width % 16 == 0 {
-        4
-    } else {
-        1
-    };
+    // Three stride-2 convolutions, then the largest token grid (4, 2 or 1) the map allows.
+    let (fh, fw) = (cam.height.div_ceil(8), cam.width.div_ceil(8));
+    let grid = [4, 2, 1]
+        .into_iter()
+        .find(|g| fh % g == 0 && fw % g == 0)
+        .unwrap_or(1);
     let vision = ConvEncoderConfig {
         image_size: (cam.height, cam.width),
         channels: vec![16, 32, 64],

@@ -90,7 +90,7 @@ pub fn run<I>(
     } else {
         LrSchedule::Constant
     };
-    let mut rng = SplitMix64::new(config.seed ^ 0x5EED_0F_BA7C4E5 ^ start_step as u64);
+    let mut rng = SplitMix64::new(config.seed ^ 0x0005_EED0_FBA7_C4E5 ^ start_step as u64);
     let todo = config.steps.saturating_sub(start_step);
     let mut bar = TrainProgress::new(what, todo as u64, progress);
     let mut losses = Vec::new();

@@ -142,8 +142,8 @@ fn overfits_closing_demos_and_replays_them_closed_loop() {
             .predict(&Observation::proprio(&hist), &mut chunk)
             .unwrap();
         let next = ep.pairs[0].hand_q.row(t + 1);
-        for j in 0..DOF {
-            worst = worst.max((chunk.row(0)[j] - next[j]).abs());
+        for (c, n) in chunk.row(0).iter().zip(next) {
+            worst = worst.max((c - n).abs());
         }
     }
     // Joint ranges are about 0.3–1.3 rad; the replayed command stays within 0.08 rad.

@@ -4,6 +4,7 @@
 //! Bad input is a one-line `error: …` on standard error and exit status 2.
 
 mod jerk;
+mod learn;
 mod retarget;
 mod stats;
 mod table;
@@ -30,6 +31,15 @@ enum Command {
     Jerk(jerk::JerkArgs),
     /// Retarget a recorded human landmark sequence onto a robot hand (Eq. 3).
     Retarget(retarget::RetargetArgs),
+    /// Train one inner (proprioceptive) policy on a skill's demonstrations.
+    TrainInner(learn::TrainInnerArgs),
+    /// Train the hand-action VAE on a dataset's hand commands.
+    TrainHvae(learn::TrainHvaeArgs),
+    /// Train the outer (visuomotor) policy, on hand commands or H-VAE latents.
+    TrainOuter(learn::TrainOuterArgs),
+    /// Inspect a dataset.
+    #[command(subcommand)]
+    Dataset(learn::DatasetCommand),
 }
 
 /// What a subcommand produced: text for people and a JSON value for scripts.
@@ -44,6 +54,10 @@ fn main() {
         Command::Stats(cmd) => stats::run(cmd),
         Command::Jerk(args) => jerk::run(args),
         Command::Retarget(args) => retarget::run(args),
+        Command::TrainInner(args) => learn::train_inner_cmd(args),
+        Command::TrainHvae(args) => learn::train_hvae_cmd(args),
+        Command::TrainOuter(args) => learn::train_outer_cmd(args),
+        Command::Dataset(cmd) => learn::dataset_cmd(cmd),
     };
     match result {
         Ok(out) => {

@@ -1,0 +1,339 @@
+//! `nestdex train-inner`, `train-hvae`, `train-outer` and `dataset info`.
+
+use std::path::PathBuf;
+
+use clap::{Args, Subcommand};
+use nestdex_act::{Preset, SkillInfo, TrainConfig, train_inner, train_outer};
+use nestdex_data::{Dataset, Episode};
+use nestdex_hvae::{Hvae, HvaeConfig};
+use serde_json::json;
+
+use crate::{CliError, CliResult, Output, fail};
+
+fn err<E: std::fmt::Display>(context: String) -> impl FnOnce(E) -> CliError {
+    move |e| CliError(format!("{context}: {e}"))
+}
+
+/// Options shared by the training commands.
+#[derive(Args, Debug)]
+pub struct CommonTrain {
+    /// Model preset: paper, small or tiny.
+    #[arg(long, default_value = "small")]
+    preset: String,
+    /// Optimiser steps (default: the preset's).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Batch size (default: the preset's).
+    #[arg(long)]
+    batch: Option<usize>,
+    /// Learning rate (default: the preset's).
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// cpu, or cuda / cuda:N (built with --features cuda).
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    /// Hide the progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+impl CommonTrain {
+    fn train_config(&self, base: &TrainConfig) -> TrainConfig {
+        TrainConfig {
+            steps: self.steps.unwrap_or(base.steps),
+            batch: self.batch.unwrap_or(base.batch),
+            lr: self.lr.unwrap_or(base.lr),
+            seed: self.seed,
+            warmup: if self.steps.is_some_and(|s| s < base.warmup * 4) {
+                0
+            } else {
+                base.warmup
+            },
+            ..base.clone()
+        }
+    }
+}
+
+/// Arguments of `nestdex train-inner`.
+#[derive(Args, Debug)]
+pub struct TrainInnerArgs {
+    /// Skill-demonstration dataset.
+    #[arg(long)]
+    dataset: PathBuf,
+    /// The skill to train (episodes whose `skill` metadata names it, or every episode of a
+    /// single-skill dataset).
+    #[arg(long)]
+    skill: String,
+    /// Output policy directory (an existing checkpoint there is resumed).
+    #[arg(long)]
+    out: PathBuf,
+    /// The text a skill selector sees (default: the skill name).
+    #[arg(long)]
+    description: Option<String>,
+    /// History length h.
+    #[arg(long, default_value_t = 30)]
+    history: usize,
+    /// Chunk horizon H_in.
+    #[arg(long, default_value_t = 30)]
+    horizon: usize,
+    /// Which arm–hand pair's hand to learn.
+    #[arg(long, default_value_t = 0)]
+    pair: usize,
+    #[command(flatten)]
+    common: CommonTrain,
+}
+
+/// Arguments of `nestdex train-hvae`.
+#[derive(Args, Debug)]
+pub struct TrainHvaeArgs {
+    /// Complete-task dataset (hand commands after the guards are the training data).
+    #[arg(long)]
+    dataset: PathBuf,
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Which arm–hand pair's hand.
+    #[arg(long, default_value_t = 0)]
+    pair: usize,
+    /// Epochs (paper: 100).
+    #[arg(long, default_value_t = 100)]
+    epochs: usize,
+    /// Batch size (paper: 512).
+    #[arg(long, default_value_t = 512)]
+    batch: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// cpu, or cuda / cuda:N.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    /// Hide the progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Arguments of `nestdex train-outer`.
+#[derive(Args, Debug)]
+pub struct TrainOuterArgs {
+    /// Complete-task dataset.
+    #[arg(long)]
+    dataset: PathBuf,
+    /// An H-VAE directory: train on its hand latents instead of hand commands.
+    #[arg(long)]
+    hvae: Option<PathBuf>,
+    /// Output policy directory (an existing checkpoint there is resumed).
+    #[arg(long)]
+    out: PathBuf,
+    /// Chunk horizon H (paper: 100).
+    #[arg(long, default_value_t = 100)]
+    horizon: usize,
+    #[command(flatten)]
+    common: CommonTrain,
+}
+
+/// `nestdex dataset …`.
+#[derive(Subcommand, Debug)]
+pub enum DatasetCommand {
+    /// Episodes, lengths, skills, success labels and size on disk.
+    Info {
+        /// The dataset directory.
+        dir: PathBuf,
+    },
+}
+
+fn open(path: &PathBuf) -> CliResult<(Dataset, Vec<Episode>)> {
+    let ds = Dataset::open(path).map_err(err(format!("dataset {}", path.display())))?;
+    let eps = ds
+        .load_all()
+        .map_err(err(format!("dataset {}", path.display())))?;
+    Ok((ds, eps))
+}
+
+/// Runs `nestdex train-inner`.
+pub fn train_inner_cmd(a: TrainInnerArgs) -> CliResult<Output> {
+    let preset = Preset::named(&a.common.preset).map_err(err("preset".into()))?;
+    let device = nestdex_nn::parse_device(&a.common.device).map_err(err("device".into()))?;
+    let (ds, eps) = open(&a.dataset)?;
+    let tagged = eps.iter().any(|e| e.metadata.contains_key("skill"));
+    let chosen: Vec<Episode> = if tagged {
+        eps.into_iter()
+            .filter(|e| e.metadata.get("skill").map(String::as_str) == Some(a.skill.as_str()))
+            .collect()
+    } else if ds.description().skills.is_empty() || ds.description().skills == [a.skill.clone()] {
+        eps
+    } else {
+        return fail(format!(
+            "dataset {}: no episode of skill '{}' (it holds skills {:?} and its episodes carry no 'skill' metadata)",
+            a.dataset.display(),
+            a.skill,
+            ds.description().skills
+        ));
+    };
+    if chosen.is_empty() {
+        return fail(format!(
+            "dataset {}: no episode of skill '{}'",
+            a.dataset.display(),
+            a.skill
+        ));
+    }
+    let pair = ds
+        .description()
+        .pairs
+        .get(a.pair)
+        .ok_or_else(|| CliError(format!("dataset has no pair {}", a.pair)))?;
+    let skill = SkillInfo {
+        name: a.skill.clone(),
+        description: a.description.clone().unwrap_or_else(|| a.skill.clone()),
+        joint_names: pair.hand_joints.clone(),
+    };
+    let cfg = a.common.train_config(&preset.inner_train);
+    let r = train_inner(
+        &chosen,
+        a.pair,
+        &skill,
+        &preset.transformer,
+        a.history,
+        a.horizon,
+        &cfg,
+        &device,
+        &a.out,
+        !a.common.quiet,
+    )
+    .map_err(err(format!("training inner policy '{}'", a.skill)))?;
+    Ok(Output {
+        text: format!(
+            "inner policy '{}' ({} demos, preset {}): loss {:.4} → {:.4} over {} steps, {:.0} samples/s\nwrote {}",
+            a.skill,
+            chosen.len(),
+            preset.name,
+            r.initial_loss,
+            r.final_loss,
+            r.steps,
+            r.samples_per_second,
+            a.out.display()
+        ),
+        json: json!({ "skill": a.skill, "demos": chosen.len(), "steps": r.steps, "initial_loss": r.initial_loss,
+                      "final_loss": r.final_loss, "samples_per_second": r.samples_per_second, "out": a.out }),
+    })
+}
+
+/// Runs `nestdex train-hvae`.
+pub fn train_hvae_cmd(a: TrainHvaeArgs) -> CliResult<Output> {
+    let device = nestdex_nn::parse_device(&a.device).map_err(err("device".into()))?;
+    let (ds, eps) = open(&a.dataset)?;
+    let pair = ds
+        .description()
+        .pairs
+        .get(a.pair)
+        .ok_or_else(|| CliError(format!("dataset has no pair {}", a.pair)))?;
+    let mut commands = Vec::new();
+    for (i, e) in eps.iter().enumerate() {
+        match &e.pairs[a.pair].hand_command {
+            Some(c) => commands.extend_from_slice(c.as_slice()),
+            None => {
+                return fail(format!(
+                    "dataset {}: episode {i} has no hand commands",
+                    a.dataset.display()
+                ));
+            }
+        }
+    }
+    if commands.is_empty() {
+        return fail(format!(
+            "dataset {} has no hand commands",
+            a.dataset.display()
+        ));
+    }
+    let cfg = HvaeConfig {
+        command_dim: pair.hand_dof(),
+        epochs: a.epochs,
+        batch: a.batch,
+        seed: a.seed,
+        ..HvaeConfig::default()
+    };
+    let (vae, r) = Hvae::train(&commands, &cfg, &device, !a.quiet)
+        .map_err(err("training the H-VAE".into()))?;
+    std::fs::create_dir_all(&a.out).map_err(err(a.out.display().to_string()))?;
+    vae.save(&a.out).map_err(err("saving the H-VAE".into()))?;
+    let n = commands.len() / pair.hand_dof();
+    Ok(Output {
+        text: format!(
+            "H-VAE ({n} hand commands, {} → {}): reconstruction {:.4} → {:.4}, KL {:.3}, {:.1} s\nwrote {}",
+            cfg.command_dim,
+            cfg.latent_dim,
+            r.initial_recon,
+            r.final_recon,
+            r.final_kl,
+            r.seconds,
+            a.out.display()
+        ),
+        json: json!({ "commands": n, "initial_recon": r.initial_recon, "final_recon": r.final_recon,
+                      "final_kl": r.final_kl, "seconds": r.seconds, "out": a.out }),
+    })
+}
+
+/// Runs `nestdex train-outer`.
+pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
+    let preset = Preset::named(&a.common.preset).map_err(err("preset".into()))?;
+    let device = nestdex_nn::parse_device(&a.common.device).map_err(err("device".into()))?;
+    let (ds, eps) = open(&a.dataset)?;
+    let vae = match &a.hvae {
+        Some(dir) => {
+            Some(Hvae::load(dir, &device).map_err(err(format!("H-VAE {}", dir.display())))?)
+        }
+        None => None,
+    };
+    let cfg = a.common.train_config(&preset.outer_train);
+    let codec = vae.as_ref().map(|v| v as &dyn nestdex_core::ActionCodec);
+    let r = train_outer(
+        &eps,
+        ds.description(),
+        codec,
+        &preset.transformer,
+        a.horizon,
+        &cfg,
+        &device,
+        &a.out,
+        !a.common.quiet,
+    )
+    .map_err(err("training the outer policy".into()))?;
+    Ok(Output {
+        text: format!(
+            "outer policy ({} episodes, {}, preset {}): loss {:.4} → {:.4} over {} steps, {:.0} samples/s\nwrote {}",
+            eps.len(),
+            if vae.is_some() {
+                "H-VAE latents"
+            } else {
+                "hand commands"
+            },
+            preset.name,
+            r.initial_loss,
+            r.final_loss,
+            r.steps,
+            r.samples_per_second,
+            a.out.display()
+        ),
+        json: json!({ "episodes": eps.len(), "hvae": a.hvae, "steps": r.steps, "initial_loss": r.initial_loss,
+                      "final_loss": r.final_loss, "samples_per_second": r.samples_per_second, "out": a.out }),
+    })
+}
+
+/// Runs `nestdex dataset …`.
+pub fn dataset_cmd(c: DatasetCommand) -> CliResult<Output> {
+    match c {
+        DatasetCommand::Info { dir } => {
+            let ds = Dataset::open(&dir).map_err(err(format!("dataset {}", dir.display())))?;
+            let info = ds
+                .info()
+                .map_err(err(format!("dataset {}", dir.display())))?;
+            let json = serde_json::to_value(&info).map_err(err("dataset info".into()))?;
+            Ok(Output {
+                text: format!("{}: {info}", dir.display()),
+                json,
+            })
+        }
+    }
+}

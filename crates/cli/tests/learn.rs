@@ -1,0 +1,197 @@
+//! `nestdex dataset info`, `train-inner`, `train-hvae` and `train-outer` on small datasets.
+
+use std::path::Path;
+use std::process::Command;
+
+use nestdex_data::{
+    CameraDescription, CameraFrames, Dataset, DatasetDescription, Episode, PairDescription,
+    PairRecord, Signal,
+};
+
+fn nestdex(args: &[&str]) -> (i32, serde_json::Value, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_nestdex"))
+        .args(args)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let v = serde_json::from_str(stdout.trim()).unwrap_or(serde_json::Value::Null);
+    (
+        out.status.code().unwrap_or(-1),
+        v,
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn task_dataset(dir: &Path) {
+    let desc = DatasetDescription {
+        name: "task".into(),
+        control_rate_hz: 100.0,
+        pairs: vec![PairDescription {
+            name: "right".into(),
+            hand_joints: (0..20).map(|j| format!("h{j}")).collect(),
+            arm_joints: (0..7).map(|j| format!("a{j}")).collect(),
+        }],
+        skills: vec!["grasp".into()],
+        cameras: vec![CameraDescription {
+            name: "wrist".into(),
+            height: 16,
+            width: 16,
+            fps: 100.0,
+        }],
+        meta: Default::default(),
+    };
+    let mut ds = Dataset::create(dir, desc).unwrap();
+    for k in 0..3 {
+        let len = 40 + 5 * k;
+        let s = |t: usize| t as f64 / len as f64;
+        let mut pair = PairRecord::new(
+            Signal::from_fn(len, 20, |t, j| 0.1 + s(t) * 0.03 * j as f64),
+            Signal::from_fn(len, 20, |t, _| if s(t) > 0.7 { s(t) - 0.7 } else { 0.0 }),
+        );
+        pair.arm_q = Some(Signal::from_fn(len, 7, |t, j| s(t) * 0.1 * j as f64));
+        pair.arm_effort = Some(Signal::zeros(len, 7));
+        pair.arm_command = pair.arm_q.clone();
+        pair.hand_command = Some(Signal::from_fn(len, 20, |t, j| {
+            0.1 + s(t) * 0.031 * j as f64
+        }));
+        pair.hand_command_raw = pair.hand_command.clone();
+        let mut frames = CameraFrames::new(16, 16);
+        for t in 0..len {
+            frames
+                .push(t, &vec![(t * 5 % 255) as u8; 16 * 16 * 3])
+                .unwrap();
+        }
+        let mut ep = Episode::skill_demo(
+            (0..len).map(|t| t as f64 / 100.0).collect(),
+            Signal::zeros(len, 20),
+            Signal::zeros(len, 20),
+        );
+        ep.pairs = vec![pair];
+        ep.cameras.insert("wrist".into(), frames);
+        ep.success = Some(k != 1);
+        ds.append(&ep).unwrap();
+    }
+}
+
+#[test]
+fn train_everything_on_a_small_dataset() {
+    let root = std::env::temp_dir().join(format!("nestdex-cli-learn-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let data = root.join("data");
+    task_dataset(&data);
+    let d = data.to_str().unwrap();
+
+    let (code, info, err) = nestdex(&["dataset", "info", d, "--json"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(info["episodes"], 3, "{info}");
+
+    let inner = root.join("inner");
+    let (code, v, err) = nestdex(&[
+        "train-inner",
+        "--dataset",
+        d,
+        "--skill",
+        "grasp",
+        "--out",
+        inner.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--steps",
+        "30",
+        "--history",
+        "4",
+        "--horizon",
+        "6",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(v["steps"], 30);
+    assert!(
+        v["final_loss"].as_f64().unwrap() < v["initial_loss"].as_f64().unwrap(),
+        "{v}"
+    );
+    for f in [
+        "model.safetensors",
+        "config.json",
+        "obs_stats.json",
+        "action_stats.json",
+    ] {
+        assert!(inner.join(f).is_file(), "{f}");
+    }
+
+    let hvae = root.join("hvae");
+    let (code, v, err) = nestdex(&[
+        "train-hvae",
+        "--dataset",
+        d,
+        "--out",
+        hvae.to_str().unwrap(),
+        "--epochs",
+        "20",
+        "--batch",
+        "32",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(v["commands"], 40 + 45 + 50);
+    assert!(hvae.join("model.safetensors").is_file());
+
+    let outer = root.join("outer");
+    let (code, v, err) = nestdex(&[
+        "train-outer",
+        "--dataset",
+        d,
+        "--hvae",
+        hvae.to_str().unwrap(),
+        "--out",
+        outer.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--steps",
+        "10",
+        "--batch",
+        "4",
+        "--horizon",
+        "8",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(v["steps"], 10);
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(outer.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["hand_latent_dim"], 10);
+
+    // Bad input: unknown skill, unknown preset, missing dataset.
+    let (code, _, err) = nestdex(&[
+        "train-inner",
+        "--dataset",
+        d,
+        "--skill",
+        "pinch",
+        "--out",
+        "/tmp/x",
+        "--json",
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("no episode of skill 'pinch'"), "{err}");
+    let (code, _, err) = nestdex(&[
+        "train-inner",
+        "--dataset",
+        d,
+        "--skill",
+        "grasp",
+        "--out",
+        "/tmp/x",
+        "--preset",
+        "huge",
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("unknown preset 'huge'"), "{err}");
+    let (code, _, err) = nestdex(&["dataset", "info", "/nonexistent/ds"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("/nonexistent/ds"), "{err}");
+    let _ = std::fs::remove_dir_all(&root);
+}
