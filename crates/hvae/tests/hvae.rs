@@ -19,7 +19,9 @@ fn synergy_commands(n: usize, seed: u64) -> Vec<f64> {
     for _ in 0..n {
         let w: Vec<f64> = (0..3).map(|_| 2.0 * rng.uniform() - 1.0).collect();
         for j in 0..20 {
-            let v = 0.6 + w.iter().zip(&syn).map(|(wk, s)| wk * s[j]).sum::<f64>() + 0.005 * rng.normal();
+            let v = 0.6
+                + w.iter().zip(&syn).map(|(wk, s)| wk * s[j]).sum::<f64>()
+                + 0.005 * rng.normal();
             out.push(v);
         }
     }
