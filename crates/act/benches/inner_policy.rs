@@ -3,7 +3,7 @@
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
 use criterion::{Criterion, criterion_group, criterion_main};
-use nestdex_act::{InnerConfig, InnerModel, Preset, TrainConfig, train};
+use nestdex_act::{FastInner, InnerConfig, InnerModel, Preset, TrainConfig, train};
 use std::hint::black_box;
 
 fn model(preset: &Preset) -> (InnerModel, VarMap) {
@@ -30,18 +30,48 @@ fn bench(c: &mut Criterion) {
         .unwrap()
         / 300.0)
         .unwrap();
+    let obs_flat: Vec<f32> = obs.flatten_all().unwrap().to_vec1().unwrap();
     for preset in [Preset::small(), Preset::paper()] {
-        let (m, _) = model(&preset);
-        c.bench_function(&format!("inner_forward_{}_h30_H30", preset.name), |b| {
-            b.iter(|| {
-                black_box(
-                    m.forward_t(black_box(&obs), false)
-                        .unwrap()
-                        .to_vec3::<f32>()
-                        .unwrap(),
-                )
+        let (m, vm) = model(&preset);
+        c.bench_function(
+            &format!("inner_forward_candle_{}_h30_H30", preset.name),
+            |b| {
+                b.iter(|| {
+                    black_box(
+                        m.forward_t(black_box(&obs), false)
+                            .unwrap()
+                            .to_vec3::<f32>()
+                            .unwrap(),
+                    )
+                })
+            },
+        );
+        let mut fast = FastInner::new(m.config(), &nestdex_nn::varmap_tensors(&vm)).unwrap();
+        let mut out = vec![0f32; 30 * 20];
+        // Median and p99 over 300 single calls (criterion reports means and medians only).
+        fast.set_threads(1);
+        let mut t: Vec<f64> = (0..300)
+            .map(|_| {
+                let s = std::time::Instant::now();
+                fast.forward(&obs_flat, &mut out).unwrap();
+                s.elapsed().as_secs_f64() * 1e3
             })
-        });
+            .collect();
+        t.sort_by(f64::total_cmp);
+        eprintln!(
+            "inner forward (fast, 1 thread, {}): median {:.2} ms, p99 {:.2} ms",
+            preset.name, t[150], t[296]
+        );
+        for threads in [1, 2] {
+            fast.set_threads(threads);
+            c.bench_function(
+                &format!(
+                    "inner_forward_fast_{}_h30_H30_threads{threads}",
+                    preset.name
+                ),
+                |b| b.iter(|| fast.forward(black_box(&obs_flat), &mut out).unwrap()),
+            );
+        }
     }
     // One training step at batch 64 (small preset): forward, L1, backward, AdamW.
     let preset = Preset::small();

@@ -190,6 +190,8 @@ pub fn train_inner(
 /// proprioceptive history of [q, effort]) and returns de-normalised joint-position chunks.
 pub struct InnerPolicy {
     model: InnerModel,
+    fast: Option<crate::fast::FastInner>,
+    out: Vec<f32>,
     checkpoint: InnerCheckpoint,
     obs_stats: NormStats,
     act_stats: NormStats,
@@ -224,14 +226,22 @@ impl InnerPolicy {
         let act_stats = NormStats::load_expecting(&dir.join(ACTION_STATS_FILE), c.dof)?;
         let weights = dir.join(MODEL_FILE);
         let tensors = nestdex_nn::load_tensors(&weights, device)?;
-        let vb = VarBuilder::from_tensors(tensors, DTYPE, device);
+        let vb = VarBuilder::from_tensors(tensors.clone(), DTYPE, device);
         let model = InnerModel::new(c, vb).map_err(|e| {
             Error::Nn(nestdex_nn::Error::Checkpoint {
                 path: weights.display().to_string(),
                 message: e.to_string(),
             })
         })?;
+        // On the CPU, inference runs on the dedicated path (same function, far less overhead).
+        let fast = if device.is_cpu() {
+            Some(crate::fast::FastInner::new(c, &tensors)?)
+        } else {
+            None
+        };
         Ok(InnerPolicy {
+            fast,
+            out: vec![0.0; c.horizon * c.dof],
             obs: vec![0.0; c.history * 2 * c.dof],
             model,
             checkpoint,
@@ -252,6 +262,14 @@ impl InnerPolicy {
         &self.checkpoint
     }
 
+    /// The chunk computed by the candle model (the reference for the fast CPU path).
+    pub fn predict_raw_reference(&mut self, history: &[f32]) -> Result<Vec<f32>> {
+        let fast = self.fast.take();
+        let r = self.predict_raw(history);
+        self.fast = fast;
+        r
+    }
+
     /// Raw chunk for a raw history `obs` (h × 2·dof values, oldest first).
     pub fn predict_raw(&mut self, history: &[f32]) -> Result<Vec<f32>> {
         let c = &self.checkpoint.model;
@@ -267,9 +285,15 @@ impl InnerPolicy {
         for row in self.obs.chunks_exact_mut(2 * c.dof) {
             self.obs_stats.normalize_f32(row)?;
         }
-        let x = Tensor::from_slice(&self.obs, (1, c.history, 2 * c.dof), &self.device)?;
-        let y = self.model.forward_t(&x, false)?;
-        let mut out: Vec<f32> = y.flatten_all()?.to_vec1()?;
+        match &mut self.fast {
+            Some(fast) => fast.forward(&self.obs, &mut self.out)?,
+            None => {
+                let x = Tensor::from_slice(&self.obs, (1, c.history, 2 * c.dof), &self.device)?;
+                let y: Vec<f32> = self.model.forward_t(&x, false)?.flatten_all()?.to_vec1()?;
+                self.out.copy_from_slice(&y);
+            }
+        }
+        let mut out = self.out.clone();
         for row in out.chunks_exact_mut(c.dof) {
             self.act_stats.denormalize_f32(row)?;
         }

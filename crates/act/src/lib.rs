@@ -30,6 +30,7 @@
 
 mod config;
 mod error;
+mod fast;
 mod inner;
 mod model;
 mod outer;
@@ -37,6 +38,7 @@ pub mod train;
 
 pub use config::{InnerConfig, OuterConfig, Preset, TrainConfig, TransformerConfig};
 pub use error::{Error, Result};
+pub use fast::FastInner;
 pub use inner::{
     ACTION_STATS_FILE, CONFIG_FILE, InnerCheckpoint, InnerPolicy, MODEL_FILE, OBS_STATS_FILE,
     SkillInfo, train_inner,

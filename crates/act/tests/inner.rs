@@ -149,6 +149,20 @@ fn overfits_closing_demos_and_replays_them_closed_loop() {
     // Joint ranges are about 0.3–1.3 rad; the replayed command stays within 0.08 rad.
     assert!(worst < 0.08, "worst one-step error {worst} rad");
 
+    // The fast CPU path computes what the candle model computes.
+    let flat: Vec<f32> = hist
+        .iter()
+        .flat_map(|s| s.iter().map(|&v| v as f32))
+        .collect();
+    let fast = policy.predict_raw(&flat).unwrap();
+    let reference = policy.predict_raw_reference(&flat).unwrap();
+    let diff = fast
+        .iter()
+        .zip(&reference)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(diff < 1e-4, "fast path differs from candle by {diff}");
+
     // Save → load gives identical outputs.
     let mut again = InnerPolicy::load(&out, &dev).unwrap();
     let mut c2 = ActionChunk::zeros(8, DOF);

@@ -1,0 +1,419 @@
+//! A dedicated f32 inference path for the inner policy's transformer: the same function as
+//! [`InnerModel::forward_t`](crate::InnerModel::forward_t) in inference mode, computed with faer
+//! matrix products into buffers allocated once, with no per-op tensor allocation. At batch 1
+//! and h = H_in = 30 candle spends most of its time outside the arithmetic; this path does not.
+
+use std::collections::HashMap;
+
+use candle_core::Tensor;
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+
+use crate::config::InnerConfig;
+use crate::error::{Error, Result};
+
+#[derive(Clone, Debug)]
+struct Lin {
+    /// Row-major [out × in] (candle's layout).
+    w: Vec<f32>,
+    b: Vec<f32>,
+    inp: usize,
+    out: usize,
+}
+
+#[derive(Clone, Debug)]
+struct Norm {
+    g: Vec<f32>,
+    b: Vec<f32>,
+}
+
+#[derive(Clone, Debug)]
+struct Attn {
+    q: Lin,
+    k: Lin,
+    v: Lin,
+    o: Lin,
+}
+
+#[derive(Clone, Debug)]
+struct Enc {
+    attn: Attn,
+    ff1: Lin,
+    ff2: Lin,
+    n1: Norm,
+    n2: Norm,
+}
+
+#[derive(Clone, Debug)]
+struct Dec {
+    sa: Attn,
+    ca: Attn,
+    ff1: Lin,
+    ff2: Lin,
+    n1: Norm,
+    n2: Norm,
+    n3: Norm,
+}
+
+fn take(t: &HashMap<String, Tensor>, name: &str, len: usize) -> Result<Vec<f32>> {
+    let v = t
+        .get(name)
+        .ok_or_else(|| Error::Config(format!("fast inference: missing tensor '{name}'")))?
+        .flatten_all()?
+        .to_vec1::<f32>()?;
+    if v.len() != len {
+        return Err(Error::Config(format!(
+            "fast inference: tensor '{name}' has {} values, expected {len}",
+            v.len()
+        )));
+    }
+    Ok(v)
+}
+
+fn lin(t: &HashMap<String, Tensor>, p: &str, inp: usize, out: usize) -> Result<Lin> {
+    Ok(Lin {
+        w: take(t, &format!("{p}.weight"), inp * out)?,
+        b: take(t, &format!("{p}.bias"), out)?,
+        inp,
+        out,
+    })
+}
+
+fn norm(t: &HashMap<String, Tensor>, p: &str, d: usize) -> Result<Norm> {
+    Ok(Norm {
+        g: take(t, &format!("{p}.weight"), d)?,
+        b: take(t, &format!("{p}.bias"), d)?,
+    })
+}
+
+fn attn(t: &HashMap<String, Tensor>, p: &str, d: usize) -> Result<Attn> {
+    Ok(Attn {
+        q: lin(t, &format!("{p}.q_proj"), d, d)?,
+        k: lin(t, &format!("{p}.k_proj"), d, d)?,
+        v: lin(t, &format!("{p}.v_proj"), d, d)?,
+        o: lin(t, &format!("{p}.out_proj"), d, d)?,
+    })
+}
+
+fn rm(data: &[f32], rows: usize, cols: usize) -> MatRef<'_, f32> {
+    MatRef::from_row_major_slice(data, rows, cols)
+}
+
+fn rm_mut(data: &mut [f32], rows: usize, cols: usize) -> MatMut<'_, f32> {
+    MatMut::from_row_major_slice_mut(data, rows, cols)
+}
+
+/// out[rows × l.out] = x[rows × l.inp] · Wᵀ + b.
+fn linear(x: &[f32], rows: usize, l: &Lin, out: &mut [f32], par: Par) {
+    for r in out[..rows * l.out].chunks_exact_mut(l.out) {
+        r.copy_from_slice(&l.b);
+    }
+    matmul(
+        rm_mut(&mut out[..rows * l.out], rows, l.out),
+        Accum::Add,
+        rm(&x[..rows * l.inp], rows, l.inp),
+        rm(&l.w, l.out, l.inp).transpose(),
+        1.0f32,
+        par,
+    );
+}
+
+fn layer_norm(x: &mut [f32], d: usize, n: &Norm) {
+    for row in x.chunks_exact_mut(d) {
+        let mean = row.iter().sum::<f32>() / d as f32;
+        let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d as f32;
+        let inv = 1.0 / (var + 1e-5).sqrt();
+        for ((v, g), b) in row.iter_mut().zip(&n.g).zip(&n.b) {
+            *v = (*v - mean) * inv * g + b;
+        }
+    }
+}
+
+/// Scratch buffers, sized for the largest token count.
+#[derive(Clone, Debug)]
+struct Scratch {
+    q: Vec<f32>,
+    k: Vec<f32>,
+    v: Vec<f32>,
+    s: Vec<f32>,
+    o: Vec<f32>,
+    tmp: Vec<f32>,
+    hid: Vec<f32>,
+}
+
+/// The inner transformer, evaluated without candle.
+#[derive(Clone, Debug)]
+pub struct FastInner {
+    cfg: InnerConfig,
+    input: Lin,
+    enc: Vec<Enc>,
+    dec: Vec<Dec>,
+    query: Vec<f32>,
+    head: Lin,
+    pos: Vec<f32>,
+    x: Vec<f32>,
+    tgt: Vec<f32>,
+    qin: Vec<f32>,
+    kin: Vec<f32>,
+    sc: Scratch,
+    par: Par,
+}
+
+impl FastInner {
+    /// Copies the weights of an inner model (its checkpoint tensors) into the fast path.
+    pub fn new(cfg: &InnerConfig, t: &HashMap<String, Tensor>) -> Result<Self> {
+        let tc = &cfg.transformer;
+        let d = tc.d_model;
+        let enc = (0..tc.encoder_layers)
+            .map(|i| {
+                let p = format!("encoder.layers.{i}");
+                Ok(Enc {
+                    attn: attn(t, &format!("{p}.self_attn"), d)?,
+                    ff1: lin(t, &format!("{p}.ff.linear1"), d, tc.ff)?,
+                    ff2: lin(t, &format!("{p}.ff.linear2"), tc.ff, d)?,
+                    n1: norm(t, &format!("{p}.norm1"), d)?,
+                    n2: norm(t, &format!("{p}.norm2"), d)?,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let dec = (0..tc.decoder_layers)
+            .map(|i| {
+                let p = format!("decoder.layers.{i}");
+                Ok(Dec {
+                    sa: attn(t, &format!("{p}.self_attn"), d)?,
+                    ca: attn(t, &format!("{p}.cross_attn"), d)?,
+                    ff1: lin(t, &format!("{p}.ff.linear1"), d, tc.ff)?,
+                    ff2: lin(t, &format!("{p}.ff.linear2"), tc.ff, d)?,
+                    n1: norm(t, &format!("{p}.norm1"), d)?,
+                    n2: norm(t, &format!("{p}.norm2"), d)?,
+                    n3: norm(t, &format!("{p}.norm3"), d)?,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let pos = nestdex_nn::sinusoidal(cfg.history, d, &candle_core::Device::Cpu)?
+            .flatten_all()?
+            .to_vec1::<f32>()?;
+        let n = cfg.history.max(cfg.horizon);
+        let buf = |k: usize| vec![0f32; n * k];
+        Ok(FastInner {
+            input: lin(t, "input_proj", 2 * cfg.dof, d)?,
+            head: lin(t, "action_head", d, cfg.dof)?,
+            query: take(t, "query_embed", cfg.horizon * d)?,
+            enc,
+            dec,
+            pos,
+            x: buf(d),
+            tgt: buf(d),
+            qin: buf(d),
+            kin: buf(d),
+            sc: Scratch {
+                q: buf(d),
+                k: buf(d),
+                v: buf(d),
+                s: vec![0f32; n * n],
+                o: buf(d),
+                tmp: buf(d),
+                hid: buf(tc.ff),
+            },
+            cfg: cfg.clone(),
+            par: Par::Seq,
+        })
+    }
+
+    /// Uses `threads` threads for the matrix products (1: sequential, the default — at these
+    /// sizes threading rarely pays).
+    pub fn set_threads(&mut self, threads: usize) {
+        self.par = match std::num::NonZeroUsize::new(threads) {
+            Some(n) if threads > 1 => Par::Rayon(n),
+            _ => Par::Seq,
+        };
+    }
+
+    /// obs (h × 2·dof, normalised) → chunk (H_in × dof, normalised).
+    pub fn forward(&mut self, obs: &[f32], out: &mut [f32]) -> Result<()> {
+        let c = &self.cfg;
+        let d = c.transformer.d_model;
+        let (th, tq) = (c.history, c.horizon);
+        if obs.len() != th * 2 * c.dof || out.len() != tq * c.dof {
+            return Err(Error::Observation(format!(
+                "fast inference: expected {} observation and {} output values, got {} and {}",
+                th * 2 * c.dof,
+                tq * c.dof,
+                obs.len(),
+                out.len()
+            )));
+        }
+        let par = self.par;
+        let heads = c.transformer.heads;
+        linear(obs, th, &self.input, &mut self.x, par);
+        for l in &self.enc {
+            // x ← norm1(x + attn(x + pos, x + pos, x)); x ← norm2(x + ff(x))
+            add_into(&mut self.qin[..th * d], &self.x[..th * d], &self.pos);
+            attention(
+                &l.attn,
+                heads,
+                d,
+                &self.qin[..th * d],
+                th,
+                None,
+                &self.x,
+                th,
+                &mut self.sc,
+                par,
+            );
+            residual_norm(&mut self.x[..th * d], &self.sc.tmp[..th * d], d, &l.n1);
+            feed_forward(&l.ff1, &l.ff2, &self.x, th, &mut self.sc, par);
+            residual_norm(&mut self.x[..th * d], &self.sc.tmp[..th * d], d, &l.n2);
+        }
+        self.tgt[..tq * d].copy_from_slice(&self.query);
+        add_into(&mut self.kin[..th * d], &self.x[..th * d], &self.pos);
+        for l in &self.dec {
+            add_into(&mut self.qin[..tq * d], &self.tgt[..tq * d], &self.query);
+            attention(
+                &l.sa,
+                heads,
+                d,
+                &self.qin[..tq * d],
+                tq,
+                None,
+                &self.tgt,
+                tq,
+                &mut self.sc,
+                par,
+            );
+            residual_norm(&mut self.tgt[..tq * d], &self.sc.tmp[..tq * d], d, &l.n1);
+            add_into(&mut self.qin[..tq * d], &self.tgt[..tq * d], &self.query);
+            attention(
+                &l.ca,
+                heads,
+                d,
+                &self.qin[..tq * d],
+                tq,
+                Some(&self.kin[..th * d]),
+                &self.x,
+                th,
+                &mut self.sc,
+                par,
+            );
+            residual_norm(&mut self.tgt[..tq * d], &self.sc.tmp[..tq * d], d, &l.n2);
+            feed_forward(&l.ff1, &l.ff2, &self.tgt, tq, &mut self.sc, par);
+            residual_norm(&mut self.tgt[..tq * d], &self.sc.tmp[..tq * d], d, &l.n3);
+        }
+        linear(&self.tgt, tq, &self.head, out, par);
+        Ok(())
+    }
+}
+
+/// e^x for x ≤ 0 (softmax arguments after subtracting the row maximum), branch-free and
+/// vectorisable: 2^(x·log₂e) split into the nearest integer power and a degree-6 Taylor
+/// polynomial for the fraction in [−½, ½] (relative error below 2e-6, mostly from rounding
+/// x·log₂e in f32). Arguments below −87 give
+/// about 2^−126, never a subnormal — libm's expf takes a slow path for subnormal results, which
+/// made it most of the forward time when attention scores spread widely.
+#[inline]
+fn exp_neg(x: f32) -> f32 {
+    let t = (x * std::f32::consts::LOG2_E).max(-125.5);
+    let i = t.round();
+    let f = t - i;
+    let p = 1.0
+        + f * (0.693_147_18
+            + f * (0.240_226_51
+                + f * (0.055_504_11
+                    + f * (0.009_618_129 + f * (0.001_333_355_8 + f * 0.000_154_035_3)))));
+    f32::from_bits(((i as i32 + 127) as u32) << 23) * p
+}
+
+fn add_into(dst: &mut [f32], a: &[f32], b: &[f32]) {
+    for ((d, x), y) in dst.iter_mut().zip(a).zip(b) {
+        *d = x + y;
+    }
+}
+
+fn residual_norm(x: &mut [f32], add: &[f32], d: usize, n: &Norm) {
+    for (a, b) in x.iter_mut().zip(add) {
+        *a += b;
+    }
+    layer_norm(x, d, n);
+}
+
+fn feed_forward(l1: &Lin, l2: &Lin, x: &[f32], rows: usize, sc: &mut Scratch, par: Par) {
+    linear(x, rows, l1, &mut sc.hid, par);
+    sc.hid[..rows * l1.out]
+        .iter_mut()
+        .for_each(|v| *v = v.max(0.0));
+    linear(&sc.hid, rows, l2, &mut sc.tmp, par);
+}
+
+/// sc.tmp[tq × d] = out_proj(MHA(q_in · Wq, k_in · Wk, v_in · Wv)); k_in defaults to q_in.
+#[allow(clippy::too_many_arguments)]
+fn attention(
+    a: &Attn,
+    heads: usize,
+    d: usize,
+    q_in: &[f32],
+    tq: usize,
+    k_in: Option<&[f32]>,
+    v_in: &[f32],
+    tk: usize,
+    sc: &mut Scratch,
+    par: Par,
+) {
+    let k_in = k_in.unwrap_or(q_in);
+    linear(q_in, tq, &a.q, &mut sc.q, par);
+    linear(k_in, tk, &a.k, &mut sc.k, par);
+    linear(v_in, tk, &a.v, &mut sc.v, par);
+    let dh = d / heads;
+    let scale = 1.0 / (dh as f32).sqrt();
+    for h in 0..heads {
+        let qh = rm(&sc.q[..tq * d], tq, d).subcols(h * dh, dh);
+        let kh = rm(&sc.k[..tk * d], tk, d).subcols(h * dh, dh);
+        let vh = rm(&sc.v[..tk * d], tk, d).subcols(h * dh, dh);
+        matmul(
+            rm_mut(&mut sc.s[..tq * tk], tq, tk),
+            Accum::Replace,
+            qh,
+            kh.transpose(),
+            scale,
+            par,
+        );
+        for row in sc.s[..tq * tk].chunks_exact_mut(tk) {
+            let m = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            for v in row.iter_mut() {
+                *v = exp_neg(*v - m);
+            }
+            let inv = 1.0 / row.iter().sum::<f32>();
+            row.iter_mut().for_each(|v| *v *= inv);
+        }
+        let oh = rm_mut(&mut sc.o[..tq * d], tq, d).subcols_mut(h * dh, dh);
+        matmul(
+            oh,
+            Accum::Replace,
+            rm(&sc.s[..tq * tk], tq, tk),
+            vh,
+            1.0f32,
+            par,
+        );
+    }
+    linear(&sc.o, tq, &a.o, &mut sc.tmp, par);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::exp_neg;
+
+    #[test]
+    fn exp_neg_is_accurate_and_never_subnormal() {
+        for k in 0..2000 {
+            let x = -(k as f32) * 0.05;
+            let (a, b) = (exp_neg(x), x.exp());
+            if b > 1e-30 {
+                assert!(
+                    ((a - b) / b).abs() < 2e-7 * (1.0 + x.abs()),
+                    "x = {x}: {a} vs {b}"
+                );
+            }
+            assert!(a.is_normal());
+        }
+        assert_eq!(exp_neg(0.0), 1.0);
+    }
+}
