@@ -186,6 +186,24 @@ pub fn train_inner(
     )
 }
 
+/// Loads `dir/model.safetensors` and builds a model from it; a missing or mis-shaped tensor is an
+/// error naming the tensor and the file. Returns the tensors too (the fast CPU path copies them).
+pub(crate) fn load_weights<M>(
+    dir: &Path,
+    device: &Device,
+    build: impl FnOnce(VarBuilder<'static>) -> candle_core::Result<M>,
+) -> Result<(M, std::collections::HashMap<String, Tensor>)> {
+    let weights = dir.join(MODEL_FILE);
+    let tensors = nestdex_nn::load_tensors(&weights, device)?;
+    let model = build(VarBuilder::from_tensors(tensors.clone(), DTYPE, device)).map_err(|e| {
+        Error::Nn(nestdex_nn::Error::Checkpoint {
+            path: weights.display().to_string(),
+            message: e.to_string(),
+        })
+    })?;
+    Ok((model, tensors))
+}
+
 /// A trained inner policy, ready to run: implements [`ChunkPolicy`] on raw observations (the
 /// proprioceptive history of [q, effort]) and returns de-normalised joint-position chunks.
 pub struct InnerPolicy {
@@ -224,15 +242,7 @@ impl InnerPolicy {
         let c = &checkpoint.model;
         let obs_stats = NormStats::load_expecting(&dir.join(OBS_STATS_FILE), 2 * c.dof)?;
         let act_stats = NormStats::load_expecting(&dir.join(ACTION_STATS_FILE), c.dof)?;
-        let weights = dir.join(MODEL_FILE);
-        let tensors = nestdex_nn::load_tensors(&weights, device)?;
-        let vb = VarBuilder::from_tensors(tensors.clone(), DTYPE, device);
-        let model = InnerModel::new(c, vb).map_err(|e| {
-            Error::Nn(nestdex_nn::Error::Checkpoint {
-                path: weights.display().to_string(),
-                message: e.to_string(),
-            })
-        })?;
+        let (model, tensors) = load_weights(dir, device, |vb| InnerModel::new(c, vb))?;
         // On the CPU, inference runs on the dedicated path (same function, far less overhead).
         let fast = if device.is_cpu() {
             Some(crate::fast::FastInner::new(c, &tensors)?)

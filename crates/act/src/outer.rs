@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use candle_core::{Device, Tensor};
-use candle_nn::{VarBuilder, VarMap};
+use candle_nn::VarMap;
 use nestdex_core::{ActionChunk, ActionCodec, ChunkPolicy, Observation};
 use nestdex_data::{DatasetDescription, Episode, NormAccumulator, NormStats, OuterSamples};
 use nestdex_vision::ConvEncoderConfig;
@@ -305,15 +305,7 @@ impl OuterPolicy {
         let s_stats = NormStats::load_expecting(&dir.join(OBS_STATS_FILE), c.pairs * c.state_dim)?;
         let a_stats =
             NormStats::load_expecting(&dir.join(ACTION_STATS_FILE), c.pairs * c.action_dim)?;
-        let weights = dir.join(MODEL_FILE);
-        let tensors = nestdex_nn::load_tensors(&weights, device)?;
-        let model =
-            OuterModel::new(c, VarBuilder::from_tensors(tensors, DTYPE, device)).map_err(|e| {
-                Error::Nn(nestdex_nn::Error::Checkpoint {
-                    path: weights.display().to_string(),
-                    message: e.to_string(),
-                })
-            })?;
+        let (model, _) = crate::inner::load_weights(dir, device, |vb| OuterModel::new(c, vb))?;
         Ok(OuterPolicy {
             model,
             checkpoint,
