@@ -1,0 +1,347 @@
+//! # nestdex-select
+//!
+//! Skill selectors for NestDex (Section 4.2, "Vision-language policy selection"): at start-up
+//! and whenever the operator fully reverses the active skill, a selector picks the next inner
+//! policy from a numbered list of skill descriptions, given the wrist image. All selectors
+//! implement [`nestdex_core::SkillSelector`] and choose from a [`SkillsManifest`].
+//!
+//! * [`ScriptedSelector`]: a fixed sequence of choices, for tests and simulated tasks;
+//! * [`PrototypeSelector`]: the nearest labelled example embedding (cosine similarity of pooled
+//!   image tokens from any [`nestdex_core::ImageEncoder`]), offline, no server.
+//!
+//! The vision-language selector over an OpenAI-compatible endpoint is added by the copilot
+//! issue in this crate.
+//!
+//! ```
+//! use nestdex_core::{ImageView, SkillId, SkillSelector};
+//! use nestdex_select::ScriptedSelector;
+//!
+//! let mut sel = ScriptedSelector::new(vec![SkillId(1), SkillId(0)]);
+//! let px = vec![0u8; 4 * 4 * 3];
+//! let img = ImageView::new(4, 4, &px)?;
+//! let skills = ["grasp the bottle", "press the button"];
+//! assert_eq!(sel.select(&img, &skills)?, SkillId(1));
+//! assert_eq!(sel.select(&img, &skills)?, SkillId(0));
+//! assert!(sel.select(&img, &skills).is_err()); // never a silent default
+//! # Ok::<(), nestdex_core::Error>(())
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use nestdex_core::{Error, ImageEncoder, ImageView, Result, SkillId, SkillSelector};
+use serde::{Deserialize, Serialize};
+
+/// One skill of a manifest.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SkillEntry {
+    /// Short name (`grasp`).
+    pub name: String,
+    /// The description a selector sees.
+    pub description: String,
+    /// The inner policy's checkpoint directory (relative to the manifest file).
+    pub checkpoint: PathBuf,
+}
+
+/// The skills a selector chooses from, in [`SkillId`] order. JSON or YAML:
+///
+/// ```yaml
+/// skills:
+///   - name: grasp
+///     description: close the hand around the object in front of the palm
+///     checkpoint: policies/grasp
+///   - name: press
+///     description: press the button with the index finger
+///     checkpoint: policies/press
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SkillsManifest {
+    /// The skills.
+    pub skills: Vec<SkillEntry>,
+}
+
+impl SkillsManifest {
+    /// Reads a manifest (`.json`, or YAML otherwise) and resolves checkpoints against its folder.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+        let mut m: SkillsManifest = if path.extension().is_some_and(|e| e == "json") {
+            serde_json::from_str(&text)
+                .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?
+        } else {
+            serde_saphyr::from_str(&text).map_err(|e| {
+                Error::Config(format!(
+                    "{}: {}",
+                    path.display(),
+                    e.to_string().replace('\n', " ")
+                ))
+            })?
+        };
+        let dir = path.parent().unwrap_or(Path::new("."));
+        for s in &mut m.skills {
+            if s.checkpoint.is_relative() {
+                s.checkpoint = dir.join(&s.checkpoint);
+            }
+        }
+        m.validate()
+            .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+        Ok(m)
+    }
+
+    /// Checks for an empty list, empty or repeated names.
+    pub fn validate(&self) -> Result<()> {
+        if self.skills.is_empty() {
+            return Err(Error::Config("the skills manifest lists no skill".into()));
+        }
+        for (i, s) in self.skills.iter().enumerate() {
+            if s.name.trim().is_empty() {
+                return Err(Error::Config(format!("skill {i} has an empty name")));
+            }
+            if self.skills[..i].iter().any(|o| o.name == s.name) {
+                return Err(Error::Config(format!("skill '{}' is listed twice", s.name)));
+            }
+        }
+        Ok(())
+    }
+
+    /// The id of the skill called `name`.
+    pub fn id(&self, name: &str) -> Result<SkillId> {
+        self.skills
+            .iter()
+            .position(|s| s.name == name)
+            .map(SkillId)
+            .ok_or_else(|| Error::Unknown {
+                kind: "skill",
+                name: name.to_string(),
+            })
+    }
+
+    /// The descriptions, in id order (what a selector is shown).
+    pub fn descriptions(&self) -> Vec<&str> {
+        self.skills.iter().map(|s| s.description.as_str()).collect()
+    }
+}
+
+fn check_id(id: SkillId, n: usize, who: &str) -> Result<SkillId> {
+    if id.0 < n {
+        Ok(id)
+    } else {
+        Err(Error::State(format!(
+            "{who} chose skill {id}, but only {n} skills are listed"
+        )))
+    }
+}
+
+/// A fixed sequence of choices; running out is an error, never a silent default.
+#[derive(Clone, Debug)]
+pub struct ScriptedSelector {
+    choices: Vec<SkillId>,
+    next: usize,
+}
+
+impl ScriptedSelector {
+    /// A selector answering `choices` in order.
+    pub fn new(choices: Vec<SkillId>) -> Self {
+        ScriptedSelector { choices, next: 0 }
+    }
+
+    /// How many choices were made.
+    pub fn made(&self) -> usize {
+        self.next
+    }
+}
+
+impl SkillSelector for ScriptedSelector {
+    fn select(&mut self, _image: &ImageView<'_>, descriptions: &[&str]) -> Result<SkillId> {
+        let Some(&id) = self.choices.get(self.next) else {
+            return Err(Error::State(format!(
+                "scripted selector: all {} scripted choices are used",
+                self.choices.len()
+            )));
+        };
+        self.next += 1;
+        check_id(id, descriptions.len(), "scripted selector")
+    }
+}
+
+/// Nearest labelled example: each skill has example embeddings (mean-pooled image tokens); the
+/// query image's embedding is compared by cosine similarity and the closest example's skill wins.
+pub struct PrototypeSelector<E> {
+    encoder: E,
+    examples: Vec<(SkillId, Vec<f32>)>,
+}
+
+impl<E: ImageEncoder> PrototypeSelector<E> {
+    /// A selector with no examples yet.
+    pub fn new(encoder: E) -> Self {
+        PrototypeSelector {
+            encoder,
+            examples: Vec::new(),
+        }
+    }
+
+    /// Mean-pooled, unit-length embedding of an image.
+    pub fn embed(&mut self, image: &ImageView<'_>) -> Result<Vec<f32>> {
+        let t = self.encoder.encode(image)?;
+        if t.count == 0 || t.dim == 0 {
+            return Err(Error::Insufficient(
+                "the image encoder returned no tokens".into(),
+            ));
+        }
+        let mut v = vec![0f32; t.dim];
+        for row in t.data.chunks_exact(t.dim) {
+            for (a, b) in v.iter_mut().zip(row) {
+                *a += b;
+            }
+        }
+        let norm = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+        if !(norm.is_finite() && norm > 0.0) {
+            return Err(Error::State("image embedding is zero or not finite".into()));
+        }
+        v.iter_mut().for_each(|x| *x /= norm);
+        Ok(v)
+    }
+
+    /// Adds a labelled example image for `skill`.
+    pub fn add_example(&mut self, skill: SkillId, image: &ImageView<'_>) -> Result<()> {
+        let e = self.embed(image)?;
+        self.examples.push((skill, e));
+        Ok(())
+    }
+
+    /// Number of labelled examples.
+    pub fn examples(&self) -> usize {
+        self.examples.len()
+    }
+}
+
+impl<E: ImageEncoder> SkillSelector for PrototypeSelector<E> {
+    fn select(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> Result<SkillId> {
+        if self.examples.is_empty() {
+            return Err(Error::State(
+                "prototype selector has no labelled examples".into(),
+            ));
+        }
+        let q = self.embed(image)?;
+        let mut best = (f32::NEG_INFINITY, SkillId(0));
+        for (id, e) in &self.examples {
+            if id.0 >= descriptions.len() {
+                continue;
+            }
+            let s: f32 = q.iter().zip(e).map(|(a, b)| a * b).sum();
+            if s > best.0 {
+                best = (s, *id);
+            }
+        }
+        if best.0 == f32::NEG_INFINITY {
+            return Err(Error::State(
+                "no labelled example belongs to the listed skills".into(),
+            ));
+        }
+        check_id(best.1, descriptions.len(), "prototype selector")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nestdex_core::Tokens;
+
+    /// Encodes an image as its mean colour, 3 tokens of 1 value each (R, G, B) → 1 × 3.
+    struct MeanColour;
+    impl ImageEncoder for MeanColour {
+        fn token_count(&self) -> usize {
+            1
+        }
+        fn token_dim(&self) -> usize {
+            3
+        }
+        fn encode(&mut self, image: &ImageView<'_>) -> Result<Tokens> {
+            let mut m = [0f32; 3];
+            for px in image.rgb.chunks_exact(3) {
+                for c in 0..3 {
+                    m[c] += px[c] as f32 + 1.0;
+                }
+            }
+            Ok(Tokens {
+                count: 1,
+                dim: 3,
+                data: m.to_vec(),
+            })
+        }
+    }
+
+    fn solid(c: [u8; 3]) -> Vec<u8> {
+        c.iter().copied().cycle().take(4 * 4 * 3).collect()
+    }
+
+    #[test]
+    fn prototype_picks_the_nearest_labelled_example() {
+        let mut sel = PrototypeSelector::new(MeanColour);
+        let skills = ["grasp the red thing", "press the blue thing"];
+        let (red, blue) = (solid([200, 20, 20]), solid([20, 20, 200]));
+        assert!(
+            sel.select(&ImageView::new(4, 4, &red).unwrap(), &skills)
+                .is_err()
+        );
+        sel.add_example(SkillId(0), &ImageView::new(4, 4, &red).unwrap())
+            .unwrap();
+        sel.add_example(SkillId(1), &ImageView::new(4, 4, &blue).unwrap())
+            .unwrap();
+        let reddish = solid([180, 60, 40]);
+        let bluish = solid([40, 70, 170]);
+        assert_eq!(
+            sel.select(&ImageView::new(4, 4, &reddish).unwrap(), &skills)
+                .unwrap(),
+            SkillId(0)
+        );
+        assert_eq!(
+            sel.select(&ImageView::new(4, 4, &bluish).unwrap(), &skills)
+                .unwrap(),
+            SkillId(1)
+        );
+        assert_eq!(sel.examples(), 2);
+    }
+
+    #[test]
+    fn scripted_choices_are_checked_against_the_list() {
+        let px = solid([0, 0, 0]);
+        let img = ImageView::new(4, 4, &px).unwrap();
+        let mut sel = ScriptedSelector::new(vec![SkillId(3)]);
+        let e = sel.select(&img, &["a", "b"]).unwrap_err().to_string();
+        assert!(e.contains("only 2 skills"), "{e}");
+    }
+
+    #[test]
+    fn manifest_loads_yaml_and_json_and_resolves_paths() {
+        let dir = std::env::temp_dir().join(format!("nestdex-select-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let y = dir.join("skills.yml");
+        std::fs::write(&y, "skills:\n  - name: grasp\n    description: close the hand\n    checkpoint: p/grasp\n  - name: press\n    description: press a button\n    checkpoint: /abs/press\n").unwrap();
+        let m = SkillsManifest::load(&y).unwrap();
+        assert_eq!(m.id("press").unwrap(), SkillId(1));
+        assert_eq!(m.skills[0].checkpoint, dir.join("p/grasp"));
+        assert_eq!(m.skills[1].checkpoint, PathBuf::from("/abs/press"));
+        assert_eq!(m.descriptions(), vec!["close the hand", "press a button"]);
+        assert!(m.id("pinch").unwrap_err().to_string().contains("'pinch'"));
+        let j = dir.join("skills.json");
+        std::fs::write(&j, serde_json::to_string(&m).unwrap()).unwrap();
+        assert_eq!(SkillsManifest::load(&j).unwrap().skills.len(), 2);
+        std::fs::write(&y, "skills:\n  - name: a\n    description: x\n    checkpoint: p\n  - name: a\n    description: y\n    checkpoint: q\n").unwrap();
+        assert!(
+            SkillsManifest::load(&y)
+                .unwrap_err()
+                .to_string()
+                .contains("listed twice")
+        );
+        std::fs::write(&y, "skills:\n  - name: a\n    descr: x\n").unwrap();
+        assert!(
+            SkillsManifest::load(&y)
+                .unwrap_err()
+                .to_string()
+                .contains("skills.yml")
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
