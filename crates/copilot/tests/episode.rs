@@ -1,0 +1,213 @@
+//! A full copilot episode on the stub platform with replay policies: reselection, hesitation,
+//! reversal, guard clamps, recording and read-back, and a fault mid-episode.
+
+use nestdex_clutch::{ClutchExecutor, ClutchMap, ExecutorConfig, ReplayPolicy, SkillSlot};
+use nestdex_copilot::{Copilot, CopilotConfig, Outcome, PairDevices, PairSetup};
+use nestdex_core::{JointMap, LeaderFollowerMap, SkillId, SkillSpec};
+use nestdex_data::{CameraDescription, Dataset, DatasetDescription, EventKind, PairDescription};
+use nestdex_ensemble::TemporalEnsembler;
+use nestdex_hardware::stub::{Fault, LagServo, ScriptedClutch, ScriptedLeader, StubCamera};
+use nestdex_hardware::{CommandGuard, ErrorKind, GuardConfig};
+use nestdex_select::ScriptedSelector;
+
+const HAND: usize = 20;
+const ARM: usize = 7;
+const T_MAX: usize = 21;
+
+fn skill(name: &str, start: f64, end: f64) -> SkillSlot<ReplayPolicy, TemporalEnsembler> {
+    let demo: Vec<Vec<f64>> = (0..T_MAX)
+        .map(|t| vec![start + (end - start) * t as f64 / (T_MAX - 1) as f64; HAND])
+        .collect();
+    SkillSlot {
+        spec: SkillSpec {
+            name: name.into(),
+            description: format!("{name} skill"),
+            start_posture: vec![start; HAND],
+            t_max: T_MAX,
+            history_len: 2,
+            chunk_horizon: 5,
+            joint_names: vec![],
+        },
+        policy: ReplayPolicy::new(&demo, 5).unwrap(),
+        ensembler: TemporalEnsembler::new(5, HAND, 0.01).unwrap(),
+    }
+}
+
+/// Clutch: rest, squeeze to 50 %, hesitate, squeeze fully, release fully (reselection), squeeze.
+fn clutch_profile() -> Vec<f64> {
+    let mut c = vec![0.0; 5];
+    c.extend(std::iter::repeat_n(0.5, 20));
+    c.extend(std::iter::repeat_n(1.0, 20));
+    c.extend(std::iter::repeat_n(0.0, 21));
+    c.extend(std::iter::repeat_n(1.0, 40));
+    c
+}
+
+type Pilot = Copilot<
+    ScriptedLeader,
+    ScriptedClutch,
+    LagServo,
+    LagServo,
+    StubCamera,
+    ReplayPolicy,
+    TemporalEnsembler,
+    ScriptedSelector,
+>;
+
+fn copilot(hand_fault: Option<u64>) -> Pilot {
+    let hand_limits = vec![(0.0, 1.6); HAND];
+    let arm_limits = vec![(-2.0, 2.0); ARM];
+    let leader: Vec<Vec<f64>> = (0..120).map(|t| vec![0.005 * t as f64; ARM]).collect();
+    let mut hand = LagServo::new("hand", vec![0.0; HAND], hand_limits.clone(), 0.5);
+    hand.fault = Fault {
+        after: hand_fault,
+        kind: Some(ErrorKind::Timeout),
+    };
+    let devices = PairDevices {
+        leader: ScriptedLeader::new(leader),
+        clutch: ScriptedClutch::new(clutch_profile()),
+        arm: LagServo::new("arm", vec![0.0; ARM], arm_limits.clone(), 0.5),
+        hand,
+        camera: StubCamera::new(16, 16),
+    };
+    let executor = ClutchExecutor::new(
+        ExecutorConfig::new(ClutchMap::new(0.0, 1.0).unwrap()),
+        vec![skill("grasp", 0.1, 1.1), skill("pinch", 0.3, 0.8)],
+        SkillId(0),
+    )
+    .unwrap();
+    let setup = PairSetup {
+        executor,
+        arm_map: LeaderFollowerMap {
+            joints: (0..ARM).map(|j| format!("a{j}")).collect(),
+            maps: vec![JointMap::identity(-2.0, 2.0); ARM],
+        },
+        arm_guard: CommandGuard::new(GuardConfig::from_limits(&arm_limits, 0.1), &[0.0; ARM])
+            .unwrap(),
+        // A tight per-step limit so the jump to a start posture is rate-limited (clamps recorded).
+        hand_guard: CommandGuard::new(GuardConfig::from_limits(&hand_limits, 0.04), &[0.0; HAND])
+            .unwrap(),
+    };
+    let cfg = CopilotConfig {
+        camera_every: 5,
+        start_tolerance: 0.03,
+        ..CopilotConfig::default()
+    };
+    Copilot::new(
+        vec![devices],
+        vec![setup],
+        ScriptedSelector::new(vec![SkillId(0), SkillId(1)]),
+        cfg,
+    )
+    .unwrap()
+}
+
+fn description() -> DatasetDescription {
+    DatasetDescription {
+        name: "copilot-test".into(),
+        control_rate_hz: 100.0,
+        pairs: vec![PairDescription {
+            name: "right".into(),
+            hand_joints: (0..HAND).map(|j| format!("h{j}")).collect(),
+            arm_joints: (0..ARM).map(|j| format!("a{j}")).collect(),
+        }],
+        skills: vec!["grasp".into(), "pinch".into()],
+        cameras: vec![CameraDescription {
+            name: "wrist0".into(),
+            height: 16,
+            width: 16,
+            fps: 20.0,
+        }],
+        meta: Default::default(),
+    }
+}
+
+#[test]
+fn a_full_episode_with_reversal_and_reselection() {
+    let mut pilot = copilot(None);
+    let result = pilot.run_episode(115, |step, _| (step == 110).then_some(true));
+    assert_eq!(result.outcome, Outcome::Labelled(true));
+    let ep = &result.episode;
+    assert_eq!(ep.len(), 111);
+    let pair = &ep.pairs[0];
+    // Reselection at start-up (skill 0) and after the full reversal (skill 1).
+    let reselects: Vec<(usize, f64)> = ep
+        .events
+        .iter()
+        .filter(|e| e.kind == EventKind::Reselect)
+        .map(|e| (e.step, e.value))
+        .collect();
+    assert_eq!(reselects.len(), 2, "{reselects:?}");
+    assert_eq!(reselects[0], (0, 0.0));
+    assert_eq!(reselects[1].1, 1.0);
+    // The second reselection happens when the execution index returns to 0 after the release at
+    // step 45: the index had reached T_max − 1 = 20, so 20 backward steps later.
+    let exec = pair.exec.as_ref().unwrap();
+    assert_eq!(exec[reselects[1].0], 0);
+    assert!(exec[..45].contains(&20));
+    assert_eq!(reselects[1].0, 45 + 19, "index trace {:?}", &exec[40..70]);
+    let skill = pair.skill.as_ref().unwrap();
+    assert_eq!(skill[10], 0);
+    assert_eq!(*skill.last().unwrap(), 1);
+    // Hesitation: while the index holds, the raw command repeats (buffer[r], not the measurement).
+    let raw = pair.hand_command_raw.as_ref().unwrap();
+    let mut holds = 0;
+    for t in 1..ep.len() {
+        if exec[t] == exec[t - 1] && exec[t] > 0 && skill[t] == skill[t - 1] {
+            assert_eq!(raw.row(t), raw.row(t - 1), "step {t}");
+            holds += 1;
+        }
+    }
+    assert!(holds > 10, "{holds} hold steps");
+    // The guard slowed the jumps towards the start postures, and said so.
+    assert!(ep.events.iter().any(|e| e.kind == EventKind::GuardClamp));
+    let cmd = pair.hand_command.as_ref().unwrap();
+    for t in 1..ep.len() {
+        for j in 0..HAND {
+            assert!((cmd.row(t)[j] - cmd.row(t - 1)[j]).abs() <= 0.04 + 1e-12);
+        }
+    }
+    // Forward execution of skill 1 waited for the hand to reach its start posture.
+    let waits = ep
+        .events
+        .iter()
+        .filter(|e| e.kind == EventKind::Waiting && e.step > reselects[1].0)
+        .count();
+    assert!(waits >= 1);
+    assert_eq!(ep.cameras["wrist0"].len(), 23);
+    assert!(result.timing.steps == 111 && result.timing.missed == 0);
+
+    // Written and read back identical.
+    let dir = std::env::temp_dir().join(format!("nestdex-copilot-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut ds = Dataset::create(&dir, description()).unwrap();
+    let i = ds.append(ep).unwrap();
+    let back = Dataset::open(&dir).unwrap().episode(i).unwrap();
+    assert_eq!(&back, ep);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_fault_mid_episode_leaves_a_complete_marked_episode() {
+    // The hand stops answering at its 100th exchange (two per step: read, command).
+    let mut pilot = copilot(Some(100));
+    let result = pilot.run_episode(115, |_, _| None);
+    let Outcome::Fault(msg) = &result.outcome else {
+        panic!("expected a fault, got {:?}", result.outcome)
+    };
+    assert!(
+        msg.contains("hand") && msg.contains("stopped answering"),
+        "{msg}"
+    );
+    let ep = &result.episode;
+    assert_eq!(ep.len(), 50);
+    assert_eq!(ep.success, Some(false));
+    assert!(ep.metadata["fault_reason"].contains("hand"));
+    assert_eq!(ep.events.last().unwrap().kind, EventKind::Fault);
+    let dir = std::env::temp_dir().join(format!("nestdex-copilot-fault-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut ds = Dataset::create(&dir, description()).unwrap();
+    let i = ds.append(ep).unwrap();
+    assert_eq!(&Dataset::open(&dir).unwrap().episode(i).unwrap(), ep);
+    let _ = std::fs::remove_dir_all(&dir);
+}
