@@ -18,12 +18,15 @@
 
 pub use nestdex_act as act;
 pub use nestdex_clutch as clutch;
+pub use nestdex_copilot as copilot;
 pub use nestdex_core as core;
 pub use nestdex_data as data;
 pub use nestdex_ensemble as ensemble;
 pub use nestdex_eval as eval;
+pub use nestdex_hardware as hardware;
 pub use nestdex_hvae as hvae;
 pub use nestdex_kinematics as kinematics;
 pub use nestdex_nn as nn;
 pub use nestdex_retarget as retarget;
+pub use nestdex_select as select;
 pub use nestdex_vision as vision;
