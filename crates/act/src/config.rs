@@ -24,8 +24,8 @@ impl TransformerConfig {
     pub fn validate(&self) -> Result<()> {
         if self.d_model == 0
             || self.heads == 0
-            || self.d_model % self.heads != 0
-            || self.d_model % 2 != 0
+            || !self.d_model.is_multiple_of(self.heads)
+            || !self.d_model.is_multiple_of(2)
         {
             return Err(Error::Config(format!(
                 "d_model {} must be even and divisible by heads {}",

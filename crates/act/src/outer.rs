@@ -74,13 +74,13 @@ pub fn train_outer(
             ));
         }
     }
-    if let Some(c) = codec {
-        if c.command_dim() != hand_dof {
-            return Err(Error::Config(format!(
-                "the hand codec encodes {}-D commands, the dataset's hands have {hand_dof} joints",
-                c.command_dim()
-            )));
-        }
+    if let Some(c) = codec
+        && c.command_dim() != hand_dof
+    {
+        return Err(Error::Config(format!(
+            "the hand codec encodes {}-D commands, the dataset's hands have {hand_dof} joints",
+            c.command_dim()
+        )));
     }
     let hand_act = codec.map_or(hand_dof, |c| c.latent_dim());
     let act_per_pair = arm_dof + hand_act;

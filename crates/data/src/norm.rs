@@ -152,7 +152,7 @@ fn check_floor(std_floor: f64) -> Result<()> {
 }
 
 fn check_rows(what: &str, len: usize, dim: usize) -> Result<()> {
-    if len % dim == 0 {
+    if len.is_multiple_of(dim) {
         Ok(())
     } else {
         Err(Error::length(

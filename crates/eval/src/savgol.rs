@@ -51,7 +51,7 @@ pub fn window_samples(seconds: f64, rate_hz: f64) -> Result<usize> {
         });
     }
     let n = n as usize;
-    Ok(if n % 2 == 0 { n + 1 } else { n })
+    Ok(if n.is_multiple_of(2) { n + 1 } else { n })
 }
 
 /// A Savitzky–Golay filter with precomputed weights (see the [module docs](self)).
@@ -72,7 +72,7 @@ impl SavGol {
     ///
     /// Memory is `window²` weights (the off-centre rows serve the edges).
     pub fn new(window: usize, order: usize, deriv: usize, delta: f64) -> Result<Self> {
-        if window % 2 == 0 {
+        if window.is_multiple_of(2) {
             return Err(Error::WindowNotOdd(window));
         }
         if order >= window {

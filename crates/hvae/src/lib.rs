@@ -201,7 +201,7 @@ impl Hvae {
                 "command_dim, latent_dim, hidden and batch must be non-empty".into(),
             ));
         }
-        if commands.len() % d != 0 || commands.is_empty() {
+        if !commands.len().is_multiple_of(d) || commands.is_empty() {
             return Err(Error::Invalid(format!(
                 "{} values are not a whole number of {d}-D hand commands",
                 commands.len()
@@ -340,7 +340,7 @@ impl Hvae {
     /// Posterior means of many commands at once (row-major in and out).
     pub fn encode_batch(&self, commands: &[f64]) -> Result<Vec<f64>> {
         let d = self.config.command_dim;
-        if commands.len() % d != 0 {
+        if !commands.len().is_multiple_of(d) {
             return Err(Error::Invalid(format!(
                 "{} values are not whole {d}-D commands",
                 commands.len()
@@ -364,7 +364,7 @@ impl Hvae {
     /// Full hand commands from many latents at once (row-major in and out).
     pub fn decode_batch(&self, latents: &[f64]) -> Result<Vec<f64>> {
         let k = self.config.latent_dim;
-        if latents.len() % k != 0 {
+        if !latents.len().is_multiple_of(k) {
             return Err(Error::Invalid(format!(
                 "{} values are not whole {k}-D latents",
                 latents.len()

@@ -60,7 +60,7 @@ pub struct MultiHeadAttention {
 impl MultiHeadAttention {
     /// Attention over `dim` features split into `heads` heads (`dim % heads == 0`).
     pub fn new(dim: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
-        if heads == 0 || dim % heads != 0 {
+        if heads == 0 || !dim.is_multiple_of(heads) {
             return Err(candle_core::Error::Msg(format!(
                 "attention: model dimension {dim} is not divisible by {heads} heads"
             )));

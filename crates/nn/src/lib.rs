@@ -9,7 +9,8 @@
 //! progress bar.
 //!
 //! This crate is not in the original crate map: the H-VAE, the vision encoders and the
-//! action-chunk transformers all need it, and none of them may depend on another.
+//! action-chunk transformers all need it, and none of them may depend on another. It depends on
+//! `nestdex-data` only for its atomic-write protocol.
 //!
 //! ```
 //! use candle_core::{DType, Device, Tensor};
