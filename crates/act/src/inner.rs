@@ -118,21 +118,10 @@ pub fn train_inner(
         nestdex_nn::seeded_builder(&varmap, train_cfg.seed, DTYPE, device),
     )?;
     let mut opt = train::optimizer(&varmap, train_cfg)?;
-    let mut start = 0;
+    let start = train::resume(out, &varmap, &mut opt, device, |old: &InnerCheckpoint| {
+        (old.model == config).then_some(old.steps_done)
+    })?;
     let ckpt_path = out.join(CONFIG_FILE);
-    if ckpt_path.is_file() && out.join(MODEL_FILE).is_file() {
-        let old: InnerCheckpoint = nestdex_nn::load_json(&ckpt_path)?;
-        if old.model == config {
-            let tensors = nestdex_nn::load_tensors(&out.join(MODEL_FILE), device)?;
-            nestdex_nn::load_into_varmap(
-                &varmap,
-                &tensors,
-                &out.join(MODEL_FILE).display().to_string(),
-            )?;
-            train::load_optimizer(out, &mut opt, old.steps_done, device)?;
-            start = old.steps_done;
-        }
-    }
     let (h, b_obs, b_tgt) = (history, windows.obs_len(), windows.target_len());
     let mut obs = vec![0f32; b_obs];
     let mut tgt = vec![0f32; b_tgt];
@@ -231,14 +220,8 @@ impl InnerPolicy {
     /// Loads a policy directory written by [`train_inner`]. A missing or mis-shaped tensor is an
     /// error naming it and the file.
     pub fn load(dir: &Path, device: &Device) -> Result<Self> {
-        let checkpoint: InnerCheckpoint = nestdex_nn::load_json(&dir.join(CONFIG_FILE))?;
-        if checkpoint.kind != "inner" {
-            return Err(Error::Config(format!(
-                "{}: kind '{}' is not an inner policy",
-                dir.join(CONFIG_FILE).display(),
-                checkpoint.kind
-            )));
-        }
+        let checkpoint: InnerCheckpoint =
+            train::load_checkpoint(dir, "inner", |c: &InnerCheckpoint| &c.kind)?;
         let c = &checkpoint.model;
         let obs_stats = NormStats::load_expecting(&dir.join(OBS_STATS_FILE), 2 * c.dof)?;
         let act_stats = NormStats::load_expecting(&dir.join(ACTION_STATS_FILE), c.dof)?;

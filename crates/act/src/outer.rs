@@ -183,21 +183,11 @@ pub fn train_outer(
         hand_dof,
         hand_latent_dim: codec.map(|c| c.latent_dim()),
     };
-    let mut start = 0;
+    let start = train::resume(out, &varmap, &mut opt, device, |old: &OuterCheckpoint| {
+        (old.model == config && old.hand_latent_dim == ckpt.hand_latent_dim)
+            .then_some(old.steps_done)
+    })?;
     let cfg_path = out.join(CONFIG_FILE);
-    if cfg_path.is_file() && out.join(MODEL_FILE).is_file() {
-        let old: OuterCheckpoint = nestdex_nn::load_json(&cfg_path)?;
-        if old.model == config && old.hand_latent_dim == ckpt.hand_latent_dim {
-            let tensors = nestdex_nn::load_tensors(&out.join(MODEL_FILE), device)?;
-            nestdex_nn::load_into_varmap(
-                &varmap,
-                &tensors,
-                &out.join(MODEL_FILE).display().to_string(),
-            )?;
-            train::load_optimizer(out, &mut opt, old.steps_done, device)?;
-            start = old.steps_done;
-        }
-    }
     let (h_img, w_img) = config.vision.image_size;
     let ncam = cameras.len();
     let make_batch = |idx: &[usize]| -> Result<Batch<(ImageInput, Tensor)>> {
@@ -293,14 +283,8 @@ impl std::fmt::Debug for OuterPolicy {
 impl OuterPolicy {
     /// Loads a directory written by [`train_outer`].
     pub fn load(dir: &Path, device: &Device) -> Result<Self> {
-        let checkpoint: OuterCheckpoint = nestdex_nn::load_json(&dir.join(CONFIG_FILE))?;
-        if checkpoint.kind != "outer" {
-            return Err(Error::Config(format!(
-                "{}: kind '{}' is not an outer policy",
-                dir.join(CONFIG_FILE).display(),
-                checkpoint.kind
-            )));
-        }
+        let checkpoint: OuterCheckpoint =
+            train::load_checkpoint(dir, "outer", |c: &OuterCheckpoint| &c.kind)?;
         let c = &checkpoint.model;
         let s_stats = NormStats::load_expecting(&dir.join(OBS_STATS_FILE), c.pairs * c.state_dim)?;
         let a_stats =

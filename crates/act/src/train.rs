@@ -175,3 +175,48 @@ pub fn load_optimizer(dir: &Path, opt: &mut AdamW, step: usize, device: &Device)
     }
     Ok(())
 }
+
+/// Resumes from a checkpoint in `dir` when `compatible(old)` accepts its stored configuration:
+/// loads the weights into `varmap` and the optimiser state, and returns the step to continue
+/// from (0 when there is nothing to resume).
+pub fn resume<C: serde::de::DeserializeOwned>(
+    dir: &Path,
+    varmap: &VarMap,
+    opt: &mut AdamW,
+    device: &Device,
+    compatible: impl FnOnce(&C) -> Option<usize>,
+) -> Result<usize> {
+    let (cfg, weights) = (
+        dir.join(crate::inner::CONFIG_FILE),
+        dir.join(crate::inner::MODEL_FILE),
+    );
+    if !(cfg.is_file() && weights.is_file()) {
+        return Ok(0);
+    }
+    let old: C = nestdex_nn::load_json(&cfg)?;
+    let Some(steps_done) = compatible(&old) else {
+        return Ok(0);
+    };
+    let tensors = nestdex_nn::load_tensors(&weights, device)?;
+    nestdex_nn::load_into_varmap(varmap, &tensors, &weights.display().to_string())?;
+    load_optimizer(dir, opt, steps_done, device)?;
+    Ok(steps_done)
+}
+
+/// Reads a policy's `config.json` and checks its `kind` field (`kind_of(&c)`) is `expected`.
+pub fn load_checkpoint<C: serde::de::DeserializeOwned>(
+    dir: &Path,
+    expected: &str,
+    kind_of: impl FnOnce(&C) -> &str,
+) -> Result<C> {
+    let path = dir.join(crate::inner::CONFIG_FILE);
+    let c: C = nestdex_nn::load_json(&path)?;
+    let kind = kind_of(&c);
+    if kind != expected {
+        return Err(Error::Config(format!(
+            "{}: kind '{kind}' is not an {expected} policy",
+            path.display()
+        )));
+    }
+    Ok(c)
+}
