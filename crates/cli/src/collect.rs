@@ -5,14 +5,19 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use nestdex_act::{InnerPolicy, OuterPolicy};
-use nestdex_clutch::{ClutchExecutor, ClutchMap, ExecutorConfig, SkillSlot};
+use nestdex_clutch::{ClutchExecutor, ClutchMap, ExecutorConfig, ReplayPolicy, SkillSlot};
 use nestdex_copilot::{
-    AutoSetup, Autonomous, AutonomousConfig, Copilot, CopilotConfig, EpisodeResult, Outcome,
-    PairSetup,
+    AutoSetup, Autonomous, AutonomousConfig, Copilot, CopilotConfig, DeadlineStats, EpisodeResult,
+    Outcome, PairSetup,
 };
-use nestdex_core::{ActionCodec, Blocking, IdentityCodec, SelectionService, SkillId};
-use nestdex_data::{Dataset, DatasetDescription, META_TASK};
-use nestdex_ensemble::{EnsembleMode, TemporalEnsembler};
+use nestdex_core::{
+    ActionCodec, Blocking, ChunkPolicy, IdentityCodec, SelectionService, SkillId,
+};
+use nestdex_data::{Dataset, DatasetDescription, Episode, META_TASK};
+use nestdex_ensemble::{AnyEnsembler, EnsembleMode};
+use nestdex_sim::Rng;
+use nestdex_sim::human::HumanSkill;
+use nestdex_sim::teleop::RetargetedOperator;
 use nestdex_hardware::{CommandGuard, DexterousHand, FollowerArm, GuardConfig};
 use nestdex_hvae::Hvae;
 use nestdex_kinematics::robots;
@@ -27,32 +32,32 @@ fn err<E: std::fmt::Display>(context: String) -> impl FnOnce(E) -> CliError {
 }
 
 /// Options shared by `collect` and `rollout`.
-#[derive(Args, Debug)]
+#[derive(Args, Debug, Clone)]
 pub struct RunCommon {
     /// Platform: `sim` (the simulator) or `stub` (the kinematic stub).
     #[arg(long, default_value = "sim")]
-    platform: String,
+    pub(crate) platform: String,
     /// Task name (sim: bottle-grasp, pick-place, two-stage, bimanual-lift; stub: reach).
     #[arg(long)]
-    task: String,
+    pub(crate) task: String,
     /// Number of episodes.
     #[arg(long, default_value_t = 1)]
-    episodes: usize,
+    pub(crate) episodes: usize,
     /// Seed of the scenes.
     #[arg(long, default_value_t = 0)]
-    seed: u64,
+    pub(crate) seed: u64,
     /// Largest arm command change per step (rad).
     #[arg(long, default_value_t = 0.05)]
-    arm_step_limit: f64,
+    pub(crate) arm_step_limit: f64,
     /// Largest hand command change per step (rad).
     #[arg(long, default_value_t = 0.1)]
-    hand_step_limit: f64,
+    pub(crate) hand_step_limit: f64,
     /// cpu, or cuda / cuda:N (built with --features cuda).
     #[arg(long, default_value = "cpu")]
-    device: String,
+    pub(crate) device: String,
     /// Hide the progress bar.
     #[arg(long)]
-    quiet: bool,
+    pub(crate) quiet: bool,
 }
 
 /// Arguments of `nestdex collect`.
@@ -69,6 +74,20 @@ pub struct CollectArgs {
     /// Output dataset directory (created, or appended to when it exists).
     #[arg(long)]
     out: PathBuf,
+    /// Stop once this many attempts succeeded (`--episodes` stays the cap).
+    #[arg(long)]
+    until: Option<usize>,
+    /// What drives the hand: `skills` (the copilot: the manifest's inner policies) or
+    /// `operator` (the direct-retargeting baseline: the operator's own noisy hand, retargeted).
+    #[arg(long, default_value = "skills")]
+    hand: String,
+    /// With `--hand operator`: the operator's finger wander (standard deviation, as a
+    /// fraction of the closure range).
+    #[arg(long, default_value_t = 0.1)]
+    hand_noise: f64,
+    /// With `--hand skills`: `temporal` (Eq. 2) or `first` (the first action of each chunk).
+    #[arg(long, default_value = "temporal")]
+    ensemble: String,
 }
 
 /// Arguments of `nestdex rollout`.
@@ -169,8 +188,34 @@ fn guards(
     Ok((arm, hand))
 }
 
+/// How one attempt went (the recording itself goes to the dataset, not into memory).
+#[derive(Clone, Debug)]
+pub(crate) struct Attempt {
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Compute-time accounting.
+    pub timing: DeadlineStats,
+    /// Simulated (or wall) duration of the recording (s).
+    pub duration_s: f64,
+}
+
+impl Attempt {
+    fn new(result: &EpisodeResult, rate_hz: f64) -> Self {
+        Attempt {
+            outcome: result.outcome.clone(),
+            timing: result.timing.clone(),
+            duration_s: result.episode.len() as f64 / rate_hz,
+        }
+    }
+
+    /// True when the episode was labelled successful.
+    pub fn success(&self) -> bool {
+        self.outcome == Outcome::Labelled(true)
+    }
+}
+
 /// What a set of episodes came to.
-struct Summary {
+pub(crate) struct Summary {
     episodes: usize,
     successes: usize,
     faults: usize,
@@ -182,30 +227,30 @@ struct Summary {
 }
 
 impl Summary {
-    fn new(results: &[(EpisodeResult, f64)]) -> Self {
+    pub fn new(results: &[Attempt]) -> Self {
         let ok: Vec<f64> = results
             .iter()
-            .filter(|(r, _)| r.outcome == Outcome::Labelled(true))
-            .map(|(_, d)| *d)
+            .filter(|a| a.success())
+            .map(|a| a.duration_s)
             .collect();
         Summary {
             episodes: results.len(),
             successes: ok.len(),
             faults: results
                 .iter()
-                .filter(|(r, _)| matches!(r.outcome, Outcome::Fault(_)))
+                .filter(|a| matches!(a.outcome, Outcome::Fault(_)))
                 .count(),
             mean_success_s: (!ok.is_empty()).then(|| ok.iter().sum::<f64>() / ok.len() as f64),
-            total_s: results.iter().map(|(_, d)| d).sum(),
+            total_s: results.iter().map(|a| a.duration_s).sum(),
             p99_step_ms: results
                 .iter()
-                .map(|(r, _)| r.timing.p99_s * 1e3)
+                .map(|a| a.timing.p99_s * 1e3)
                 .fold(0.0, f64::max),
-            missed: results.iter().map(|(r, _)| r.timing.missed).sum(),
+            missed: results.iter().map(|a| a.timing.missed).sum(),
         }
     }
 
-    fn line(&self, what: &str) -> String {
+    pub fn line(&self, what: &str) -> String {
         let mean = self
             .mean_success_s
             .map_or("n/a".to_string(), |m| format!("{m:.2} s"));
@@ -215,7 +260,7 @@ impl Summary {
         )
     }
 
-    fn json(&self) -> serde_json::Value {
+    pub fn json(&self) -> serde_json::Value {
         json!({ "episodes": self.episodes, "successes": self.successes, "faults": self.faults,
                 "mean_success_s": self.mean_success_s, "total_s": self.total_s,
                 "p99_step_ms": self.p99_step_ms, "missed_deadlines": self.missed })
@@ -228,6 +273,189 @@ pub fn collect_cmd(a: CollectArgs) -> CliResult<Output> {
         PlatformKind::Stub => collect_on(StubPlatform::new(&a.common.task, a.common.seed)?, a),
         PlatformKind::Sim => collect_on(SimPlatform::new(&a.common.task, a.common.seed)?, a),
     }
+}
+
+/// The hand-skill slots of one pair: what runs the hand under the clutch.
+pub(crate) type Slot = SkillSlot<Box<dyn ChunkPolicy>, AnyEnsembler>;
+
+/// What drives the hands of a copilot-style episode.
+pub(crate) enum HandDrive<'a> {
+    /// The manifest's inner policies, their chunks merged by `mode`.
+    Skills(EnsembleMode),
+    /// Fixed-command replay of one trajectory (row k: the command at execution index k) under
+    /// the manifest's first skill's spec, each chunk's first action executed.
+    Replay(&'a [Vec<f64>]),
+    /// The operator's own hand retargeted onto the robot hand (the direct-teleoperation
+    /// baseline), with finger wander `noise`; the manifest's skill specs set the closure pace.
+    Operator {
+        /// Finger wander (fraction of the closure range).
+        noise: f64,
+    },
+}
+
+/// When a collection stops.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct StopRule {
+    /// At most this many attempts.
+    pub attempts: usize,
+    /// Stop early once this many succeeded.
+    pub successes: Option<usize>,
+}
+
+/// The manifest's inner policies, loaded from their checkpoints (once per pair and episode:
+/// each pair's executor owns its policies).
+pub(crate) struct Skills<'a> {
+    /// The manifest.
+    pub manifest: &'a SkillsManifest,
+    /// Where the policies run.
+    pub device: candle_core::Device,
+}
+
+impl Skills<'_> {
+    fn load(&self, i: usize) -> CliResult<InnerPolicy> {
+        let s = &self.manifest.skills[i];
+        InnerPolicy::load(&s.checkpoint, &self.device).map_err(err(format!(
+            "skill '{}' checkpoint {}",
+            s.name,
+            s.checkpoint.display()
+        )))
+    }
+}
+
+fn slots_for(drive: &HandDrive<'_>, skills: &Skills<'_>, seed: u64) -> CliResult<Vec<Slot>> {
+    let mut slots = Vec::new();
+    for (i, s) in skills.manifest.skills.iter().enumerate() {
+        let policy = skills.load(i)?;
+        let mut spec = policy.skill().clone();
+        spec.description = s.description.clone();
+        let (h, dof) = (spec.chunk_horizon, spec.dof());
+        let named = |what: &str| err(format!("skill '{}' {what}", s.name));
+        let (policy, ensembler): (Box<dyn ChunkPolicy>, AnyEnsembler) = match drive {
+            HandDrive::Skills(mode) => (
+                Box::new(policy),
+                mode.build(h, dof).map_err(named("ensembler"))?,
+            ),
+            HandDrive::Replay(rows) => (
+                Box::new(ReplayPolicy::new(rows, h).map_err(named("replay"))?),
+                EnsembleMode::FirstAction
+                    .build(h, dof)
+                    .map_err(named("ensembler"))?,
+            ),
+            HandDrive::Operator { noise } => {
+                let skill = HumanSkill::ALL
+                    .into_iter()
+                    .find(|k| k.name() == s.name)
+                    .unwrap_or(HumanSkill::Grasp);
+                let size = Rng::stream(seed, 0x512E + i as u64).range(0.9, 1.1);
+                let op = RetargetedOperator::new(skill, size, *noise, seed, spec.t_max, h)
+                    .map_err(named("operator hand"))?;
+                (
+                    Box::new(op),
+                    EnsembleMode::FirstAction
+                        .build(h, dof)
+                        .map_err(named("ensembler"))?,
+                )
+            }
+        };
+        slots.push(SkillSlot {
+            spec,
+            policy,
+            ensembler,
+        });
+    }
+    Ok(slots)
+}
+
+/// The scripted selector's choices for `pairs` pairs: the stage order for each pair in turn
+/// (every pair selects at start-up and after each full release), then the last skill again.
+pub(crate) fn scripted_choices(order: &[SkillId], pairs: usize) -> Box<dyn SelectionService> {
+    let mut choices: Vec<SkillId> = order
+        .iter()
+        .flat_map(|id| std::iter::repeat_n(*id, pairs))
+        .collect();
+    choices.extend(std::iter::repeat_n(
+        *order.last().unwrap_or(&SkillId(0)),
+        8 * pairs,
+    ));
+    Box::new(Blocking::new(ScriptedSelector::new(choices)))
+}
+
+/// Runs copilot-style episodes on `platform` until `stop`, handing each recording (labelled
+/// with the task) to `on_episode` as soon as it ends. `selector` makes each episode's skill
+/// selector from the stage order and the number of pairs.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn run_copilot<P: Platform>(
+    platform: &mut P,
+    c: &RunCommon,
+    skills: &Skills<'_>,
+    drive: &HandDrive<'_>,
+    order: &[SkillId],
+    selector: &mut dyn FnMut(&[SkillId], usize) -> CliResult<Box<dyn SelectionService>>,
+    stop: StopRule,
+    label: &str,
+    on_episode: &mut dyn FnMut(usize, Episode, &Attempt) -> CliResult<()>,
+) -> CliResult<Vec<Attempt>> {
+    let rate = platform.description().control_rate_hz;
+    let bar = Bar::new(label, stop.attempts, !c.quiet);
+    let mut results: Vec<Attempt> = Vec::new();
+    for e in 0..stop.attempts {
+        if stop
+            .successes
+            .is_some_and(|n| results.iter().filter(|a| a.success()).count() >= n)
+        {
+            break;
+        }
+        let mut devices = platform.operator_episode(e as u64)?;
+        let mut setups = Vec::new();
+        for (k, d) in devices.iter_mut().enumerate() {
+            let seed = c.seed.wrapping_mul(7919).wrapping_add(e as u64 * 31 + k as u64);
+            let slots = slots_for(drive, skills, seed)?;
+            let executor = ClutchExecutor::new(
+                ExecutorConfig::new(ClutchMap::new(0.0, 1.0).map_err(err("clutch map".into()))?),
+                slots,
+                order[0],
+            )
+            .map_err(err(format!("pair {k} executor")))?;
+            if executor.dof() != d.hand.dof() {
+                return fail(format!(
+                    "the skills command {} hand joints, the platform's hand has {}",
+                    executor.dof(),
+                    d.hand.dof()
+                ));
+            }
+            let (arm_q, hand_q) = measured(&mut d.arm, &mut d.hand, k)?;
+            let hand_limits = d.hand.limits().to_vec();
+            let (arm_guard, hand_guard) = guards(platform, k, &hand_limits, &arm_q, &hand_q, c)?;
+            setups.push(PairSetup {
+                executor,
+                arm_map: if d.arm.dof() == 7 {
+                    robots::arm_map()
+                } else {
+                    robots::identity_map(&robots::arm())
+                },
+                arm_guard,
+                hand_guard,
+            });
+        }
+        let pairs = devices.len();
+        let mut pilot = Copilot::new(devices, setups, selector(order, pairs)?, CopilotConfig::default())
+            .map_err(err("copilot".into()))?;
+        let max = platform.max_steps();
+        let result = pilot.run_episode(max, |step, p| {
+            let arms: Vec<_> = p.devices().iter().map(|d| &d.arm).collect();
+            let hands: Vec<_> = p.devices().iter().map(|d| &d.hand).collect();
+            platform.judge(step, &arms, &hands)
+        });
+        let attempt = Attempt::new(&result, rate);
+        let mut episode = result.episode;
+        episode
+            .metadata
+            .insert(META_TASK.into(), platform.task().to_string());
+        on_episode(e, episode, &attempt)?;
+        results.push(attempt);
+        bar.episode(results.iter().filter(|a| a.success()).count());
+    }
+    Ok(results)
 }
 
 fn collect_on<P: Platform>(mut platform: P, a: CollectArgs) -> CliResult<Output> {
@@ -246,109 +474,67 @@ fn collect_on<P: Platform>(mut platform: P, a: CollectArgs) -> CliResult<Output>
         .map(|s| manifest.id(s))
         .collect::<Result<_, _>>()
         .map_err(err("skill order".into()))?;
+    let drive = match a.hand.as_str() {
+        "skills" => HandDrive::Skills(parse_ensemble(&a.ensemble)?),
+        "operator" => HandDrive::Operator {
+            noise: a.hand_noise,
+        },
+        other => {
+            return fail(format!(
+                "unknown --hand '{other}' (known: skills, operator)"
+            ));
+        }
+    };
+    let skills = Skills {
+        manifest: &manifest,
+        device,
+    };
     let mut description = platform.description();
     description.skills = manifest.skills.iter().map(|s| s.name.clone()).collect();
     let mut ds = open_or_create(&a.out, description.clone())?;
-    let bar = Bar::new("collect", a.common.episodes, !a.common.quiet);
-    let mut results = Vec::new();
-    for e in 0..a.common.episodes {
-        let mut devices = platform.operator_episode(e as u64)?;
-        let devices_len = devices.len();
-        let mut setups = Vec::new();
-        for (k, d) in devices.iter_mut().enumerate() {
-            let mut slots = Vec::new();
-            for s in &manifest.skills {
-                let policy = InnerPolicy::load(&s.checkpoint, &device).map_err(err(format!(
-                    "skill '{}' checkpoint {}",
-                    s.name,
-                    s.checkpoint.display()
-                )))?;
-                let mut spec = policy.skill().clone();
-                spec.description = s.description.clone();
-                let ensembler = TemporalEnsembler::new(
-                    spec.chunk_horizon,
-                    spec.dof(),
-                    nestdex_ensemble::DEFAULT_M,
-                )
-                .map_err(err(format!("skill '{}' ensembler", s.name)))?;
-                slots.push(SkillSlot {
-                    spec,
-                    policy,
-                    ensembler,
-                });
-            }
-            let executor = ClutchExecutor::new(
-                ExecutorConfig::new(ClutchMap::new(0.0, 1.0).map_err(err("clutch map".into()))?),
-                slots,
-                order[0],
-            )
-            .map_err(err(format!("pair {k} executor")))?;
-            if executor.dof() != d.hand.dof() {
-                return fail(format!(
-                    "the skills command {} hand joints, the platform's hand has {}",
-                    executor.dof(),
-                    d.hand.dof()
-                ));
-            }
-            let (arm_q, hand_q) = measured(&mut d.arm, &mut d.hand, k)?;
-            let hand_limits = d.hand.limits().to_vec();
-            let (arm_guard, hand_guard) =
-                guards(&platform, k, &hand_limits, &arm_q, &hand_q, &a.common)?;
-            setups.push(PairSetup {
-                executor,
-                arm_map: if d.arm.dof() == 7 {
-                    robots::arm_map()
-                } else {
-                    robots::identity_map(&robots::arm())
-                },
-                arm_guard,
-                hand_guard,
-            });
-        }
-        // Every pair selects at start-up and after each full release: the scripted choices are
-        // the stage order for each pair in turn, then the last skill again.
-        let pairs = devices_len;
-        let mut choices: Vec<SkillId> = order
-            .iter()
-            .flat_map(|id| std::iter::repeat_n(*id, pairs))
-            .collect();
-        choices.extend(std::iter::repeat_n(
-            *order.last().unwrap_or(&SkillId(0)),
-            8 * pairs,
-        ));
-        let selector: Box<dyn SelectionService> =
-            Box::new(Blocking::new(ScriptedSelector::new(choices)));
-        let mut pilot = Copilot::new(devices, setups, selector, CopilotConfig::default())
-            .map_err(err("copilot".into()))?;
-        let max = platform.max_steps();
-        let result = pilot.run_episode(max, |step, p| {
-            let arms: Vec<_> = p.devices().iter().map(|d| &d.arm).collect();
-            let hands: Vec<_> = p.devices().iter().map(|d| &d.hand).collect();
-            platform.judge(step, &arms, &hands)
-        });
-        let mut episode = result.episode.clone();
-        episode
-            .metadata
-            .insert(META_TASK.into(), platform.task().to_string());
-        ds.append(&episode).map_err(err(format!(
-            "recording episode {e} into {}",
-            a.out.display()
-        )))?;
-        let duration = episode.len() as f64 / description.control_rate_hz;
-        results.push((result, duration));
-        bar.episode(
-            results
-                .iter()
-                .filter(|(r, _)| r.outcome == Outcome::Labelled(true))
-                .count(),
-        );
-    }
-    drop(bar);
+    let out = a.out.display().to_string();
+    let stop = StopRule {
+        attempts: a.common.episodes,
+        successes: a.until,
+    };
+    let results = run_copilot(
+        &mut platform,
+        &a.common,
+        &skills,
+        &drive,
+        &order,
+        &mut |order, pairs| Ok(scripted_choices(order, pairs)),
+        stop,
+        "collect",
+        &mut |e, episode, _| {
+            ds.append(&episode)
+                .map(|_| ())
+                .map_err(err(format!("recording episode {e} into {out}")))
+        },
+    )?;
     let s = Summary::new(&results);
+    let attempts: Vec<serde_json::Value> = results
+        .iter()
+        .map(|a| json!({"success": a.success(), "duration_s": a.duration_s}))
+        .collect();
     Ok(Output {
         text: format!("{}\nwrote {}", s.line("collect"), a.out.display()),
-        json: json!({ "task": platform.task(), "out": a.out, "summary": s.json() }),
+        json: json!({ "task": platform.task(), "out": a.out, "hand": a.hand,
+                      "summary": s.json(), "attempts": attempts }),
     })
+}
+
+/// `--ensemble` by name.
+pub(crate) fn parse_ensemble(name: &str) -> CliResult<EnsembleMode> {
+    match name {
+        "temporal" => Ok(EnsembleMode::Temporal {
+            m: nestdex_ensemble::DEFAULT_M,
+        }),
+        "first" => Ok(EnsembleMode::FirstAction),
+        other => fail(format!(
+            "unknown --ensemble '{other}' (known: temporal, first)"
+        )),
+    }
 }
 
 /// Runs `nestdex rollout`.
@@ -361,17 +547,7 @@ pub fn rollout_cmd(a: RolloutArgs) -> CliResult<Output> {
 
 fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output> {
     let device = nestdex_nn::parse_device(&a.common.device).map_err(err("device".into()))?;
-    let mode = match a.ensemble.as_str() {
-        "temporal" => EnsembleMode::Temporal {
-            m: nestdex_ensemble::DEFAULT_M,
-        },
-        "first" => EnsembleMode::FirstAction,
-        other => {
-            return fail(format!(
-                "unknown --ensemble '{other}' (known: temporal, first)"
-            ));
-        }
-    };
+    let mode = parse_ensemble(&a.ensemble)?;
     let description = platform.description();
     let mut ds = match &a.out {
         Some(dir) => Some(open_or_create(dir, description.clone())?),
@@ -451,7 +627,7 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
             platform.judge(step, &arms, &hands)
         });
         slot = Some(auto.into_policy());
-        let duration = result.episode.len() as f64 / description.control_rate_hz;
+        let attempt = Attempt::new(&result, description.control_rate_hz);
         if let Some(ds) = &mut ds {
             let mut episode = result.episode.clone();
             episode
@@ -460,13 +636,8 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
             ds.append(&episode)
                 .map_err(err("recording a rollout".into()))?;
         }
-        results.push((result, duration));
-        bar.episode(
-            results
-                .iter()
-                .filter(|(r, _)| r.outcome == Outcome::Labelled(true))
-                .count(),
-        );
+        results.push(attempt);
+        bar.episode(results.iter().filter(|a| a.success()).count());
     }
     drop(bar);
     let s = Summary::new(&results);
@@ -476,7 +647,9 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
     }
     Ok(Output {
         text,
-        json: json!({ "task": platform.task(), "policy": a.policy, "hvae": a.hvae, "summary": s.json() }),
+        json: json!({ "task": platform.task(), "policy": a.policy, "hvae": a.hvae, "ensemble": a.ensemble,
+                      "summary": s.json(),
+                      "attempts": results.iter().map(|a| json!({"success": a.success(), "duration_s": a.duration_s})).collect::<Vec<_>>() }),
     })
 }
 

@@ -58,6 +58,7 @@ pub mod operator;
 pub mod rng;
 pub mod scene;
 pub mod tasks;
+pub mod teleop;
 pub mod world;
 
 pub use geometry::{Pose, Shape};
