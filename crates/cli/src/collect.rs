@@ -10,18 +10,16 @@ use nestdex_copilot::{
     AutoSetup, Autonomous, AutonomousConfig, Copilot, CopilotConfig, DeadlineStats, EpisodeResult,
     Outcome, PairSetup,
 };
-use nestdex_core::{
-    ActionCodec, Blocking, ChunkPolicy, IdentityCodec, SelectionService, SkillId,
-};
+use nestdex_core::{ActionCodec, Blocking, ChunkPolicy, IdentityCodec, SelectionService, SkillId};
 use nestdex_data::{Dataset, DatasetDescription, Episode, META_TASK};
 use nestdex_ensemble::{AnyEnsembler, EnsembleMode};
-use nestdex_sim::Rng;
-use nestdex_sim::human::HumanSkill;
-use nestdex_sim::teleop::RetargetedOperator;
 use nestdex_hardware::{CommandGuard, DexterousHand, FollowerArm, GuardConfig};
 use nestdex_hvae::Hvae;
 use nestdex_kinematics::robots;
 use nestdex_select::{ScriptedSelector, SkillsManifest};
+use nestdex_sim::Rng;
+use nestdex_sim::human::HumanSkill;
+use nestdex_sim::teleop::RetargetedOperator;
 use serde_json::json;
 
 use crate::platform::{Platform, PlatformKind, SimPlatform, StubPlatform, check_platform};
@@ -300,6 +298,8 @@ pub(crate) struct StopRule {
     pub attempts: usize,
     /// Stop early once this many succeeded.
     pub successes: Option<usize>,
+    /// Stop early once this many were adjudicated (labelled a success or a failure).
+    pub adjudicated: Option<usize>,
 }
 
 /// The manifest's inner policies, loaded from their checkpoints (once per pair and episode:
@@ -380,6 +380,10 @@ pub(crate) fn scripted_choices(order: &[SkillId], pairs: usize) -> Box<dyn Selec
     Box::new(Blocking::new(ScriptedSelector::new(choices)))
 }
 
+/// Makes an episode's skill selector from the stage order and the number of pairs.
+pub(crate) type MakeSelector<'a> =
+    dyn FnMut(&[SkillId], usize) -> CliResult<Box<dyn SelectionService>> + 'a;
+
 /// Runs copilot-style episodes on `platform` until `stop`, handing each recording (labelled
 /// with the task) to `on_episode` as soon as it ends. `selector` makes each episode's skill
 /// selector from the stage order and the number of pairs.
@@ -390,7 +394,7 @@ pub(crate) fn run_copilot<P: Platform>(
     skills: &Skills<'_>,
     drive: &HandDrive<'_>,
     order: &[SkillId],
-    selector: &mut dyn FnMut(&[SkillId], usize) -> CliResult<Box<dyn SelectionService>>,
+    selector: &mut MakeSelector<'_>,
     stop: StopRule,
     label: &str,
     on_episode: &mut dyn FnMut(usize, Episode, &Attempt) -> CliResult<()>,
@@ -399,16 +403,24 @@ pub(crate) fn run_copilot<P: Platform>(
     let bar = Bar::new(label, stop.attempts, !c.quiet);
     let mut results: Vec<Attempt> = Vec::new();
     for e in 0..stop.attempts {
+        let labelled = results
+            .iter()
+            .filter(|a| matches!(a.outcome, Outcome::Labelled(_)))
+            .count();
         if stop
             .successes
             .is_some_and(|n| results.iter().filter(|a| a.success()).count() >= n)
+            || stop.adjudicated.is_some_and(|n| labelled >= n)
         {
             break;
         }
         let mut devices = platform.operator_episode(e as u64)?;
         let mut setups = Vec::new();
         for (k, d) in devices.iter_mut().enumerate() {
-            let seed = c.seed.wrapping_mul(7919).wrapping_add(e as u64 * 31 + k as u64);
+            let seed = c
+                .seed
+                .wrapping_mul(7919)
+                .wrapping_add(e as u64 * 31 + k as u64);
             let slots = slots_for(drive, skills, seed)?;
             let executor = ClutchExecutor::new(
                 ExecutorConfig::new(ClutchMap::new(0.0, 1.0).map_err(err("clutch map".into()))?),
@@ -438,8 +450,13 @@ pub(crate) fn run_copilot<P: Platform>(
             });
         }
         let pairs = devices.len();
-        let mut pilot = Copilot::new(devices, setups, selector(order, pairs)?, CopilotConfig::default())
-            .map_err(err("copilot".into()))?;
+        let mut pilot = Copilot::new(
+            devices,
+            setups,
+            selector(order, pairs)?,
+            CopilotConfig::default(),
+        )
+        .map_err(err("copilot".into()))?;
         let max = platform.max_steps();
         let result = pilot.run_episode(max, |step, p| {
             let arms: Vec<_> = p.devices().iter().map(|d| &d.arm).collect();
@@ -496,6 +513,7 @@ fn collect_on<P: Platform>(mut platform: P, a: CollectArgs) -> CliResult<Output>
     let stop = StopRule {
         attempts: a.common.episodes,
         successes: a.until,
+        adjudicated: None,
     };
     let results = run_copilot(
         &mut platform,

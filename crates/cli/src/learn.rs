@@ -98,6 +98,9 @@ pub struct TrainHvaeArgs {
     /// Which arm–hand pair's hand.
     #[arg(long, default_value_t = 0)]
     pair: usize,
+    /// Train on every episode, not only those labelled successful.
+    #[arg(long)]
+    all_episodes: bool,
     /// Epochs (paper: 100).
     #[arg(long, default_value_t = 100)]
     epochs: usize,
@@ -138,6 +141,9 @@ pub struct TrainOuterArgs {
     /// The encoder's input size (pixels, square; a multiple of its patch size).
     #[arg(long, default_value_t = 256)]
     encoder_size: usize,
+    /// Train on every episode, not only those labelled successful.
+    #[arg(long)]
+    all_episodes: bool,
     #[command(flatten)]
     common: CommonTrain,
 }
@@ -168,6 +174,27 @@ fn open(path: &PathBuf) -> CliResult<(Dataset, Vec<Episode>)> {
         .load_all()
         .map_err(err(format!("dataset {}", path.display())))?;
     Ok((ds, eps))
+}
+
+/// The demonstrations a task-level model learns from: the successful episodes when any episode
+/// carries a success label (failed and unlabelled attempts stay in the dataset but are not
+/// imitated), or every episode with `all`.
+fn demonstrations(path: &std::path::Path, eps: Vec<Episode>, all: bool) -> CliResult<Vec<Episode>> {
+    if all || eps.iter().all(|e| e.success.is_none()) {
+        return Ok(eps);
+    }
+    let n = eps.len();
+    let ok: Vec<Episode> = eps
+        .into_iter()
+        .filter(|e| e.success == Some(true))
+        .collect();
+    if ok.is_empty() {
+        return fail(format!(
+            "dataset {}: none of its {n} episodes succeeded (nothing to imitate; --all-episodes trains on them anyway)",
+            path.display()
+        ));
+    }
+    Ok(ok)
 }
 
 /// Runs `nestdex train-inner`.
@@ -242,6 +269,7 @@ pub fn train_inner_cmd(a: TrainInnerArgs) -> CliResult<Output> {
 pub fn train_hvae_cmd(a: TrainHvaeArgs) -> CliResult<Output> {
     let device = nestdex_nn::parse_device(&a.device).map_err(err("device".into()))?;
     let (ds, eps) = open(&a.dataset)?;
+    let eps = demonstrations(&a.dataset, eps, a.all_episodes)?;
     let pair = ds
         .description()
         .pairs
@@ -279,7 +307,8 @@ pub fn train_hvae_cmd(a: TrainHvaeArgs) -> CliResult<Output> {
     let n = commands.len() / pair.hand_dof();
     Ok(Output {
         text: format!(
-            "H-VAE ({n} hand commands, {} → {}): reconstruction {:.4} → {:.4}, KL {:.3}, {:.1} s\nwrote {}",
+            "H-VAE ({n} hand commands of {} episodes, {} → {}): reconstruction {:.4} → {:.4}, KL {:.3}, {:.1} s\nwrote {}",
+            eps.len(),
             cfg.command_dim,
             cfg.latent_dim,
             r.initial_recon,
@@ -288,7 +317,7 @@ pub fn train_hvae_cmd(a: TrainHvaeArgs) -> CliResult<Output> {
             r.seconds,
             a.out.display()
         ),
-        json: json!({ "commands": n, "initial_recon": r.initial_recon, "final_recon": r.final_recon,
+        json: json!({ "commands": n, "episodes": eps.len(), "initial_recon": r.initial_recon, "final_recon": r.final_recon,
                       "final_kl": r.final_kl, "seconds": r.seconds, "out": a.out }),
     })
 }
@@ -297,7 +326,16 @@ pub fn train_hvae_cmd(a: TrainHvaeArgs) -> CliResult<Output> {
 pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
     let preset = Preset::named(&a.common.preset).map_err(err("preset".into()))?;
     let device = nestdex_nn::parse_device(&a.common.device).map_err(err("device".into()))?;
-    let (ds, eps) = open(&a.dataset)?;
+    let (ds, all) = open(&a.dataset)?;
+    let total = all.len();
+    let eps = demonstrations(&a.dataset, all, a.all_episodes)?;
+    if a.encoder.is_some() && eps.len() != total {
+        return fail(format!(
+            "dataset {}: with --encoder the outer policy reads the embedding cache of every episode; {} of {total} succeeded — pass --all-episodes, or collect the successful ones into their own dataset",
+            a.dataset.display(),
+            eps.len()
+        ));
+    }
     let vae = match &a.hvae {
         Some(dir) => {
             Some(Hvae::load(dir, &device).map_err(err(format!("H-VAE {}", dir.display())))?)

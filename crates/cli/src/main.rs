@@ -6,12 +6,16 @@
 mod collect;
 mod demos;
 mod embed;
+mod experiment;
 mod jerk;
 mod learn;
+mod pipeline;
 mod platform;
+mod plot;
 mod retarget;
 mod stats;
 mod table;
+mod view;
 
 use clap::{Parser, Subcommand};
 
@@ -52,6 +56,14 @@ enum Command {
     /// Inspect a dataset.
     #[command(subcommand)]
     Dataset(learn::DatasetCommand),
+    /// Plot one recorded episode (positions, commands, efforts, clutch, execution index, skill changes).
+    View(view::ViewArgs),
+    /// Run everything on the simulator: skill demos → inner policies → copilot collection →
+    /// H-VAE → outer policies → autonomous rollouts → the paper's experiments → a report.
+    Pipeline(pipeline::PipelineArgs),
+    /// One of the paper's experiments (Q1–Q6) on a pipeline run directory, or the report.
+    #[command(subcommand)]
+    Experiment(experiment::ExperimentCommand),
 }
 
 /// What a subcommand produced: text for people and a JSON value for scripts.
@@ -60,9 +72,9 @@ pub struct Output {
     json: serde_json::Value,
 }
 
-fn main() {
-    let cli = Cli::parse();
-    let result = match cli.command {
+/// Runs one subcommand in this process.
+fn dispatch(command: Command) -> CliResult<Output> {
+    match command {
         Command::Stats(cmd) => stats::run(cmd),
         Command::Jerk(args) => jerk::run(args),
         Command::Retarget(args) => retarget::run(args),
@@ -74,7 +86,23 @@ fn main() {
         Command::SkillDemos(args) => demos::skill_demos_cmd(args),
         Command::Embed(args) => embed::run(args),
         Command::Rollout(args) => collect::rollout_cmd(args),
-    };
+        Command::View(args) => view::run(args),
+        Command::Pipeline(args) => pipeline::run(args),
+        Command::Experiment(cmd) => experiment::run(cmd),
+    }
+}
+
+/// Runs `nestdex ARGS…` in this process (the pipeline's stages), returning what it produced.
+pub fn run_args<S: AsRef<str>>(args: &[S]) -> CliResult<Output> {
+    let argv = std::iter::once("nestdex").chain(args.iter().map(AsRef::as_ref));
+    let cli = Cli::try_parse_from(argv)
+        .map_err(|e| CliError(format!("internal command line: {}", e.to_string().trim())))?;
+    dispatch(cli.command)
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = dispatch(cli.command);
     match result {
         Ok(out) => {
             if cli.json {

@@ -241,9 +241,8 @@ mod tests {
             samples.push(op.wander()[2]);
         }
         let mean = samples.iter().sum::<f64>() / samples.len() as f64;
-        let sd = (samples.iter().map(|w| (w - mean).powi(2)).sum::<f64>()
-            / samples.len() as f64)
-            .sqrt();
+        let sd =
+            (samples.iter().map(|w| (w - mean).powi(2)).sum::<f64>() / samples.len() as f64).sqrt();
         // 20 000 steps are 400 correlation times: the spread is within ~10 % of 0.1.
         assert!((sd - 0.1).abs() < 0.015, "sd {sd}");
         let first = run(&mut op, 30);
@@ -266,6 +265,9 @@ mod tests {
         let mut op = RetargetedOperator::new(HumanSkill::Grasp, 1.0, 0.1, 0, 10, 3).unwrap();
         let history = ProprioHistory::new(2, HAND_DOF).unwrap();
         let mut wrong = ActionChunk::zeros(2, HAND_DOF);
-        assert!(op.predict(&Observation::proprio(&history), &mut wrong).is_err());
+        assert!(
+            op.predict(&Observation::proprio(&history), &mut wrong)
+                .is_err()
+        );
     }
 }

@@ -1,0 +1,1594 @@
+//! `nestdex experiment …`: the paper's evaluation (Section 5, Q1–Q6) on a pipeline run
+//! directory (see [`crate::pipeline::Layout`]), and the report that gathers them.
+//!
+//! Q1 and Q2/Q3 only read the run's datasets; Q4, Q5 and Q6 run trials of their own on the
+//! simulator and keep them as datasets under `experiments/NAME/`, so their analysis can be
+//! rerun and checked. Every number comes from the simulator, not from the paper's hardware.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use clap::{Args, Subcommand};
+use nestdex_clutch::{ClutchExecutor, ClutchMap, ExecutorConfig, ReplayPolicy, SkillSlot};
+use nestdex_core::{
+    Blocking, ChunkPolicy, ClutchReading, ImageEncoder, ImageView, SelectionService, SkillId,
+    Tokens,
+};
+use nestdex_data::{Dataset, Episode, EventKind};
+use nestdex_ensemble::EnsembleMode;
+use nestdex_eval::{
+    Attempt, ClosedPose, ClosingThresholds, ClosureAt, JerkConfig, PostClosureWindow,
+    closing_p95_jerk, closure_step, effort_rms_series, fisher_exact, mann_whitney_u, median,
+    summarize, trial_effort,
+};
+use nestdex_select::{PrototypeSelector, SkillsManifest};
+use nestdex_sim::objects::ObjectKind;
+use nestdex_sim::scene::GraspScene;
+use nestdex_sim::tasks::TaskKind;
+use nestdex_sim::world::WorldConfig;
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+
+use crate::collect::{HandDrive, RunCommon, Skills, StopRule, run_copilot, scripted_choices};
+use crate::pipeline::{Layout, Plan, Variant, peak_memory_mib, write_atomic, write_json};
+use crate::platform::SimPlatform;
+use crate::plot::{Figure, Panel, PanelKind, Series, StripPoint, render_png};
+use crate::{CliError, CliResult, Output, fail};
+
+/// The experiments.
+#[derive(Subcommand, Debug)]
+pub enum ExperimentCommand {
+    /// Q1: collection success and time per successful demonstration, copilot vs the
+    /// direct-retargeting baseline (first 20 attempts of each collection).
+    Q1(RunArgs),
+    /// Q2/Q3: outer-policy success over the rollouts (Table III's three rows).
+    Q2q3(RunArgs),
+    /// Q4: fixed-command replay vs closed loop without / with temporal ensembling on the bottle
+    /// grasp: successes, Fisher p, closing-phase P95 jerk, Mann–Whitney p, effort.
+    Q4(Q4Args),
+    /// Q5: one grasp policy on the four objects: distances between final commanded postures.
+    Q5(RunArgs),
+    /// Q6: the prototype selector choosing skills in the two-stage and bimanual tasks.
+    Q6(RunArgs),
+    /// Gather the experiments into DIR/report.md and DIR/results.json.
+    Report(RunArgs),
+}
+
+/// A pipeline run directory.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// The pipeline's --out directory.
+    #[arg(long)]
+    run: PathBuf,
+    /// Hide the progress bars.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Arguments of `nestdex experiment q4`.
+#[derive(Args, Debug)]
+pub struct Q4Args {
+    #[command(flatten)]
+    run: RunArgs,
+    /// Adjudicated trials per condition (paper: 10).
+    #[arg(long, default_value_t = 10)]
+    trials: usize,
+}
+
+/// Runs `nestdex experiment …`.
+pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
+    match cmd {
+        ExperimentCommand::Q1(a) => {
+            let layout = Layout { root: a.run };
+            let plan = layout.read_plan()?;
+            let (json, md) = q1(&layout, &plan)?;
+            Ok(Output { text: md, json })
+        }
+        ExperimentCommand::Q2q3(a) => {
+            let layout = Layout { root: a.run };
+            let plan = layout.read_plan()?;
+            let (json, md) = q2q3(&layout, &plan)?;
+            Ok(Output { text: md, json })
+        }
+        ExperimentCommand::Q4(a) => q4(&Layout { root: a.run.run }, a.trials, a.run.quiet),
+        ExperimentCommand::Q5(a) => q5(&Layout { root: a.run }),
+        ExperimentCommand::Q6(a) => q6(&Layout { root: a.run }, a.quiet),
+        ExperimentCommand::Report(a) => report(&Layout { root: a.run }),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Shared helpers.
+
+fn open(dir: &Path) -> CliResult<(Dataset, Vec<Episode>)> {
+    let ds = Dataset::open(dir).map_err(|e| CliError(format!("dataset {}: {e}", dir.display())))?;
+    let eps = ds
+        .load_all()
+        .map_err(|e| CliError(format!("dataset {}: {e}", dir.display())))?;
+    Ok((ds, eps))
+}
+
+/// Joint-major columns of a row-major signal.
+fn columns(s: &nestdex_data::Signal) -> Vec<Vec<f64>> {
+    (0..s.cols()).map(|j| s.column(j).collect()).collect()
+}
+
+/// `a/b` as "a/b (rate %)".
+fn frac(a: u64, b: u64) -> String {
+    if b == 0 {
+        "0/0".into()
+    } else {
+        format!("{a}/{b} ({:.0} %)", 100.0 * a as f64 / b as f64)
+    }
+}
+
+fn fmt_p(p: Option<f64>) -> String {
+    match p {
+        None => "n/a".into(),
+        Some(p) if p < 1e-3 => format!("{p:.1e}"),
+        Some(p) => format!("{p:.4}"),
+    }
+}
+
+fn fmt_opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("n/a".into(), |v| format!("{v:.digits$}"))
+}
+
+fn median_of(values: impl IntoIterator<Item = Option<f64>>) -> Option<f64> {
+    let v: Vec<f64> = values.into_iter().flatten().collect();
+    median(&v).ok()
+}
+
+/// Saves an experiment's result (JSON and its markdown section) under its directory.
+fn save(layout: &Layout, name: &str, json: &Value, md: &str) -> CliResult<()> {
+    let dir = layout.experiment(name);
+    write_json(&dir.join("result.json"), json)?;
+    write_atomic(&dir.join("section.md"), md.as_bytes())
+}
+
+const SIM_NOTE: &str = "These numbers come from the embedded simulator (`nestdex-sim`), not from the paper's hardware; compare their shape, not their values.";
+
+// ---------------------------------------------------------------------------------------------
+// Q1: collection.
+
+/// Duration of a recorded episode (s): its steps over the dataset's control rate.
+fn duration(ep: &Episode, rate: f64) -> f64 {
+    ep.len() as f64 / rate
+}
+
+/// The first `n` attempts of a collection, as eval attempts.
+fn attempts(dir: &Path, n: usize) -> CliResult<Vec<Attempt>> {
+    let (ds, eps) = open(dir)?;
+    let rate = ds.description().control_rate_hz;
+    Ok(eps
+        .iter()
+        .take(n)
+        .map(|e| Attempt {
+            success: e.success == Some(true),
+            duration_s: duration(e, rate),
+        })
+        .collect())
+}
+
+/// The recorded time of a skill-demonstration dataset (s).
+fn demo_time(dir: &Path) -> CliResult<(usize, f64)> {
+    let (ds, eps) = open(dir)?;
+    let rate = ds.description().control_rate_hz;
+    Ok((eps.len(), eps.iter().map(|e| duration(e, rate)).sum()))
+}
+
+/// Q1 over the first 20 attempts of each collection.
+pub(crate) const Q1_ATTEMPTS: usize = 20;
+
+fn q1(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
+    let mut md = String::from(
+        "## Q1: collection (Table II)\n\nFirst 20 attempts of each collection. Time per successful demonstration = (sum of the attempts' durations + the recorded time of the skill demonstrations the task needs) / successes; the baseline needs no skill demonstrations.\n\n| task | method | attempts | successes | skill-demo time (s) | time per success (s) |\n|---|---|---:|---:|---:|---:|\n",
+    );
+    let mut rows = Vec::new();
+    for task in &plan.tasks {
+        let kind = TaskKind::named(task)
+            .ok_or_else(|| CliError(format!("plan.json names an unknown task '{task}'")))?;
+        let mut demo_s = 0.0;
+        let mut demo_n = 0;
+        for skill in kind.skills() {
+            let (n, t) = demo_time(&layout.demos(skill))?;
+            demo_n += n;
+            demo_s += t;
+        }
+        let mut per = Vec::new();
+        for baseline in [false, true] {
+            let a = attempts(&layout.collection(task, baseline), Q1_ATTEMPTS)?;
+            if a.is_empty() {
+                return fail(format!(
+                    "{}: no attempts recorded",
+                    layout.collection(task, baseline).display()
+                ));
+            }
+            let one_time = if baseline { 0.0 } else { demo_s };
+            let s = summarize(&a, one_time)?;
+            let method = if baseline {
+                "Direct retargeting (baseline)"
+            } else {
+                "NestDex copilot"
+            };
+            md.push_str(&format!(
+                "| {task} | {method} | {} | {} | {} | {} |\n",
+                s.trials,
+                frac(s.successes, s.trials),
+                if baseline {
+                    "—".to_string()
+                } else {
+                    format!("{demo_s:.1} ({demo_n} demos)")
+                },
+                fmt_opt(s.time_per_success_s, 2)
+            ));
+            per.push(s);
+        }
+        let p = fisher_exact(
+            per[0].successes,
+            per[0].trials,
+            per[1].successes,
+            per[1].trials,
+        )
+        .ok();
+        rows.push(json!({
+            "task": task,
+            "copilot": per[0], "baseline": per[1],
+            "skill_demo_time_s": demo_s, "skill_demos": demo_n,
+            "fisher_p": p,
+        }));
+    }
+    md.push_str("\nFisher's exact p (copilot vs baseline success): ");
+    md.push_str(
+        &rows
+            .iter()
+            .map(|r| {
+                format!(
+                    "{} {}",
+                    r["task"].as_str().unwrap_or(""),
+                    fmt_p(r["fisher_p"].as_f64())
+                )
+            })
+            .collect::<Vec<_>>()
+            .join(", "),
+    );
+    md.push_str(".\n\nThe simulated operator closes the hand as its clutch intent says and cannot feel contact; its finger wander is ");
+    md.push_str(&format!(
+        "{:.2} of the closure range. Where the two methods succeed equally often here, the simulator does not reproduce the paper's collection gap: its objects forgive a hand that closes past contact (position servos with compliant transmissions), which a real bottle or cup under a real hand need not.\n",
+        plan.hand_noise
+    ));
+    Ok((
+        json!({ "attempts_per_method": Q1_ATTEMPTS, "tasks": rows }),
+        md,
+    ))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Q2/Q3: autonomy.
+
+fn q2q3(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
+    let mut md = String::from(
+        "## Q2/Q3: autonomous outer policies (Table III)\n\nSuccess over the rollouts of each outer policy, trained on the successful demonstrations of its collection.\n\n| task | policy | successes |\n|---|---|---:|\n",
+    );
+    let mut rows = Vec::new();
+    for task in &plan.tasks {
+        let mut counts = BTreeMap::new();
+        for v in Variant::ALL {
+            let dir = layout.rollouts(task, v);
+            let cell = if dir.join("dataset.json").exists() {
+                let (_, eps) = open(&dir)?;
+                let ok = eps.iter().filter(|e| e.success == Some(true)).count() as u64;
+                counts.insert(v.name(), (ok, eps.len() as u64));
+                frac(ok, eps.len() as u64)
+            } else {
+                "N/A (no successful demonstration to train on)".into()
+            };
+            md.push_str(&format!("| {task} | {} | {cell} |\n", v.label()));
+        }
+        let p = match (counts.get("copilot"), counts.get("copilot-hvae")) {
+            (Some(a), Some(b)) => fisher_exact(a.0, a.1, b.0, b.1).ok(),
+            _ => None,
+        };
+        rows.push(json!({
+            "task": task,
+            "rows": Variant::ALL.iter().map(|v| json!({
+                "policy": v.label(),
+                "successes": counts.get(v.name()).map(|c| c.0),
+                "rollouts": counts.get(v.name()).map(|c| c.1),
+            })).collect::<Vec<_>>(),
+            "fisher_p_hvae": p,
+        }));
+        md.push_str(&format!(
+            "\n{task}: Fisher's exact p, with vs without the H-VAE: {}.\n",
+            fmt_p(p)
+        ));
+    }
+    md.push_str(&format!(
+        "\n{} rollouts per policy on scenes the collection did not see (seed + 500). The outer policies are CPU-sized (preset `{}`, {} steps).\n",
+        plan.rollouts, plan.outer.0, plan.outer.1
+    ));
+    Ok((json!({ "tasks": rows }), md))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Q4: online execution.
+
+/// The Savitzky–Golay windows of the jerk analysis (s).
+pub(crate) const JERK_WINDOWS: [f64; 3] = [0.11, 0.21, 0.31];
+
+/// What one Q4 trial measured.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub(crate) struct Trial {
+    /// The adjudicated outcome.
+    pub success: bool,
+    /// Closing-phase P95 jerk of the executed commands, per window of [`JERK_WINDOWS`]
+    /// (`None`: the trial never reached full closure).
+    pub jerk_executed: Vec<Option<f64>>,
+    /// The same before the per-step command limit.
+    pub jerk_raw: Vec<Option<f64>>,
+    /// Duration of the closing phase (λ 5 → 95 %), s.
+    pub closing_s: Option<f64>,
+    /// Median whole-hand effort RMS 0.5–5.5 s after full closure.
+    pub effort: Option<f64>,
+    /// Effort RMS against time from full closure (s), −1 … 6 s.
+    pub effort_curve: Vec<(f64, f64)>,
+}
+
+/// Measures one recorded copilot trial of pair 0; `last` is the skill's last execution index
+/// (T_max − 1). Signals the analysis needs and the episode lacks are an error naming them.
+pub(crate) fn measure_trial(ep: &Episode, rate: f64, last: usize) -> CliResult<Trial> {
+    let pair = ep
+        .pairs
+        .first()
+        .ok_or_else(|| CliError("episode has no arm–hand pair".into()))?;
+    let exec: Vec<usize> = pair
+        .exec
+        .as_ref()
+        .ok_or_else(|| CliError("episode has no execution index (not a copilot trial)".into()))?
+        .iter()
+        .map(|&i| i.max(0) as usize)
+        .collect();
+    let executed = columns(
+        pair.hand_command
+            .as_ref()
+            .ok_or_else(|| CliError("episode has no hand commands".into()))?,
+    );
+    let raw = pair.hand_command_raw.as_ref().map(columns);
+    let efforts = columns(&pair.hand_effort);
+    let reached = closure_step(&exec, last).is_ok();
+    let closed = ClosedPose::ExecIndex {
+        series: &exec,
+        last,
+    };
+    let thresholds = ClosingThresholds::default();
+    let mut closing_s = None;
+    let mut jerk = |cmds: &[Vec<f64>], w: f64, record: bool| -> Option<f64> {
+        if !reached {
+            return None;
+        }
+        let cfg = JerkConfig {
+            window_s: w,
+            ..JerkConfig::default()
+        };
+        let r = closing_p95_jerk(&ep.time, cmds, closed, &cfg, &thresholds).ok()?;
+        if record {
+            closing_s = Some((r.phase.end - r.phase.start) as f64 / cfg.rate_hz);
+        }
+        Some(r.p95)
+    };
+    let jerk_executed = JERK_WINDOWS
+        .iter()
+        .map(|&w| jerk(&executed, w, w == 0.21))
+        .collect();
+    let jerk_raw = JERK_WINDOWS
+        .iter()
+        .map(|&w| raw.as_ref().and_then(|r| jerk(r, w, false)))
+        .collect();
+    let at = ClosureAt::ExecIndex {
+        series: &exec,
+        last,
+    };
+    let effort = if reached {
+        trial_effort(&efforts, at, &PostClosureWindow::paper(rate)).ok()
+    } else {
+        None
+    };
+    let mut effort_curve = Vec::new();
+    if let (Ok(c), Ok(rms)) = (closure_step(&exec, last), effort_rms_series(&efforts)) {
+        for (i, v) in rms.iter().enumerate() {
+            let t = (i as f64 - c as f64) / rate;
+            if (-1.0..=6.0).contains(&t) {
+                effort_curve.push((t, *v));
+            }
+        }
+    }
+    Ok(Trial {
+        success: ep.success == Some(true),
+        jerk_executed,
+        jerk_raw,
+        closing_s,
+        effort,
+        effort_curve,
+    })
+}
+
+/// The Q4 conditions: key, label.
+pub(crate) const CONDITIONS: [(&str, &str); 3] = [
+    ("replay", "Fixed-command replay"),
+    ("first", "Closed-loop, no ensemble"),
+    ("temporal", "Closed-loop, temporal ensemble"),
+];
+
+/// Compares the conditions' trials: successes, Fisher p, jerk medians, Mann–Whitney p and the
+/// no-ensemble / ensemble median ratio, closing durations, effort by outcome.
+pub(crate) fn compare(conditions: &[(&str, Vec<Trial>)]) -> Value {
+    let get = |key: &str| conditions.iter().find(|(k, _)| *k == key).map(|(_, t)| t);
+    let succ = |t: &[Trial]| t.iter().filter(|x| x.success).count() as u64;
+    let mut out = serde_json::Map::new();
+    let mut per = serde_json::Map::new();
+    for (key, trials) in conditions {
+        let ok: Vec<&Trial> = trials.iter().filter(|t| t.success).collect();
+        let bad: Vec<&Trial> = trials.iter().filter(|t| !t.success).collect();
+        per.insert(
+            key.to_string(),
+            json!({
+                "trials": trials.len(), "successes": succ(trials),
+                "median_jerk_executed": (0..JERK_WINDOWS.len()).map(|w| median_of(trials.iter().map(|t| t.jerk_executed[w]))).collect::<Vec<_>>(),
+                "median_jerk_raw": (0..JERK_WINDOWS.len()).map(|w| median_of(trials.iter().map(|t| t.jerk_raw[w]))).collect::<Vec<_>>(),
+                "median_closing_s": median_of(trials.iter().map(|t| t.closing_s)),
+                "median_effort_successful": median_of(ok.iter().map(|t| t.effort)),
+                "median_effort_failed": median_of(bad.iter().map(|t| t.effort)),
+            }),
+        );
+    }
+    out.insert("conditions".into(), Value::Object(per));
+    let mut fisher = serde_json::Map::new();
+    for (a, b) in [
+        ("replay", "temporal"),
+        ("replay", "first"),
+        ("first", "temporal"),
+    ] {
+        if let (Some(x), Some(y)) = (get(a), get(b)) {
+            let p = fisher_exact(succ(x), x.len() as u64, succ(y), y.len() as u64).ok();
+            fisher.insert(format!("{a}_vs_{b}"), json!(p));
+        }
+    }
+    out.insert("fisher_p".into(), Value::Object(fisher));
+    if let (Some(first), Some(temporal)) = (get("first"), get("temporal")) {
+        let mwu = |f: &dyn Fn(&Trial) -> Option<f64>| -> (Option<f64>, Option<f64>) {
+            let x: Vec<f64> = first.iter().filter_map(f).collect();
+            let y: Vec<f64> = temporal.iter().filter_map(f).collect();
+            let p = mann_whitney_u(&x, &y).ok().map(|r| r.p);
+            let ratio = match (median(&x), median(&y)) {
+                (Ok(a), Ok(b)) if b > 0.0 => Some(a / b),
+                _ => None,
+            };
+            (p, ratio)
+        };
+        let mut windows = Vec::new();
+        for (w, seconds) in JERK_WINDOWS.iter().enumerate() {
+            let (pe, re) = mwu(&|t: &Trial| t.jerk_executed[w]);
+            let (pr, rr) = mwu(&|t: &Trial| t.jerk_raw[w]);
+            windows.push(
+                json!({ "window_s": seconds, "executed": {"mann_whitney_p": pe, "median_ratio": re},
+                                 "raw": {"mann_whitney_p": pr, "median_ratio": rr} }),
+            );
+        }
+        out.insert("first_vs_temporal_jerk".into(), json!(windows));
+        let (p, r) = mwu(&|t: &Trial| t.closing_s);
+        out.insert(
+            "first_vs_temporal_closing".into(),
+            json!({"mann_whitney_p": p, "median_ratio": r}),
+        );
+        let (p, r) = mwu(&|t: &Trial| if t.success { t.effort } else { None });
+        out.insert(
+            "first_vs_temporal_effort_successful".into(),
+            json!({"mann_whitney_p": p, "median_ratio": r}),
+        );
+    }
+    Value::Object(out)
+}
+
+/// The replay trajectory of a recorded trial: row k is the executed hand command the first
+/// time the execution index reached k on the way to full closure (a reversal's revisits are
+/// ignored), up to `last`.
+pub(crate) fn replay_rows(ep: &Episode, last: usize) -> CliResult<Vec<Vec<f64>>> {
+    let pair = ep
+        .pairs
+        .first()
+        .ok_or_else(|| CliError("episode has no arm–hand pair".into()))?;
+    let (Some(exec), Some(cmd)) = (&pair.exec, &pair.hand_command) else {
+        return fail("episode has no execution index or hand commands to replay");
+    };
+    let reached = exec.iter().copied().max().unwrap_or(0);
+    if reached < last as i64 {
+        return fail(format!(
+            "the trial never reached full closure (index {reached} of {last}): nothing to replay"
+        ));
+    }
+    let mut rows: Vec<Option<Vec<f64>>> = vec![None; last + 1];
+    for (t, &k) in exec.iter().enumerate() {
+        let k = k.max(0) as usize;
+        if k <= last && rows[k].is_none() {
+            rows[k] = Some(cmd.row(t).to_vec());
+        }
+        if k >= last {
+            break;
+        }
+    }
+    let mut out = Vec::with_capacity(last + 1);
+    for (k, r) in rows.into_iter().enumerate() {
+        match r.or_else(|| out.last().cloned()) {
+            Some(r) => out.push(r),
+            None => return fail(format!("the trial never executed index {k}")),
+        }
+    }
+    Ok(out)
+}
+
+fn q4(layout: &Layout, trials: usize, quiet: bool) -> CliResult<Output> {
+    if trials == 0 {
+        return fail("--trials must be at least 1");
+    }
+    let plan = layout.read_plan()?;
+    let dir = layout.experiment("q4");
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir)
+            .map_err(|e| CliError(format!("removing {}: {e}", dir.display())))?;
+    }
+    let manifest_path = layout.skills();
+    let manifest = SkillsManifest::load(&manifest_path)
+        .map_err(|e| CliError(format!("skills manifest {}: {e}", manifest_path.display())))?;
+    let grasp = manifest
+        .id("grasp")
+        .map_err(|e| CliError(format!("Q4 needs the grasp skill: {e}")))?;
+    let skills = Skills {
+        manifest: &manifest,
+        device: candle_core::Device::Cpu,
+    };
+    let policy = nestdex_act::InnerPolicy::load(
+        &manifest.skills[grasp.0].checkpoint,
+        &candle_core::Device::Cpu,
+    )
+    .map_err(|e| CliError(format!("grasp policy: {e}")))?;
+    let last = policy.skill().t_max - 1;
+    let seed = plan.seed.wrapping_add(4000);
+    let common = RunCommon {
+        platform: "sim".into(),
+        task: "bottle-grasp".into(),
+        episodes: 3 * trials,
+        seed,
+        arm_step_limit: 0.05,
+        hand_step_limit: 0.1,
+        device: "cpu".into(),
+        quiet,
+    };
+    let mut recorded: Vec<(&str, Vec<Trial>)> = Vec::new();
+    let mut replay_source = None;
+    let mut notes = Vec::new();
+    for key in ["temporal", "first", "replay"] {
+        let rows;
+        let drive = match key {
+            "temporal" => HandDrive::Skills(EnsembleMode::default()),
+            "first" => HandDrive::Skills(EnsembleMode::FirstAction),
+            _ => match &replay_source {
+                Some(ep) => {
+                    rows = replay_rows(ep, last)?;
+                    HandDrive::Replay(&rows)
+                }
+                None => {
+                    notes.push("No closed-loop temporal-ensemble trial succeeded, so there was no command trajectory to replay: the replay condition was not run.".to_string());
+                    continue;
+                }
+            },
+        };
+        let mut platform = SimPlatform::new("bottle-grasp", seed)?;
+        let mut description = nestdex_data::DatasetDescription {
+            ..crate::platform::Platform::description(&platform)
+        };
+        description.skills = manifest.skills.iter().map(|s| s.name.clone()).collect();
+        let out = dir.join(key);
+        let mut ds = Dataset::create(&out, description)
+            .map_err(|e| CliError(format!("creating {}: {e}", out.display())))?;
+        let mut trials_here = Vec::new();
+        let rate = 100.0;
+        run_copilot(
+            &mut platform,
+            &common,
+            &skills,
+            &drive,
+            &[grasp],
+            &mut |order, pairs| Ok(scripted_choices(order, pairs)),
+            StopRule {
+                attempts: 3 * trials,
+                successes: None,
+                adjudicated: Some(trials),
+            },
+            &format!("q4 {key}"),
+            &mut |_, ep, attempt| {
+                ds.append(&ep)
+                    .map_err(|e| CliError(format!("recording into {}: {e}", out.display())))?;
+                if matches!(attempt.outcome, nestdex_copilot::Outcome::Labelled(_)) {
+                    if key == "temporal" && attempt.success() && replay_source.is_none() {
+                        replay_source = Some(ep.clone());
+                    }
+                    trials_here.push(measure_trial(&ep, rate, last)?);
+                }
+                Ok(())
+            },
+        )?;
+        recorded.push((key, trials_here));
+    }
+    // Report in the paper's order.
+    let ordered: Vec<(&str, Vec<Trial>)> = CONDITIONS
+        .iter()
+        .filter_map(|(k, _)| {
+            recorded
+                .iter()
+                .find(|(r, _)| r == k)
+                .map(|(k, t)| (*k, t.clone()))
+        })
+        .collect();
+    let cmp = compare(&ordered);
+    let plots = q4_plots(&dir, &ordered)?;
+    let md = q4_markdown(&cmp, &ordered, trials, &notes);
+    let json = json!({
+        "task": "bottle-grasp", "trials_per_condition": trials, "seed": seed, "t_max": last + 1,
+        "jerk_windows_s": JERK_WINDOWS, "comparison": cmp,
+        "trials": ordered.iter().map(|(k, t)| (k.to_string(), json!(t.iter().map(|x| json!({
+            "success": x.success, "jerk_executed": x.jerk_executed, "jerk_raw": x.jerk_raw,
+            "closing_s": x.closing_s, "effort": x.effort})).collect::<Vec<_>>()))).collect::<serde_json::Map<_, _>>(),
+        "plots": plots, "notes": notes,
+    });
+    save(layout, "q4", &json, &md)?;
+    Ok(Output { text: md, json })
+}
+
+fn q4_markdown(
+    cmp: &Value,
+    ordered: &[(&str, Vec<Trial>)],
+    trials: usize,
+    notes: &[String],
+) -> String {
+    let mut md = format!(
+        "## Q4: online execution (bottle grasp, first {trials} adjudicated trials per condition)\n\n| condition | successes | P95 jerk executed, 0.21 s (rad/s³) | P95 jerk pre-limit, 0.21 s | closing duration (s) | effort RMS, successful | effort RMS, failed |\n|---|---:|---:|---:|---:|---:|---:|\n"
+    );
+    for (key, label) in CONDITIONS {
+        let Some((_, t)) = ordered.iter().find(|(k, _)| *k == key) else {
+            md.push_str(&format!("| {label} | not run | | | | | |\n"));
+            continue;
+        };
+        let c = &cmp["conditions"][key];
+        let n = t.len() as u64;
+        md.push_str(&format!(
+            "| {label} | {} | {} | {} | {} | {} | {} |\n",
+            frac(c["successes"].as_u64().unwrap_or(0), n),
+            fmt_opt(c["median_jerk_executed"][1].as_f64(), 1),
+            fmt_opt(c["median_jerk_raw"][1].as_f64(), 1),
+            fmt_opt(c["median_closing_s"].as_f64(), 2),
+            fmt_opt(c["median_effort_successful"].as_f64(), 3),
+            fmt_opt(c["median_effort_failed"].as_f64(), 3),
+        ));
+    }
+    md.push_str("\nMedians over trials. Jerk: closing phase (λ 5–95 %), resampled at 100 Hz, Savitzky–Golay order 3. Effort: median whole-hand effort RMS 0.5–5.5 s after full closure (the simulated drive's units, N·m).\n\n");
+    let f = &cmp["fisher_p"];
+    md.push_str(&format!(
+        "Fisher's exact p: replay vs temporal {}, replay vs no-ensemble {}, no-ensemble vs temporal {}.\n\n",
+        fmt_p(f["replay_vs_temporal"].as_f64()),
+        fmt_p(f["replay_vs_first"].as_f64()),
+        fmt_p(f["first_vs_temporal"].as_f64())
+    ));
+    if let Some(w) = cmp["first_vs_temporal_jerk"].as_array() {
+        md.push_str("No ensemble vs temporal ensemble, closing-phase P95 jerk:\n\n| window (s) | executed: median ratio | executed: Mann–Whitney p | pre-limit: median ratio | pre-limit: Mann–Whitney p |\n|---:|---:|---:|---:|---:|\n");
+        for x in w {
+            md.push_str(&format!(
+                "| {:.2} | {} | {} | {} | {} |\n",
+                x["window_s"].as_f64().unwrap_or(0.0),
+                fmt_opt(x["executed"]["median_ratio"].as_f64(), 2),
+                fmt_p(x["executed"]["mann_whitney_p"].as_f64()),
+                fmt_opt(x["raw"]["median_ratio"].as_f64(), 2),
+                fmt_p(x["raw"]["mann_whitney_p"].as_f64()),
+            ));
+        }
+        let c = &cmp["first_vs_temporal_closing"];
+        let e = &cmp["first_vs_temporal_effort_successful"];
+        md.push_str(&format!(
+            "\nClosing duration, no ensemble / temporal: median ratio {} (p {}). Post-closure effort of successful trials, no ensemble / temporal: median ratio {} (p {}).\n",
+            fmt_opt(c["median_ratio"].as_f64(), 2),
+            fmt_p(c["mann_whitney_p"].as_f64()),
+            fmt_opt(e["median_ratio"].as_f64(), 2),
+            fmt_p(e["mann_whitney_p"].as_f64()),
+        ));
+    }
+    md.push_str("\nPlots: `experiments/q4/jerk.png` (each dot a trial; filled: successful), `experiments/q4/effort.png` (effort RMS aligned at full closure), `experiments/q4/effort_trials.png`.\n");
+    for n in notes {
+        md.push_str(&format!("\n{n}\n"));
+    }
+    md
+}
+
+fn q4_plots(dir: &Path, ordered: &[(&str, Vec<Trial>)]) -> CliResult<Vec<String>> {
+    let categories: Vec<String> = ordered
+        .iter()
+        .map(|(k, _)| {
+            CONDITIONS
+                .iter()
+                .find(|(c, _)| c == k)
+                .map_or(k.to_string(), |(_, l)| l.to_string())
+        })
+        .collect();
+    let strip = |f: &dyn Fn(&Trial) -> Option<f64>| -> Vec<StripPoint> {
+        ordered
+            .iter()
+            .enumerate()
+            .flat_map(|(c, (_, trials))| {
+                trials.iter().filter_map(move |t| {
+                    f(t).map(|value| StripPoint {
+                        category: c,
+                        value,
+                        filled: t.success,
+                    })
+                })
+            })
+            .collect()
+    };
+    let mut panels = Vec::new();
+    for (w, seconds) in JERK_WINDOWS.iter().enumerate() {
+        panels.push(Panel {
+            title: format!(
+                "executed command, P95 |jerk| in the closing phase, SG window {seconds:.2} s"
+            ),
+            x_label: String::new(),
+            y_label: "rad/s^3".into(),
+            kind: PanelKind::Strip {
+                categories: categories.clone(),
+                points: strip(&|t: &Trial| t.jerk_executed[w]),
+            },
+            vlines: vec![],
+        });
+    }
+    panels.push(Panel {
+        title: "pre-limit command, P95 |jerk|, SG window 0.21 s".into(),
+        x_label: String::new(),
+        y_label: "rad/s^3".into(),
+        kind: PanelKind::Strip {
+            categories: categories.clone(),
+            points: strip(&|t: &Trial| t.jerk_raw[1]),
+        },
+        vlines: vec![],
+    });
+    let mut written = Vec::new();
+    let panels: Vec<Panel> = panels
+        .into_iter()
+        .filter(|p| matches!(&p.kind, PanelKind::Strip { points, .. } if !points.is_empty()))
+        .collect();
+    if !panels.is_empty() {
+        let path = dir.join("jerk.png");
+        render_png(
+            &Figure {
+                width: 900,
+                height: 300 * panels.len() as u32,
+                title: "Q4: closing-phase jerk (filled: successful trial, hollow: failed)".into(),
+                panels,
+            },
+            &path,
+        )?;
+        written.push(path.display().to_string());
+    }
+    let mut panels = Vec::new();
+    for ((_, trials), label) in ordered.iter().zip(&categories) {
+        let series: Vec<Series> = trials
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| !t.effort_curve.is_empty())
+            .map(|(i, t)| Series {
+                name: format!("{} {}", if t.success { "ok" } else { "fail" }, i + 1),
+                points: t.effort_curve.clone(),
+            })
+            .collect();
+        if !series.is_empty() {
+            panels.push(Panel {
+                title: format!("{label}: whole-hand effort RMS aligned at full closure"),
+                x_label: "time from full closure (s)".into(),
+                y_label: "effort RMS".into(),
+                kind: PanelKind::Lines(series),
+                vlines: vec![(0.0, "closure".into())],
+            });
+        }
+    }
+    if !panels.is_empty() {
+        let path = dir.join("effort.png");
+        render_png(
+            &Figure {
+                width: 900,
+                height: 300 * panels.len() as u32,
+                title: "Q4: contact effort".into(),
+                panels,
+            },
+            &path,
+        )?;
+        written.push(path.display().to_string());
+    }
+    let points = strip(&|t: &Trial| t.effort);
+    if !points.is_empty() {
+        let path = dir.join("effort_trials.png");
+        render_png(
+            &Figure {
+                width: 900,
+                height: 360,
+                title: "Q4: post-closure effort per trial (filled: successful)".into(),
+                panels: vec![Panel {
+                    title: "median effort RMS 0.5-5.5 s after closure".into(),
+                    x_label: String::new(),
+                    y_label: "effort RMS".into(),
+                    kind: PanelKind::Strip { categories, points },
+                    vlines: vec![],
+                }],
+            },
+            &path,
+        )?;
+        written.push(path.display().to_string());
+    }
+    Ok(written)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Q5: contact adaptation.
+
+/// Final postures of one grasp on one object.
+struct Grasped {
+    commanded: Vec<f64>,
+    measured: Vec<f64>,
+    force: f64,
+    /// Executed command at each execution index (for replay).
+    by_index: Vec<Vec<f64>>,
+}
+
+/// Closes `policy` around `object` through the clutch executor (clutch ramp 0 → 1 over 3 s,
+/// then held 1.5 s) in a [`GraspScene`].
+fn grasp_object(
+    object: ObjectKind,
+    seed: u64,
+    spec: &nestdex_core::SkillSpec,
+    policy: Box<dyn ChunkPolicy>,
+    mode: EnsembleMode,
+) -> CliResult<Grasped> {
+    let scene = GraspScene::new(object, seed, 0.0, 0.0);
+    let mut world = scene.world(WorldConfig::default(), seed);
+    let ensembler = mode
+        .build(spec.chunk_horizon, spec.dof())
+        .map_err(|e| CliError(format!("ensembler: {e}")))?;
+    let mut ex = ClutchExecutor::new(
+        ExecutorConfig::new(ClutchMap::new(0.0, 1.0).map_err(|e| CliError(e.to_string()))?),
+        vec![SkillSlot {
+            spec: spec.clone(),
+            policy,
+            ensembler,
+        }],
+        SkillId(0),
+    )
+    .map_err(|e| CliError(format!("executor: {e}")))?;
+    let dof = spec.dof();
+    let lower = world.hand_tree().lower_limits();
+    let upper = world.hand_tree().upper_limits();
+    let (mut q, mut e) = (vec![0.0; dof], vec![0.0; dof]);
+    let mut command = vec![0.0; dof];
+    let mut by_index: Vec<Vec<f64>> = Vec::new();
+    let steps = 450;
+    for step in 0..steps {
+        world.read_hand(0, &mut q, &mut e);
+        let clutch = (step as f64 / 300.0).min(1.0);
+        let s = ex
+            .step(ClutchReading(clutch), &q, &e)
+            .map_err(|err| CliError(format!("{} step {step}: {err}", object.name())))?;
+        for (j, c) in command.iter_mut().enumerate() {
+            *c = s.command[j].clamp(lower[j], upper[j]);
+        }
+        if command.iter().any(|c| !c.is_finite()) {
+            return fail(format!("{} step {step}: non-finite command", object.name()));
+        }
+        let k = s.index.0;
+        if k == by_index.len() {
+            by_index.push(command.clone());
+        }
+        world.pair_mut(0).hand.command.copy_from_slice(&command);
+        world.step();
+    }
+    world.read_hand(0, &mut q, &mut e);
+    Ok(Grasped {
+        commanded: command,
+        measured: q,
+        force: world.objects()[0].normal_force,
+        by_index,
+    })
+}
+
+fn distance(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+fn pairwise(names: &[&str], postures: &[Vec<f64>]) -> Vec<Value> {
+    let mut out = Vec::new();
+    for i in 0..postures.len() {
+        for j in i + 1..postures.len() {
+            out.push(json!({"a": names[i], "b": names[j], "distance_rad": distance(&postures[i], &postures[j])}));
+        }
+    }
+    out
+}
+
+fn q5(layout: &Layout) -> CliResult<Output> {
+    let plan = layout.read_plan()?;
+    let dir = layout.experiment("q5");
+    let manifest = SkillsManifest::load(&layout.skills())
+        .map_err(|e| CliError(format!("skills manifest: {e}")))?;
+    let grasp = manifest
+        .id("grasp")
+        .map_err(|e| CliError(format!("Q5 needs the grasp skill: {e}")))?;
+    let load = || {
+        nestdex_act::InnerPolicy::load(
+            &manifest.skills[grasp.0].checkpoint,
+            &candle_core::Device::Cpu,
+        )
+        .map_err(|e| CliError(format!("grasp policy: {e}")))
+    };
+    let spec = load()?.skill().clone();
+    let seed = plan.seed.wrapping_add(5000);
+    let objects = ObjectKind::ALL;
+    let names: Vec<&str> = objects.iter().map(|o| o.name()).collect();
+    let mut closed = Vec::new();
+    for o in objects {
+        closed.push(grasp_object(
+            o,
+            seed,
+            &spec,
+            Box::new(load()?),
+            EnsembleMode::default(),
+        )?);
+    }
+    // The replay: the bottle grasp's executed commands, replayed on every object.
+    let bottle = objects
+        .iter()
+        .position(|o| *o == ObjectKind::Bottle)
+        .unwrap_or(0);
+    let rows = closed[bottle].by_index.clone();
+    let mut replayed = Vec::new();
+    for o in objects {
+        let replay = ReplayPolicy::new(&rows, spec.chunk_horizon)
+            .map_err(|e| CliError(format!("replay: {e}")))?;
+        replayed.push(grasp_object(
+            o,
+            seed,
+            &spec,
+            Box::new(replay),
+            EnsembleMode::FirstAction,
+        )?);
+    }
+    let cmd: Vec<Vec<f64>> = closed.iter().map(|g| g.commanded.clone()).collect();
+    let meas: Vec<Vec<f64>> = closed.iter().map(|g| g.measured.clone()).collect();
+    let rcmd: Vec<Vec<f64>> = replayed.iter().map(|g| g.commanded.clone()).collect();
+    let rmeas: Vec<Vec<f64>> = replayed.iter().map(|g| g.measured.clone()).collect();
+    let d_cmd = pairwise(&names, &cmd);
+    let d_rcmd = pairwise(&names, &rcmd);
+    let d_meas = pairwise(&names, &meas);
+    let mut md = String::from(
+        "## Q5: contact adaptation (one grasp policy, four objects)\n\nJoint-space distance (rad, Euclidean over the 20 joints) between the final *commanded* postures, after a 3 s clutch ramp and 1.5 s hold in a fixed grasp scene per object. The replay column replays the policy's bottle grasp command trajectory unchanged.\n\n| objects | closed-loop policy: commanded | fixed-command replay: commanded | closed-loop policy: measured |\n|---|---:|---:|---:|\n",
+    );
+    for ((a, b), c) in d_cmd.iter().zip(&d_rcmd).zip(&d_meas) {
+        md.push_str(&format!(
+            "| {} – {} | {:.3} | {:.3} | {:.3} |\n",
+            a["a"].as_str().unwrap_or(""),
+            a["b"].as_str().unwrap_or(""),
+            a["distance_rad"].as_f64().unwrap_or(f64::NAN),
+            b["distance_rad"].as_f64().unwrap_or(f64::NAN),
+            c["distance_rad"].as_f64().unwrap_or(f64::NAN),
+        ));
+    }
+    md.push_str("\nFinal normal force on the object (N): ");
+    md.push_str(
+        &names
+            .iter()
+            .zip(&closed)
+            .zip(&replayed)
+            .map(|((n, c), r)| format!("{n} {:.1} (replay {:.1})", c.force, r.force))
+            .collect::<Vec<_>>()
+            .join(", "),
+    );
+    md.push_str(".\n\nThe policy sees only joint positions and efforts: different commanded postures mean it reacted to contact. Replay commands the same posture for every object by construction. Picture: `experiments/q5/postures.png`.\n");
+    let joint_series = |post: &[Vec<f64>]| -> Vec<Series> {
+        names
+            .iter()
+            .zip(post)
+            .map(|(n, p)| Series {
+                name: n.to_string(),
+                points: p.iter().enumerate().map(|(j, v)| (j as f64, *v)).collect(),
+            })
+            .collect()
+    };
+    let panel = |title: &str, post: &[Vec<f64>]| Panel {
+        title: title.into(),
+        x_label: "hand joint".into(),
+        y_label: "rad".into(),
+        kind: PanelKind::Lines(joint_series(post)),
+        vlines: vec![],
+    };
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| CliError(format!("creating {}: {e}", dir.display())))?;
+    let png = dir.join("postures.png");
+    render_png(
+        &Figure {
+            width: 900,
+            height: 1000,
+            title: "Q5: final hand postures per object".into(),
+            panels: vec![
+                panel("closed-loop policy: final commanded posture", &cmd),
+                panel("fixed-command replay: final commanded posture", &rcmd),
+                panel("closed-loop policy: final measured posture", &meas),
+                panel("fixed-command replay: final measured posture", &rmeas),
+            ],
+        },
+        &png,
+    )?;
+    let json = json!({
+        "objects": names, "seed": seed,
+        "commanded": {"policy": cmd, "replay": rcmd},
+        "measured": {"policy": meas, "replay": rmeas},
+        "distances": {"policy_commanded": d_cmd, "replay_commanded": d_rcmd, "policy_measured": d_meas},
+        "normal_force_n": {"policy": closed.iter().map(|g| g.force).collect::<Vec<_>>(),
+                            "replay": replayed.iter().map(|g| g.force).collect::<Vec<_>>()},
+        "plot": png.display().to_string(),
+    });
+    save(layout, "q5", &json, &md)?;
+    Ok(Output { text: md, json })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Q6: skill selection.
+
+/// A thumbnail image encoder for the prototype selector: the image average-pooled to 8 × 8
+/// RGB cells, centred and scaled to unit length, as one 192-D token.
+pub(crate) struct Thumbnail;
+
+/// Cells per side of [`Thumbnail`].
+const THUMB: usize = 8;
+
+impl ImageEncoder for Thumbnail {
+    fn token_count(&self) -> usize {
+        1
+    }
+    fn token_dim(&self) -> usize {
+        THUMB * THUMB * 3
+    }
+    fn encode(&mut self, image: &ImageView<'_>) -> nestdex_core::Result<Tokens> {
+        let mut sum = vec![0f64; THUMB * THUMB * 3];
+        let mut count = vec![0f64; THUMB * THUMB];
+        for y in 0..image.height {
+            let cy = y * THUMB / image.height;
+            for x in 0..image.width {
+                let cx = x * THUMB / image.width;
+                let c = cy * THUMB + cx;
+                let p = (y * image.width + x) * 3;
+                for ch in 0..3 {
+                    sum[c * 3 + ch] += f64::from(image.rgb[p + ch]);
+                }
+                count[c] += 1.0;
+            }
+        }
+        for (i, v) in sum.iter_mut().enumerate() {
+            *v /= count[i / 3].max(1.0);
+        }
+        let mean = sum.iter().sum::<f64>() / sum.len() as f64;
+        let norm = sum
+            .iter()
+            .map(|v| (v - mean).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            .max(1e-9);
+        Ok(Tokens {
+            count: 1,
+            dim: sum.len(),
+            data: sum.iter().map(|v| ((v - mean) / norm) as f32).collect(),
+        })
+    }
+}
+
+/// The selections of a recorded episode: (pair, step, chosen skill).
+fn selections(ep: &Episode) -> Vec<(usize, usize, usize)> {
+    ep.events
+        .iter()
+        .filter(|e| e.kind == EventKind::Reselect)
+        .map(|e| (e.pair.unwrap_or(0), e.step, e.value.max(0.0) as usize))
+        .collect()
+}
+
+fn q6(layout: &Layout, quiet: bool) -> CliResult<Output> {
+    let plan = layout.read_plan()?;
+    let dir = layout.experiment("q6");
+    let manifest = SkillsManifest::load(&layout.skills())
+        .map_err(|e| CliError(format!("skills manifest: {e}")))?;
+    let skill_names: Vec<String> = manifest.skills.iter().map(|s| s.name.clone()).collect();
+    // Examples: the wrist frame each pair saw when the scripted selector chose a skill during
+    // the copilot collections (the chosen skill is the true stage there).
+    let mut selector = PrototypeSelector::new(Thumbnail);
+    let mut examples = vec![0usize; skill_names.len()];
+    for task in &plan.tasks {
+        let (_, eps) = open(&layout.collection(task, false))?;
+        for ep in eps.iter().filter(|e| e.success == Some(true)).take(5) {
+            for (pair, step, skill) in selections(ep) {
+                let cam = nestdex_copilot::camera_name(pair);
+                let Some(frames) = ep.cameras.get(&cam) else {
+                    continue;
+                };
+                let Some(i) = frames.latest_at(step) else {
+                    continue;
+                };
+                let Some(rgb) = frames.frame(i) else { continue };
+                let img = ImageView::new(frames.width(), frames.height(), rgb)
+                    .map_err(|e| CliError(format!("frame: {e}")))?;
+                selector
+                    .add_example(SkillId(skill), &img)
+                    .map_err(|e| CliError(format!("prototype example: {e}")))?;
+                if let Some(n) = examples.get_mut(skill) {
+                    *n += 1;
+                }
+            }
+        }
+    }
+    if selector.examples() == 0 {
+        return fail(
+            "Q6: the copilot collections hold no selection frames to learn prototypes from",
+        );
+    }
+    let shared = std::rc::Rc::new(std::cell::RefCell::new(Some(selector)));
+    let skills = Skills {
+        manifest: &manifest,
+        device: candle_core::Device::Cpu,
+    };
+    let n = skill_names.len();
+    let mut md = String::from(
+        "## Q6: skill selection and reuse (prototype selector)\n\nA nearest-prototype selector (8×8 colour thumbnails of the wrist camera, cosine similarity) chooses the skill at start-up and after each full release; its prototypes are the frames at which the scripted selector chose during the copilot collections. The true skill of a selection is the task's stage order for that pair.\n\n",
+    );
+    let mut tasks_json = Vec::new();
+    let episodes = plan.rollouts.clamp(2, 5);
+    for task in plan
+        .tasks
+        .iter()
+        .filter(|t| *t == "two-stage" || *t == "bimanual-lift")
+    {
+        let kind = TaskKind::named(task).ok_or_else(|| CliError(format!("unknown task {task}")))?;
+        let order: Vec<SkillId> = kind
+            .skills()
+            .iter()
+            .map(|s| manifest.id(s))
+            .collect::<Result<_, _>>()
+            .map_err(|e| CliError(format!("skill order: {e}")))?;
+        let mut platform = SimPlatform::new(task, plan.seed.wrapping_add(6000))?;
+        let mut description = crate::platform::Platform::description(&platform);
+        description.skills = skill_names.clone();
+        let out = dir.join(task);
+        let mut ds = Dataset::create(&out, description)
+            .map_err(|e| CliError(format!("creating {}: {e}", out.display())))?;
+        let common = RunCommon {
+            platform: "sim".into(),
+            task: task.clone(),
+            episodes,
+            seed: plan.seed.wrapping_add(6000),
+            arm_step_limit: 0.05,
+            hand_step_limit: 0.1,
+            device: "cpu".into(),
+            quiet,
+        };
+        let mut confusion = vec![vec![0u64; n]; n];
+        let mut sequences = Vec::new();
+        let mut successes = 0u64;
+        let holder = shared.clone();
+        run_copilot(
+            &mut platform,
+            &common,
+            &skills,
+            &HandDrive::Skills(EnsembleMode::default()),
+            &order,
+            &mut |_, _| {
+                let sel = holder
+                    .borrow_mut()
+                    .take()
+                    .ok_or_else(|| CliError("internal: prototype selector in use".into()))?;
+                Ok(Box::new(Returning {
+                    inner: Some(Blocking::new(sel)),
+                    home: holder.clone(),
+                }) as Box<dyn SelectionService>)
+            },
+            StopRule {
+                attempts: episodes,
+                successes: None,
+                adjudicated: None,
+            },
+            &format!("q6 {task}"),
+            &mut |_, ep, attempt| {
+                successes += u64::from(attempt.success());
+                let mut seen = BTreeMap::<usize, usize>::new();
+                let mut seq = Vec::new();
+                for (pair, step, chosen) in selections(&ep) {
+                    let nth = seen.entry(pair).or_insert(0);
+                    let truth = order.get(*nth).or(order.last()).map_or(0, |s| s.0);
+                    *nth += 1;
+                    if truth < n && chosen < n {
+                        confusion[truth][chosen] += 1;
+                    }
+                    seq.push(json!({"pair": pair, "step": step, "chosen": skill_names.get(chosen), "true": skill_names.get(truth)}));
+                }
+                sequences.push(json!({"success": attempt.success(), "selections": seq}));
+                ds.append(&ep)
+                    .map(|_| ())
+                    .map_err(|e| CliError(format!("recording into {}: {e}", out.display())))
+            },
+        )?;
+        let total: u64 = confusion.iter().flatten().sum();
+        let correct: u64 = (0..n).map(|i| confusion[i][i]).sum();
+        md.push_str(&format!(
+            "**{task}** ({episodes} episodes, {successes} successful): {} selections correct.\n\n| true \\ chosen | {} |\n|---|{}\n",
+            frac(correct, total),
+            skill_names.join(" | "),
+            "---:|".repeat(n)
+        ));
+        for (i, row) in confusion.iter().enumerate() {
+            md.push_str(&format!(
+                "| {} | {} |\n",
+                skill_names[i],
+                row.iter()
+                    .map(|c| c.to_string())
+                    .collect::<Vec<_>>()
+                    .join(" | ")
+            ));
+        }
+        if let Some(first) = sequences.first() {
+            let seq: Vec<String> = first["selections"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .map(|s| {
+                    format!(
+                        "pair {} → {} (true {})",
+                        s["pair"],
+                        s["chosen"].as_str().unwrap_or("?"),
+                        s["true"].as_str().unwrap_or("?")
+                    )
+                })
+                .collect();
+            md.push_str(&format!(
+                "\nFirst episode's sequence: {}.\n\n",
+                seq.join(", ")
+            ));
+        }
+        tasks_json.push(
+            json!({"task": task, "episodes": episodes, "successes": successes,
+            "confusion": confusion, "skills": skill_names, "sequences": sequences,
+            "correct": correct, "selections": total}),
+        );
+    }
+    let json = json!({ "examples_per_skill": examples, "tasks": tasks_json });
+    save(layout, "q6", &json, &md)?;
+    Ok(Output { text: md, json })
+}
+
+/// A selection service that hands its selector back to `home` when dropped (one prototype
+/// selector serves every episode).
+struct Returning<S: nestdex_core::SkillSelector> {
+    inner: Option<Blocking<S>>,
+    home: std::rc::Rc<std::cell::RefCell<Option<S>>>,
+}
+
+impl<S: nestdex_core::SkillSelector> SelectionService for Returning<S> {
+    fn begin(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> nestdex_core::Result<()> {
+        match &mut self.inner {
+            Some(b) => b.begin(image, descriptions),
+            None => Err(nestdex_core::Error::Config("selector gone".into())),
+        }
+    }
+    fn poll(&mut self) -> nestdex_core::Result<Option<SkillId>> {
+        match &mut self.inner {
+            Some(b) => b.poll(),
+            None => Err(nestdex_core::Error::Config("selector gone".into())),
+        }
+    }
+}
+
+impl<S: nestdex_core::SkillSelector> Drop for Returning<S> {
+    fn drop(&mut self) {
+        if let Some(b) = self.inner.take() {
+            *self.home.borrow_mut() = Some(b.selector);
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The report.
+
+fn read_section(layout: &Layout, name: &str) -> CliResult<Option<(Value, String)>> {
+    let dir = layout.experiment(name);
+    let (j, m) = (dir.join("result.json"), dir.join("section.md"));
+    if !j.exists() || !m.exists() {
+        return Ok(None);
+    }
+    let io = |p: &Path, e: std::io::Error| CliError(format!("{}: {e}", p.display()));
+    let json: Value = serde_json::from_str(&std::fs::read_to_string(&j).map_err(|e| io(&j, e))?)
+        .map_err(|e| CliError(format!("{}: {e}", j.display())))?;
+    let md = std::fs::read_to_string(&m).map_err(|e| io(&m, e))?;
+    Ok(Some((json, md)))
+}
+
+fn report(layout: &Layout) -> CliResult<Output> {
+    let plan = layout.read_plan()?;
+    let mut md = format!(
+        "# NestDex pipeline report\n\nRun `{}` ({} mode, seed {}; tasks: {}). {SIM_NOTE}\n\n",
+        layout.root.display(),
+        plan.mode,
+        plan.seed,
+        plan.tasks.join(", ")
+    );
+    let mut results = serde_json::Map::new();
+    results.insert(
+        "plan".into(),
+        serde_json::to_value(&plan).map_err(|e| CliError(e.to_string()))?,
+    );
+    // Stage outputs: datasets and training curves.
+    let mut stages = serde_json::Map::new();
+    let stage_dir = layout.root.join("stages");
+    let mut names: Vec<(std::time::SystemTime, PathBuf)> = std::fs::read_dir(&stage_dir)
+        .map_err(|e| CliError(format!("{}: {e}", stage_dir.display())))?
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+        .map(|e| {
+            let t = e
+                .metadata()
+                .and_then(|m| m.modified())
+                .unwrap_or(std::time::UNIX_EPOCH);
+            (t, e.path())
+        })
+        .collect();
+    // In the order the stages finished.
+    names.sort();
+    let names: Vec<PathBuf> = names.into_iter().map(|(_, p)| p).collect();
+    md.push_str("## Stages\n\n| stage | wall time (s) | result |\n|---|---:|---|\n");
+    for p in &names {
+        let text =
+            std::fs::read_to_string(p).map_err(|e| CliError(format!("{}: {e}", p.display())))?;
+        let v: Value =
+            serde_json::from_str(&text).map_err(|e| CliError(format!("{}: {e}", p.display())))?;
+        let name = p
+            .file_stem()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_default();
+        if name == "timing" {
+            results.insert("timing".into(), v);
+            continue;
+        }
+        let o = &v["output"];
+        let what = if let Some(r) = v["skipped"].as_str() {
+            format!("skipped: {r}")
+        } else if let Some(f) = o["final_loss"].as_f64() {
+            format!(
+                "loss {:.4} → {f:.4} over {} steps",
+                o["initial_loss"].as_f64().unwrap_or(f64::NAN),
+                o["steps"]
+            )
+        } else if let Some(f) = o["final_recon"].as_f64() {
+            format!(
+                "reconstruction {:.4} → {f:.4}, KL {:.3}",
+                o["initial_recon"].as_f64().unwrap_or(f64::NAN),
+                o["final_kl"].as_f64().unwrap_or(f64::NAN)
+            )
+        } else if o["summary"].is_object() {
+            format!(
+                "{} of {} episodes successful",
+                o["summary"]["successes"], o["summary"]["episodes"]
+            )
+        } else if let Some(d) = o["demos"].as_u64() {
+            format!(
+                "{d} demos, mean {:.2} s",
+                o["mean_duration_s"].as_f64().unwrap_or(f64::NAN)
+            )
+        } else {
+            "see experiments/".into()
+        };
+        md.push_str(&format!(
+            "| {name} | {:.1} | {what} |\n",
+            v["seconds"].as_f64().unwrap_or(0.0)
+        ));
+        stages.insert(name, v);
+    }
+    md.push('\n');
+    results.insert("stages".into(), Value::Object(stages));
+    let (q1j, q1m) = q1(layout, &plan)?;
+    save(layout, "q1", &q1j, &q1m)?;
+    md.push_str(&q1m);
+    md.push('\n');
+    results.insert("q1".into(), q1j);
+    let (q23j, q23m) = q2q3(layout, &plan)?;
+    save(layout, "q2q3", &q23j, &q23m)?;
+    md.push_str(&q23m);
+    md.push('\n');
+    results.insert("q2q3".into(), q23j);
+    for name in ["q4", "q5", "q6"] {
+        match read_section(layout, name)? {
+            Some((j, m)) => {
+                md.push_str(&m);
+                md.push('\n');
+                results.insert(name.into(), j);
+            }
+            None if name == "q6" => md.push_str("## Q6: skill selection\n\nNot run: it needs the two-stage or bimanual task (`nestdex pipeline --full`).\n\n"),
+            None => md.push_str(&format!("## {}\n\nNot run yet (`nestdex experiment {name} --run DIR`).\n\n", name.to_uppercase())),
+        }
+    }
+    results.insert("peak_memory_mib_report".into(), json!(peak_memory_mib()));
+    let report = layout.root.join("report.md");
+    write_atomic(&report, md.as_bytes())?;
+    let results = Value::Object(results);
+    write_json(&layout.root.join("results.json"), &results)?;
+    Ok(Output {
+        text: format!(
+            "wrote {} and {}",
+            report.display(),
+            layout.root.join("results.json").display()
+        ),
+        json: json!({ "report": report, "results": layout.root.join("results.json") }),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nestdex_data::Signal;
+
+    /// A 10 s trial at 100 Hz whose 20 commands follow open + (t / 3)³ (full closure at 3 s,
+    /// where the execution index reaches 299), pre-limit commands twice as far, and a constant
+    /// effort of 0.3 on every joint.
+    fn cubic_trial(success: bool) -> Episode {
+        let rate = 100.0;
+        let n = 1000;
+        let time: Vec<f64> = (0..n).map(|i| i as f64 / rate).collect();
+        let cmd = Signal::from_fn(n, 20, |t, j| 0.1 * j as f64 + (time[t] / 3.0).powi(3));
+        let raw = Signal::from_fn(n, 20, |t, j| 0.1 * j as f64 + 2.0 * (time[t] / 3.0).powi(3));
+        let effort = Signal::from_fn(n, 20, |_, _| 0.3);
+        let mut ep = Episode::skill_demo(time, cmd.clone(), effort);
+        let p = &mut ep.pairs[0];
+        p.hand_command = Some(cmd);
+        p.hand_command_raw = Some(raw);
+        p.exec = Some((0..n as i64).map(|t| t.min(299)).collect());
+        ep.success = Some(success);
+        ep
+    }
+
+    #[test]
+    fn a_cubic_closing_has_its_known_jerk_duration_and_effort() {
+        let t = measure_trial(&cubic_trial(true), 100.0, 299).unwrap();
+        // q = (t/3)³ has jerk 6/27 everywhere; the order-3 Savitzky–Golay filter is exact on a
+        // cubic, edges included.
+        for w in 0..3 {
+            let j = t.jerk_executed[w].unwrap();
+            assert!((j - 6.0 / 27.0).abs() < 1e-6, "window {w}: {j}");
+            let r = t.jerk_raw[w].unwrap();
+            assert!((r - 12.0 / 27.0).abs() < 1e-6, "window {w}: {r}");
+        }
+        // λ = (t / 2.99)³ (closure at step 299): 5 % at t = 2.99·0.05^⅓ → sample 111,
+        // 95 % at 2.99·0.95^⅓ → sample 294.
+        let start = (299.0 * 0.05f64.cbrt()).ceil();
+        let end = (299.0 * 0.95f64.cbrt()).ceil();
+        let want = (end - start) / 100.0;
+        assert!(
+            (t.closing_s.unwrap() - want).abs() < 1e-9,
+            "{:?} vs {want}",
+            t.closing_s
+        );
+        assert!((t.effort.unwrap() - 0.3).abs() < 1e-12);
+        // The curve spans −1 … 6 s around closure.
+        let (t0, t1) = (t.effort_curve[0].0, t.effort_curve.last().unwrap().0);
+        assert!(
+            (t0 + 1.0).abs() < 1e-9 && (t1 - 6.0).abs() < 1e-9,
+            "{t0} {t1}"
+        );
+    }
+
+    #[test]
+    fn a_trial_that_never_closes_has_no_closing_measures() {
+        let mut ep = cubic_trial(false);
+        ep.pairs[0].exec = Some(vec![10; 1000]);
+        let t = measure_trial(&ep, 100.0, 299).unwrap();
+        assert!(t.jerk_executed.iter().all(Option::is_none));
+        assert_eq!((t.closing_s, t.effort), (None, None));
+        assert!(t.effort_curve.is_empty());
+        ep.pairs[0].exec = None;
+        let e = measure_trial(&ep, 100.0, 299).unwrap_err();
+        assert!(e.to_string().contains("execution index"), "{e}");
+    }
+
+    fn trial(success: bool, jerk: f64) -> Trial {
+        Trial {
+            success,
+            jerk_executed: vec![Some(jerk); 3],
+            jerk_raw: vec![Some(2.0 * jerk); 3],
+            closing_s: Some(1.0),
+            effort: Some(jerk / 10.0),
+            effort_curve: vec![],
+        }
+    }
+
+    #[test]
+    fn conditions_compare_with_known_p_values() {
+        // Successes 3/10, 7/10, 9/10 (the paper's Q4 counts); no-ensemble jerks 11…20 against
+        // temporal 1…10: every pair ordered; scipy.stats.mannwhitneyu (method 'auto', so the
+        // asymptotic p with continuity correction at n = 10) gives 1.8267179110955e-4 — the
+        // paper's p for its jerk comparison has this shape. Median ratio 15.5 / 5.5.
+        let replay: Vec<Trial> = (0..10).map(|i| trial(i < 3, 50.0)).collect();
+        let first: Vec<Trial> = (0..10).map(|i| trial(i < 7, 11.0 + i as f64)).collect();
+        let temporal: Vec<Trial> = (0..10).map(|i| trial(i < 9, 1.0 + i as f64)).collect();
+        let c = compare(&[("replay", replay), ("first", first), ("temporal", temporal)]);
+        let p = c["fisher_p"]["replay_vs_temporal"].as_f64().unwrap();
+        assert!((p - 0.019_766_611_097_880_443).abs() < 1e-12, "{p}");
+        let p = c["fisher_p"]["first_vs_temporal"].as_f64().unwrap();
+        assert!((p - 0.582_043_343_653_250_8).abs() < 1e-12, "{p}");
+        let w = &c["first_vs_temporal_jerk"][1];
+        let p = w["executed"]["mann_whitney_p"].as_f64().unwrap();
+        assert!((p - 1.826_717_911_095_500_2e-4).abs() < 1e-12, "{p}");
+        let r = w["executed"]["median_ratio"].as_f64().unwrap();
+        assert!((r - 15.5 / 5.5).abs() < 1e-12, "{r}");
+        assert_eq!(c["conditions"]["first"]["successes"], 7);
+        let m = c["conditions"]["temporal"]["median_jerk_raw"][1]
+            .as_f64()
+            .unwrap();
+        assert!((m - 11.0).abs() < 1e-12, "{m}");
+        // Effort of the successful trials only: temporal 1…9 → median 0.5.
+        let e = c["conditions"]["temporal"]["median_effort_successful"]
+            .as_f64()
+            .unwrap();
+        assert!((e - 0.5).abs() < 1e-12, "{e}");
+    }
+
+    #[test]
+    fn replay_rows_take_the_first_visit_of_each_index() {
+        let n = 8;
+        let cmd = Signal::from_fn(n, 2, |t, j| (10 * t + j) as f64);
+        let mut ep = Episode::skill_demo(
+            (0..n).map(|i| i as f64 / 100.0).collect(),
+            cmd.clone(),
+            Signal::zeros(n, 2),
+        );
+        ep.pairs[0].hand_command = Some(cmd);
+        ep.pairs[0].exec = Some(vec![0, 0, 1, 2, 1, 2, 3, 3]);
+        let rows = replay_rows(&ep, 3).unwrap();
+        let firsts: Vec<f64> = rows.iter().map(|r| r[0]).collect();
+        assert_eq!(firsts, vec![0.0, 20.0, 30.0, 60.0]);
+        assert_eq!(rows[3][1], 61.0);
+        assert!(replay_rows(&ep, 5).is_err());
+    }
+
+    #[test]
+    fn thumbnails_tell_left_from_right() {
+        let half = |left: bool| -> Vec<u8> {
+            let mut v = vec![0u8; 16 * 16 * 3];
+            for y in 0..16 {
+                for x in 0..16 {
+                    if (x < 8) == left {
+                        v[(y * 16 + x) * 3] = 255;
+                    }
+                }
+            }
+            v
+        };
+        let (a, b) = (half(true), half(false));
+        let mut enc = Thumbnail;
+        let ta = enc.encode(&ImageView::new(16, 16, &a).unwrap()).unwrap();
+        let tb = enc.encode(&ImageView::new(16, 16, &b).unwrap()).unwrap();
+        let dot = |x: &Tokens, y: &Tokens| -> f32 {
+            x.data.iter().zip(&y.data).map(|(p, q)| p * q).sum()
+        };
+        assert!((dot(&ta, &ta) - 1.0).abs() < 1e-5);
+        // Red on the left vs red on the right: after centring, the red cells are
+        // anti-correlated and outweigh the shared (dark) green and blue cells.
+        assert!(dot(&ta, &tb) < -0.1, "{}", dot(&ta, &tb));
+    }
+}

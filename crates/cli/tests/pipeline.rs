@@ -1,0 +1,124 @@
+//! The whole pipeline end to end at its `--quick` size: skill demos → inner policy → copilot
+//! and baseline collection → H-VAE → three outer policies → rollouts → Q4/Q5 trials → report;
+//! then a resumed run that finds every stage done, and a refused resume with other settings.
+
+mod common;
+
+use nestdex_data::Dataset;
+use serde_json::Value;
+
+fn num(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+#[test]
+fn quick_pipeline_runs_end_to_end_and_resumes() {
+    let root = std::env::temp_dir().join(format!("nestdex-pipeline-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let out = root.to_str().unwrap().to_string();
+    let t0 = std::time::Instant::now();
+    let (code, v, err) =
+        common::run_json(&["pipeline", "--quick", "--out", &out, "--quiet", "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let first_run = t0.elapsed().as_secs_f64();
+    assert_eq!(v["plan"]["mode"], "quick", "{v}");
+
+    let report = std::fs::read_to_string(root.join("report.md")).unwrap();
+    for section in ["Table II", "Table III", "## Q4", "## Q5", "simulator"] {
+        assert!(
+            report.contains(section),
+            "report lacks {section}:\n{report}"
+        );
+    }
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(root.join("results.json")).unwrap()).unwrap();
+    let stage = |name: &str| &r["stages"][name]["output"];
+
+    // Datasets are non-empty and valid; losses fall.
+    assert_eq!(stage("skill-demos-grasp")["demos"], 10);
+    let inner = stage("train-inner-grasp");
+    assert!(
+        num(&inner["final_loss"]) < 0.5 * num(&inner["initial_loss"]),
+        "{inner}"
+    );
+    let collect = &stage("collect-bottle-grasp")["summary"];
+    assert!(collect["successes"].as_u64().unwrap() >= 1, "{collect}");
+    let ds = Dataset::open(root.join("datasets/bottle-grasp/copilot")).unwrap();
+    assert_eq!(ds.len() as u64, collect["episodes"].as_u64().unwrap());
+    assert!(ds.info().unwrap().episodes > 0);
+    let hvae = stage("train-hvae-bottle-grasp");
+    assert!(
+        num(&hvae["final_recon"]) < num(&hvae["initial_recon"]),
+        "{hvae}"
+    );
+    for variant in ["copilot", "copilot-hvae"] {
+        let o = stage(&format!("train-outer-bottle-grasp-{variant}"));
+        assert!(
+            num(&o["final_loss"]) < num(&o["initial_loss"]),
+            "{variant}: {o}"
+        );
+        // Rollouts recorded, every command finite.
+        let ro = Dataset::open(root.join(format!("rollouts/bottle-grasp/{variant}"))).unwrap();
+        assert_eq!(ro.len(), 2, "{variant}");
+        for ep in ro.load_all().unwrap() {
+            let cmd = ep.pairs[0].hand_command.as_ref().unwrap();
+            assert!(cmd.rows() > 50 && cmd.as_slice().iter().all(|x| x.is_finite()));
+        }
+    }
+
+    // Q1: both methods over their attempts; the copilot's time includes the demo time.
+    let q1 = &r["q1"]["tasks"][0];
+    let demo_s = num(&q1["skill_demo_time_s"]);
+    assert!(demo_s > 10.0 && demo_s < 60.0, "{q1}");
+    let c = &q1["copilot"];
+    let total = num(&c["total_time_s"]);
+    let ok = c["successes"].as_u64().unwrap();
+    assert!(
+        (num(&c["time_per_success_s"]) - total / ok as f64).abs() < 1e-9,
+        "{c}"
+    );
+    // Q2/Q3: three rows, the first two with two rollouts each.
+    let rows = &r["q2q3"]["tasks"][0]["rows"];
+    assert_eq!(rows[0]["rollouts"], 2, "{rows}");
+    assert_eq!(rows[1]["rollouts"], 2, "{rows}");
+    // Q4: three adjudicated trials per closed-loop condition, finite positive jerk.
+    let q4 = &r["q4"];
+    for key in ["temporal", "first"] {
+        let trials = q4["trials"][key].as_array().unwrap();
+        assert_eq!(trials.len(), 3, "{key}");
+        for t in trials {
+            if let Some(j) = t["jerk_executed"][1].as_f64() {
+                assert!(j.is_finite() && j > 0.0, "{t}");
+            }
+        }
+    }
+    assert!(root.join("experiments/q4/jerk.png").exists());
+    // Q5: replaying one command trajectory commands the same final posture on every object.
+    for d in r["q5"]["distances"]["replay_commanded"].as_array().unwrap() {
+        assert!(num(&d["distance_rad"]) < 1e-9, "{d}");
+    }
+    assert_eq!(
+        r["q5"]["distances"]["policy_commanded"]
+            .as_array()
+            .unwrap()
+            .len(),
+        6
+    );
+    assert!(root.join("experiments/q5/postures.png").exists());
+
+    // A second run resumes: every stage is found done.
+    let t1 = std::time::Instant::now();
+    let (code, _, err) = common::run(&["pipeline", "--quick", "--out", &out, "--quiet"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("resuming"), "{err}");
+    assert!(
+        !err.contains("nestdex train-inner"),
+        "a finished stage ran again:\n{err}"
+    );
+    assert!(t1.elapsed().as_secs_f64() < 0.5 * first_run);
+    // Other settings are refused rather than mixed into the run.
+    let (code, _, err) = common::run(&["pipeline", "--quick", "--seed", "1", "--out", &out]);
+    assert_eq!(code, 2);
+    assert!(err.contains("--fresh"), "{err}");
+    let _ = std::fs::remove_dir_all(&root);
+}
