@@ -252,7 +252,7 @@ fn q1(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
             .collect::<Vec<_>>()
             .join(", "),
     );
-    md.push_str(".\n\nThe simulated operator closes the hand as its clutch intent says and cannot feel contact; its finger wander is ");
+    md.push_str(".\n\n*Paper (hardware, Table II):* the copilot succeeded in 100 % of attempts on all six tasks; AnyTeleop in 0 %, 50 %, 30 %, 75 %, 0 % and 0 %, with 1.3–2.8× the time per success where it succeeded.\n\nThe simulated operator closes the hand as its clutch intent says and cannot feel contact; its finger wander is ");
     md.push_str(&format!(
         "{:.2} of the closure range. Where the two methods succeed equally often here, the simulator does not reproduce the paper's collection gap: its objects forgive a hand that closes past contact (position servos with compliant transmissions), which a real bottle or cup under a real hand need not.\n",
         plan.hand_noise
@@ -303,9 +303,10 @@ fn q2q3(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
             fmt_p(p)
         ));
     }
+    md.push_str("\n*Paper (hardware, Table III):* copilot without H-VAE 60–85 %, with H-VAE 75–100 %, AnyTeleop without H-VAE N/A–75 % over four tasks.\n");
     md.push_str(&format!(
-        "\n{} rollouts per policy on scenes the collection did not see (seed + 500). The outer policies are CPU-sized (preset `{}`, {} steps).\n",
-        plan.rollouts, plan.outer.0, plan.outer.1
+        "\n{} rollouts per policy on scenes the collection did not see (seed + 500). The outer policies are CPU-sized (preset `{}`, {} steps at batch {}, H = {}; the paper trains d_model 512 for 50 000 steps with H = 100 on a GPU), so low autonomous success here is first of all a training-budget limit, not a finding about the demonstrations; `nestdex view` on a rollout shows what the policy did.\n",
+        plan.rollouts, plan.outer.0, plan.outer.1, plan.outer.2, plan.outer.3
     ));
     Ok((json!({ "tasks": rows }), md))
 }
@@ -700,11 +701,55 @@ fn q4_markdown(
             fmt_p(e["mann_whitney_p"].as_f64()),
         ));
     }
+    md.push_str("\n*Paper (hardware):* replay 3/10, no ensemble 7/10, temporal ensemble 9/10 (replay vs temporal p = 0.0198); no-ensemble executed-command P95 jerk 2.30× the temporal ensemble's (p = 1.8 × 10⁻⁴), the same trend before the command limit and at every window, closing duration not increased; greater post-closure effort without ensembling.\n\n");
+    md.push_str(&q4_verdict(cmp));
     md.push_str("\nPlots: `experiments/q4/jerk.png` (each dot a trial; filled: successful), `experiments/q4/effort.png` (effort RMS aligned at full closure), `experiments/q4/effort_trials.png`.\n");
     for n in notes {
         md.push_str(&format!("\n{n}\n"));
     }
     md
+}
+
+/// What the simulator's Q4 numbers do and do not show, in words.
+fn q4_verdict(cmp: &Value) -> String {
+    let mut out = String::from("*In the simulator:* ");
+    match cmp["fisher_p"]["replay_vs_temporal"].as_f64() {
+        Some(p) if p < 0.05 => out.push_str(&format!(
+            "closed-loop execution succeeds significantly more often than replay (p = {}). ",
+            fmt_p(Some(p))
+        )),
+        Some(p) => out.push_str(&format!(
+            "the success gap between replay and closed-loop execution is not reproduced (p = {}): the simulated objects vary little from scene to scene and forgive a command trajectory that ignores contact. ",
+            fmt_p(Some(p))
+        )),
+        None => out.push_str("there is no replay condition to compare. "),
+    }
+    if let Some(w) = cmp["first_vs_temporal_jerk"].as_array() {
+        let shown: Vec<String> = w
+            .iter()
+            .filter(|x| {
+                x["executed"]["mann_whitney_p"]
+                    .as_f64()
+                    .is_some_and(|p| p < 0.05)
+                    && x["executed"]["median_ratio"]
+                        .as_f64()
+                        .is_some_and(|r| r > 1.0)
+            })
+            .map(|x| format!("{:.2} s", x["window_s"].as_f64().unwrap_or(0.0)))
+            .collect();
+        if shown.is_empty() {
+            out.push_str("Temporal ensembling does not measurably smooth the executed commands at any window.");
+        } else if shown.len() == w.len() {
+            out.push_str("Temporal ensembling smooths the executed commands significantly at every window, as in the paper.");
+        } else {
+            out.push_str(&format!(
+                "Temporal ensembling smooths the executed commands significantly at the {} window(s) only; the wider windows filter away most of the difference.",
+                shown.join(", ")
+            ));
+        }
+    }
+    out.push('\n');
+    out
 }
 
 fn q4_plots(dir: &Path, ordered: &[(&str, Vec<Trial>)]) -> CliResult<Vec<String>> {

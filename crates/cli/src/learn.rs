@@ -101,6 +101,10 @@ pub struct TrainHvaeArgs {
     /// Train on every episode, not only those labelled successful.
     #[arg(long)]
     all_episodes: bool,
+    /// Pool the hand commands of every pair (same hand model on each arm, as in the bimanual
+    /// task) instead of `--pair`'s alone.
+    #[arg(long)]
+    all_pairs: bool,
     /// Epochs (paper: 100).
     #[arg(long, default_value_t = 100)]
     epochs: usize,
@@ -275,15 +279,31 @@ pub fn train_hvae_cmd(a: TrainHvaeArgs) -> CliResult<Output> {
         .pairs
         .get(a.pair)
         .ok_or_else(|| CliError(format!("dataset has no pair {}", a.pair)))?;
+    let pairs: Vec<usize> = if a.all_pairs {
+        let d = ds.description();
+        if let Some(k) = d.pairs.iter().position(|p| p.hand_dof() != pair.hand_dof()) {
+            return fail(format!(
+                "--all-pairs: pair {k} has {} hand joints, pair {} has {}",
+                d.pairs[k].hand_dof(),
+                a.pair,
+                pair.hand_dof()
+            ));
+        }
+        (0..d.pairs.len()).collect()
+    } else {
+        vec![a.pair]
+    };
     let mut commands = Vec::new();
     for (i, e) in eps.iter().enumerate() {
-        match &e.pairs[a.pair].hand_command {
-            Some(c) => commands.extend_from_slice(c.as_slice()),
-            None => {
-                return fail(format!(
-                    "dataset {}: episode {i} has no hand commands",
-                    a.dataset.display()
-                ));
+        for &k in &pairs {
+            match &e.pairs[k].hand_command {
+                Some(c) => commands.extend_from_slice(c.as_slice()),
+                None => {
+                    return fail(format!(
+                        "dataset {}: episode {i} has no hand commands for pair {k}",
+                        a.dataset.display()
+                    ));
+                }
             }
         }
     }

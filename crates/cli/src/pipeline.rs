@@ -488,6 +488,7 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
                 path_str(&hvae),
                 s("--epochs"),
                 s(plan.hvae_epochs),
+                s("--all-pairs"),
                 s("--seed"),
                 seed.clone(),
             ],

@@ -170,7 +170,11 @@ impl AdamW {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
-            let g = if scale < 1.0 { (g * scale)? } else { g.clone() };
+            // Gradients carry the graph they were computed through (back to this step's
+            // activations); moments built from them would keep every step's graph alive, so
+            // training memory would grow with the step count. Detach first.
+            let g = g.detach();
+            let g = if scale < 1.0 { (g * scale)? } else { g };
             let m = ((&self.m[i] * c.beta1)? + (&g * (1.0 - c.beta1))?)?;
             let v = ((&self.v[i] * c.beta2)? + (g.sqr()? * (1.0 - c.beta2))?)?;
             let m_hat = (&m / bc1)?;
@@ -179,8 +183,8 @@ impl AdamW {
             let decayed = (w * (1.0 - self.lr * c.weight_decay))?;
             let update = (m_hat / (v_hat.sqrt()? + c.eps)?)?;
             var.set(&(decayed - (update * self.lr)?)?)?;
-            self.m[i] = m;
-            self.v[i] = v;
+            self.m[i] = m.detach();
+            self.v[i] = v.detach();
         }
         Ok(StepInfo {
             grad_norm: norm,
@@ -284,6 +288,31 @@ mod tests {
         let want = [1.0 * (1.0 - 0.05) + 0.1, 1.0 * (1.0 - 0.05) - 0.1];
         for (g, w) in got.iter().zip(want) {
             assert!((*g as f64 - w).abs() < 1e-5, "{got:?}");
+        }
+    }
+
+    #[test]
+    fn moments_do_not_keep_the_graph_of_earlier_steps() {
+        // Some backward rules return gradients that still track the graph they were built
+        // through (the outer policy's did); moments kept across steps must not, or every
+        // step's activations stay alive — outer-policy training memory grew by ~7 MB per step
+        // before this was fixed. Here the gradient is made to track the variable on purpose.
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let w = vm
+            .get((3,), "w", candle_nn::Init::Const(0.5), DType::F32, &dev)
+            .unwrap();
+        let mut opt = AdamW::new(&vm, AdamWConfig::default()).unwrap();
+        for _ in 0..3 {
+            let loss = w.sqr().unwrap().sum_all().unwrap();
+            let mut grads = loss.backward().unwrap();
+            let tracked = (&w * 2.0).unwrap();
+            assert!(tracked.track_op());
+            grads.insert(&w, tracked);
+            opt.step(&grads).unwrap();
+            for (name, t) in opt.state().0 {
+                assert!(!t.track_op(), "{name} tracks the graph");
+            }
         }
     }
 
