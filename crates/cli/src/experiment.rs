@@ -1150,6 +1150,24 @@ fn selections(ep: &Episode) -> Vec<(usize, usize, usize)> {
         .collect()
 }
 
+/// Each selection (pair, step, chosen) with its true skill: a pair's n-th selection should
+/// pick the task's n-th stage (the last stage again after the order runs out).
+pub(crate) fn judge_selections(
+    selections: &[(usize, usize, usize)],
+    order: &[SkillId],
+) -> Vec<(usize, usize, usize, usize)> {
+    let mut seen = BTreeMap::<usize, usize>::new();
+    selections
+        .iter()
+        .map(|&(pair, step, chosen)| {
+            let nth = seen.entry(pair).or_insert(0);
+            let truth = order.get(*nth).or(order.last()).map_or(0, |s| s.0);
+            *nth += 1;
+            (pair, step, chosen, truth)
+        })
+        .collect()
+}
+
 fn q6(layout: &Layout, quiet: bool) -> CliResult<Output> {
     let plan = layout.read_plan()?;
     let dir = layout.experiment("q6");
@@ -1255,12 +1273,8 @@ fn q6(layout: &Layout, quiet: bool) -> CliResult<Output> {
             &format!("q6 {task}"),
             &mut |_, ep, attempt| {
                 successes += u64::from(attempt.success());
-                let mut seen = BTreeMap::<usize, usize>::new();
                 let mut seq = Vec::new();
-                for (pair, step, chosen) in selections(&ep) {
-                    let nth = seen.entry(pair).or_insert(0);
-                    let truth = order.get(*nth).or(order.last()).map_or(0, |s| s.0);
-                    *nth += 1;
+                for (pair, step, chosen, truth) in judge_selections(&selections(&ep), &order) {
                     if truth < n && chosen < n {
                         confusion[truth][chosen] += 1;
                     }
@@ -1609,6 +1623,23 @@ mod tests {
         assert_eq!(firsts, vec![0.0, 20.0, 30.0, 60.0]);
         assert_eq!(rows[3][1], 61.0);
         assert!(replay_rows(&ep, 5).is_err());
+    }
+
+    #[test]
+    fn selections_are_judged_against_each_pairs_stage_order() {
+        let mut ep = cubic_trial(true);
+        let sel = |step, pair, skill: usize| nestdex_data::Event {
+            step,
+            pair: Some(pair),
+            kind: EventKind::Reselect,
+            value: skill as f64,
+        };
+        // Pair 0: grasp, then pinch (right), then pinch again; pair 1: pinch first (wrong).
+        ep.events = vec![sel(1, 0, 0), sel(2, 1, 1), sel(50, 0, 1), sel(90, 0, 1)];
+        let order = [SkillId(0), SkillId(1)];
+        let judged = judge_selections(&selections(&ep), &order);
+        let truths: Vec<(usize, usize)> = judged.iter().map(|j| (j.2, j.3)).collect();
+        assert_eq!(truths, vec![(0, 0), (1, 0), (1, 1), (1, 1)]);
     }
 
     #[test]

@@ -13,6 +13,7 @@ mod pipeline;
 mod platform;
 mod plot;
 mod retarget;
+mod rrd;
 mod stats;
 mod table;
 mod view;

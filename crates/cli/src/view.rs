@@ -40,6 +40,10 @@ pub struct ViewArgs {
     /// OUTDIR/episode{N}_pair{k}.png.
     #[arg(long, value_name = "OUTDIR")]
     png: Option<PathBuf>,
+    /// Write the episode as a rerun recording (link poses from forward kinematics, wrist
+    /// frames, every signal as scalars, events); needs a build with `--features rerun`.
+    #[arg(long, value_name = "FILE")]
+    rrd: Option<PathBuf>,
 }
 
 /// Runs `nestdex view`.
@@ -88,6 +92,11 @@ pub fn run(args: ViewArgs) -> CliResult<Output> {
                 "panels": fig.panels.iter().map(|p| p.title.clone()).collect::<Vec<_>>(),
             }));
         }
+    }
+
+    if let Some(path) = &args.rrd {
+        let steps = crate::rrd::export(desc, &ep, path)?;
+        files.push(json!({ "path": path.display().to_string(), "rerun_steps": steps }));
     }
 
     let mut text = summary.text(&ep, &ds, index);

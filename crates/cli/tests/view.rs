@@ -253,5 +253,16 @@ fn bad_input_is_a_one_line_error() {
         err.contains("cannot create output directory") && err.contains("blocker"),
         "{err}"
     );
+
+    // Without the `rerun` feature, --rrd says how to get it (with it, it writes the file).
+    let rrd = root.join("ep.rrd");
+    let (code, _, err) = run(&["view", d, "--rrd", rrd.to_str().unwrap()]);
+    if cfg!(feature = "rerun") {
+        assert_eq!(code, 0, "{err}");
+        assert!(std::fs::metadata(&rrd).unwrap().len() > 1000);
+    } else {
+        assert_eq!(code, 2);
+        assert!(err.contains("--features rerun") && err.contains("ep.rrd"), "{err}");
+    }
     std::fs::remove_dir_all(&root).ok();
 }
