@@ -262,7 +262,10 @@ fn bad_input_is_a_one_line_error() {
         assert!(std::fs::metadata(&rrd).unwrap().len() > 1000);
     } else {
         assert_eq!(code, 2);
-        assert!(err.contains("--features rerun") && err.contains("ep.rrd"), "{err}");
+        assert!(
+            err.contains("--features rerun") && err.contains("ep.rrd"),
+            "{err}"
+        );
     }
     std::fs::remove_dir_all(&root).ok();
 }
