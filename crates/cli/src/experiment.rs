@@ -752,6 +752,29 @@ fn q4_verdict(cmp: &Value) -> String {
     out
 }
 
+/// Renders `panels` (if any) stacked 300 px each into `path` and records it in `written`.
+fn stacked(
+    path: &Path,
+    title: &str,
+    panels: Vec<Panel>,
+    written: &mut Vec<String>,
+) -> CliResult<()> {
+    if panels.is_empty() {
+        return Ok(());
+    }
+    render_png(
+        &Figure {
+            width: 900,
+            height: 300 * panels.len() as u32,
+            title: title.into(),
+            panels,
+        },
+        path,
+    )?;
+    written.push(path.display().to_string());
+    Ok(())
+}
+
 fn q4_plots(dir: &Path, ordered: &[(&str, Vec<Trial>)]) -> CliResult<Vec<String>> {
     let categories: Vec<String> = ordered
         .iter()
@@ -807,19 +830,12 @@ fn q4_plots(dir: &Path, ordered: &[(&str, Vec<Trial>)]) -> CliResult<Vec<String>
         .into_iter()
         .filter(|p| matches!(&p.kind, PanelKind::Strip { points, .. } if !points.is_empty()))
         .collect();
-    if !panels.is_empty() {
-        let path = dir.join("jerk.png");
-        render_png(
-            &Figure {
-                width: 900,
-                height: 300 * panels.len() as u32,
-                title: "Q4: closing-phase jerk (filled: successful trial, hollow: failed)".into(),
-                panels,
-            },
-            &path,
-        )?;
-        written.push(path.display().to_string());
-    }
+    stacked(
+        &dir.join("jerk.png"),
+        "Q4: closing-phase jerk (filled: successful trial, hollow: failed)",
+        panels,
+        &mut written,
+    )?;
     let mut panels = Vec::new();
     for ((_, trials), label) in ordered.iter().zip(&categories) {
         let series: Vec<Series> = trials
@@ -841,19 +857,12 @@ fn q4_plots(dir: &Path, ordered: &[(&str, Vec<Trial>)]) -> CliResult<Vec<String>
             });
         }
     }
-    if !panels.is_empty() {
-        let path = dir.join("effort.png");
-        render_png(
-            &Figure {
-                width: 900,
-                height: 300 * panels.len() as u32,
-                title: "Q4: contact effort".into(),
-                panels,
-            },
-            &path,
-        )?;
-        written.push(path.display().to_string());
-    }
+    stacked(
+        &dir.join("effort.png"),
+        "Q4: contact effort",
+        panels,
+        &mut written,
+    )?;
     let points = strip(&|t: &Trial| t.effort);
     if !points.is_empty() {
         let path = dir.join("effort_trials.png");
