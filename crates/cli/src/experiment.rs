@@ -252,11 +252,33 @@ fn q1(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
             .collect::<Vec<_>>()
             .join(", "),
     );
-    md.push_str(".\n\n*Paper (hardware, Table II):* the copilot succeeded in 100 % of attempts on all six tasks; AnyTeleop in 0 %, 50 %, 30 %, 75 %, 0 % and 0 %, with 1.3–2.8× the time per success where it succeeded.\n\nThe simulated operator closes the hand as its clutch intent says and cannot feel contact; its finger wander is ");
+    md.push_str(".\n\n*Paper (hardware, Table II):* the copilot succeeded in 100 % of attempts on all six tasks; AnyTeleop in 0 %, 50 %, 30 %, 75 %, 0 % and 0 %, with 1.3–2.8× the time per success where it succeeded.\n\n");
+    let rate = |r: &Value, who: &str| r[who]["rate"].as_f64().unwrap_or(0.0);
+    let named = |keep: &dyn Fn(&Value) -> bool| -> Vec<String> {
+        rows.iter()
+            .filter(|r| keep(r))
+            .map(|r| r["task"].as_str().unwrap_or("").to_string())
+            .collect()
+    };
+    let lower = named(&|r| rate(r, "baseline") < rate(r, "copilot"));
+    let equal = named(&|r| rate(r, "baseline") >= rate(r, "copilot"));
     md.push_str(&format!(
-        "{:.2} of the closure range. Where the two methods succeed equally often here, the simulator does not reproduce the paper's collection gap: its objects forgive a hand that closes past contact (position servos with compliant transmissions), which a real bottle or cup under a real hand need not.\n",
+        "*In the simulator:* the simulated operator closes the hand as its clutch intent says and cannot feel contact; its finger wander is {:.2} of the closure range. ",
         plan.hand_noise
     ));
+    if !lower.is_empty() {
+        md.push_str(&format!(
+            "The baseline succeeded less often on {}. ",
+            lower.join(", ")
+        ));
+    }
+    if !equal.is_empty() {
+        md.push_str(&format!(
+            "On {} it succeeded as often as the copilot: there the simulator does not reproduce the paper's collection gap, because its objects forgive a hand that closes past contact (position servos with compliant transmissions), which a real object under a real hand need not; the copilot's time per success then mostly reflects the skill demonstrations it needs.",
+            equal.join(", ")
+        ));
+    }
+    md.push('\n');
     Ok((
         json!({ "attempts_per_method": Q1_ATTEMPTS, "tasks": rows }),
         md,
