@@ -73,6 +73,13 @@ pub struct Q4Args {
     /// Adjudicated trials per condition (paper: 10).
     #[arg(long, default_value_t = 10)]
     trials: usize,
+    /// Do not run trials: analyse the datasets already in DIR/experiments/q4/{temporal,first,
+    /// replay} (yours, recorded in the nestdex-data format, or an earlier run's).
+    #[arg(long)]
+    analyse_only: bool,
+    /// The grasp skill's T_max (default: the grasp policy's, from DIR/skills.json).
+    #[arg(long)]
+    t_max: Option<usize>,
 }
 
 /// Runs `nestdex experiment …`.
@@ -90,7 +97,12 @@ pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
             let (json, md) = q2q3(&layout, &plan)?;
             Ok(Output { text: md, json })
         }
-        ExperimentCommand::Q4(a) => q4(&Layout { root: a.run.run }, a.trials, a.run.quiet),
+        ExperimentCommand::Q4(a) => q4(
+            &Layout {
+                root: a.run.run.clone(),
+            },
+            &a,
+        ),
         ExperimentCommand::Q5(a) => q5(&Layout { root: a.run }),
         ExperimentCommand::Q6(a) => q6(&Layout { root: a.run }, a.quiet),
         ExperimentCommand::Report(a) => report(&Layout { root: a.run }),
@@ -549,10 +561,98 @@ pub(crate) fn replay_rows(ep: &Episode, last: usize) -> CliResult<Vec<Vec<f64>>>
     Ok(out)
 }
 
-fn q4(layout: &Layout, trials: usize, quiet: bool) -> CliResult<Output> {
+/// The first `trials` adjudicated trials recorded in the dataset at `dir`, measured (`None`
+/// when there is no dataset there).
+fn recorded_trials(dir: &Path, trials: usize, last: usize) -> CliResult<Option<Vec<Trial>>> {
+    if !dir.join("dataset.json").exists() {
+        return Ok(None);
+    }
+    let (ds, eps) = open(dir)?;
+    let rate = ds.description().control_rate_hz;
+    eps.iter()
+        .filter(|e| e.success.is_some())
+        .take(trials)
+        .enumerate()
+        .map(|(i, e)| {
+            measure_trial(e, rate, last)
+                .map_err(|err| CliError(format!("{} trial {i}: {err}", dir.display())))
+        })
+        .collect::<CliResult<Vec<_>>>()
+        .map(Some)
+}
+
+fn q4(layout: &Layout, a: &Q4Args) -> CliResult<Output> {
+    let (trials, quiet) = (a.trials, a.run.quiet);
     if trials == 0 {
         return fail("--trials must be at least 1");
     }
+    let dir = layout.experiment("q4");
+    let mut notes = Vec::new();
+    let (last, seed) = if a.analyse_only {
+        let last = match a.t_max {
+            Some(t) if t >= 2 => t - 1,
+            Some(t) => return fail(format!("--t-max must be at least 2, got {t}")),
+            None => grasp_t_max(layout)? - 1,
+        };
+        notes.push(format!(
+            "Analysed the recorded trials in {} (no new trials run).",
+            dir.display()
+        ));
+        (last, None)
+    } else {
+        let (last, seed) = q4_run(layout, trials, quiet, &mut notes)?;
+        (last, Some(seed))
+    };
+    let mut ordered: Vec<(&str, Vec<Trial>)> = Vec::new();
+    for (key, _) in CONDITIONS {
+        if let Some(t) = recorded_trials(&dir.join(key), trials, last)? {
+            ordered.push((key, t));
+        }
+    }
+    if ordered.is_empty() {
+        return fail(format!(
+            "Q4: no trial datasets in {} (expected temporal/, first/, replay/)",
+            dir.display()
+        ));
+    }
+    let cmp = compare(&ordered);
+    let plots = q4_plots(&dir, &ordered)?;
+    let md = q4_markdown(&cmp, &ordered, trials, &notes);
+    let json = json!({
+        "task": "bottle-grasp", "trials_per_condition": trials, "seed": seed, "t_max": last + 1,
+        "jerk_windows_s": JERK_WINDOWS, "comparison": cmp,
+        "trials": ordered.iter().map(|(k, t)| (k.to_string(), json!(t.iter().map(|x| json!({
+            "success": x.success, "jerk_executed": x.jerk_executed, "jerk_raw": x.jerk_raw,
+            "closing_s": x.closing_s, "effort": x.effort})).collect::<Vec<_>>()))).collect::<serde_json::Map<_, _>>(),
+        "plots": plots, "notes": notes,
+    });
+    save(layout, "q4", &json, &md)?;
+    Ok(Output { text: md, json })
+}
+
+/// The grasp policy's T_max, from the run's skills manifest.
+fn grasp_t_max(layout: &Layout) -> CliResult<usize> {
+    let manifest = SkillsManifest::load(&layout.skills())
+        .map_err(|e| CliError(format!("skills manifest: {e} (or give --t-max)")))?;
+    let grasp = manifest
+        .id("grasp")
+        .map_err(|e| CliError(format!("Q4 needs the grasp skill: {e}")))?;
+    let policy = nestdex_act::InnerPolicy::load(
+        &manifest.skills[grasp.0].checkpoint,
+        &candle_core::Device::Cpu,
+    )
+    .map_err(|e| CliError(format!("grasp policy: {e}")))?;
+    Ok(policy.skill().t_max)
+}
+
+/// Runs the Q4 trials into DIR/experiments/q4/{temporal,first,replay}; returns (T_max − 1,
+/// the scenes' seed).
+fn q4_run(
+    layout: &Layout,
+    trials: usize,
+    quiet: bool,
+    notes: &mut Vec<String>,
+) -> CliResult<(usize, u64)> {
     let plan = layout.read_plan()?;
     let dir = layout.experiment("q4");
     if dir.exists() {
@@ -586,9 +686,7 @@ fn q4(layout: &Layout, trials: usize, quiet: bool) -> CliResult<Output> {
         device: "cpu".into(),
         quiet,
     };
-    let mut recorded: Vec<(&str, Vec<Trial>)> = Vec::new();
     let mut replay_source = None;
-    let mut notes = Vec::new();
     for key in ["temporal", "first", "replay"] {
         let rows;
         let drive = match key {
@@ -613,8 +711,6 @@ fn q4(layout: &Layout, trials: usize, quiet: bool) -> CliResult<Output> {
         let out = dir.join(key);
         let mut ds = Dataset::create(&out, description)
             .map_err(|e| CliError(format!("creating {}: {e}", out.display())))?;
-        let mut trials_here = Vec::new();
-        let rate = 100.0;
         run_copilot(
             &mut platform,
             &common,
@@ -631,40 +727,14 @@ fn q4(layout: &Layout, trials: usize, quiet: bool) -> CliResult<Output> {
             &mut |_, ep, attempt| {
                 ds.append(&ep)
                     .map_err(|e| CliError(format!("recording into {}: {e}", out.display())))?;
-                if matches!(attempt.outcome, nestdex_copilot::Outcome::Labelled(_)) {
-                    if key == "temporal" && attempt.success() && replay_source.is_none() {
-                        replay_source = Some(ep.clone());
-                    }
-                    trials_here.push(measure_trial(&ep, rate, last)?);
+                if key == "temporal" && attempt.success() && replay_source.is_none() {
+                    replay_source = Some(ep);
                 }
                 Ok(())
             },
         )?;
-        recorded.push((key, trials_here));
     }
-    // Report in the paper's order.
-    let ordered: Vec<(&str, Vec<Trial>)> = CONDITIONS
-        .iter()
-        .filter_map(|(k, _)| {
-            recorded
-                .iter()
-                .find(|(r, _)| r == k)
-                .map(|(k, t)| (*k, t.clone()))
-        })
-        .collect();
-    let cmp = compare(&ordered);
-    let plots = q4_plots(&dir, &ordered)?;
-    let md = q4_markdown(&cmp, &ordered, trials, &notes);
-    let json = json!({
-        "task": "bottle-grasp", "trials_per_condition": trials, "seed": seed, "t_max": last + 1,
-        "jerk_windows_s": JERK_WINDOWS, "comparison": cmp,
-        "trials": ordered.iter().map(|(k, t)| (k.to_string(), json!(t.iter().map(|x| json!({
-            "success": x.success, "jerk_executed": x.jerk_executed, "jerk_raw": x.jerk_raw,
-            "closing_s": x.closing_s, "effort": x.effort})).collect::<Vec<_>>()))).collect::<serde_json::Map<_, _>>(),
-        "plots": plots, "notes": notes,
-    });
-    save(layout, "q4", &json, &md)?;
-    Ok(Output { text: md, json })
+    Ok((last, seed))
 }
 
 fn q4_markdown(

@@ -93,6 +93,19 @@ fn quick_pipeline_runs_end_to_end_and_resumes() {
         }
     }
     assert!(root.join("experiments/q4/jerk.png").exists());
+    // Re-analysing the recorded trials (as one would one's own logs) gives the same numbers.
+    let (code, again, err) = common::run_json(&[
+        "experiment",
+        "q4",
+        "--run",
+        &out,
+        "--trials",
+        "3",
+        "--analyse-only",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(again["comparison"], q4["comparison"]);
     // Q5: replaying one command trajectory commands the same final posture on every object.
     for d in r["q5"]["distances"]["replay_commanded"].as_array().unwrap() {
         assert!(num(&d["distance_rad"]) < 1e-9, "{d}");
