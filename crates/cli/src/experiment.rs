@@ -1591,12 +1591,70 @@ fn report(layout: &Layout) -> CliResult<Output> {
     write_json(&layout.root.join("results.json"), &results)?;
     Ok(Output {
         text: format!(
-            "wrote {} and {}",
+            "{}wrote {} and {}",
+            headline(&results),
             report.display(),
             layout.root.join("results.json").display()
         ),
         json: json!({ "report": report, "results": layout.root.join("results.json") }),
     })
+}
+
+/// The pipeline's summary lines: collection, autonomy and Q4 at a glance (simulator numbers).
+fn headline(r: &Value) -> String {
+    let mut out = String::new();
+    let count = |v: &Value| format!("{}/{}", v["successes"], v["trials"]);
+    for t in r["q1"]["tasks"].as_array().into_iter().flatten() {
+        out.push_str(&format!(
+            "{}: collection copilot {} (time per success {} s), baseline {}",
+            t["task"].as_str().unwrap_or("?"),
+            count(&t["copilot"]),
+            fmt_opt(t["copilot"]["time_per_success_s"].as_f64(), 1),
+            count(&t["baseline"]),
+        ));
+        let rows = r["q2q3"]["tasks"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .find(|q| q["task"] == t["task"]);
+        if let Some(rows) = rows {
+            let cells: Vec<String> = rows["rows"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .map(|row| match row["rollouts"].as_u64() {
+                    Some(n) => format!(
+                        "{} {}/{n}",
+                        row["policy"].as_str().unwrap_or("?"),
+                        row["successes"]
+                    ),
+                    None => format!("{} N/A", row["policy"].as_str().unwrap_or("?")),
+                })
+                .collect();
+            out.push_str(&format!("; autonomy: {}", cells.join(", ")));
+        }
+        out.push('\n');
+    }
+    let c = &r["q4"]["comparison"];
+    if c.is_object() {
+        let cells: Vec<String> = CONDITIONS
+            .iter()
+            .filter(|(k, _)| c["conditions"][k].is_object())
+            .map(|(k, label)| {
+                let x = &c["conditions"][k];
+                format!("{label} {}/{}", x["successes"], x["trials"])
+            })
+            .collect();
+        out.push_str(&format!(
+            "Q4: {}; no-ensemble / temporal P95 jerk at 0.21 s: {}\n",
+            cells.join(", "),
+            fmt_opt(
+                c["first_vs_temporal_jerk"][1]["executed"]["median_ratio"].as_f64(),
+                2
+            )
+        ));
+    }
+    out
 }
 
 #[cfg(test)]
