@@ -124,8 +124,25 @@ fn train_everything_on_a_small_dataset() {
         "--json",
     ]);
     assert_eq!(code, 0, "{err}");
-    assert_eq!(v["commands"], 40 + 45 + 50);
+    // Only the successful demonstrations (episodes 0 and 2: 40 + 50 steps) are learned from.
+    assert_eq!(v["commands"], 40 + 50);
+    assert_eq!(v["episodes"], 2);
     assert!(hvae.join("model.safetensors").is_file());
+    let every = root.join("hvae-all");
+    let (code, v, err) = nestdex(&[
+        "train-hvae",
+        "--dataset",
+        d,
+        "--out",
+        every.to_str().unwrap(),
+        "--epochs",
+        "2",
+        "--all-episodes",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(v["commands"], 40 + 45 + 50);
 
     let outer = root.join("outer");
     let (code, v, err) = nestdex(&[
@@ -217,7 +234,17 @@ fn train_outer_on_a_frozen_dinov3_encoder() {
             "--json".into(),
         ]
     };
+    // The cache covers every episode: training on only the successful ones is refused with a
+    // way out.
     let a = args(&outer);
+    let (code, _, err) = nestdex(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("--all-episodes") && err.contains("2 of 3"),
+        "{err}"
+    );
+    let mut a = args(&outer);
+    a.push("--all-episodes".into());
     let (code, v, err) = nestdex(&a.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(code, 0, "{err}");
     assert_eq!(v["steps"], 5, "{v}");
@@ -232,6 +259,7 @@ fn train_outer_on_a_frozen_dinov3_encoder() {
     // A bad encoder directory is one clear error.
     let mut bad = args(&root.join("outer2"));
     bad[4] = root.join("nowhere").to_str().unwrap().into();
+    bad.push("--all-episodes".into());
     let (code, _, err) = nestdex(&bad.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(code, 2);
     assert!(err.contains("encoder") && err.contains("nowhere"), "{err}");
