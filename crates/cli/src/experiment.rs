@@ -630,19 +630,42 @@ fn q4(layout: &Layout, a: &Q4Args) -> CliResult<Output> {
     Ok(Output { text: md, json })
 }
 
-/// The grasp policy's T_max, from the run's skills manifest.
-fn grasp_t_max(layout: &Layout) -> CliResult<usize> {
-    let manifest = SkillsManifest::load(&layout.skills())
-        .map_err(|e| CliError(format!("skills manifest: {e} (or give --t-max)")))?;
+/// The run's skills manifest and its grasp skill (Q4 and Q5 run the grasp policy).
+fn grasp_skill(layout: &Layout, what: &str) -> CliResult<(SkillsManifest, SkillId)> {
+    let path = layout.skills();
+    let manifest = SkillsManifest::load(&path)
+        .map_err(|e| CliError(format!("skills manifest {}: {e}", path.display())))?;
     let grasp = manifest
         .id("grasp")
-        .map_err(|e| CliError(format!("Q4 needs the grasp skill: {e}")))?;
-    let policy = nestdex_act::InnerPolicy::load(
-        &manifest.skills[grasp.0].checkpoint,
-        &candle_core::Device::Cpu,
-    )
-    .map_err(|e| CliError(format!("grasp policy: {e}")))?;
-    Ok(policy.skill().t_max)
+        .map_err(|e| CliError(format!("{what} needs the grasp skill: {e}")))?;
+    Ok((manifest, grasp))
+}
+
+/// Loads skill `id` of `manifest` on the CPU.
+fn load_inner(manifest: &SkillsManifest, id: SkillId) -> CliResult<nestdex_act::InnerPolicy> {
+    let s = &manifest.skills[id.0];
+    nestdex_act::InnerPolicy::load(&s.checkpoint, &candle_core::Device::Cpu)
+        .map_err(|e| CliError(format!("skill '{}' policy: {e}", s.name)))
+}
+
+/// The grasp policy's T_max, from the run's skills manifest.
+fn grasp_t_max(layout: &Layout) -> CliResult<usize> {
+    let (manifest, grasp) = grasp_skill(layout, "Q4 (without --t-max)")?;
+    Ok(load_inner(&manifest, grasp)?.skill().t_max)
+}
+
+/// Simulator run options for the experiments' own trials (the collection's guard limits).
+fn sim_common(task: &str, episodes: usize, seed: u64, quiet: bool) -> RunCommon {
+    RunCommon {
+        platform: "sim".into(),
+        task: task.into(),
+        episodes,
+        seed,
+        arm_step_limit: 0.05,
+        hand_step_limit: 0.1,
+        device: "cpu".into(),
+        quiet,
+    }
 }
 
 /// Runs the Q4 trials into DIR/experiments/q4/{temporal,first,replay}; returns (T_max − 1,
@@ -659,33 +682,14 @@ fn q4_run(
         std::fs::remove_dir_all(&dir)
             .map_err(|e| CliError(format!("removing {}: {e}", dir.display())))?;
     }
-    let manifest_path = layout.skills();
-    let manifest = SkillsManifest::load(&manifest_path)
-        .map_err(|e| CliError(format!("skills manifest {}: {e}", manifest_path.display())))?;
-    let grasp = manifest
-        .id("grasp")
-        .map_err(|e| CliError(format!("Q4 needs the grasp skill: {e}")))?;
+    let (manifest, grasp) = grasp_skill(layout, "Q4")?;
     let skills = Skills {
         manifest: &manifest,
         device: candle_core::Device::Cpu,
     };
-    let policy = nestdex_act::InnerPolicy::load(
-        &manifest.skills[grasp.0].checkpoint,
-        &candle_core::Device::Cpu,
-    )
-    .map_err(|e| CliError(format!("grasp policy: {e}")))?;
-    let last = policy.skill().t_max - 1;
+    let last = load_inner(&manifest, grasp)?.skill().t_max - 1;
     let seed = plan.seed.wrapping_add(4000);
-    let common = RunCommon {
-        platform: "sim".into(),
-        task: "bottle-grasp".into(),
-        episodes: 3 * trials,
-        seed,
-        arm_step_limit: 0.05,
-        hand_step_limit: 0.1,
-        device: "cpu".into(),
-        quiet,
-    };
+    let common = sim_common("bottle-grasp", 3 * trials, seed, quiet);
     let mut replay_source = None;
     for key in ["temporal", "first", "replay"] {
         let rows;
@@ -1070,18 +1074,8 @@ fn pairwise(names: &[&str], postures: &[Vec<f64>]) -> Vec<Value> {
 fn q5(layout: &Layout) -> CliResult<Output> {
     let plan = layout.read_plan()?;
     let dir = layout.experiment("q5");
-    let manifest = SkillsManifest::load(&layout.skills())
-        .map_err(|e| CliError(format!("skills manifest: {e}")))?;
-    let grasp = manifest
-        .id("grasp")
-        .map_err(|e| CliError(format!("Q5 needs the grasp skill: {e}")))?;
-    let load = || {
-        nestdex_act::InnerPolicy::load(
-            &manifest.skills[grasp.0].checkpoint,
-            &candle_core::Device::Cpu,
-        )
-        .map_err(|e| CliError(format!("grasp policy: {e}")))
-    };
+    let (manifest, grasp) = grasp_skill(layout, "Q5")?;
+    let load = || load_inner(&manifest, grasp);
     let spec = load()?.skill().clone();
     let seed = plan.seed.wrapping_add(5000);
     let objects = ObjectKind::ALL;
@@ -1336,16 +1330,7 @@ fn q6(layout: &Layout, quiet: bool) -> CliResult<Output> {
         let out = dir.join(task);
         let mut ds = Dataset::create(&out, description)
             .map_err(|e| CliError(format!("creating {}: {e}", out.display())))?;
-        let common = RunCommon {
-            platform: "sim".into(),
-            task: task.clone(),
-            episodes,
-            seed: plan.seed.wrapping_add(6000),
-            arm_step_limit: 0.05,
-            hand_step_limit: 0.1,
-            device: "cpu".into(),
-            quiet,
-        };
+        let common = sim_common(task, episodes, plan.seed.wrapping_add(6000), quiet);
         let mut confusion = vec![vec![0u64; n]; n];
         let mut sequences = Vec::new();
         let mut successes = 0u64;

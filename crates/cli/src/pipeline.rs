@@ -215,15 +215,12 @@ impl Layout {
 
     /// The plan this run was started with.
     pub fn read_plan(&self) -> CliResult<Plan> {
-        let path = self.plan();
-        let text = std::fs::read_to_string(&path).map_err(|e| {
+        nestdex_nn::load_json(&self.plan()).map_err(|e| {
             CliError(format!(
-                "{}: {e} (is {} a pipeline run directory?)",
-                path.display(),
+                "{e} (is {} a pipeline run directory?)",
                 self.root.display()
             ))
-        })?;
-        serde_json::from_str(&text).map_err(|e| CliError(format!("{}: {e}", path.display())))
+        })
     }
 
     /// The record of a finished stage, if there is one.
@@ -232,11 +229,9 @@ impl Layout {
         if !path.exists() {
             return Ok(None);
         }
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
-        serde_json::from_str(&text)
+        nestdex_nn::load_json(&path)
             .map(Some)
-            .map_err(|e| CliError(format!("{}: {e}", path.display())))
+            .map_err(|e| CliError(e.to_string()))
     }
 }
 
@@ -244,22 +239,14 @@ fn path_str(p: &Path) -> String {
     p.display().to_string()
 }
 
-/// Writes `value` as pretty JSON to `path` atomically (temporary file, then rename).
+/// Writes `value` as pretty JSON to `path` atomically, creating its directory.
 pub(crate) fn write_json(path: &Path, value: &Value) -> CliResult<()> {
-    let text = serde_json::to_string_pretty(value)
-        .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
-    write_atomic(path, text.as_bytes())
+    nestdex_nn::save_json(path, value).map_err(|e| CliError(format!("writing {e}")))
 }
 
 /// Writes `bytes` to `path` atomically, creating its directory.
 pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> CliResult<()> {
-    let io = |e: std::io::Error| CliError(format!("writing {}: {e}", path.display()));
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(io)?;
-    }
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    nestdex_nn::write_atomic(path, bytes).map_err(|e| CliError(format!("writing {e}")))
 }
 
 /// The process's peak resident memory (MiB), where the OS reports it.
