@@ -11,7 +11,9 @@
 //!   its P95 jerk, filtering the whole trial first and cutting afterwards;
 //! * [`effort`]: whole-hand effort RMS, alignment at full closure, the post-closure median and
 //!   the median ratio of two groups;
-//! * [`success`]: success rate and time per successful demonstration;
+//! * [`success`]: success rate, its Wilson score confidence interval ([`wilson_interval`], as
+//!   statsmodels' `proportion_confint(..., method='wilson')`) and time per successful
+//!   demonstration;
 //! * [`stats`]: two-sided Fisher exact and Mann–Whitney U tests as scipy computes them;
 //! * [`quantile`]: `np.percentile` / `np.median` by selection.
 //!
@@ -58,4 +60,7 @@ pub use quantile::{median, percentile};
 pub use resample::{UniformTrajectory, resample};
 pub use savgol::{SavGol, savgol_filter, window_samples};
 pub use stats::{MannWhitney, MwuMethod, fisher_exact, mann_whitney_u, mann_whitney_u_with};
-pub use success::{Attempt, SuccessSummary, success_rate, summarize, time_per_success};
+pub use success::{
+    Attempt, SuccessInterval, SuccessSummary, success_interval, success_rate, summarize,
+    time_per_success, wilson_interval,
+};

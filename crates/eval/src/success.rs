@@ -1,4 +1,4 @@
-//! Success rate and time per successful demonstration.
+//! Success rate, its Wilson score confidence interval and time per successful demonstration.
 //!
 //! Time per success charges every attempt (failed ones included) plus the amortised share of any
 //! one-time cost — for NestDex, collecting the skill demonstrations the copilot was trained on —
@@ -21,10 +21,24 @@
 //! assert_eq!(s.time_per_success_s, Some(100.0)); // (150 + 50) / 2
 //! # Ok::<(), nestdex_eval::Error>(())
 //! ```
+//!
+//! [`wilson_interval`] (and [`success_interval`], which bundles it with the rate) is the Wilson
+//! score interval of a success proportion, as
+//! `statsmodels.stats.proportion.proportion_confint(count, nobs, alpha, method='wilson')`
+//! computes it (checked against statsmodels 0.15.0 in `tests/statsmodels_reference.rs`):
+//!
+//! ```
+//! use nestdex_eval::success::wilson_interval;
+//! let (lower, upper) = wilson_interval(9, 10, 0.95)?; // the paper's 9/10
+//! assert!((lower - 0.5958499732047614).abs() < 1e-12);
+//! assert!((upper - 0.982123786904927).abs() < 1e-12);
+//! # Ok::<(), nestdex_eval::Error>(())
+//! ```
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::stats::ndtri;
 
 /// `successes / trials`. Errors when `trials` is zero or `successes > trials`.
 pub fn success_rate(successes: u64, trials: u64) -> Result<f64> {
@@ -126,6 +140,117 @@ pub fn summarize(attempts: &[Attempt], amortised_one_time_s: f64) -> Result<Succ
     })
 }
 
+/// The two-sided Wilson score confidence interval `(lower, upper)` of the success proportion
+/// `successes / trials` at the given `confidence` level (for example 0.95), equal to
+/// `statsmodels.stats.proportion.proportion_confint(successes, trials, alpha=1 - confidence,
+/// method='wilson')`.
+///
+/// With `k = successes`, `n = trials` and `z = Φ⁻¹(1 − α/2)`, `α = 1 − confidence`, the bounds are
+///
+/// ```text
+/// (k + z²/2 ∓ z √(k (n − k) / n + z²/4)) / (n + z²)
+/// ```
+///
+/// computed without cancellation, each bound to a few ulp: `lower = (k / n) · k / (k + z²/2 +
+/// z √(…))`, rationalised; `upper` by the formula above while `k < n / 2` (where it stays below
+/// 0.99, since `confidence < 1` keeps `z` below 8.3) and as `1 − lower(n − k)` from there on. So
+/// `0 ≤ lower ≤ k / n` holds exactly in floating point, `lower` is exactly 0 when `k = 0` and
+/// `upper` exactly 1 when `k = n`, and `upper ≤ 1`; nothing is clamped. (`upper ≥ k / n` holds
+/// up to rounding, which could matter only for intervals narrower than about 1e-16 relative to
+/// `k / n`: billions of trials at a confidence level below 1e-6.) A `confidence` so small that
+/// `z` rounds to 0 gives the degenerate interval at `k / n`.
+///
+/// Errors with [`Error::Empty`] when `trials` is zero, [`Error::SuccessesExceedTrials`] when
+/// `successes > trials` and [`Error::InvalidParameter`] when `confidence` is not a finite
+/// number strictly between 0 and 1.
+///
+/// ```
+/// use nestdex_eval::wilson_interval;
+/// let (lower, upper) = wilson_interval(0, 10, 0.95)?;
+/// assert_eq!(lower, 0.0);
+/// assert!((upper - 0.27753279986288926).abs() < 1e-12);
+/// # Ok::<(), nestdex_eval::Error>(())
+/// ```
+pub fn wilson_interval(successes: u64, trials: u64, confidence: f64) -> Result<(f64, f64)> {
+    let rate = success_rate(successes, trials)?;
+    let z = two_sided_z(confidence)?;
+    let failures = trials - successes;
+    let (k, m, n) = (successes as f64, failures as f64, trials as f64);
+    let z2 = z * z;
+    // √(k (n − k) / n + z²/4), the same for both bounds and for k ↔ n − k.
+    let root = (k * m / n + 0.25 * z2).sqrt();
+    // x / (x + z²/2 + z √(…)) in [0, 1]: the factor that takes x / n to the Wilson lower bound
+    // of x successes (rationalised, so no cancellation); 0 when x = 0.
+    let shrink = |x: f64| {
+        if x == 0.0 {
+            0.0
+        } else {
+            x / (x + 0.5 * z2 + z * root)
+        }
+    };
+    let lower = rate * shrink(k);
+    let upper = if successes < failures {
+        // No cancellation, and relative accuracy near 0 (1 − x would keep only absolute).
+        (k + 0.5 * z2 + z * root) / (n + z2)
+    } else {
+        1.0 - (m / n) * shrink(m)
+    };
+    Ok((lower, upper))
+}
+
+/// The two-sided critical value `z = Φ⁻¹(1 − α/2) = −Φ⁻¹(α/2)` of a confidence level
+/// `1 − α` in `(0, 1)`.
+fn two_sided_z(confidence: f64) -> Result<f64> {
+    if !(confidence.is_finite() && confidence > 0.0 && confidence < 1.0) {
+        return Err(Error::InvalidParameter {
+            name: "confidence",
+            value: confidence,
+            reason: "must be finite and strictly between 0 and 1",
+        });
+    }
+    // 1 − confidence is exact for confidence ≥ 0.5; the halving always is.
+    Ok(-ndtri(0.5 * (1.0 - confidence)))
+}
+
+/// A success rate with its two-sided Wilson score confidence interval.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SuccessInterval {
+    /// Number of successful attempts.
+    pub successes: u64,
+    /// Number of attempts.
+    pub trials: u64,
+    /// `successes / trials`.
+    pub rate: f64,
+    /// The confidence level of the interval, for example 0.95.
+    pub confidence: f64,
+    /// Lower bound of the Wilson score interval.
+    pub lower: f64,
+    /// Upper bound of the Wilson score interval.
+    pub upper: f64,
+}
+
+/// The success rate `successes / trials` and its [`wilson_interval`] at `confidence`, with the
+/// same errors.
+///
+/// ```
+/// use nestdex_eval::success_interval;
+/// let s = success_interval(3, 10, 0.95)?;
+/// assert_eq!(s.rate, 0.3);
+/// assert!(s.lower < s.rate && s.rate < s.upper);
+/// # Ok::<(), nestdex_eval::Error>(())
+/// ```
+pub fn success_interval(successes: u64, trials: u64, confidence: f64) -> Result<SuccessInterval> {
+    let (lower, upper) = wilson_interval(successes, trials, confidence)?;
+    Ok(SuccessInterval {
+        successes,
+        trials,
+        rate: success_rate(successes, trials)?,
+        confidence,
+        lower,
+        upper,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -162,5 +287,88 @@ mod tests {
         assert_eq!(s.total_time_s, 6.0);
         assert_eq!(s.time_per_success_s, None);
         assert!(summarize(&[], 0.0).is_err());
+    }
+
+    #[test]
+    fn wilson_errors_name_the_problem() {
+        assert_eq!(
+            wilson_interval(0, 0, 0.95).unwrap_err(),
+            Error::Empty("trials")
+        );
+        assert_eq!(
+            wilson_interval(11, 10, 0.95).unwrap_err(),
+            Error::SuccessesExceedTrials {
+                successes: 11,
+                trials: 10
+            }
+        );
+        for c in [
+            0.0,
+            1.0,
+            -0.5,
+            1.5,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ] {
+            let e = wilson_interval(3, 10, c).unwrap_err();
+            assert!(
+                matches!(
+                    e,
+                    Error::InvalidParameter {
+                        name: "confidence",
+                        ..
+                    }
+                ),
+                "confidence {c}: {e:?}"
+            );
+        }
+        assert_eq!(
+            wilson_interval(3, 10, 1.0).unwrap_err().to_string(),
+            "invalid confidence = 1: must be finite and strictly between 0 and 1"
+        );
+        assert_eq!(
+            success_interval(1, 0, 0.9).unwrap_err(),
+            Error::SuccessesExceedTrials {
+                successes: 1,
+                trials: 0
+            }
+        );
+    }
+
+    #[test]
+    fn wilson_edges_and_known_values() {
+        // statsmodels 0.15.0, proportion_confint(k, n, alpha=0.05, method='wilson').
+        let (lo, hi) = wilson_interval(9, 10, 0.95).unwrap();
+        assert!((lo - 0.5958499732047614).abs() < 1e-15, "{lo}");
+        assert!((hi - 0.982123786904927).abs() < 1e-15, "{hi}");
+        let (lo, hi) = wilson_interval(10, 10, 0.95).unwrap();
+        assert_eq!(hi, 1.0);
+        assert!((lo - 0.7224672001371106).abs() < 1e-15, "{lo}");
+        let (lo, hi) = wilson_interval(0, 1, 0.99).unwrap();
+        assert_eq!(lo, 0.0);
+        assert!(hi < 1.0);
+        // Extreme levels: the largest confidence below 1 (z ≈ 8.29) stays inside [0, 1]; one so
+        // small that z rounds to 0 gives the degenerate interval at k / n.
+        let (lo, hi) = wilson_interval(0, 1, 1.0 - f64::EPSILON / 2.0).unwrap();
+        assert!(lo == 0.0 && hi > 0.98 && hi < 0.99, "[{lo}, {hi}]");
+        assert_eq!(wilson_interval(3, 10, 1e-300).unwrap(), (0.3, 0.3));
+        assert_eq!(wilson_interval(5, 10, 1e-300).unwrap(), (0.5, 0.5));
+        // Symmetry: the interval of k/n mirrors that of (n − k)/n.
+        let (lo, hi) = wilson_interval(3, 10, 0.9).unwrap();
+        let (lo2, hi2) = wilson_interval(7, 10, 0.9).unwrap();
+        assert!((lo - (1.0 - hi2)).abs() < 1e-15 && (hi - (1.0 - lo2)).abs() < 1e-15);
+        let s = success_interval(3, 10, 0.9).unwrap();
+        assert_eq!(
+            s,
+            SuccessInterval {
+                successes: 3,
+                trials: 10,
+                rate: 0.3,
+                confidence: 0.9,
+                lower: lo,
+                upper: hi
+            }
+        );
     }
 }

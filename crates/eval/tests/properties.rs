@@ -6,6 +6,7 @@ use nestdex_eval::quantile::percentile;
 use nestdex_eval::resample::resample;
 use nestdex_eval::savgol::SavGol;
 use nestdex_eval::stats::{fisher_exact, mann_whitney_u};
+use nestdex_eval::success::wilson_interval;
 use proptest::prelude::*;
 
 /// Evaluates the `d`-th derivative of `Σ c_k t^k` at `t`.
@@ -155,6 +156,43 @@ proptest! {
         let lambda = closing_progress(&cols, &open, &closed).unwrap();
         for (l, sk) in lambda.iter().zip(&s) {
             prop_assert!((l - sk).abs() <= 1e-12 * 100.0);
+        }
+    }
+
+    /// The Wilson interval contains the observed rate and lies in [0, 1] (lower exactly 0 at
+    /// k = 0, upper exactly 1 at k = n), mirrors under k ↔ n − k, and narrows as the confidence
+    /// level decreases.
+    #[test]
+    fn wilson_interval_invariants(
+        n in prop_oneof![1u64..50, 50u64..100_000, 100_000u64..10_000_000_000],
+        kf in 0.0f64..=1.0,
+        edge in 0u8..4,
+        c1 in 0.001f64..0.999,
+        c2 in 0.001f64..0.999,
+    ) {
+        let k = match edge {
+            0 => 0,
+            1 => n,
+            _ => ((kf * n as f64).round() as u64).min(n),
+        };
+        let rate = k as f64 / n as f64;
+        let (lo, hi) = wilson_interval(k, n, c1).unwrap();
+        prop_assert!(0.0 <= lo && lo <= rate && rate <= hi && hi <= 1.0,
+            "{k}/{n} at {c1}: [{lo}, {hi}]");
+        prop_assert!(lo < hi);
+        if k == 0 { prop_assert_eq!(lo, 0.0); } else { prop_assert!(lo > 0.0); }
+        if k == n { prop_assert_eq!(hi, 1.0); } else { prop_assert!(hi < 1.0); }
+        let (mlo, mhi) = wilson_interval(n - k, n, c1).unwrap();
+        prop_assert!((lo - (1.0 - mhi)).abs() <= 1e-15 && (hi - (1.0 - mlo)).abs() <= 1e-15);
+        // Narrower at the lower confidence level: nested bounds, strictly smaller width once the
+        // two levels differ noticeably.
+        let (small, large) = (c1.min(c2), c1.max(c2));
+        let (slo, shi) = wilson_interval(k, n, small).unwrap();
+        let (llo, lhi) = wilson_interval(k, n, large).unwrap();
+        prop_assert!(llo <= slo && shi <= lhi,
+            "{k}/{n}: [{slo}, {shi}] at {small} vs [{llo}, {lhi}] at {large}");
+        if large - small > 1e-3 {
+            prop_assert!(shi - slo < lhi - llo);
         }
     }
 }
