@@ -186,6 +186,47 @@ pub struct OuterConfig {
     /// of training its own; `None`: the conv encoder above.
     #[serde(default)]
     pub frozen: Option<FrozenEncoder>,
+    /// How the arm part of each action row is expressed (checkpoints written before this field
+    /// existed are absolute).
+    #[serde(default)]
+    pub arm_actions: ArmActions,
+}
+
+/// How an outer policy expresses its arm commands.
+///
+/// The policy always *returns* absolute joint commands; this only changes what the network
+/// learns to predict.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ArmActions {
+    /// Row k is the arm command sent at t + 1 + k (the paper's, as in ACT).
+    #[default]
+    Absolute,
+    /// Row k is that command minus the measured arm position at t: the chunk is a displacement
+    /// from where the arm is, normalised by the spread of displacements (so slow approach
+    /// motions are not drowned by the spread of absolute postures).
+    Relative,
+}
+
+impl ArmActions {
+    /// The name on the command line (`absolute`, `relative`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ArmActions::Absolute => "absolute",
+            ArmActions::Relative => "relative",
+        }
+    }
+
+    /// The variant called `name`.
+    pub fn named(name: &str) -> Result<Self> {
+        match name {
+            "absolute" => Ok(ArmActions::Absolute),
+            "relative" => Ok(ArmActions::Relative),
+            other => Err(Error::Config(format!(
+                "unknown arm action representation '{other}' (absolute, relative)"
+            ))),
+        }
+    }
 }
 
 /// The frozen image encoder an outer policy was trained on.

@@ -36,7 +36,9 @@ mod model;
 mod outer;
 pub mod train;
 
-pub use config::{FrozenEncoder, InnerConfig, OuterConfig, Preset, TrainConfig, TransformerConfig};
+pub use config::{
+    ArmActions, FrozenEncoder, InnerConfig, OuterConfig, Preset, TrainConfig, TransformerConfig,
+};
 pub use error::{Error, Result};
 pub use fast::FastInner;
 pub use inner::{
@@ -44,5 +46,7 @@ pub use inner::{
     SkillInfo, train_inner,
 };
 pub use model::{DTYPE, ImageInput, InnerModel, OuterModel};
-pub use outer::{OuterCheckpoint, OuterPolicy, train_outer, train_outer_frozen};
-pub use train::TrainReport;
+pub use outer::{
+    OuterCheckpoint, OuterOptions, OuterPolicy, train_outer, train_outer_frozen, train_outer_with,
+};
+pub use train::{Convergence, HeldOutLoss, TrainReport};

@@ -3,8 +3,8 @@
 //! CVAE latent, which the paper does not use).
 
 use candle_core::{DType, Module, Result, Tensor};
-use candle_nn::{Init, Linear, VarBuilder, linear};
-use nestdex_nn::{DecoderLayer, EncoderLayer, sinusoidal};
+use candle_nn::{Init, VarBuilder};
+use nestdex_nn::{DecoderLayer, Dense, EncoderLayer, sinusoidal};
 use nestdex_vision::ConvEncoder;
 
 use crate::config::{InnerConfig, OuterConfig, TransformerConfig};
@@ -67,11 +67,7 @@ impl Core {
         // ACT starts the decoder from zeros and adds the queries as positions only; then the
         // first self-attention's value projection only ever sees zeros and never learns. The
         // queries start the decoder here (and are still added as positions).
-        let mut tgt = self
-            .query
-            .unsqueeze(0)?
-            .broadcast_as((b, h, self.d_model))?
-            .contiguous()?;
+        let mut tgt = nestdex_nn::rows(&self.query, b)?.reshape((b, h, self.d_model))?;
         for l in &self.decoder {
             tgt = l.forward_t(&tgt, Some(&self.query), &x, Some(pos), train)?;
         }
@@ -83,9 +79,9 @@ impl Core {
 /// in normalised units.
 #[derive(Clone, Debug)]
 pub struct InnerModel {
-    input: Linear,
+    input: Dense,
     core: Core,
-    head: Linear,
+    head: Dense,
     pos: Tensor,
     config: InnerConfig,
 }
@@ -96,9 +92,9 @@ impl InnerModel {
     pub fn new(config: &InnerConfig, vb: VarBuilder) -> Result<Self> {
         let t = &config.transformer;
         Ok(InnerModel {
-            input: linear(2 * config.dof, t.d_model, vb.pp("input_proj"))?,
+            input: Dense::new(2 * config.dof, t.d_model, vb.pp("input_proj"))?,
             core: Core::new(t, config.horizon, &vb)?,
-            head: linear(t.d_model, config.dof, vb.pp("action_head"))?,
+            head: Dense::new(t.d_model, config.dof, vb.pp("action_head"))?,
             pos: sinusoidal(config.history, t.d_model, vb.device())?.to_dtype(vb.dtype())?,
             config: config.clone(),
         })
@@ -130,11 +126,11 @@ pub enum ImageInput {
 #[derive(Clone, Debug)]
 pub struct OuterModel {
     backbone: ConvEncoder,
-    image_proj: Linear,
-    state_proj: Linear,
+    image_proj: Dense,
+    state_proj: Dense,
     pair_embed: Tensor,
     core: Core,
-    head: Linear,
+    head: Dense,
     config: OuterConfig,
 }
 
@@ -145,7 +141,7 @@ impl OuterModel {
         let t = &config.transformer;
         let backbone = ConvEncoder::new(&config.vision, vb.pp("backbone"))?;
         Ok(OuterModel {
-            image_proj: linear(
+            image_proj: Dense::new(
                 config
                     .frozen
                     .as_ref()
@@ -153,7 +149,7 @@ impl OuterModel {
                 t.d_model,
                 vb.pp("image_proj"),
             )?,
-            state_proj: linear(config.state_dim, t.d_model, vb.pp("state_proj"))?,
+            state_proj: Dense::new(config.state_dim, t.d_model, vb.pp("state_proj"))?,
             pair_embed: vb.get_with_hints(
                 (config.pairs, t.d_model),
                 "pair_embed",
@@ -163,7 +159,7 @@ impl OuterModel {
                 },
             )?,
             core: Core::new(t, config.horizon, &vb)?,
-            head: linear(
+            head: Dense::new(
                 t.d_model,
                 config.pairs * config.action_dim,
                 vb.pp("action_head"),
@@ -195,10 +191,9 @@ impl OuterModel {
             ImageInput::Tokens(t) => t.clone(),
         };
         let img = self.image_proj.forward(&img)?;
-        let st = self
-            .state_proj
-            .forward(state)?
-            .broadcast_add(&self.pair_embed)?;
+        let st = self.state_proj.forward(state)?;
+        let (b, pairs, d) = st.dims3()?;
+        let st = (st + nestdex_nn::rows(&self.pair_embed, b)?.reshape((b, pairs, d))?)?;
         let tokens = Tensor::cat(&[&st, &img], 1)?;
         let (_, n, d) = tokens.dims3()?;
         let pos = sinusoidal(n, d, tokens.device())?.to_dtype(tokens.dtype())?;

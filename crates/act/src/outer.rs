@@ -10,11 +10,11 @@ use nestdex_data::{DatasetDescription, Episode, NormAccumulator, NormStats, Oute
 use nestdex_vision::{CacheableEncoder, ConvEncoderConfig, EmbeddingCache};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{FrozenEncoder, OuterConfig, TrainConfig, TransformerConfig};
+use crate::config::{ArmActions, FrozenEncoder, OuterConfig, TrainConfig, TransformerConfig};
 use crate::error::{Error, Result};
 use crate::inner::{ACTION_STATS_FILE, CONFIG_FILE, MODEL_FILE, OBS_STATS_FILE};
 use crate::model::{DTYPE, ImageInput, OuterModel};
-use crate::train::{self, Batch, TrainReport};
+use crate::train::{self, Batch, Convergence, HeldOutLoss, TrainReport};
 
 /// The JSON stored beside an outer policy's weights.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -67,6 +67,7 @@ pub fn train_outer(
         transformer,
         horizon,
         train_cfg,
+        &OuterOptions::default(),
         device,
         out,
         progress,
@@ -98,6 +99,7 @@ pub fn train_outer_frozen(
         transformer,
         horizon,
         train_cfg,
+        &OuterOptions::default(),
         device,
         out,
         progress,
@@ -160,6 +162,338 @@ fn check_caches(
     })
 }
 
+/// Options of [`train_outer_with`] beyond the network shape and the optimiser.
+#[derive(Clone, Debug, Default)]
+pub struct OuterOptions<'a> {
+    /// How the arm actions are expressed ([`ArmActions::Absolute`], the paper's, by default).
+    pub arm_actions: ArmActions,
+    /// Held-out demonstrations (same description as the training ones, never trained on):
+    /// their loss is measured every `eval_every` steps and drives `converge`.
+    pub held_out: &'a [Episode],
+    /// Measure the held-out loss every this many steps (0: every 100).
+    pub eval_every: usize,
+    /// At most this many held-out samples per measurement, evenly spaced (0: 512).
+    pub eval_samples: usize,
+    /// Stop when the held-out loss has converged (needs `held_out`); `TrainConfig::steps`
+    /// stays the cap.
+    pub converge: Option<Convergence>,
+    /// Also keep the checkpoints at these step counts, as `OUT/steps/N/` (each loadable by
+    /// [`OuterPolicy::load`]).
+    pub snapshots: Vec<usize>,
+}
+
+/// [`train_outer`] with [`OuterOptions`]: relative arm actions, held-out loss curves, early
+/// stopping on convergence and step snapshots.
+#[allow(clippy::too_many_arguments)]
+pub fn train_outer_with(
+    episodes: &[Episode],
+    description: &DatasetDescription,
+    codec: Option<&dyn ActionCodec>,
+    transformer: &TransformerConfig,
+    horizon: usize,
+    train_cfg: &TrainConfig,
+    options: &OuterOptions<'_>,
+    device: &Device,
+    out: &Path,
+    progress: bool,
+) -> Result<TrainReport> {
+    train_outer_impl(
+        episodes,
+        description,
+        codec,
+        None,
+        transformer,
+        horizon,
+        train_cfg,
+        options,
+        device,
+        out,
+        progress,
+    )
+}
+
+/// Outer samples with, for an H-VAE policy, every step's hand latent encoded once
+/// (`latents[episode][pair]`: T × latent dim), so a batch never runs the codec.
+struct SampleSet<'a> {
+    samples: OuterSamples<'a>,
+    latents: Option<Vec<Vec<Vec<f32>>>>,
+}
+
+impl<'a> SampleSet<'a> {
+    fn new(
+        episodes: &'a [Episode],
+        description: &DatasetDescription,
+        horizon: usize,
+        codec: Option<&dyn ActionCodec>,
+    ) -> Result<Self> {
+        let samples = OuterSamples::new(episodes, description, horizon)?;
+        let latents = match codec {
+            None => None,
+            Some(c) => {
+                let mut all = Vec::with_capacity(episodes.len());
+                let mut lat = vec![0f64; c.latent_dim()];
+                for (e, ep) in episodes.iter().enumerate() {
+                    let mut per_pair = Vec::with_capacity(ep.pairs.len());
+                    for (k, pair) in ep.pairs.iter().enumerate() {
+                        let Some(cmd) = &pair.hand_command else {
+                            return Err(Error::Config(format!(
+                                "episode {e}: pair {k} has no hand commands to encode"
+                            )));
+                        };
+                        if cmd.cols() != c.command_dim() {
+                            return Err(Error::Config(format!(
+                                "the hand codec encodes {}-D commands, the dataset's hands have {} joints",
+                                c.command_dim(),
+                                cmd.cols()
+                            )));
+                        }
+                        let mut rows = Vec::with_capacity(cmd.rows() * lat.len());
+                        for t in 0..cmd.rows() {
+                            c.encode(cmd.row(t), &mut lat)
+                                .map_err(|err| Error::Config(err.to_string()))?;
+                            rows.extend(lat.iter().map(|&v| v as f32));
+                        }
+                        per_pair.push(rows);
+                    }
+                    all.push(per_pair);
+                }
+                Some(all)
+            }
+        };
+        Ok(SampleSet { samples, latents })
+    }
+}
+
+/// Turns outer samples into normalised training batches (shared by the training and the
+/// held-out sets).
+struct Assembler<'c> {
+    caches: Option<&'c [EmbeddingCache]>,
+    frozen: Option<FrozenEncoder>,
+    arm_actions: ArmActions,
+    horizon: usize,
+    pairs: usize,
+    arm_dof: usize,
+    hand_dof: usize,
+    hand_act: usize,
+    state_dim: usize,
+    ncam: usize,
+    image: (usize, usize),
+    device: Device,
+}
+
+impl Assembler<'_> {
+    fn act_per_pair(&self) -> usize {
+        self.arm_dof + self.hand_act
+    }
+
+    fn row_len(&self) -> usize {
+        self.pairs * self.act_per_pair()
+    }
+
+    /// Actions of sample `i` in the policy's layout (arm + hand latent/command per pair),
+    /// un-normalised, and its mask.
+    fn actions(
+        &self,
+        set: &SampleSet<'_>,
+        i: usize,
+        out_rows: &mut [f32],
+        mask: &mut [f32],
+    ) -> Result<()> {
+        let samples = &set.samples;
+        let (horizon, arm_dof, hand_dof, hand_act) =
+            (self.horizon, self.arm_dof, self.hand_dof, self.hand_act);
+        let apr = self.act_per_pair();
+        samples.fill_mask(i, mask)?;
+        let (e, t) = samples.sample(i)?;
+        let mut arm = vec![0f32; horizon * arm_dof];
+        let mut hand = vec![0f32; horizon * hand_dof];
+        let mut state = vec![0f32; self.state_dim];
+        if self.arm_actions == ArmActions::Relative {
+            samples.fill_state(i, &mut state)?;
+        }
+        let per_pair_state = self.state_dim / self.pairs;
+        for p in 0..self.pairs {
+            samples.fill_arm_actions(i, p, &mut arm)?;
+            if set.latents.is_none() {
+                samples.fill_hand_actions(i, p, &mut hand)?;
+            }
+            let arm_q = &state[p * per_pair_state..p * per_pair_state + arm_dof];
+            for k in 0..horizon {
+                let row = &mut out_rows[k * self.pairs * apr + p * apr..][..apr];
+                row[..arm_dof].copy_from_slice(&arm[k * arm_dof..(k + 1) * arm_dof]);
+                if self.arm_actions == ArmActions::Relative {
+                    for (a, q) in row[..arm_dof].iter_mut().zip(arm_q) {
+                        *a -= q;
+                    }
+                }
+                match &set.latents {
+                    Some(lat) => {
+                        // The latent of the command sent at t + 1 + k (the last one past the end).
+                        let rows = &lat[e][p];
+                        let len = rows.len() / hand_act;
+                        let s = (t + 1 + k).min(len - 1);
+                        row[arm_dof..].copy_from_slice(&rows[s * hand_act..(s + 1) * hand_act]);
+                    }
+                    None => row[arm_dof..].copy_from_slice(&hand[k * hand_dof..(k + 1) * hand_dof]),
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Normalisation statistics over states and (valid) action rows.
+    fn stats(&self, set: &SampleSet<'_>) -> Result<(NormStats, NormStats)> {
+        let samples = &set.samples;
+        let row_len = self.row_len();
+        let mut acc_s = NormAccumulator::new(self.state_dim)?;
+        let mut acc_a = NormAccumulator::new(row_len)?;
+        let mut st = vec![0f32; self.state_dim];
+        let mut acts = vec![0f32; self.horizon * row_len];
+        let mut mask = vec![0f32; self.horizon];
+        let stride = (samples.len() / 2000).max(1);
+        for i in (0..samples.len()).step_by(stride) {
+            samples.fill_state(i, &mut st)?;
+            acc_s.push_f32(&st)?;
+            self.actions(set, i, &mut acts, &mut mask)?;
+            for (k, m) in mask.iter().enumerate() {
+                if *m > 0.0 {
+                    acc_a.push_f32(&acts[k * row_len..(k + 1) * row_len])?;
+                }
+            }
+        }
+        Ok((acc_s.finish(1e-2)?, acc_a.finish(1e-2)?))
+    }
+
+    /// A normalised batch of samples `idx`.
+    fn batch(
+        &self,
+        set: &SampleSet<'_>,
+        idx: &[usize],
+        s_stats: &NormStats,
+        a_stats: &NormStats,
+    ) -> Result<Batch<(ImageInput, Tensor)>> {
+        let samples = &set.samples;
+        let b = idx.len();
+        let (h_img, w_img) = self.image;
+        let (ncam, state_dim, horizon, row_len) =
+            (self.ncam, self.state_dim, self.horizon, self.row_len());
+        let mut px = Vec::with_capacity(if self.caches.is_some() {
+            0
+        } else {
+            b * ncam * 3 * h_img * w_img
+        });
+        let mut toks = Vec::new();
+        let mut states = Vec::with_capacity(b * state_dim);
+        let mut targets = Vec::with_capacity(b * horizon * row_len);
+        let mut masks = Vec::with_capacity(b * horizon);
+        let mut st = vec![0f32; state_dim];
+        let mut acts = vec![0f32; horizon * row_len];
+        let mut mask = vec![0f32; horizon];
+        for &i in idx {
+            if let Some(caches) = self.caches {
+                let (e, _) = samples.sample(i)?;
+                for (c, cache) in caches.iter().enumerate() {
+                    let f = samples.frame_index(i, c)?;
+                    let t = cache.tokens(e, f).ok_or_else(|| {
+                        Error::Config(format!(
+                            "embedding cache: no tokens for episode {e}, frame {f}"
+                        ))
+                    })?;
+                    toks.extend_from_slice(t);
+                }
+            } else {
+                for c in 0..ncam {
+                    let frame = samples.frame(i, c)?;
+                    // HWC u8 → CHW in [−1, 1].
+                    for ch in 0..3 {
+                        px.extend(
+                            frame
+                                .iter()
+                                .skip(ch)
+                                .step_by(3)
+                                .map(|&p| p as f32 / 127.5 - 1.0),
+                        );
+                    }
+                }
+            }
+            samples.fill_state(i, &mut st)?;
+            s_stats.normalize_f32(&mut st)?;
+            states.extend_from_slice(&st);
+            self.actions(set, i, &mut acts, &mut mask)?;
+            for row in acts.chunks_exact_mut(row_len) {
+                a_stats.normalize_f32(row)?;
+            }
+            targets.extend_from_slice(&acts);
+            masks.extend_from_slice(&mask);
+        }
+        let device = &self.device;
+        let images = match &self.frozen {
+            Some(f) => {
+                ImageInput::Tokens(Tensor::from_vec(toks, (b, ncam * f.tokens, f.dim), device)?)
+            }
+            None => ImageInput::Pixels(Tensor::from_vec(px, (b, ncam, 3, h_img, w_img), device)?),
+        };
+        let state = Tensor::from_vec(states, (b, self.pairs, state_dim / self.pairs), device)?;
+        Ok(Batch {
+            inputs: (images, state),
+            target: Tensor::from_vec(targets, (b, horizon, row_len), device)?,
+            mask: Some(Tensor::from_vec(masks, (b, horizon), device)?),
+        })
+    }
+
+    /// Masked L1 of the model on samples `idx` of `samples` (batches of 64), overall and per
+    /// output group.
+    fn held_out_loss(
+        &self,
+        model: &OuterModel,
+        samples: &SampleSet<'_>,
+        idx: &[usize],
+        stats: (&NormStats, &NormStats),
+        step: usize,
+    ) -> Result<HeldOutLoss> {
+        let apr = self.act_per_pair();
+        let (mut all, mut arm, mut hand) = ([0f64; 2], [0f64; 2], [0f64; 2]);
+        for part in idx.chunks(64) {
+            let batch = self.batch(samples, part, stats.0, stats.1)?;
+            let pred = model.forward_t(&batch.inputs.0, &batch.inputs.1, false)?;
+            let pred: Vec<f32> = pred.flatten_all()?.to_vec1()?;
+            let target: Vec<f32> = batch.target.flatten_all()?.to_vec1()?;
+            let mask: Vec<f32> = match &batch.mask {
+                Some(m) => m.flatten_all()?.to_vec1()?,
+                None => vec![1.0; part.len() * self.horizon],
+            };
+            for (r, (pr, tr)) in pred
+                .chunks_exact(self.row_len())
+                .zip(target.chunks_exact(self.row_len()))
+                .enumerate()
+            {
+                if mask[r] <= 0.0 {
+                    continue;
+                }
+                for (c, (p, t)) in pr.iter().zip(tr).enumerate() {
+                    let e = f64::from((p - t).abs());
+                    all[0] += e;
+                    all[1] += 1.0;
+                    let g = if c % apr < self.arm_dof {
+                        &mut arm
+                    } else {
+                        &mut hand
+                    };
+                    g[0] += e;
+                    g[1] += 1.0;
+                }
+            }
+        }
+        let mean = |g: [f64; 2]| if g[1] > 0.0 { g[0] / g[1] } else { f64::NAN };
+        Ok(HeldOutLoss {
+            step,
+            loss: mean(all),
+            arm: mean(arm),
+            hand: mean(hand),
+        })
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn train_outer_impl(
     episodes: &[Episode],
@@ -169,15 +503,39 @@ fn train_outer_impl(
     transformer: &TransformerConfig,
     horizon: usize,
     train_cfg: &TrainConfig,
+    options: &OuterOptions<'_>,
     device: &Device,
     out: &Path,
     progress: bool,
 ) -> Result<TrainReport> {
     transformer.validate()?;
-    let samples = OuterSamples::new(episodes, description, horizon)?;
+    let set = SampleSet::new(episodes, description, horizon, codec)?;
+    let samples = &set.samples;
     if samples.is_empty() {
         return Err(Error::Insufficient(
             "no outer-policy samples in the dataset".into(),
+        ));
+    }
+    let held_samples = if options.held_out.is_empty() {
+        None
+    } else {
+        if caches.is_some() {
+            return Err(Error::Config(
+                "held-out demonstrations are not supported with a frozen encoder's embedding cache"
+                    .into(),
+            ));
+        }
+        let h = SampleSet::new(options.held_out, description, horizon, codec)?;
+        if h.samples.is_empty() {
+            return Err(Error::Insufficient(
+                "the held-out demonstrations hold no outer-policy sample".into(),
+            ));
+        }
+        Some(h)
+    };
+    if options.converge.is_some() && held_samples.is_none() {
+        return Err(Error::Config(
+            "stopping on convergence needs held-out demonstrations".into(),
         ));
     }
     let pairs = samples.pairs();
@@ -233,59 +591,23 @@ fn train_outer_impl(
         vision,
         cameras: cameras.len(),
         frozen: frozen.clone(),
+        arm_actions: options.arm_actions,
     };
-    // Actions per sample in the policy's layout (arm + hand latent/command per pair).
-    let actions_of = |i: usize, out_rows: &mut [f32], mask: &mut [f32]| -> Result<()> {
-        samples.fill_mask(i, mask)?;
-        let mut arm = vec![0f32; horizon * arm_dof];
-        let mut hand = vec![0f32; horizon * hand_dof];
-        let mut hand64 = vec![0f64; hand_dof];
-        let mut lat = vec![0f64; hand_act];
-        for p in 0..pairs {
-            samples.fill_arm_actions(i, p, &mut arm)?;
-            samples.fill_hand_actions(i, p, &mut hand)?;
-            for k in 0..horizon {
-                let row =
-                    &mut out_rows[k * pairs * act_per_pair + p * act_per_pair..][..act_per_pair];
-                row[..arm_dof].copy_from_slice(&arm[k * arm_dof..(k + 1) * arm_dof]);
-                let h = &hand[k * hand_dof..(k + 1) * hand_dof];
-                match codec {
-                    Some(c) => {
-                        for (d, v) in hand64.iter_mut().zip(h) {
-                            *d = f64::from(*v);
-                        }
-                        c.encode(&hand64, &mut lat)
-                            .map_err(|e| Error::Config(e.to_string()))?;
-                        for (d, v) in row[arm_dof..].iter_mut().zip(&lat) {
-                            *d = *v as f32;
-                        }
-                    }
-                    None => row[arm_dof..].copy_from_slice(h),
-                }
-            }
-        }
-        Ok(())
+    let asm = Assembler {
+        caches,
+        frozen,
+        arm_actions: options.arm_actions,
+        horizon,
+        pairs,
+        arm_dof,
+        hand_dof,
+        hand_act,
+        state_dim,
+        ncam: cameras.len(),
+        image: config.vision.image_size,
+        device: device.clone(),
     };
-    // Normalisation statistics over states and (valid) action rows.
-    let row_len = pairs * act_per_pair;
-    let mut acc_s = NormAccumulator::new(state_dim)?;
-    let mut acc_a = NormAccumulator::new(row_len)?;
-    let mut st = vec![0f32; state_dim];
-    let mut acts = vec![0f32; horizon * row_len];
-    let mut mask = vec![0f32; horizon];
-    let stride = (samples.len() / 2000).max(1);
-    for i in (0..samples.len()).step_by(stride) {
-        samples.fill_state(i, &mut st)?;
-        acc_s.push_f32(&st)?;
-        actions_of(i, &mut acts, &mut mask)?;
-        for (k, m) in mask.iter().enumerate() {
-            if *m > 0.0 {
-                acc_a.push_f32(&acts[k * row_len..(k + 1) * row_len])?;
-            }
-        }
-    }
-    let s_stats = acc_s.finish(1e-2)?;
-    let a_stats = acc_a.finish(1e-2)?;
+    let (s_stats, a_stats) = asm.stats(&set)?;
     std::fs::create_dir_all(out).map_err(|e| Error::Config(format!("{}: {e}", out.display())))?;
     let varmap = VarMap::new();
     let model = OuterModel::new(
@@ -307,79 +629,15 @@ fn train_outer_impl(
         (old.model == config && old.hand_latent_dim == ckpt.hand_latent_dim)
             .then_some(old.steps_done)
     })?;
-    let cfg_path = out.join(CONFIG_FILE);
-    let (h_img, w_img) = config.vision.image_size;
-    let ncam = cameras.len();
-    let make_batch = |idx: &[usize]| -> Result<Batch<(ImageInput, Tensor)>> {
-        let b = idx.len();
-        let mut px = Vec::with_capacity(if caches.is_some() {
-            0
-        } else {
-            b * ncam * 3 * h_img * w_img
-        });
-        let mut toks = Vec::new();
-        let mut states = Vec::with_capacity(b * state_dim);
-        let mut targets = Vec::with_capacity(b * horizon * row_len);
-        let mut masks = Vec::with_capacity(b * horizon);
-        let mut st = vec![0f32; state_dim];
-        let mut acts = vec![0f32; horizon * row_len];
-        let mut mask = vec![0f32; horizon];
-        for &i in idx {
-            if let Some(caches) = caches {
-                let (e, _) = samples.sample(i)?;
-                for (c, cache) in caches.iter().enumerate() {
-                    let f = samples.frame_index(i, c)?;
-                    let t = cache.tokens(e, f).ok_or_else(|| {
-                        Error::Config(format!(
-                            "embedding cache: no tokens for episode {e}, frame {f}"
-                        ))
-                    })?;
-                    toks.extend_from_slice(t);
-                }
-            }
-            for c in (0..ncam).filter(|_| caches.is_none()) {
-                let frame = samples.frame(i, c)?;
-                // HWC u8 → CHW in [−1, 1].
-                for ch in 0..3 {
-                    px.extend(
-                        frame
-                            .iter()
-                            .skip(ch)
-                            .step_by(3)
-                            .map(|&p| p as f32 / 127.5 - 1.0),
-                    );
-                }
-            }
-            samples.fill_state(i, &mut st)?;
-            s_stats.normalize_f32(&mut st)?;
-            states.extend_from_slice(&st);
-            actions_of(i, &mut acts, &mut mask)?;
-            for row in acts.chunks_exact_mut(row_len) {
-                a_stats.normalize_f32(row)?;
-            }
-            targets.extend_from_slice(&acts);
-            masks.extend_from_slice(&mask);
-        }
-        let images = match &frozen {
-            Some(f) => {
-                ImageInput::Tokens(Tensor::from_vec(toks, (b, ncam * f.tokens, f.dim), device)?)
-            }
-            None => ImageInput::Pixels(Tensor::from_vec(px, (b, ncam, 3, h_img, w_img), device)?),
-        };
-        let state = Tensor::from_vec(states, (b, pairs, state_dim / pairs), device)?;
-        Ok(Batch {
-            inputs: (images, state),
-            target: Tensor::from_vec(targets, (b, horizon, row_len), device)?,
-            mask: Some(Tensor::from_vec(masks, (b, horizon), device)?),
-        })
-    };
-    let save = |step: usize, opt: &nestdex_nn::AdamW| -> Result<()> {
-        nestdex_nn::save_tensors(&out.join(MODEL_FILE), &nestdex_nn::varmap_tensors(&varmap))?;
-        train::save_optimizer(out, opt)?;
-        s_stats.save(&out.join(OBS_STATS_FILE))?;
-        a_stats.save(&out.join(ACTION_STATS_FILE))?;
+    let save_to = |dir: &Path, step: usize, opt: &nestdex_nn::AdamW| -> Result<()> {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Error::Config(format!("{}: {e}", dir.display())))?;
+        nestdex_nn::save_tensors(&dir.join(MODEL_FILE), &nestdex_nn::varmap_tensors(&varmap))?;
+        train::save_optimizer(dir, opt)?;
+        s_stats.save(&dir.join(OBS_STATS_FILE))?;
+        a_stats.save(&dir.join(ACTION_STATS_FILE))?;
         nestdex_nn::save_json(
-            &cfg_path,
+            &dir.join(CONFIG_FILE),
             &OuterCheckpoint {
                 steps_done: step,
                 ..ckpt.clone()
@@ -387,7 +645,31 @@ fn train_outer_impl(
         )?;
         Ok(())
     };
-    train::run(
+    // Held-out samples, evenly spaced, the same at every measurement.
+    let eval_idx: Vec<usize> = match &held_samples {
+        Some(h) => {
+            let n = if options.eval_samples == 0 {
+                512
+            } else {
+                options.eval_samples
+            }
+            .min(h.samples.len());
+            (0..n).map(|k| k * h.samples.len() / n).collect()
+        }
+        None => Vec::new(),
+    };
+    let eval_every = if options.eval_every == 0 {
+        100
+    } else {
+        options.eval_every
+    };
+    let mut held: Vec<HeldOutLoss> = Vec::new();
+    if let Some(h) = &held_samples
+        && start == 0
+    {
+        held.push(asm.held_out_loss(&model, h, &eval_idx, (&s_stats, &a_stats), 0)?);
+    }
+    let mut report = train::run_monitored(
         "outer policy",
         &varmap,
         train_cfg,
@@ -395,10 +677,26 @@ fn train_outer_impl(
         start,
         &mut opt,
         progress,
-        make_batch,
+        |idx| asm.batch(&set, idx, &s_stats, &a_stats),
         |(img, state)| model.forward_t(img, state, true),
-        save,
-    )
+        |step, opt| save_to(out, step, opt),
+        |done, opt| {
+            if options.snapshots.contains(&done) {
+                save_to(&out.join("steps").join(done.to_string()), done, opt)?;
+            }
+            let Some(h) = &held_samples else {
+                return Ok(false);
+            };
+            if !(done.is_multiple_of(eval_every) || done == train_cfg.steps) {
+                return Ok(false);
+            }
+            held.push(asm.held_out_loss(&model, h, &eval_idx, (&s_stats, &a_stats), done)?);
+            let curve: Vec<(usize, f64)> = held.iter().map(|l| (l.step, l.loss)).collect();
+            Ok(options.converge.is_some_and(|c| c.converged(&curve)))
+        },
+    )?;
+    report.held_out = held;
+    Ok(report)
 }
 
 /// A trained outer policy: implements [`ChunkPolicy`] on raw observations — the latest history
@@ -414,6 +712,8 @@ pub struct OuterPolicy {
     dir: PathBuf,
     /// The frozen encoder of a policy trained on cached tokens.
     encoder: Option<std::cell::RefCell<Box<dyn CacheableEncoder>>>,
+    /// The last frames seen and their conv-encoder tokens.
+    image_cache: std::cell::RefCell<Option<(Vec<u8>, Tensor)>>,
 }
 
 impl std::fmt::Debug for OuterPolicy {
@@ -486,6 +786,7 @@ impl OuterPolicy {
             device: device.clone(),
             dir: dir.to_path_buf(),
             encoder: None,
+            image_cache: std::cell::RefCell::new(None),
         })
     }
 
@@ -494,7 +795,8 @@ impl OuterPolicy {
         &self.checkpoint
     }
 
-    /// Raw chunk (H × pairs · action_dim) from a raw state and one RGB frame per camera.
+    /// Raw chunk (H × pairs · action_dim) from a raw state and one RGB frame per camera: arm
+    /// commands are absolute whatever [`ArmActions`] the policy was trained with.
     pub fn predict_raw(
         &self,
         state: &[f64],
@@ -543,15 +845,51 @@ impl OuterPolicy {
                     f.identity
                 )));
             }
-            (None, _) => ImageInput::Pixels(
-                nestdex_vision::images_to_tensor(frames, &self.device)?.unsqueeze(0)?,
-            ),
+            (None, _) => {
+                // The camera runs slower than the control loop: the same frames come back
+                // several steps in a row, and their conv tokens are reused.
+                let mut cache = self.image_cache.borrow_mut();
+                let same = cache.as_ref().is_some_and(|(bytes, _)| {
+                    bytes.len() == frames.iter().map(|f| f.rgb.len()).sum::<usize>()
+                        && frames
+                            .iter()
+                            .scan(0, |at, f| {
+                                let s = *at;
+                                *at += f.rgb.len();
+                                Some((s, f))
+                            })
+                            .all(|(s, f)| &bytes[s..s + f.rgb.len()] == f.rgb)
+                });
+                if !same {
+                    let px =
+                        nestdex_vision::images_to_tensor(frames, &self.device)?.unsqueeze(0)?;
+                    let tokens = self.model.image_tokens(&px)?;
+                    let bytes = frames.iter().flat_map(|f| f.rgb.iter().copied()).collect();
+                    *cache = Some((bytes, tokens));
+                }
+                match cache.as_ref() {
+                    Some((_, tokens)) => ImageInput::Tokens(tokens.clone()),
+                    None => return Err(Error::Config("image token cache is empty".into())),
+                }
+            }
         };
-        let state = Tensor::from_vec(st, (1, c.pairs, c.state_dim), &self.device)?;
-        let y = self.model.forward_t(&images, &state, false)?;
+        let state_t = Tensor::from_vec(st, (1, c.pairs, c.state_dim), &self.device)?;
+        let y = self.model.forward_t(&images, &state_t, false)?;
         let mut out: Vec<f32> = y.flatten_all()?.to_vec1()?;
+        let arm_dof = self.checkpoint.arm_dof;
         for row in out.chunks_exact_mut(c.pairs * c.action_dim) {
             self.a_stats.denormalize_f32(row)?;
+            if c.arm_actions == ArmActions::Relative {
+                for p in 0..c.pairs {
+                    let q = &state[p * c.state_dim..p * c.state_dim + arm_dof];
+                    for (a, q) in row[p * c.action_dim..p * c.action_dim + arm_dof]
+                        .iter_mut()
+                        .zip(q)
+                    {
+                        *a += *q as f32;
+                    }
+                }
+            }
         }
         Ok(out)
     }

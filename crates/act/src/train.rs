@@ -26,6 +26,75 @@ pub struct TrainReport {
     pub samples_per_second: f64,
     /// Steps whose gradient norm was clipped.
     pub clipped_steps: usize,
+    /// Held-out losses measured during training (empty without held-out data).
+    #[serde(default)]
+    pub held_out: Vec<HeldOutLoss>,
+    /// The step at which the convergence rule stopped training early (None: ran every step).
+    #[serde(default)]
+    pub converged_at: Option<usize>,
+}
+
+/// The loss on held-out demonstrations at one training step, in the policy's normalised units:
+/// masked L1 over every action column, and over the arm and the hand columns alone.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HeldOutLoss {
+    /// Optimiser steps done when it was measured.
+    pub step: usize,
+    /// Mean |error| over all action columns.
+    pub loss: f64,
+    /// Mean |error| over the arm columns (NaN when there are none).
+    pub arm: f64,
+    /// Mean |error| over the hand columns (commands or latents).
+    pub hand: f64,
+}
+
+/// When to stop training: the mean held-out loss over the last `window` fraction of the steps
+/// done is within `tolerance` of the lowest held-out loss so far (the curve has flattened at
+/// its minimum), once at least `min_steps` are done. A curve that has turned up by more than
+/// the tolerance does not meet it: training then runs to its step cap.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Convergence {
+    /// Never stop before this many steps.
+    pub min_steps: usize,
+    /// The trailing fraction of the steps done whose held-out losses are averaged (0.2).
+    pub window: f64,
+    /// Relative tolerance against the minimum (0.02).
+    pub tolerance: f64,
+}
+
+impl Default for Convergence {
+    fn default() -> Self {
+        Convergence {
+            min_steps: 0,
+            window: 0.2,
+            tolerance: 0.02,
+        }
+    }
+}
+
+impl Convergence {
+    /// Whether the curve `(step, held-out loss)` (in step order) meets the rule at its last
+    /// point. At least two points must fall in the trailing window.
+    pub fn converged(&self, curve: &[(usize, f64)]) -> bool {
+        let Some(&(last, _)) = curve.last() else {
+            return false;
+        };
+        if last < self.min_steps || last == 0 {
+            return false;
+        }
+        let from = (1.0 - self.window) * last as f64;
+        let tail: Vec<f64> = curve
+            .iter()
+            .filter(|(s, _)| *s as f64 >= from)
+            .map(|(_, l)| *l)
+            .collect();
+        if tail.len() < 2 {
+            return false;
+        }
+        let min = curve.iter().map(|(_, l)| *l).fold(f64::INFINITY, f64::min);
+        let mean = tail.iter().sum::<f64>() / tail.len() as f64;
+        mean.is_finite() && mean <= (1.0 + self.tolerance) * min
+    }
 }
 
 /// Masked L1: mean over valid rows of |pred − target| (mask [B, H], or None for all rows).
@@ -70,9 +139,41 @@ pub fn run<I>(
     start_step: usize,
     opt: &mut AdamW,
     progress: bool,
+    make_batch: impl FnMut(&[usize]) -> Result<Batch<I>>,
+    forward: impl Fn(&I) -> candle_core::Result<Tensor>,
+    checkpoint: impl FnMut(usize, &AdamW) -> Result<()>,
+) -> Result<TrainReport> {
+    run_monitored(
+        what,
+        varmap,
+        config,
+        samples,
+        start_step,
+        opt,
+        progress,
+        make_batch,
+        forward,
+        checkpoint,
+        |_, _| Ok(false),
+    )
+}
+
+/// [`run`] with `after_step(steps_done, opt)` called after every optimiser step: it may
+/// measure held-out losses or keep snapshots, and returns `true` to stop training there (the
+/// final checkpoint is then written at that step).
+#[allow(clippy::too_many_arguments)]
+pub fn run_monitored<I>(
+    what: &str,
+    varmap: &VarMap,
+    config: &TrainConfig,
+    samples: usize,
+    start_step: usize,
+    opt: &mut AdamW,
+    progress: bool,
     mut make_batch: impl FnMut(&[usize]) -> Result<Batch<I>>,
     forward: impl Fn(&I) -> candle_core::Result<Tensor>,
     mut checkpoint: impl FnMut(usize, &AdamW) -> Result<()>,
+    mut after_step: impl FnMut(usize, &AdamW) -> Result<bool>,
 ) -> Result<TrainReport> {
     if samples == 0 {
         return Err(Error::Insufficient(format!("{what}: no training samples")));
@@ -97,6 +198,7 @@ pub fn run<I>(
     let mut all = Vec::with_capacity(todo);
     let mut clipped = 0;
     let mut idx = vec![0usize; config.batch];
+    let mut stopped = None;
     for step in start_step..config.steps {
         for i in idx.iter_mut() {
             *i = rng.below(samples);
@@ -124,9 +226,14 @@ pub fn run<I>(
         {
             checkpoint(done, opt)?;
         }
+        if after_step(done, opt)? && done < config.steps {
+            stopped = Some(done);
+            break;
+        }
     }
     bar.finish();
-    checkpoint(config.steps.max(start_step), opt)?;
+    let end = stopped.unwrap_or(config.steps.max(start_step));
+    checkpoint(end, opt)?;
     let tenth = (all.len() / 10).max(1);
     let mean = |s: &[f64]| {
         if s.is_empty() {
@@ -136,12 +243,14 @@ pub fn run<I>(
         }
     };
     Ok(TrainReport {
-        steps: config.steps.max(start_step),
+        steps: end,
         initial_loss: mean(&all[..tenth.min(all.len())]),
         final_loss: mean(&all[all.len().saturating_sub(tenth)..]),
         losses,
         samples_per_second: bar.samples_per_second(),
         clipped_steps: clipped,
+        held_out: Vec::new(),
+        converged_at: stopped,
     })
 }
 
@@ -219,4 +328,47 @@ pub fn load_checkpoint<C: serde::de::DeserializeOwned>(
         )));
     }
     Ok(c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn convergence_rule() {
+        let rule = Convergence {
+            min_steps: 300,
+            ..Convergence::default()
+        };
+        // Still falling 10 % per measurement: the tail mean is well above the minimum.
+        let falling: Vec<(usize, f64)> =
+            (0..=10).map(|k| (k * 100, 0.9f64.powi(k as i32))).collect();
+        assert!(!rule.converged(&falling));
+        // Flat within 1 % over the last 20 %: converged.
+        let mut flat = falling.clone();
+        for k in 11..=20 {
+            flat.push((k * 100, 0.9f64.powi(10) * (1.0 + 0.005 * (k % 2) as f64)));
+        }
+        assert!(rule.converged(&flat));
+        // Turned up by 10 % (over-fitting): the tail is not near the minimum, so the rule keeps
+        // training (to the step cap).
+        let mut up = falling.clone();
+        for k in 11..=15 {
+            up.push((k * 100, 0.9f64.powi(10) * 1.1));
+        }
+        assert!(!rule.converged(&up));
+        // Never before min_steps, never on one point in the window.
+        let early = vec![(100, 1.0), (200, 1.0)];
+        assert!(!rule.converged(&early));
+        assert!(!Convergence::default().converged(&[(100, 1.0)]));
+        assert!(!Convergence::default().converged(&[]));
+        // The tolerance is relative: 1.5 % above the minimum passes at 2 %, fails at 1 %.
+        let near = vec![(0, 2.0), (400, 1.0), (800, 1.015), (1000, 1.015)];
+        assert!(Convergence::default().converged(&near));
+        let strict = Convergence {
+            tolerance: 0.01,
+            ..Convergence::default()
+        };
+        assert!(!strict.converged(&near));
+    }
 }

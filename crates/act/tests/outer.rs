@@ -92,6 +92,7 @@ fn every_parameter_receives_a_gradient() {
         },
         cameras: 1,
         frozen: None,
+        arm_actions: Default::default(),
     };
     let model =
         OuterModel::new(&cfg, nestdex_nn::seeded_builder(&vm, 2, DType::F32, &dev)).unwrap();
@@ -191,6 +192,100 @@ fn learns_where_to_go_from_the_image() {
         policy
             .predict_raw(&[0.0; 54], &[ImageView::new(16, 16, &small).unwrap()])
             .is_err()
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Relative arm actions, a held-out curve, a step snapshot and the convergence rule together:
+/// the policy still returns absolute commands.
+#[test]
+fn relative_arm_actions_with_held_out_curve_and_snapshots() {
+    use nestdex_act::{ArmActions, Convergence, OuterOptions, train_outer_with};
+    let dev = Device::Cpu;
+    let desc = description();
+    let q0 = |j: usize| 0.6 + 0.01 * j as f64;
+    let with_q = |cx: usize| {
+        let mut ep = episode(cx, 30);
+        ep.pairs[0].arm_q = Some(Signal::from_fn(30, 7, |_, j| q0(j)));
+        ep
+    };
+    let episodes = vec![with_q(2), with_q(22), with_q(4), with_q(20)];
+    let held = vec![with_q(3), with_q(21)];
+    let out = std::env::temp_dir().join(format!("nestdex-outer-rel-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let preset = Preset::tiny();
+    let train = TrainConfig {
+        steps: 240,
+        batch: 8,
+        lr: 2e-3,
+        warmup: 10,
+        ..preset.outer_train.clone()
+    };
+    let options = OuterOptions {
+        arm_actions: ArmActions::Relative,
+        held_out: &held,
+        eval_every: 20,
+        eval_samples: 0,
+        converge: Some(Convergence {
+            min_steps: 100,
+            ..Convergence::default()
+        }),
+        snapshots: vec![60],
+    };
+    let report = train_outer_with(
+        &episodes,
+        &desc,
+        None,
+        &preset.transformer,
+        6,
+        &train,
+        &options,
+        &dev,
+        &out,
+        false,
+    )
+    .unwrap();
+    let h = &report.held_out;
+    assert_eq!(h[0].step, 0);
+    assert!(h.len() >= 6, "{h:?}");
+    assert!(h.last().unwrap().loss < 0.5 * h[0].loss, "{h:?}");
+    assert!(h.iter().all(|p| p.arm.is_finite() && p.hand.is_finite()));
+    // Stopped by the rule (then at a measurement step) or ran to the cap.
+    match report.converged_at {
+        Some(s) => {
+            assert_eq!(report.steps, s);
+            assert!(s >= 100 && s.is_multiple_of(20));
+        }
+        None => assert_eq!(report.steps, 240),
+    }
+    let snap = OuterPolicy::load(&out.join("steps").join("60"), &dev).unwrap();
+    assert_eq!(snap.checkpoint().steps_done, 60);
+    let policy = OuterPolicy::load(&out, &dev).unwrap();
+    assert_eq!(policy.checkpoint().model.arm_actions, ArmActions::Relative);
+    assert_eq!(policy.checkpoint().steps_done, report.steps);
+    // Absolute commands come back: targets −0.417 (left) and +0.417 (right) on joint 0, from a
+    // state whose arm sits at q0.
+    let mut state = vec![0.0; 54];
+    for (j, s) in state[..7].iter_mut().enumerate() {
+        *s = q0(j);
+    }
+    let mut first_arm = Vec::new();
+    for cx in [2, 22] {
+        let px = image(cx);
+        let views = [ImageView::new(S, S, &px).unwrap()];
+        first_arm.push(policy.predict_raw(&state, &views).unwrap()[0]);
+    }
+    // (Displacements returned as they are would be 0.6 lower: about −1.02 and −0.18.)
+    assert!(
+        first_arm[0] < -0.2 && first_arm[0] > -0.75 && first_arm[1] > 0.2,
+        "{first_arm:?}"
+    );
+    // The same frame twice reuses its tokens and gives the same chunk.
+    let px = image(22);
+    let views = [ImageView::new(S, S, &px).unwrap()];
+    assert_eq!(
+        policy.predict_raw(&state, &views).unwrap(),
+        policy.predict_raw(&state, &views).unwrap()
     );
     let _ = std::fs::remove_dir_all(&out);
 }

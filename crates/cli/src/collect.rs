@@ -22,7 +22,9 @@ use nestdex_sim::human::HumanSkill;
 use nestdex_sim::teleop::RetargetedOperator;
 use serde_json::json;
 
-use crate::platform::{Platform, PlatformKind, SimPlatform, StubPlatform, check_platform};
+use crate::platform::{
+    META_SCENE_SEED, Platform, PlatformKind, SimPlatform, StubPlatform, check_platform,
+};
 use crate::{CliError, CliResult, Output, fail};
 
 fn err<E: std::fmt::Display>(context: String) -> impl FnOnce(E) -> CliError {
@@ -94,8 +96,8 @@ pub struct RolloutArgs {
     #[command(flatten)]
     common: RunCommon,
     /// Outer policy checkpoint directory.
-    #[arg(long)]
-    policy: PathBuf,
+    #[arg(long, required_unless_present = "replay")]
+    policy: Option<PathBuf>,
     /// H-VAE directory, when the policy predicts hand latents.
     #[arg(long)]
     hvae: Option<PathBuf>,
@@ -111,6 +113,15 @@ pub struct RolloutArgs {
     /// Record the rollouts into this dataset directory.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Instead of a policy: replay the commands a dataset's successful episodes sent (arm and
+    /// hand, open loop), episode i on rollout scene i — how much of the task a fixed
+    /// trajectory solves on scenes it was not recorded on.
+    #[arg(long, conflicts_with_all = ["policy", "hvae", "encoder"])]
+    replay: Option<PathBuf>,
+    /// Play these scene seeds (e.g. the `scene_seed` metadata of a collection's episodes)
+    /// instead of drawing episodes from `--seed`; `--episodes` is then their count.
+    #[arg(long, value_delimiter = ',')]
+    scene_seeds: Vec<u64>,
 }
 
 /// Episode progress with a success count.
@@ -468,6 +479,10 @@ pub(crate) fn run_copilot<P: Platform>(
         episode
             .metadata
             .insert(META_TASK.into(), platform.task().to_string());
+        episode.metadata.insert(
+            META_SCENE_SEED.into(),
+            platform.scene_seed(e as u64).to_string(),
+        );
         on_episode(e, episode, &attempt)?;
         results.push(attempt);
         bar.episode(results.iter().filter(|a| a.success()).count());
@@ -556,11 +571,78 @@ pub(crate) fn parse_ensemble(name: &str) -> CliResult<EnsembleMode> {
 }
 
 /// Runs `nestdex rollout`.
-pub fn rollout_cmd(a: RolloutArgs) -> CliResult<Output> {
+pub fn rollout_cmd(mut a: RolloutArgs) -> CliResult<Output> {
+    if !a.scene_seeds.is_empty() {
+        a.common.episodes = a.scene_seeds.len();
+    }
     match check_platform(&a.common.platform)? {
         PlatformKind::Stub => rollout_on(StubPlatform::new(&a.common.task, a.common.seed)?, a),
-        PlatformKind::Sim => rollout_on(SimPlatform::new(&a.common.task, a.common.seed)?, a),
+        PlatformKind::Sim => {
+            let p = SimPlatform::new(&a.common.task, a.common.seed)?
+                .with_scene_seeds(a.scene_seeds.clone());
+            rollout_on(p, a)
+        }
     }
+}
+
+/// What a rollout runs: an outer policy, or an open-loop replay of recorded commands.
+enum RolloutPolicy {
+    Outer(OuterPolicy),
+    Replay(ReplayPolicy),
+}
+
+impl ChunkPolicy for RolloutPolicy {
+    fn horizon(&self) -> usize {
+        match self {
+            RolloutPolicy::Outer(p) => p.horizon(),
+            RolloutPolicy::Replay(p) => p.horizon(),
+        }
+    }
+    fn action_dim(&self) -> usize {
+        match self {
+            RolloutPolicy::Outer(p) => p.action_dim(),
+            RolloutPolicy::Replay(p) => p.action_dim(),
+        }
+    }
+    fn predict(
+        &mut self,
+        obs: &nestdex_core::Observation<'_>,
+        out: &mut nestdex_core::ActionChunk,
+    ) -> nestdex_core::Result<()> {
+        match self {
+            RolloutPolicy::Outer(p) => p.predict(obs, out),
+            RolloutPolicy::Replay(p) => p.predict(obs, out),
+        }
+    }
+    fn reset(&mut self) {
+        match self {
+            RolloutPolicy::Outer(p) => p.reset(),
+            RolloutPolicy::Replay(p) => p.reset(),
+        }
+    }
+}
+
+/// The sent commands of `ep` as replay rows (per pair: arm, hand), the first row doubled so
+/// that the chunk made at step k starts with the command recorded at step k.
+fn command_rows(ep: &Episode, i: usize) -> CliResult<Vec<Vec<f64>>> {
+    let mut rows = Vec::with_capacity(ep.len() + 1);
+    for t in 0..ep.len() {
+        let mut row = Vec::new();
+        for (k, p) in ep.pairs.iter().enumerate() {
+            let (Some(arm), Some(hand)) = (&p.arm_command, &p.hand_command) else {
+                return fail(format!(
+                    "replay episode {i}: pair {k} has no arm or hand commands"
+                ));
+            };
+            row.extend_from_slice(arm.row(t));
+            row.extend_from_slice(hand.row(t));
+        }
+        if t == 0 {
+            rows.push(row.clone());
+        }
+        rows.push(row);
+    }
+    Ok(rows)
 }
 
 fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output> {
@@ -575,33 +657,76 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
     let mut results = Vec::new();
     // Loaded once (with its encoder, if any) and handed from episode to episode: the runner
     // resets the policy and the ensembler at the start of each.
-    let mut slot = Some(
-        match &a.encoder {
-            None => OuterPolicy::load(&a.policy, &device),
-            Some(dir) => OuterPolicy::load_with_encoder(
-                &a.policy,
-                &device,
-                Box::new(crate::learn::load_encoder(dir, a.encoder_size)?),
-            ),
+    let mut slot = match (&a.policy, &a.replay) {
+        (Some(policy), None) => Some(
+            match &a.encoder {
+                None => OuterPolicy::load(policy, &device),
+                Some(dir) => OuterPolicy::load_with_encoder(
+                    policy,
+                    &device,
+                    Box::new(crate::learn::load_encoder(dir, a.encoder_size)?),
+                ),
+            }
+            .map_err(err(format!("outer policy {}", policy.display())))?,
+        ),
+        _ => None,
+    };
+    let replays: Vec<Vec<Vec<f64>>> = match &a.replay {
+        Some(dir) => {
+            let ds = Dataset::open(dir).map_err(err(format!("dataset {}", dir.display())))?;
+            let eps = ds
+                .load_all()
+                .map_err(err(format!("dataset {}", dir.display())))?;
+            let ok: Vec<&Episode> = eps.iter().filter(|e| e.success != Some(false)).collect();
+            if ok.len() < a.common.episodes {
+                return fail(format!(
+                    "--replay {}: {} successful episodes for {} rollouts",
+                    dir.display(),
+                    ok.len(),
+                    a.common.episodes
+                ));
+            }
+            ok.iter()
+                .enumerate()
+                .map(|(i, e)| command_rows(e, i))
+                .collect::<CliResult<_>>()?
         }
-        .map_err(err(format!("outer policy {}", a.policy.display())))?,
-    );
+        None => Vec::new(),
+    };
     for e in 0..a.common.episodes {
-        let Some(policy) = slot.take() else {
-            return fail("internal: the outer policy was not handed back after an episode");
-        };
-        let ck = policy.checkpoint().clone();
         let mut devices = platform.robot_episode(e as u64)?;
-        if devices.len() != ck.model.pairs {
-            return fail(format!(
-                "the policy drives {} pair(s), task '{}' has {}",
-                ck.model.pairs,
-                platform.task(),
-                devices.len()
-            ));
-        }
-        if ck.hand_latent_dim.is_some() != a.hvae.is_some() {
-            return fail(match ck.hand_latent_dim {
+        let (policy, latent): (RolloutPolicy, Option<usize>) = match slot.take() {
+            Some(p) => {
+                let ck = p.checkpoint();
+                if devices.len() != ck.model.pairs {
+                    return fail(format!(
+                        "the policy drives {} pair(s), task '{}' has {}",
+                        ck.model.pairs,
+                        platform.task(),
+                        devices.len()
+                    ));
+                }
+                let l = ck.hand_latent_dim;
+                (RolloutPolicy::Outer(p), l)
+            }
+            None if !replays.is_empty() => {
+                let rows = &replays[e];
+                let want: usize = devices.iter().map(|d| d.arm.dof() + d.hand.dof()).sum();
+                if rows[0].len() != want {
+                    return fail(format!(
+                        "--replay: episodes hold {}-D commands, the task's pairs take {want}",
+                        rows[0].len()
+                    ));
+                }
+                let p = ReplayPolicy::new(rows, 1).map_err(err(format!("replay {e}")))?;
+                (RolloutPolicy::Replay(p), None)
+            }
+            None => {
+                return fail("internal: the outer policy was not handed back after an episode");
+            }
+        };
+        if latent.is_some() != a.hvae.is_some() {
+            return fail(match latent {
                 Some(l) => format!(
                     "the policy predicts {l}-D hand latents: give the H-VAE it was trained with (--hvae DIR)"
                 ),
@@ -626,9 +751,13 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
                 hand_guard,
             });
         }
-        let dim = policy_dim(&ck);
+        let mode = if a.replay.is_some() {
+            EnsembleMode::FirstAction
+        } else {
+            mode
+        };
         let ensembler = mode
-            .build(ck.model.horizon, dim)
+            .build(policy.horizon(), policy.action_dim())
             .map_err(err("ensembler".into()))?;
         let mut auto = Autonomous::new(
             devices,
@@ -644,13 +773,19 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
             let hands: Vec<_> = r.devices().iter().map(|d| &d.hand).collect();
             platform.judge(step, &arms, &hands)
         });
-        slot = Some(auto.into_policy());
+        if let RolloutPolicy::Outer(p) = auto.into_policy() {
+            slot = Some(p);
+        }
         let attempt = Attempt::new(&result, description.control_rate_hz);
         if let Some(ds) = &mut ds {
             let mut episode = result.episode.clone();
             episode
                 .metadata
                 .insert(META_TASK.into(), platform.task().to_string());
+            episode.metadata.insert(
+                META_SCENE_SEED.into(),
+                platform.scene_seed(e as u64).to_string(),
+            );
             ds.append(&episode)
                 .map_err(err("recording a rollout".into()))?;
         }
@@ -667,7 +802,7 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
         text,
         json: json!({ "task": platform.task(), "policy": a.policy, "hvae": a.hvae, "ensemble": a.ensemble,
                       "summary": s.json(),
-                      "attempts": results.iter().map(|a| json!({"success": a.success(), "duration_s": a.duration_s})).collect::<Vec<_>>() }),
+                      "attempts": results.iter().enumerate().map(|(e, a)| json!({"scene_seed": platform.scene_seed(e as u64), "success": a.success(), "duration_s": a.duration_s})).collect::<Vec<_>>() }),
     })
 }
 
@@ -684,8 +819,4 @@ fn measured(
     hand.read_state(&mut h)
         .map_err(err(format!("pair {k} hand")))?;
     Ok((a.q, h.q))
-}
-
-fn policy_dim(ck: &nestdex_act::OuterCheckpoint) -> usize {
-    ck.model.pairs * ck.model.action_dim
 }

@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
 use crate::collect::{HandDrive, RunCommon, Skills, StopRule, run_copilot, scripted_choices};
-use crate::pipeline::{Layout, Plan, Variant, peak_memory_mib, write_atomic, write_json};
+use crate::pipeline::{Layout, Plan, Variant, path_str, peak_memory_mib, write_atomic, write_json};
 use crate::platform::SimPlatform;
 use crate::plot::{Figure, Panel, PanelKind, Series, StripPoint, render_png};
 use crate::{CliError, CliResult, Output, fail};
@@ -50,8 +50,23 @@ pub enum ExperimentCommand {
     Q5(RunArgs),
     /// Q6: the prototype selector choosing skills in the two-stage and bimanual tasks.
     Q6(RunArgs),
+    /// Why autonomy succeeds or fails: the outer policies on their own training scenes, at
+    /// several training step counts, their loss curves, and an open-loop replay of the
+    /// demonstrations on the rollout scenes (outside the pipeline's budget; merged into the
+    /// report when present).
+    AutonomyDiagnostics(DiagnosticsArgs),
     /// Gather the experiments into DIR/report.md and DIR/results.json.
     Report(RunArgs),
+}
+
+/// Arguments of `nestdex experiment autonomy-diagnostics`.
+#[derive(Args, Debug)]
+pub struct DiagnosticsArgs {
+    #[command(flatten)]
+    run: RunArgs,
+    /// Rollouts per measurement.
+    #[arg(long, default_value_t = 10)]
+    rollouts: usize,
 }
 
 /// A pipeline run directory.
@@ -105,6 +120,12 @@ pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
         ),
         ExperimentCommand::Q5(a) => q5(&Layout { root: a.run }),
         ExperimentCommand::Q6(a) => q6(&Layout { root: a.run }, a.quiet),
+        ExperimentCommand::AutonomyDiagnostics(a) => autonomy_diagnostics(
+            &Layout {
+                root: a.run.run.clone(),
+            },
+            &a,
+        ),
         ExperimentCommand::Report(a) => report(&Layout { root: a.run }),
     }
 }
@@ -302,22 +323,46 @@ fn q1(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
 
 fn q2q3(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
     let mut md = String::from(
-        "## Q2/Q3: autonomous outer policies (Table III)\n\nSuccess over the rollouts of each outer policy, trained on the successful demonstrations of its collection.\n\n| task | policy | successes |\n|---|---|---:|\n",
+        "## Q2/Q3: autonomous outer policies (Table III)\n\nSuccess over the rollouts of each outer policy, trained on the successful demonstrations of its collection, with the Wilson 95 % interval.\n\n| task | policy | successes | Wilson 95 % |\n|---|---|---:|---|\n",
     );
     let mut rows = Vec::new();
     for task in &plan.tasks {
         let mut counts = BTreeMap::new();
+        let mut per_rollout = BTreeMap::new();
         for v in Variant::ALL {
             let dir = layout.rollouts(task, v);
-            let cell = if dir.join("dataset.json").exists() {
+            let (cell, ci) = if dir.join("dataset.json").exists() {
                 let (_, eps) = open(&dir)?;
                 let ok = eps.iter().filter(|e| e.success == Some(true)).count() as u64;
-                counts.insert(v.name(), (ok, eps.len() as u64));
-                frac(ok, eps.len() as u64)
+                let n = eps.len() as u64;
+                counts.insert(v.name(), (ok, n));
+                per_rollout.insert(
+                    v.name(),
+                    eps.iter()
+                        .map(|e| {
+                            json!({
+                                "scene_seed": e.metadata.get(crate::platform::META_SCENE_SEED)
+                                    .and_then(|s| s.parse::<u64>().ok()),
+                                "success": e.success == Some(true),
+                                "steps": e.len(),
+                            })
+                        })
+                        .collect::<Vec<_>>(),
+                );
+                let ci = nestdex_eval::success_interval(ok, n, 0.95).ok();
+                (
+                    frac(ok, n),
+                    ci.map_or("n/a".into(), |c| {
+                        format!("{:.0}–{:.0} %", 100.0 * c.lower, 100.0 * c.upper)
+                    }),
+                )
             } else {
-                "N/A (no successful demonstration to train on)".into()
+                (
+                    "N/A (no successful demonstration to train on)".into(),
+                    String::new(),
+                )
             };
-            md.push_str(&format!("| {task} | {} | {cell} |\n", v.label()));
+            md.push_str(&format!("| {task} | {} | {cell} | {ci} |\n", v.label()));
         }
         let p = match (counts.get("copilot"), counts.get("copilot-hvae")) {
             (Some(a), Some(b)) => fisher_exact(a.0, a.1, b.0, b.1).ok(),
@@ -325,11 +370,16 @@ fn q2q3(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
         };
         rows.push(json!({
             "task": task,
-            "rows": Variant::ALL.iter().map(|v| json!({
-                "policy": v.label(),
-                "successes": counts.get(v.name()).map(|c| c.0),
-                "rollouts": counts.get(v.name()).map(|c| c.1),
-            })).collect::<Vec<_>>(),
+            "rows": Variant::ALL.iter().map(|v| {
+                let c = counts.get(v.name());
+                json!({
+                    "policy": v.label(),
+                    "successes": c.map(|c| c.0),
+                    "rollouts": c.map(|c| c.1),
+                    "wilson95": c.and_then(|c| nestdex_eval::success_interval(c.0, c.1, 0.95).ok()),
+                    "per_rollout": per_rollout.get(v.name()),
+                })
+            }).collect::<Vec<_>>(),
             "fisher_p_hvae": p,
         }));
         md.push_str(&format!(
@@ -339,9 +389,18 @@ fn q2q3(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
     }
     md.push_str("\n*Paper (hardware, Table III):* copilot without H-VAE 60–85 %, with H-VAE 75–100 %, AnyTeleop without H-VAE N/A–75 % over four tasks.\n");
     md.push_str(&format!(
-        "\n{} rollouts per policy on scenes the collection did not see (seed + 500). The outer policies are CPU-sized (preset `{}`, {} steps at batch {}, H = {}; the paper trains d_model 512 for 50 000 steps with H = 100 on a GPU), so low autonomous success here is first of all a training-budget limit, not a finding about the demonstrations; `nestdex view` on a rollout shows what the policy did.\n",
-        plan.rollouts, plan.outer.0, plan.outer.1, plan.outer.2, plan.outer.3
+        "\n{} rollouts per policy on scenes neither the collection nor the held-out demonstrations saw (seed + {}; each rollout's scene seed and outcome are in `results.json`). Outer policies: preset `{}`, batch {}, H = {}, trained until the held-out loss converged (mean over the last 20 % of the steps within 2 % of its minimum, at least {} steps) or {} steps; each policy's step count and held-out curve are in `stages/train-outer-*.json`.\n",
+        plan.rollouts,
+        crate::pipeline::ROLLOUT_SEED_OFFSET,
+        plan.outer.0,
+        plan.outer.2,
+        plan.outer.3,
+        plan.outer_min_steps,
+        plan.outer.1
     ));
+    if plan.mode.starts_with("quick") {
+        md.push_str("\n**`--quick` budget:** these outer policies trained for a few dozen steps on a handful of demonstrations; their success rates say nothing about the method.\n");
+    }
     Ok((json!({ "tasks": rows }), md))
 }
 
@@ -1453,6 +1512,231 @@ impl<S: nestdex_core::SkillSelector> Drop for Returning<S> {
 // ---------------------------------------------------------------------------------------------
 // The report.
 
+// ---------------------------------------------------------------------------------------------
+// Autonomy diagnostics.
+
+/// One diagnostic rollout set: its label, successes and the scene seeds it played.
+fn diag_rollouts(
+    args: Vec<String>,
+    label: &str,
+    rows: &mut Vec<Value>,
+    md: &mut String,
+) -> CliResult<(u64, u64)> {
+    let out = crate::run_args(&args)?;
+    let attempts = out.json["attempts"].as_array().cloned().unwrap_or_default();
+    let ok = attempts
+        .iter()
+        .filter(|a| a["success"].as_bool() == Some(true))
+        .count() as u64;
+    let n = attempts.len() as u64;
+    let ci = nestdex_eval::success_interval(ok, n.max(1), 0.95).ok();
+    md.push_str(&format!(
+        "| {label} | {} | {} |\n",
+        frac(ok, n),
+        ci.map_or("n/a".into(), |c| format!(
+            "{:.0}–{:.0} %",
+            100.0 * c.lower,
+            100.0 * c.upper
+        ))
+    ));
+    rows.push(
+        json!({ "what": label, "successes": ok, "rollouts": n, "wilson95": ci,
+                      "command": format!("nestdex {}", args.join(" ")), "attempts": attempts }),
+    );
+    Ok((ok, n))
+}
+
+/// The scene seeds of a dataset's successful episodes (the `scene_seed` metadata; a
+/// collection recorded before it existed played `scene_seed(seed, index)`).
+fn success_scene_seeds(dir: &Path, seed: u64) -> CliResult<Vec<u64>> {
+    let (_, eps) = open(dir)?;
+    Ok(eps
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| e.success == Some(true))
+        .map(|(i, e)| {
+            e.metadata
+                .get(crate::platform::META_SCENE_SEED)
+                .and_then(|s| s.parse().ok())
+                .unwrap_or_else(|| nestdex_sim::tasks::scene_seed(seed, i as u64))
+        })
+        .collect())
+}
+
+fn autonomy_diagnostics(layout: &Layout, a: &DiagnosticsArgs) -> CliResult<Output> {
+    let t0 = std::time::Instant::now();
+    let plan = layout.read_plan()?;
+    let n = a.rollouts.max(1);
+    let dir = layout.experiment("autonomy");
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir)
+            .map_err(|e| CliError(format!("removing {}: {e}", dir.display())))?;
+    }
+    let mut md = format!(
+        "## Autonomy diagnostics\n\n{n} rollouts per row (rollout scenes: seed + {}, the first {n} of those the pipeline's rollouts played; training scenes: those of the first {n} training demonstrations).\n\n",
+        crate::pipeline::ROLLOUT_SEED_OFFSET
+    );
+    let mut tasks = Vec::new();
+    let s = |v: &str| v.to_string();
+    let quiet = |mut v: Vec<String>| {
+        v.push(s("--quiet"));
+        v
+    };
+    for task in &plan.tasks {
+        let mut rows = Vec::new();
+        md.push_str(&format!(
+            "### {task}\n\n| measurement | successes | Wilson 95 % |\n|---|---:|---|\n"
+        ));
+        let rollout_seed = plan
+            .seed
+            .wrapping_add(crate::pipeline::ROLLOUT_SEED_OFFSET)
+            .to_string();
+        let copilot = layout.collection(task, false);
+        let train_seeds = success_scene_seeds(&copilot, plan.seed)?;
+        let train_seeds: Vec<String> = train_seeds.iter().take(n).map(u64::to_string).collect();
+        // Open-loop replay of the training demonstrations on the rollout scenes.
+        diag_rollouts(
+            quiet(vec![
+                s("rollout"),
+                s("--task"),
+                s(task),
+                s("--replay"),
+                path_str(&copilot),
+                s("--episodes"),
+                n.to_string(),
+                s("--seed"),
+                rollout_seed.clone(),
+                s("--out"),
+                path_str(&dir.join(task).join("replay")),
+            ]),
+            "open-loop replay of training demonstration i on rollout scene i",
+            &mut rows,
+            &mut md,
+        )?;
+        let mut curves = Vec::new();
+        for v in [Variant::Copilot, Variant::CopilotHvae] {
+            let policy = layout.outer(task, v);
+            if !policy.join("config.json").exists() {
+                continue;
+            }
+            let hvae: Vec<String> = if v == Variant::CopilotHvae {
+                vec![s("--hvae"), path_str(&layout.hvae(task))]
+            } else {
+                Vec::new()
+            };
+            let base = |pol: &Path, out: &str| {
+                let mut args = vec![
+                    s("rollout"),
+                    s("--task"),
+                    s(task),
+                    s("--policy"),
+                    path_str(pol),
+                    s("--out"),
+                    path_str(&dir.join(task).join(v.name()).join(out)),
+                ];
+                args.extend(hvae.iter().cloned());
+                args
+            };
+            // On the scenes the demonstrations were recorded on.
+            let mut args = base(&policy, "training-scenes");
+            args.extend([s("--scene-seeds"), train_seeds.join(",")]);
+            diag_rollouts(
+                quiet(args),
+                &format!("{} on its training scenes", v.label()),
+                &mut rows,
+                &mut md,
+            )?;
+            // Success against training steps: the step checkpoints, then the final policy.
+            let mut steps: Vec<(usize, PathBuf)> = std::fs::read_dir(policy.join("steps"))
+                .into_iter()
+                .flatten()
+                .filter_map(|e| e.ok())
+                .filter_map(|e| {
+                    let k: usize = e.file_name().to_string_lossy().parse().ok()?;
+                    Some((k, e.path()))
+                })
+                .collect();
+            steps.sort();
+            let stage = layout
+                .root
+                .join("stages")
+                .join(format!("train-outer-{task}-{}.json", v.name()));
+            let trained: Value = std::fs::read_to_string(&stage)
+                .ok()
+                .and_then(|t| serde_json::from_str(&t).ok())
+                .unwrap_or(Value::Null);
+            let out = &trained["output"];
+            let final_steps = out["steps"].as_u64().unwrap_or(0) as usize;
+            steps.retain(|(k, _)| *k < final_steps);
+            steps.push((final_steps, policy.clone()));
+            let mut by_steps = Vec::new();
+            for (k, pol) in &steps {
+                let mut args = base(pol, &format!("steps-{k}"));
+                args.extend([
+                    s("--episodes"),
+                    n.to_string(),
+                    s("--seed"),
+                    rollout_seed.clone(),
+                ]);
+                let (ok, m) = diag_rollouts(
+                    quiet(args),
+                    &format!("{} after {k} steps, rollout scenes", v.label()),
+                    &mut rows,
+                    &mut md,
+                )?;
+                by_steps.push(json!({ "steps": k, "successes": ok, "rollouts": m }));
+            }
+            curves.push(json!({
+                "policy": v.label(),
+                "steps": final_steps,
+                "converged_at": out["converged_at"],
+                "train_loss": out["losses"],
+                "held_out": out["held_out"],
+                "success_by_steps": by_steps,
+            }));
+        }
+        md.push_str("\n| policy | steps | final train loss | held-out loss: first → min → last | held-out arm / hand error (last) |\n|---|---:|---:|---|---|\n");
+        for c in &curves {
+            let held: Vec<&Value> = c["held_out"].as_array().into_iter().flatten().collect();
+            let get = |h: &Value, k: &str| h[k].as_f64().unwrap_or(f64::NAN);
+            let min = held
+                .iter()
+                .map(|h| get(h, "loss"))
+                .fold(f64::INFINITY, f64::min);
+            let train_last = c["train_loss"]
+                .as_array()
+                .and_then(|l| l.last())
+                .and_then(|p| p[1].as_f64())
+                .unwrap_or(f64::NAN);
+            md.push_str(&format!(
+                "| {} | {}{} | {train_last:.4} | {} | {} |\n",
+                c["policy"].as_str().unwrap_or("?"),
+                c["steps"],
+                c["converged_at"]
+                    .as_u64()
+                    .map_or(String::new(), |s| format!(" (converged at {s})")),
+                match (held.first(), held.last()) {
+                    (Some(f), Some(l)) =>
+                        format!("{:.4} → {min:.4} → {:.4}", get(f, "loss"), get(l, "loss")),
+                    _ => "n/a".into(),
+                },
+                held.last().map_or("n/a".into(), |l| format!(
+                    "{:.4} / {:.4}",
+                    get(l, "arm"),
+                    get(l, "hand")
+                ))
+            ));
+        }
+        md.push_str("\nLosses are masked L1 in the policy's normalised action units (per column, over valid chunk rows); the held-out set is the plan's held-out copilot demonstrations (their own scenes). Every curve point is in `result.json`.\n\n");
+        tasks.push(json!({ "task": task, "rollouts": rows, "curves": curves }));
+    }
+    let seconds = t0.elapsed().as_secs_f64();
+    md.push_str(&format!("Wall time of the diagnostics: {seconds:.0} s.\n"));
+    let json = json!({ "tasks": tasks, "seconds": seconds, "rollouts_per_row": n });
+    save(layout, "autonomy", &json, &md)?;
+    Ok(Output { text: md, json })
+}
+
 fn read_section(layout: &Layout, name: &str) -> CliResult<Option<(Value, String)>> {
     let dir = layout.experiment(name);
     let (j, m) = (dir.join("result.json"), dir.join("section.md"));
@@ -1558,7 +1842,7 @@ fn report(layout: &Layout) -> CliResult<Output> {
     md.push_str(&q23m);
     md.push('\n');
     results.insert("q2q3".into(), q23j);
-    for name in ["q4", "q5", "q6"] {
+    for name in ["autonomy", "q4", "q5", "q6"] {
         match read_section(layout, name)? {
             Some((j, m)) => {
                 md.push_str(&m);
@@ -1566,6 +1850,7 @@ fn report(layout: &Layout) -> CliResult<Output> {
                 results.insert(name.into(), j);
             }
             None if name == "q6" => md.push_str("## Q6: skill selection\n\nNot run: it needs the two-stage or bimanual task (`nestdex pipeline --full`).\n\n"),
+            None if name == "autonomy" => md.push_str("## Autonomy diagnostics\n\nNot run (outside the pipeline's budget): `nestdex experiment autonomy-diagnostics --run DIR`.\n\n"),
             None => md.push_str(&format!("## {}\n\nNot run yet (`nestdex experiment {name} --run DIR`).\n\n", name.to_uppercase())),
         }
     }

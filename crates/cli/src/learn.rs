@@ -3,7 +3,10 @@
 use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
-use nestdex_act::{Preset, SkillInfo, TrainConfig, train_inner, train_outer};
+use nestdex_act::{
+    ArmActions, Convergence, OuterOptions, Preset, SkillInfo, TrainConfig, train_inner,
+    train_outer_with,
+};
 use nestdex_data::{Dataset, Episode};
 use nestdex_hvae::{Hvae, HvaeConfig};
 use serde_json::json;
@@ -148,6 +151,24 @@ pub struct TrainOuterArgs {
     /// Train on every episode, not only those labelled successful.
     #[arg(long)]
     all_episodes: bool,
+    /// Arm actions: `absolute` (the command sent, the paper's) or `relative` (the command minus
+    /// the measured arm position when the chunk is predicted).
+    #[arg(long, default_value = "absolute")]
+    arm_actions: String,
+    /// Held-out demonstrations (a dataset recorded like `--dataset`, its successful episodes):
+    /// their loss is measured during training and reported.
+    #[arg(long)]
+    held_out: Option<PathBuf>,
+    /// Measure the held-out loss every this many steps.
+    #[arg(long, default_value_t = 100)]
+    eval_every: usize,
+    /// Stop once the mean held-out loss over the last 20 % of the steps is within 2 % of its
+    /// minimum (needs --held-out; --steps stays the cap; never before this many steps).
+    #[arg(long)]
+    until_converged: Option<usize>,
+    /// Keep the checkpoints at these step counts as OUT/steps/N/ (comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    snapshots: Vec<usize>,
     #[command(flatten)]
     common: CommonTrain,
 }
@@ -364,14 +385,49 @@ pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
     };
     let cfg = a.common.train_config(&preset.outer_train);
     let codec = vae.as_ref().map(|v| v as &dyn nestdex_core::ActionCodec);
+    let held_out = match &a.held_out {
+        Some(dir) => {
+            let (hds, heps) = open(dir)?;
+            if hds.description().pairs != ds.description().pairs
+                || hds.description().cameras != ds.description().cameras
+            {
+                return fail(format!(
+                    "held-out dataset {} was recorded with other pairs or cameras than {}",
+                    dir.display(),
+                    a.dataset.display()
+                ));
+            }
+            demonstrations(dir, heps, a.all_episodes)?
+        }
+        None => Vec::new(),
+    };
+    if a.until_converged.is_some() && held_out.is_empty() {
+        return fail("--until-converged needs --held-out DATASET");
+    }
+    let options = OuterOptions {
+        arm_actions: ArmActions::named(&a.arm_actions).map_err(err("--arm-actions".into()))?,
+        held_out: &held_out,
+        eval_every: a.eval_every,
+        eval_samples: 0,
+        converge: a.until_converged.map(|min_steps| Convergence {
+            min_steps,
+            ..Convergence::default()
+        }),
+        snapshots: a.snapshots.clone(),
+    };
+    if a.encoder.is_some() && (!held_out.is_empty() || options.arm_actions != ArmActions::Absolute)
+    {
+        return fail("--encoder does not combine with --held-out or --arm-actions relative yet");
+    }
     let r = match &a.encoder {
-        None => train_outer(
+        None => train_outer_with(
             &eps,
             ds.description(),
             codec,
             &preset.transformer,
             a.horizon,
             &cfg,
+            &options,
             &device,
             &a.out,
             !a.common.quiet,
@@ -400,9 +456,21 @@ pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
         }
     }
     .map_err(err("training the outer policy".into()))?;
+    let held_text = match (r.held_out.first(), r.held_out.last()) {
+        (Some(f), Some(l)) => format!(
+            "; held-out loss {:.4} → {:.4} (arm {:.4}, hand {:.4}){}",
+            f.loss,
+            l.loss,
+            l.arm,
+            l.hand,
+            r.converged_at
+                .map_or(String::new(), |s| format!(", converged at step {s}"))
+        ),
+        _ => String::new(),
+    };
     Ok(Output {
         text: format!(
-            "outer policy ({} episodes, {}, preset {}): loss {:.4} → {:.4} over {} steps, {:.0} samples/s\nwrote {}",
+            "outer policy ({} episodes, {}, preset {}): loss {:.4} → {:.4} over {} steps, {:.0} samples/s{held_text}\nwrote {}",
             eps.len(),
             if vae.is_some() {
                 "H-VAE latents"
@@ -417,7 +485,9 @@ pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
             a.out.display()
         ),
         json: json!({ "episodes": eps.len(), "hvae": a.hvae, "encoder": a.encoder, "steps": r.steps, "initial_loss": r.initial_loss,
-                      "final_loss": r.final_loss, "samples_per_second": r.samples_per_second, "out": a.out }),
+                      "final_loss": r.final_loss, "samples_per_second": r.samples_per_second, "out": a.out,
+                      "arm_actions": a.arm_actions, "held_out_episodes": held_out.len(),
+                      "losses": r.losses, "held_out": r.held_out, "converged_at": r.converged_at }),
     })
 }
 

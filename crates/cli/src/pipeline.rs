@@ -63,8 +63,17 @@ pub(crate) struct Plan {
     pub attempts: usize,
     /// H-VAE epochs.
     pub hvae_epochs: usize,
-    /// Outer policy preset, steps, batch and horizon H.
+    /// Outer policy preset, step cap, batch and horizon H.
     pub outer: (String, usize, usize, usize),
+    /// Successful held-out copilot demonstrations per task (collected on their own scenes,
+    /// never trained on): their loss is measured during outer training and decides when it
+    /// has converged.
+    pub held_out: usize,
+    /// Outer training stops once converged (mean held-out loss over the last 20 % of the
+    /// steps within 2 % of its minimum), never before this many steps; the cap is `outer.1`.
+    pub outer_min_steps: usize,
+    /// Held-out loss measured every this many outer steps.
+    pub eval_every: usize,
     /// Rollouts per policy and task.
     pub rollouts: usize,
     /// Adjudicated trials per Q4 condition.
@@ -101,6 +110,9 @@ impl Plan {
                 attempts: 6,
                 hvae_epochs: 10,
                 outer: ("tiny".into(), 40, 4, 8),
+                held_out: 1,
+                outer_min_steps: 40,
+                eval_every: 20,
                 rollouts: 2,
                 q4_trials: 3,
                 hand_noise: 0.1,
@@ -116,7 +128,10 @@ impl Plan {
                 successes: 20,
                 attempts: 100,
                 hvae_epochs: 100,
-                outer: ("tiny".into(), 600, 16, 20),
+                outer: ("tiny".into(), OUTER_STEP_CAP, 16, 100),
+                held_out: 5,
+                outer_min_steps: OUTER_MIN_STEPS,
+                eval_every: 100,
                 rollouts: 20,
                 q4_trials: 10,
                 hand_noise: 0.1,
@@ -124,6 +139,19 @@ impl Plan {
         }
     }
 }
+
+/// The default plan's cap on outer-policy training steps (batch 16).
+const OUTER_STEP_CAP: usize = 1200;
+/// The default plan's least number of outer-policy training steps before convergence may stop
+/// it.
+const OUTER_MIN_STEPS: usize = 600;
+
+/// Seed offsets of the scene sets a pipeline run draws: the collection on `seed`, the held-out
+/// demonstrations on `seed + 250`, the rollouts on `seed + 500` (each episode `e` of a set
+/// seeded `s` plays scene `nestdex_sim::tasks::scene_seed(s, e)`, so the sets are disjoint).
+pub(crate) const HELD_OUT_SEED_OFFSET: u64 = 250;
+/// See [`HELD_OUT_SEED_OFFSET`].
+pub(crate) const ROLLOUT_SEED_OFFSET: u64 = 500;
 
 /// What a policy variant of Table III is trained on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -184,6 +212,10 @@ impl Layout {
         let who = if baseline { "baseline" } else { "copilot" };
         self.root.join("datasets").join(task).join(who)
     }
+    /// Held-out copilot demonstrations of `task` (outer-policy validation).
+    pub fn held_out(&self, task: &str) -> PathBuf {
+        self.root.join("datasets").join(task).join("held-out")
+    }
     /// The H-VAE of `task`.
     pub fn hvae(&self, task: &str) -> PathBuf {
         self.root.join("policies").join("hvae").join(task)
@@ -235,7 +267,7 @@ impl Layout {
     }
 }
 
-fn path_str(p: &Path) -> String {
+pub(crate) fn path_str(p: &Path) -> String {
     p.display().to_string()
 }
 
@@ -457,6 +489,26 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
             let v = r.stage(&format!("{name}-{task}"), args, std::slice::from_ref(&out))?;
             successes[i] = v["summary"]["successes"].as_u64().unwrap_or(0);
         }
+        let held_out = layout.held_out(task);
+        r.stage(
+            &format!("held-out-{task}"),
+            vec![
+                s("collect"),
+                s("--task"),
+                s(task),
+                s("--skills"),
+                path_str(&layout.skills()),
+                s("--until"),
+                s(plan.held_out),
+                s("--episodes"),
+                s(plan.held_out * 5),
+                s("--seed"),
+                s(plan.seed.wrapping_add(HELD_OUT_SEED_OFFSET)),
+                s("--out"),
+                path_str(&held_out),
+            ],
+            std::slice::from_ref(&held_out),
+        )?;
         if successes[0] == 0 {
             return fail(format!(
                 "task {task}: the copilot collected no successful demonstration in {} attempts; nothing to train the outer policy on (see {})",
@@ -507,6 +559,17 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
                 s(batch),
                 s("--horizon"),
                 s(horizon),
+                s("--held-out"),
+                path_str(&held_out),
+                s("--until-converged"),
+                s(plan.outer_min_steps),
+                s("--eval-every"),
+                s(plan.eval_every),
+                // Step checkpoints for the diagnostics' success-vs-steps curve.
+                s("--snapshots"),
+                [1, 2, 3]
+                    .map(|q| (plan.outer.1 * q / 4).to_string())
+                    .join(","),
                 s("--seed"),
                 seed.clone(),
             ];
@@ -524,7 +587,7 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
                 s("--episodes"),
                 s(plan.rollouts),
                 s("--seed"),
-                s(plan.seed.wrapping_add(500)),
+                s(plan.seed.wrapping_add(ROLLOUT_SEED_OFFSET)),
                 s("--out"),
                 path_str(&rollouts),
             ];

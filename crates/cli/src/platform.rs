@@ -61,7 +61,13 @@ pub trait Platform {
     fn skill_order(&self) -> Option<Vec<String>> {
         None
     }
+    /// The seed of the scene episode `episode` draws (recorded as [`META_SCENE_SEED`] metadata,
+    /// so a recording names the scene it was made on).
+    fn scene_seed(&self, episode: u64) -> u64;
 }
+
+/// Episode metadata key: the seed of the simulated scene the episode was recorded on.
+pub const META_SCENE_SEED: &str = "scene_seed";
 
 /// The platforms.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -87,6 +93,7 @@ pub fn check_platform(name: &str) -> CliResult<PlatformKind> {
 pub struct SimPlatform {
     task: TaskKind,
     seed: u64,
+    scene_seeds: Vec<u64>,
     style: OperatorStyle,
     world: Option<SharedWorld>,
     judge: Option<Judge>,
@@ -105,16 +112,24 @@ impl SimPlatform {
         Ok(SimPlatform {
             task,
             seed,
+            scene_seeds: Vec::new(),
             style: OperatorStyle::default(),
             world: None,
             judge: None,
         })
     }
 
+    /// Plays `seeds` (episode e: scene `seeds[e]`) instead of drawing scenes from the seed;
+    /// empty: draw from the seed.
+    pub fn with_scene_seeds(mut self, seeds: Vec<u64>) -> Self {
+        self.scene_seeds = seeds;
+        self
+    }
+
     fn draw(&mut self, episode: u64) -> (SharedWorld, Vec<nestdex_sim::operator::OperatorScript>) {
         let instance = TaskInstance::new(
             self.task,
-            self.seed.wrapping_mul(1_000_003).wrapping_add(episode),
+            self.scene_seed(episode),
             &self.style,
             WorldConfig::default(),
         );
@@ -215,6 +230,13 @@ impl Platform for SimPlatform {
     fn skill_order(&self) -> Option<Vec<String>> {
         Some(self.task.skills().iter().map(|s| s.to_string()).collect())
     }
+
+    fn scene_seed(&self, episode: u64) -> u64 {
+        match self.scene_seeds.get(episode as usize) {
+            Some(&s) => s,
+            None => nestdex_sim::tasks::scene_seed(self.seed, episode),
+        }
+    }
 }
 
 /// The kinematic stub: first-order-lag servos for the arm and hand, a scripted leader and
@@ -258,7 +280,7 @@ impl StubPlatform {
     }
 
     fn draw(&mut self, episode: u64) {
-        let mut rng = nestdex_nn::SplitMix64::new(self.seed ^ episode.wrapping_mul(0x9E37_79B9));
+        let mut rng = nestdex_nn::SplitMix64::new(self.scene_seed(episode));
         // A scalar goal parameter u ∈ [0, 1] shapes every joint (so one image bar shows it).
         let u = rng.uniform();
         let limits = robots::arm().limits();
@@ -378,6 +400,10 @@ impl Platform for StubPlatform {
             hand,
             camera: self.camera(),
         }])
+    }
+
+    fn scene_seed(&self, episode: u64) -> u64 {
+        self.seed ^ episode.wrapping_mul(0x9E37_79B9)
     }
 
     fn judge(&mut self, step: usize, arms: &[&LagServo], hands: &[&LagServo]) -> Option<bool> {

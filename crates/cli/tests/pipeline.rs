@@ -119,6 +119,102 @@ fn quick_pipeline_runs_end_to_end_and_resumes() {
     );
     assert!(root.join("experiments/q5/postures.png").exists());
 
+    // Held-out demonstrations, measured during outer training; rollouts on scenes neither the
+    // collection nor the held-out demonstrations played (recorded seeds, asserted disjoint).
+    let seeds = |dir: &str| -> Vec<u64> {
+        Dataset::open(root.join(dir))
+            .unwrap()
+            .load_all()
+            .unwrap()
+            .iter()
+            .map(|e| e.metadata["scene_seed"].parse().unwrap())
+            .collect()
+    };
+    let (train, held, rolled) = (
+        seeds("datasets/bottle-grasp/copilot"),
+        seeds("datasets/bottle-grasp/held-out"),
+        seeds("rollouts/bottle-grasp/copilot-hvae"),
+    );
+    assert!(!held.is_empty() && rolled.len() == 2);
+    for s in &rolled {
+        assert!(
+            !train.contains(s) && !held.contains(s),
+            "{s} in {train:?} / {held:?}"
+        );
+    }
+    assert!(held.iter().all(|s| !train.contains(s)));
+    for variant in ["copilot", "copilot-hvae"] {
+        let o = stage(&format!("train-outer-bottle-grasp-{variant}"));
+        let h = o["held_out"].as_array().unwrap();
+        assert!(h.len() >= 2, "{o}");
+        assert!(
+            h.iter()
+                .all(|p| num(&p["loss"]).is_finite() && num(&p["arm"]) > 0.0)
+        );
+        for k in [10, 20, 30] {
+            assert!(
+                root.join(format!(
+                    "policies/outer/bottle-grasp/{variant}/steps/{k}/config.json"
+                ))
+                .exists()
+            );
+        }
+    }
+    let row = &rows[1];
+    let (lo, hi) = (
+        num(&row["wilson95"]["lower"]),
+        num(&row["wilson95"]["upper"]),
+    );
+    assert!(lo >= 0.0 && lo < hi && hi <= 1.0, "{row}");
+    assert_eq!(row["per_rollout"].as_array().unwrap().len(), 2);
+    assert!(report.contains("say nothing about the method"), "{report}");
+
+    // The autonomy diagnostics write every number, and the report takes them in.
+    let (code, d, err) = common::run_json(&[
+        "experiment",
+        "autonomy-diagnostics",
+        "--run",
+        &out,
+        "--rollouts",
+        "1",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let t = &d["tasks"][0];
+    let what: Vec<&str> = t["rollouts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["what"].as_str().unwrap())
+        .collect();
+    // Replay; per variant: training scenes, 3 snapshots and the final policy.
+    assert_eq!(what.len(), 1 + 2 * (1 + 4), "{what:?}");
+    assert!(what[0].contains("replay"));
+    for r in t["rollouts"].as_array().unwrap() {
+        assert_eq!(r["rollouts"], 1, "{r}");
+        assert!(r["successes"].as_u64().unwrap() <= 1);
+    }
+    // The training-scene rollout played the first training scene.
+    let first_ok: u64 = Dataset::open(root.join("datasets/bottle-grasp/copilot"))
+        .unwrap()
+        .load_all()
+        .unwrap()
+        .iter()
+        .find(|e| e.success == Some(true))
+        .map(|e| e.metadata["scene_seed"].parse().unwrap())
+        .unwrap();
+    let on_train = &t["rollouts"][1]["attempts"][0]["scene_seed"];
+    assert_eq!(on_train.as_u64(), Some(first_ok), "{on_train}");
+    for c in t["curves"].as_array().unwrap() {
+        assert_eq!(c["success_by_steps"].as_array().unwrap().len(), 4, "{c}");
+        assert!(c["held_out"].as_array().unwrap().len() >= 2);
+    }
+    assert!(num(&d["seconds"]) > 0.0);
+    let (code, _, err) = common::run(&["experiment", "report", "--run", &out]);
+    assert_eq!(code, 0, "{err}");
+    let report = std::fs::read_to_string(root.join("report.md")).unwrap();
+    assert!(report.contains("## Autonomy diagnostics"), "{report}");
+
     // A second run resumes: every stage is found done.
     let t1 = std::time::Instant::now();
     let (code, _, err) = common::run(&["pipeline", "--quick", "--out", &out, "--quiet"]);

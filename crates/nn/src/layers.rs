@@ -1,12 +1,79 @@
 //! Transformer building blocks with a differentiable training path and a fused inference path.
 //!
 //! candle 0.11's fused `layer_norm` and `softmax_last_dim` have no backward pass (gradients stop
-//! there silently), so every block takes `train`: `true` uses the differentiable forms
-//! (`ops::layer_norm_slow`, `ops::softmax`), `false` the fused kernels. Both compute the same
-//! function (a test checks it).
+//! there silently), so every block takes `train`: `true` uses the differentiable forms, `false`
+//! the fused kernels. Both compute the same function (a test checks it).
+//!
+//! **No parameter is broadcast in the training graph.** candle differentiates a broadcast by
+//! summing the gradient over the broadcast dimensions, and on the CPU a sum over leading
+//! dimensions takes a per-element index computation (profiled: a quarter of an outer-policy
+//! training step). A parameter used once per row — a bias, a layer norm's γ and β, learned
+//! queries — enters instead as the product of a column of ones and the parameter row
+//! ([`rows`]), whose gradient is one matrix product; [`Dense`] multiplies a flattened
+//! `[N, in]` input by the weight once instead of broadcasting the weight over the batch.
 
-use candle_core::{D, Module, Result, Tensor};
-use candle_nn::{Init, Linear, VarBuilder, linear, ops};
+use candle_core::{D, DType, Module, Result, Tensor};
+use candle_nn::{Init, VarBuilder, ops};
+
+/// `n` copies of `row` (any shape with `m` elements) as an `[n, m]` tensor, computed as
+/// `ones[n, 1] · row[1, m]` so that its gradient is a matrix product rather than a sum over a
+/// broadcast dimension.
+pub fn rows(row: &Tensor, n: usize) -> Result<Tensor> {
+    let m = row.elem_count();
+    let ones = Tensor::ones((n, 1), row.dtype(), row.device())?;
+    ones.matmul(&row.reshape((1, m))?)
+}
+
+/// A fully connected layer `y = x Wᵀ + b` over the last dimension of an input of any rank,
+/// with parameters `weight` `[out, in]` and `bias` `[out]` (candle's `Linear` names and
+/// initialisation). The input is flattened to `[N, in]`: one matrix product, no broadcast
+/// weight, and a bias gradient that is a matrix product too (see the module docs).
+#[derive(Clone, Debug)]
+pub struct Dense {
+    weight: Tensor,
+    bias: Tensor,
+}
+
+impl Dense {
+    /// A layer `in_dim → out_dim` initialised like `candle_nn::linear`.
+    pub fn new(in_dim: usize, out_dim: usize, vb: VarBuilder) -> Result<Self> {
+        let l = candle_nn::linear(in_dim, out_dim, vb)?;
+        let bias = match l.bias() {
+            Some(b) => b.clone(),
+            None => return Err(candle_core::Error::Msg("linear without bias".into())),
+        };
+        Ok(Dense {
+            weight: l.weight().clone(),
+            bias,
+        })
+    }
+
+    /// The weight `[out, in]`.
+    pub fn weight(&self) -> &Tensor {
+        &self.weight
+    }
+
+    /// The bias `[out]`.
+    pub fn bias(&self) -> &Tensor {
+        &self.bias
+    }
+}
+
+impl Module for Dense {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let dims = x.dims().to_vec();
+        let Some((&in_dim, lead)) = dims.split_last() else {
+            return Err(candle_core::Error::Msg("dense layer on a scalar".into()));
+        };
+        let n: usize = lead.iter().product();
+        let out_dim = self.weight.dim(0)?;
+        let y = x.reshape((n, in_dim))?.matmul(&self.weight.t()?)?;
+        let y = (y + rows(&self.bias, n)?)?;
+        let mut shape = lead.to_vec();
+        shape.push(out_dim);
+        y.reshape(shape)
+    }
+}
 
 /// Layer normalisation over the last dimension, parameters `weight` (γ) and `bias` (β).
 #[derive(Clone, Debug)]
@@ -28,11 +95,27 @@ impl LayerNorm {
 
     /// Normalises `x`; `train` selects the differentiable form.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        if train {
-            ops::layer_norm_slow(x, &self.weight, &self.bias, self.eps)
-        } else {
-            ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, self.eps)
+        if !train {
+            return ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, self.eps);
         }
+        let dims = x.dims().to_vec();
+        let Some((&d, lead)) = dims.split_last() else {
+            return Err(candle_core::Error::Msg("layer norm on a scalar".into()));
+        };
+        let n: usize = lead.iter().product();
+        let x2 = x.reshape((n, d))?;
+        let x2 = if x2.dtype() == DType::F32 {
+            x2
+        } else {
+            x2.to_dtype(DType::F32)?
+        };
+        // Statistics over the last dimension (candle's fast reduction), then γ and β as rows.
+        let mean = x2.mean_keepdim(1)?;
+        let xc = x2.broadcast_sub(&mean)?;
+        let var = xc.sqr()?.mean_keepdim(1)?;
+        let xhat = xc.broadcast_div(&(var + f64::from(self.eps))?.sqrt()?)?;
+        let y = ((xhat * rows(&self.weight, n)?)? + rows(&self.bias, n)?)?;
+        y.to_dtype(x.dtype())?.reshape(dims)
     }
 }
 
@@ -49,10 +132,10 @@ pub fn softmax_t(x: &Tensor, train: bool) -> Result<Tensor> {
 /// `out_proj`).
 #[derive(Clone, Debug)]
 pub struct MultiHeadAttention {
-    q: Linear,
-    k: Linear,
-    v: Linear,
-    o: Linear,
+    q: Dense,
+    k: Dense,
+    v: Dense,
+    o: Dense,
     heads: usize,
     head_dim: usize,
 }
@@ -66,10 +149,10 @@ impl MultiHeadAttention {
             )));
         }
         Ok(MultiHeadAttention {
-            q: linear(dim, dim, vb.pp("q_proj"))?,
-            k: linear(dim, dim, vb.pp("k_proj"))?,
-            v: linear(dim, dim, vb.pp("v_proj"))?,
-            o: linear(dim, dim, vb.pp("out_proj"))?,
+            q: Dense::new(dim, dim, vb.pp("q_proj"))?,
+            k: Dense::new(dim, dim, vb.pp("k_proj"))?,
+            v: Dense::new(dim, dim, vb.pp("v_proj"))?,
+            o: Dense::new(dim, dim, vb.pp("out_proj"))?,
             heads,
             head_dim: dim / heads,
         })
@@ -105,16 +188,16 @@ impl MultiHeadAttention {
 /// Position-wise feed-forward: `linear1` → ReLU → `linear2`.
 #[derive(Clone, Debug)]
 pub struct FeedForward {
-    l1: Linear,
-    l2: Linear,
+    l1: Dense,
+    l2: Dense,
 }
 
 impl FeedForward {
     /// A feed-forward block `dim → ff → dim`.
     pub fn new(dim: usize, ff: usize, vb: VarBuilder) -> Result<Self> {
         Ok(FeedForward {
-            l1: linear(dim, ff, vb.pp("linear1"))?,
-            l2: linear(ff, dim, vb.pp("linear2"))?,
+            l1: Dense::new(dim, ff, vb.pp("linear1"))?,
+            l2: Dense::new(ff, dim, vb.pp("linear2"))?,
         })
     }
 
@@ -124,8 +207,14 @@ impl FeedForward {
     }
 }
 
+/// x [B, T, D] + pos [T, D] for every batch element (pos repeated by [`rows`], so a learned
+/// position gets a matrix-product gradient).
 fn add_pos(x: &Tensor, pos: Option<&Tensor>) -> Result<Tensor> {
     match pos {
+        Some(p) if x.rank() == 3 && p.rank() == 2 => {
+            let b = x.dim(0)?;
+            x + rows(p, b)?.reshape(x.shape())?
+        }
         Some(p) => x.broadcast_add(p),
         None => Ok(x.clone()),
     }
@@ -263,6 +352,84 @@ mod tests {
                 .unwrap();
             assert!(diff < 1e-5, "{diff}");
         }
+    }
+
+    /// Largest |a − b| over two tensors.
+    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    }
+
+    #[test]
+    fn dense_and_layer_norm_match_candle_values_and_gradients() {
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let vb = seeded_builder(&vm, 5, DType::F32, &dev);
+        let dense = Dense::new(6, 5, vb.pp("d")).unwrap();
+        let ln = LayerNorm::new(5, vb.pp("ln")).unwrap();
+        // Non-trivial γ, β.
+        let gamma = Tensor::arange(0f32, 5.0, &dev)
+            .unwrap()
+            .affine(0.3, 0.5)
+            .unwrap();
+        let x = Tensor::randn(0f32, 1.0, (3, 4, 6), &dev).unwrap();
+        let reference = candle_nn::Linear::new(dense.weight().clone(), Some(dense.bias().clone()));
+        let probe = Tensor::randn(0f32, 1.0, (3, 4, 5), &dev).unwrap();
+        // Ours and candle's, values and gradients of every parameter.
+        let ours = ln
+            .forward_t(&dense.forward(&x).unwrap(), true)
+            .unwrap()
+            .broadcast_mul(&gamma)
+            .unwrap();
+        let theirs =
+            ops::layer_norm_slow(&reference.forward(&x).unwrap(), &ln.weight, &ln.bias, 1e-5)
+                .unwrap()
+                .broadcast_mul(&gamma)
+                .unwrap();
+        assert!(max_diff(&ours, &theirs) < 1e-5);
+        let g1 = (&ours * &probe)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let g2 = (&theirs * &probe)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        for (name, t) in vm.data().lock().unwrap().iter() {
+            let (a, b) = (g1.get(t.as_tensor()), g2.get(t.as_tensor()));
+            let (Some(a), Some(b)) = (a, b) else {
+                panic!("no gradient for {name}");
+            };
+            let scale = b
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert!(max_diff(a, b) <= 1e-4 * scale.max(1.0), "{name}");
+        }
+        // The fused inference path agrees too.
+        let fused = ln.forward_t(&dense.forward(&x).unwrap(), false).unwrap();
+        let slow = ln.forward_t(&dense.forward(&x).unwrap(), true).unwrap();
+        assert!(max_diff(&fused, &slow) < 1e-5);
+        // rows: n copies of a parameter, with the summed gradient.
+        let r = rows(&gamma, 3).unwrap();
+        assert_eq!(r.dims(), &[3, 5]);
+        assert_eq!(
+            r.to_vec2::<f32>().unwrap()[2],
+            gamma.to_vec1::<f32>().unwrap()
+        );
     }
 
     #[test]

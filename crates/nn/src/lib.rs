@@ -47,7 +47,8 @@ pub use device::parse_device;
 pub use error::{Error, Result};
 pub use init::{SplitMix64, init_values, seeded_builder};
 pub use layers::{
-    DecoderLayer, EncoderLayer, FeedForward, LayerNorm, MultiHeadAttention, sinusoidal, softmax_t,
+    DecoderLayer, Dense, EncoderLayer, FeedForward, LayerNorm, MultiHeadAttention, rows,
+    sinusoidal, softmax_t,
 };
 pub use optim::{AdamW, AdamWConfig, LrSchedule, StepInfo, params_without_gradient};
 pub use progress::TrainProgress;

@@ -363,6 +363,13 @@ impl Judge {
     }
 }
 
+/// The scene seed of episode `episode` of a run seeded `seed` (what `nestdex collect` and
+/// `nestdex rollout` draw each episode's [`TaskInstance`] from): distinct run seeds give
+/// disjoint scene sets for up to a million episodes each.
+pub fn scene_seed(seed: u64, episode: u64) -> u64 {
+    seed.wrapping_mul(1_000_003).wrapping_add(episode)
+}
+
 /// The world-frame position of object `o` (for plots and reports).
 pub fn object_position(world: &World, o: usize) -> Vector3<f64> {
     world.objects()[o].pose.pos

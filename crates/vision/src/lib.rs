@@ -40,6 +40,7 @@
 pub mod cache;
 pub mod dinov3;
 pub mod hash;
+mod im2col;
 pub mod preprocess;
 
 pub use cache::{CacheReport, CacheStatus, CacheableEncoder, EmbeddingCache, cache_path};
@@ -49,7 +50,7 @@ pub use dinov3::{
 };
 pub use preprocess::{IMAGENET_MEAN, IMAGENET_STD, Preprocess, RgbImage, read_png};
 
-use candle_core::{DType, Device, Module, Result, Tensor};
+use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, VarBuilder, conv2d};
 use nestdex_core::{ImageEncoder, ImageView, Tokens};
 use serde::{Deserialize, Serialize};
@@ -148,10 +149,57 @@ impl ConvEncoder {
     }
 
     /// Tokens `[B, N, C]` from images `[B, 3, H, W]` scaled to [−1, 1].
+    ///
+    /// On the CPU in f32 the convolutions run channels-last as im2col + one matrix product
+    /// (with a col2im backward, see `im2col`), and the average pooling is a product with a
+    /// fixed pooling matrix; elsewhere candle's `conv2d` and `avg_pool2d`. Both compute the
+    /// same function (a test checks values and gradients).
     pub fn forward(&self, images: &Tensor) -> Result<Tensor> {
+        if images.device().is_cpu() && images.dtype() == DType::F32 {
+            self.forward_nhwc(images)
+        } else {
+            self.forward_candle(images)
+        }
+    }
+
+    fn forward_nhwc(&self, images: &Tensor) -> Result<Tensor> {
+        let mut x = images.permute((0, 2, 3, 1))?.contiguous()?;
+        for c in &self.convs {
+            let Some(bias) = c.bias() else {
+                return Err(candle_core::Error::Msg(
+                    "conv encoder layer without bias".into(),
+                ));
+            };
+            x = im2col::conv_nhwc(&x, c.weight(), bias)?.relu()?;
+        }
+        let (b, h, w, ch) = x.dims4()?;
+        let g = self.config.grid;
+        let (kh, kw) = (h / g, w / g);
+        let x = x.reshape((b, h * w, ch))?;
+        if (kh, kw) == (1, 1) {
+            return Ok(x);
+        }
+        // Average pooling as [g², H·W] · [B, H·W, C]: a constant matrix, so no parameter is
+        // broadcast and the input gradient is one batched product.
+        let mut pool = vec![0f32; g * g * h * w];
+        let share = 1.0 / (kh * kw) as f32;
+        for y in 0..h {
+            for xx in 0..w {
+                let cell = (y / kh) * g + xx / kw;
+                pool[cell * h * w + y * w + xx] = share;
+            }
+        }
+        let pool = Tensor::from_vec(pool, (1, g * g, h * w), x.device())?
+            .broadcast_as((b, g * g, h * w))?
+            .contiguous()?;
+        pool.matmul(&x)
+    }
+
+    /// candle's own convolution path (any device and dtype).
+    fn forward_candle(&self, images: &Tensor) -> Result<Tensor> {
         let mut x = images.clone();
         for c in &self.convs {
-            x = c.forward(&x)?.relu()?;
+            x = candle_core::Module::forward(c, &x)?.relu()?;
         }
         let (_, _, h, w) = x.dims4()?;
         let k = (h / self.config.grid, w / self.config.grid);
@@ -218,6 +266,74 @@ mod tests {
     use super::*;
     use candle_nn::VarMap;
     use nestdex_nn::{params_without_gradient, seeded_builder};
+
+    #[test]
+    fn channels_last_path_matches_candle_values_and_gradients() {
+        let dev = Device::Cpu;
+        for (size, channels, grid) in [((32, 32), vec![4, 8], 2), ((64, 48), vec![16, 32, 64], 2)] {
+            let vm = VarMap::new();
+            let cfg = ConvEncoderConfig {
+                image_size: size,
+                channels,
+                grid,
+            };
+            let enc = ConvEncoder::new(&cfg, seeded_builder(&vm, 4, DType::F32, &dev)).unwrap();
+            let x = Tensor::randn(0f32, 1.0, (3, 3, size.0, size.1), &dev).unwrap();
+            let x = candle_core::Var::from_tensor(&x).unwrap();
+            let (a, b) = (
+                enc.forward_nhwc(x.as_tensor()).unwrap(),
+                enc.forward_candle(x.as_tensor()).unwrap(),
+            );
+            assert_eq!(a.dims(), b.dims());
+            let diff = |p: &Tensor, q: &Tensor| {
+                (p - q)
+                    .unwrap()
+                    .abs()
+                    .unwrap()
+                    .max_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap()
+            };
+            assert!(diff(&a, &b) < 1e-5, "{}", diff(&a, &b));
+            let probe = Tensor::randn(0f32, 1.0, a.dims(), &dev).unwrap();
+            let ga = (&a * &probe)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let gb = (&b * &probe)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let mut vars: Vec<(String, Tensor)> = vm
+                .data()
+                .lock()
+                .unwrap()
+                .iter()
+                .map(|(n, v)| (n.clone(), v.as_tensor().clone()))
+                .collect();
+            vars.push(("input".into(), x.as_tensor().clone()));
+            for (name, t) in vars {
+                let (p, q) = (ga.get(&t).unwrap(), gb.get(&t).unwrap());
+                let scale = q
+                    .abs()
+                    .unwrap()
+                    .max_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap();
+                assert!(
+                    diff(p, q) <= 1e-4 * scale.max(1.0),
+                    "{name}: {}",
+                    diff(p, q)
+                );
+            }
+        }
+    }
 
     #[test]
     fn shapes_and_gradients() {
