@@ -60,6 +60,9 @@ pub struct Convergence {
     pub window: f64,
     /// Relative tolerance against the minimum (0.02).
     pub tolerance: f64,
+    /// Held-out measurements the trailing window must hold (at least 2): with too few, one
+    /// noisy measurement next to the minimum would stop training.
+    pub min_points: usize,
 }
 
 impl Default for Convergence {
@@ -68,13 +71,15 @@ impl Default for Convergence {
             min_steps: 0,
             window: 0.2,
             tolerance: 0.02,
+            min_points: 4,
         }
     }
 }
 
 impl Convergence {
     /// Whether the curve `(step, held-out loss)` (in step order) meets the rule at its last
-    /// point. At least two points must fall in the trailing window.
+    /// point. At least `min_points` (and never fewer than two) must fall in the trailing
+    /// window.
     pub fn converged(&self, curve: &[(usize, f64)]) -> bool {
         let Some(&(last, _)) = curve.last() else {
             return false;
@@ -88,7 +93,7 @@ impl Convergence {
             .filter(|(s, _)| *s as f64 >= from)
             .map(|(_, l)| *l)
             .collect();
-        if tail.len() < 2 {
+        if tail.len() < self.min_points.max(2) {
             return false;
         }
         let min = curve.iter().map(|(_, l)| *l).fold(f64::INFINITY, f64::min);
@@ -344,7 +349,7 @@ mod tests {
         let falling: Vec<(usize, f64)> =
             (0..=10).map(|k| (k * 100, 0.9f64.powi(k as i32))).collect();
         assert!(!rule.converged(&falling));
-        // Flat within 1 % over the last 20 %: converged.
+        // Flat within 1 % over the last 20 % (5 points from step 1600): converged.
         let mut flat = falling.clone();
         for k in 11..=20 {
             flat.push((k * 100, 0.9f64.powi(10) * (1.0 + 0.005 * (k % 2) as f64)));
@@ -364,11 +369,21 @@ mod tests {
         assert!(!Convergence::default().converged(&[]));
         // The tolerance is relative: 1.5 % above the minimum passes at 2 %, fails at 1 %.
         let near = vec![(0, 2.0), (400, 1.0), (800, 1.015), (1000, 1.015)];
-        assert!(Convergence::default().converged(&near));
-        let strict = Convergence {
-            tolerance: 0.01,
+        let two = Convergence {
+            min_points: 2,
             ..Convergence::default()
         };
+        assert!(two.converged(&near));
+        let strict = Convergence {
+            tolerance: 0.01,
+            ..two
+        };
         assert!(!strict.converged(&near));
+        // The default wants 4 measurements in the window: two are not enough.
+        assert!(!Convergence::default().converged(&near));
+        let dense: Vec<(usize, f64)> = (0..=20)
+            .map(|k| (k * 50, if k < 16 { 2.0 - 0.06 * k as f64 } else { 1.1 }))
+            .collect();
+        assert!(Convergence::default().converged(&dense), "{dense:?}");
     }
 }

@@ -122,6 +122,10 @@ pub struct RolloutArgs {
     /// instead of drawing episodes from `--seed`; `--episodes` is then their count.
     #[arg(long, value_delimiter = ',')]
     scene_seeds: Vec<u64>,
+    /// End each episode after at most this many steps (default and upper bound: the task's
+    /// step limit); for quick checks, not for reported results.
+    #[arg(long)]
+    max_steps: Option<usize>,
 }
 
 /// Episode progress with a success count.
@@ -767,7 +771,9 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
             AutonomousConfig::default(),
         )
         .map_err(err("autonomous runner".into()))?;
-        let max = platform.max_steps();
+        let max = a
+            .max_steps
+            .map_or(platform.max_steps(), |m| m.min(platform.max_steps()));
         let result = auto.run_episode(max, |step, r| {
             let arms: Vec<_> = r.devices().iter().map(|d| &d.arm).collect();
             let hands: Vec<_> = r.devices().iter().map(|d| &d.hand).collect();

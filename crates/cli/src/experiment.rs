@@ -67,6 +67,10 @@ pub struct DiagnosticsArgs {
     /// Rollouts per measurement.
     #[arg(long, default_value_t = 10)]
     rollouts: usize,
+    /// Cut each rollout after this many steps (for quick checks; the default is the task's
+    /// step limit, which reported diagnostics keep).
+    #[arg(long)]
+    max_steps: Option<usize>,
 }
 
 /// A pipeline run directory.
@@ -1580,6 +1584,9 @@ fn autonomy_diagnostics(layout: &Layout, a: &DiagnosticsArgs) -> CliResult<Outpu
     let s = |v: &str| v.to_string();
     let quiet = |mut v: Vec<String>| {
         v.push(s("--quiet"));
+        if let Some(m) = a.max_steps {
+            v.extend([s("--max-steps"), m.to_string()]);
+        }
         v
     };
     for task in &plan.tasks {

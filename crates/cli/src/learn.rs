@@ -38,6 +38,9 @@ pub struct CommonTrain {
     /// cpu, or cuda / cuda:N (built with --features cuda).
     #[arg(long, default_value = "cpu")]
     device: String,
+    /// CPU threads for training (0: one per core). The tiny presets train fastest on one.
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
     /// Hide the progress bar.
     #[arg(long)]
     quiet: bool,
@@ -162,6 +165,9 @@ pub struct TrainOuterArgs {
     /// Measure the held-out loss every this many steps.
     #[arg(long, default_value_t = 100)]
     eval_every: usize,
+    /// Held-out samples per measurement (evenly spaced over the held-out demonstrations).
+    #[arg(long, default_value_t = 256)]
+    eval_samples: usize,
     /// Stop once the mean held-out loss over the last 20 % of the steps is within 2 % of its
     /// minimum (needs --held-out; --steps stays the cap; never before this many steps).
     #[arg(long)]
@@ -408,7 +414,7 @@ pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
         arm_actions: ArmActions::named(&a.arm_actions).map_err(err("--arm-actions".into()))?,
         held_out: &held_out,
         eval_every: a.eval_every,
-        eval_samples: 0,
+        eval_samples: a.eval_samples,
         converge: a.until_converged.map(|min_steps| Convergence {
             min_steps,
             ..Convergence::default()
@@ -420,18 +426,22 @@ pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
         return fail("--encoder does not combine with --held-out or --arm-actions relative yet");
     }
     let r = match &a.encoder {
-        None => train_outer_with(
-            &eps,
-            ds.description(),
-            codec,
-            &preset.transformer,
-            a.horizon,
-            &cfg,
-            &options,
-            &device,
-            &a.out,
-            !a.common.quiet,
-        ),
+        None => nestdex_nn::with_threads(a.common.threads, || {
+            let codec = vae.as_ref().map(|v| v as &dyn nestdex_core::ActionCodec);
+            train_outer_with(
+                &eps,
+                ds.description(),
+                codec,
+                &preset.transformer,
+                a.horizon,
+                &cfg,
+                &options,
+                &device,
+                &a.out,
+                !a.common.quiet,
+            )
+        })
+        .map_err(err("--threads".into()))?,
         Some(dir) => {
             let mut enc = load_encoder(dir, a.encoder_size)?;
             let mut caches = Vec::new();

@@ -112,7 +112,7 @@ impl Plan {
                 outer: ("tiny".into(), 40, 4, 8),
                 held_out: 1,
                 outer_min_steps: 40,
-                eval_every: 20,
+                eval_every: 10,
                 rollouts: 2,
                 q4_trials: 3,
                 hand_noise: 0.1,
@@ -131,7 +131,7 @@ impl Plan {
                 outer: ("tiny".into(), OUTER_STEP_CAP, 16, 100),
                 held_out: 5,
                 outer_min_steps: OUTER_MIN_STEPS,
-                eval_every: 100,
+                eval_every: 50,
                 rollouts: 20,
                 q4_trials: 10,
                 hand_noise: 0.1,
@@ -565,6 +565,10 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
                 s(plan.outer_min_steps),
                 s("--eval-every"),
                 s(plan.eval_every),
+                // One thread: the tiny outer policy trains ~1.5x faster on one core than on two
+                // (docs/benchmarks.md).
+                s("--threads"),
+                s(1),
                 // Step checkpoints for the diagnostics' success-vs-steps curve.
                 s("--snapshots"),
                 [1, 2, 3]

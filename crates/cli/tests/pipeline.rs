@@ -177,6 +177,8 @@ fn quick_pipeline_runs_end_to_end_and_resumes() {
         &out,
         "--rollouts",
         "1",
+        "--max-steps",
+        "60",
         "--json",
     ]);
     assert_eq!(code, 0, "{err}");

@@ -43,7 +43,7 @@ pub use checkpoint::{
     load_into_varmap, load_json, load_tensors, save_json, save_tensors, varmap_tensors,
     write_atomic,
 };
-pub use device::parse_device;
+pub use device::{parse_device, with_threads};
 pub use error::{Error, Result};
 pub use init::{SplitMix64, init_values, seeded_builder};
 pub use layers::{
