@@ -591,7 +591,7 @@ pub fn rollout_cmd(mut a: RolloutArgs) -> CliResult<Output> {
 
 /// What a rollout runs: an outer policy, or an open-loop replay of recorded commands.
 enum RolloutPolicy {
-    Outer(OuterPolicy),
+    Outer(Box<OuterPolicy>),
     Replay(ReplayPolicy),
 }
 
@@ -711,7 +711,7 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
                     ));
                 }
                 let l = ck.hand_latent_dim;
-                (RolloutPolicy::Outer(p), l)
+                (RolloutPolicy::Outer(Box::new(p)), l)
             }
             None if !replays.is_empty() => {
                 let rows = &replays[e];
@@ -780,7 +780,7 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
             platform.judge(step, &arms, &hands)
         });
         if let RolloutPolicy::Outer(p) = auto.into_policy() {
-            slot = Some(p);
+            slot = Some(*p);
         }
         let attempt = Attempt::new(&result, description.control_rate_hz);
         if let Some(ds) = &mut ds {

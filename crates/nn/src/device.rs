@@ -33,6 +33,24 @@ fn cuda(name: &str) -> Result<Device> {
     )))
 }
 
+/// Runs `f` with candle's CPU kernels on a pool of `threads` threads (0: rayon's global pool,
+/// one thread per core). At the tiny presets' sizes one thread trains faster than two on a
+/// 2-core machine (the split and the synchronisation cost more than the second core gives);
+/// `docs/benchmarks.md` has the measurements.
+pub fn with_threads<T>(threads: usize, f: impl FnOnce() -> T + Send) -> Result<T>
+where
+    T: Send,
+{
+    if threads == 0 {
+        return Ok(f());
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| Error::Config(format!("a pool of {threads} threads: {e}")))?;
+    Ok(pool.install(f))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -54,22 +72,4 @@ mod tests {
                 .contains("cuda")
         );
     }
-}
-
-/// Runs `f` with candle's CPU kernels on a pool of `threads` threads (0: rayon's global pool,
-/// one thread per core). At the tiny presets' sizes one thread trains faster than two on a
-/// 2-core machine (the split and the synchronisation cost more than the second core gives);
-/// `docs/benchmarks.md` has the measurements.
-pub fn with_threads<T>(threads: usize, f: impl FnOnce() -> T + Send) -> Result<T>
-where
-    T: Send,
-{
-    if threads == 0 {
-        return Ok(f());
-    }
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| Error::Config(format!("a pool of {threads} threads: {e}")))?;
-    Ok(pool.install(f))
 }
