@@ -23,6 +23,34 @@ pub(crate) fn out_side(n: usize) -> usize {
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Im2Col;
 
+/// Calls `tap(col, pix)` for every in-image kernel tap of every output position of an NHWC map
+/// `(b, h, w, c)`: `col` is the tap's offset in the `[B · OH · OW, 9 · C]` patch matrix, `pix`
+/// the offset of the input pixel it reads (both the first of `c` channels). Out-of-image taps
+/// (the zero padding) are skipped. The forward copies along these pairs, the backward adds.
+fn for_each_tap((b, h, w, c): (usize, usize, usize, usize), mut tap: impl FnMut(usize, usize)) {
+    let (oh, ow) = (out_side(h), out_side(w));
+    let row = K * K * c;
+    for n in 0..b {
+        for oy in 0..oh {
+            for ox in 0..ow {
+                let base = ((n * oh + oy) * ow + ox) * row;
+                for ky in 0..K {
+                    let Some(iy) = (oy * STRIDE + ky).checked_sub(PAD).filter(|&y| y < h) else {
+                        continue;
+                    };
+                    for kx in 0..K {
+                        let Some(ix) = (ox * STRIDE + kx).checked_sub(PAD).filter(|&x| x < w)
+                        else {
+                            continue;
+                        };
+                        tap(base + (ky * K + kx) * c, ((n * h + iy) * w + ix) * c);
+                    }
+                }
+            }
+        }
+    }
+}
+
 fn dims(shape: &Shape) -> Result<(usize, usize, usize, usize)> {
     shape.dims4()
 }
@@ -46,60 +74,21 @@ impl CustomOp1 for Im2Col {
         let (oh, ow) = (out_side(h), out_side(w));
         let row = K * K * c;
         let mut out = vec![0f32; b * oh * ow * row];
-        for n in 0..b {
-            for oy in 0..oh {
-                for ox in 0..ow {
-                    let dst = &mut out[((n * oh + oy) * ow + ox) * row..][..row];
-                    for ky in 0..K {
-                        let iy = (oy * STRIDE + ky) as isize - PAD as isize;
-                        if iy < 0 || iy >= h as isize {
-                            continue;
-                        }
-                        for kx in 0..K {
-                            let ix = (ox * STRIDE + kx) as isize - PAD as isize;
-                            if ix < 0 || ix >= w as isize {
-                                continue;
-                            }
-                            let src = ((n * h + iy as usize) * w + ix as usize) * c;
-                            dst[(ky * K + kx) * c..][..c].copy_from_slice(&x[src..src + c]);
-                        }
-                    }
-                }
-            }
-        }
+        for_each_tap((b, h, w, c), |col, pix| {
+            out[col..col + c].copy_from_slice(&x[pix..pix + c]);
+        });
         Ok((CpuStorage::F32(out), Shape::from((b * oh * ow, row))))
     }
 
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
         let (b, h, w, c) = dims(arg.shape())?;
-        let (oh, ow) = (out_side(h), out_side(w));
-        let row = K * K * c;
         let g: Vec<f32> = grad_res.to_dtype(DType::F32)?.flatten_all()?.to_vec1()?;
         let mut gx = vec![0f32; b * h * w * c];
-        for n in 0..b {
-            for oy in 0..oh {
-                for ox in 0..ow {
-                    let src = &g[((n * oh + oy) * ow + ox) * row..][..row];
-                    for ky in 0..K {
-                        let iy = (oy * STRIDE + ky) as isize - PAD as isize;
-                        if iy < 0 || iy >= h as isize {
-                            continue;
-                        }
-                        for kx in 0..K {
-                            let ix = (ox * STRIDE + kx) as isize - PAD as isize;
-                            if ix < 0 || ix >= w as isize {
-                                continue;
-                            }
-                            let dst = ((n * h + iy as usize) * w + ix as usize) * c;
-                            for (d, s) in gx[dst..dst + c].iter_mut().zip(&src[(ky * K + kx) * c..])
-                            {
-                                *d += s;
-                            }
-                        }
-                    }
-                }
+        for_each_tap((b, h, w, c), |col, pix| {
+            for (d, s) in gx[pix..pix + c].iter_mut().zip(&g[col..col + c]) {
+                *d += s;
             }
-        }
+        });
         Ok(Some(Tensor::from_vec(gx, (b, h, w, c), arg.device())?))
     }
 }
