@@ -92,7 +92,8 @@ fn inner_data(episodes: usize, len: usize) -> Vec<Episode> {
 }
 
 fn params(dir: &std::path::Path) -> usize {
-    nestdex_nn::load_tensors(&dir.join(nestdex_act::MODEL_FILE), &Device::Cpu)
+    nestdex_nn::Checkpoint::open(dir)
+        .and_then(|c| c.load_tensors(nestdex_act::MODEL_FILE, &Device::Cpu))
         .expect("weights")
         .values()
         .map(|t| t.elem_count())
@@ -100,6 +101,15 @@ fn params(dir: &std::path::Path) -> usize {
 }
 
 fn main() {
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        // As the `nestdex` command does for training: candle's element-wise worker pool would
+        // compete with the data-parallel shards for the cores.
+        // SAFETY: no other thread exists yet.
+        #[allow(unsafe_code)]
+        unsafe {
+            std::env::set_var("CANDLE_NUM_THREADS", "1")
+        };
+    }
     let args: Vec<String> = std::env::args().collect();
     let model = args.get(1).map_or("outer", String::as_str).to_string();
     let horizon: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(100);
@@ -112,6 +122,11 @@ fn main() {
     } else {
         (Preset::tiny(), 16)
     };
+    // NESTDEX_BATCH overrides the batch (to compare shard-sized batches).
+    let batch = std::env::var("NESTDEX_BATCH")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(batch);
     let cfg = |n: usize| TrainConfig {
         steps: n,
         batch,

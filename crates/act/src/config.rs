@@ -62,6 +62,52 @@ pub struct TrainConfig {
     pub checkpoint_every: usize,
 }
 
+/// The most optimiser steps a run may ask for (far beyond any use; it bounds the memory the
+/// loss history takes).
+pub const MAX_STEPS: usize = 100_000_000;
+/// The largest batch a run may ask for.
+pub const MAX_BATCH: usize = 1 << 16;
+
+impl TrainConfig {
+    /// Checks every field, naming the first bad one: steps in 1..=[`MAX_STEPS`], batch in
+    /// 1..=[`MAX_BATCH`], a finite positive learning rate, a finite non-negative weight decay
+    /// and a finite positive clipping norm.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Config(m));
+        if self.steps == 0 || self.steps > MAX_STEPS {
+            return bad(format!(
+                "steps = {}: must be between 1 and {MAX_STEPS}",
+                self.steps
+            ));
+        }
+        if self.batch == 0 || self.batch > MAX_BATCH {
+            return bad(format!(
+                "batch = {}: must be between 1 and {MAX_BATCH}",
+                self.batch
+            ));
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return bad(format!(
+                "lr = {}: must be a finite positive number",
+                self.lr
+            ));
+        }
+        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
+            return bad(format!(
+                "weight_decay = {}: must be finite and ≥ 0",
+                self.weight_decay
+            ));
+        }
+        if !(self.clip_norm.is_finite() && self.clip_norm > 0.0) {
+            return bad(format!(
+                "clip_norm = {}: must be a finite positive number",
+                self.clip_norm
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// A named preset: the transformer shape and its training defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Preset {

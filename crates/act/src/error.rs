@@ -19,6 +19,30 @@ pub enum Error {
     /// Not enough data to train.
     #[error("insufficient data: {0}")]
     Insufficient(String),
+    /// An existing checkpoint in a training run's output directory cannot be resumed (another
+    /// kind or shape, partial, or already past the steps asked for); training refuses to
+    /// overwrite it unless told to start afresh.
+    #[error(
+        "cannot resume the checkpoint in {dir}: {reason} (pass --fresh to start over, replacing it)"
+    )]
+    Resume {
+        /// The output directory.
+        dir: String,
+        /// What does not match, naming the field or file.
+        reason: String,
+    },
+    /// Training diverged: the loss became non-finite.
+    #[error(
+        "{what}: training diverged: the loss became {loss} at step {step} (lower the learning rate, or look for non-finite values in the data)"
+    )]
+    Diverged {
+        /// What was being trained.
+        what: String,
+        /// The loss value.
+        loss: f64,
+        /// The step.
+        step: usize,
+    },
     /// An observation does not fit the policy.
     #[error("observation: {0}")]
     Observation(String),

@@ -63,9 +63,21 @@ fn fit_stats(windows: &InnerWindows<'_>) -> Result<(NormStats, NormStats)> {
     Ok((acc_obs.finish(1e-2)?, acc_act.finish(1e-2)?))
 }
 
+/// Options of [`train_inner_with`].
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct InnerOptions {
+    /// Start from step 0 even when `out` holds a checkpoint (it is replaced at the first save);
+    /// without, an existing checkpoint is resumed or, if it cannot be, training refuses.
+    pub fresh: bool,
+}
+
 /// Trains an inner policy for one skill on its demonstrations (`pair` selects the hand) and
-/// writes the checkpoint directory `out`. An existing checkpoint in `out` with the same shape is
-/// resumed (weights, optimiser state, step count).
+/// writes the checkpoint directory `out` (created at the first save; every
+/// `checkpoint_every` steps and at the end, each save complete — see
+/// [`nestdex_nn::CheckpointWriter`]). An existing checkpoint in `out` is resumed (weights,
+/// optimiser state, step count) when it is a complete inner checkpoint of the same shape and
+/// skill with fewer steps done; anything else is an [`Error::Resume`](crate::Error::Resume)
+/// (see [`train_inner_with`] to start afresh).
 #[allow(clippy::too_many_arguments)]
 pub fn train_inner(
     episodes: &[Episode],
@@ -79,7 +91,38 @@ pub fn train_inner(
     out: &Path,
     progress: bool,
 ) -> Result<TrainReport> {
+    train_inner_with(
+        episodes,
+        pair,
+        skill,
+        transformer,
+        history,
+        horizon,
+        train_cfg,
+        &InnerOptions::default(),
+        device,
+        out,
+        progress,
+    )
+}
+
+/// [`train_inner`] with [`InnerOptions`].
+#[allow(clippy::too_many_arguments)]
+pub fn train_inner_with(
+    episodes: &[Episode],
+    pair: usize,
+    skill: &SkillInfo,
+    transformer: &TransformerConfig,
+    history: usize,
+    horizon: usize,
+    train_cfg: &TrainConfig,
+    options: &InnerOptions,
+    device: &Device,
+    out: &Path,
+    progress: bool,
+) -> Result<TrainReport> {
     transformer.validate()?;
+    train_cfg.validate()?;
     let windows = InnerWindows::from_episodes(episodes, pair, history, horizon)?;
     if windows.is_empty() {
         return Err(Error::Insufficient(format!(
@@ -110,7 +153,6 @@ pub fn train_inner(
         horizon,
         dof,
     };
-    std::fs::create_dir_all(out).map_err(|e| Error::Config(format!("{}: {e}", out.display())))?;
     let (obs_stats, act_stats) = fit_stats(&windows)?;
     let varmap = VarMap::new();
     let model = InnerModel::new(
@@ -118,10 +160,24 @@ pub fn train_inner(
         nestdex_nn::seeded_builder(&varmap, train_cfg.seed, DTYPE, device),
     )?;
     let mut opt = train::optimizer(&varmap, train_cfg)?;
-    let start = train::resume(out, &varmap, &mut opt, device, |old: &InnerCheckpoint| {
-        (old.model == config).then_some(old.steps_done)
-    })?;
-    let ckpt_path = out.join(CONFIG_FILE);
+    let start = train::resume(
+        out,
+        "inner",
+        options.fresh,
+        train_cfg.steps,
+        &varmap,
+        &mut opt,
+        device,
+        |old: &InnerCheckpoint| {
+            train::same("kind", &old.kind.as_str(), &"inner")?;
+            train::same("skill", &old.skill.name, &spec.name)?;
+            train::same("history", &old.model.history, &config.history)?;
+            train::same("horizon", &old.model.horizon, &config.horizon)?;
+            train::same("joint count", &old.model.dof, &config.dof)?;
+            train::same("transformer", &old.model.transformer, &config.transformer)?;
+            Ok(old.steps_done)
+        },
+    )?;
     let (h, b_obs, b_tgt) = (history, windows.obs_len(), windows.target_len());
     let mut obs = vec![0f32; b_obs];
     let mut tgt = vec![0f32; b_tgt];
@@ -147,10 +203,6 @@ pub fn train_inner(
         })
     };
     let save = |step: usize, opt: &nestdex_nn::AdamW| -> Result<()> {
-        nestdex_nn::save_tensors(&out.join(MODEL_FILE), &nestdex_nn::varmap_tensors(&varmap))?;
-        train::save_optimizer(out, opt)?;
-        obs_stats.save(&out.join(OBS_STATS_FILE))?;
-        act_stats.save(&out.join(ACTION_STATS_FILE))?;
         let ck = InnerCheckpoint {
             kind: "inner".into(),
             model: config.clone(),
@@ -158,8 +210,18 @@ pub fn train_inner(
             steps_done: step,
             skill: spec.clone(),
         };
-        nestdex_nn::save_json(&ckpt_path, &ck)?;
-        Ok(())
+        train::save_checkpoint(
+            out,
+            "inner",
+            step,
+            &ck,
+            &varmap,
+            opt,
+            &[
+                (OBS_STATS_FILE, &obs_stats),
+                (ACTION_STATS_FILE, &act_stats),
+            ],
+        )
     };
     train::run(
         &format!("inner '{}'", skill.name),
@@ -182,8 +244,9 @@ pub(crate) fn load_weights<M>(
     device: &Device,
     build: impl FnOnce(VarBuilder<'static>) -> candle_core::Result<M>,
 ) -> Result<(M, std::collections::HashMap<String, Tensor>)> {
-    let weights = dir.join(MODEL_FILE);
-    let tensors = nestdex_nn::load_tensors(&weights, device)?;
+    let ck = nestdex_nn::Checkpoint::open(dir)?;
+    let weights = ck.path(MODEL_FILE)?;
+    let tensors = ck.load_tensors(MODEL_FILE, device)?;
     let model = build(VarBuilder::from_tensors(tensors.clone(), DTYPE, device)).map_err(|e| {
         Error::Nn(nestdex_nn::Error::Checkpoint {
             path: weights.display().to_string(),
@@ -223,8 +286,9 @@ impl InnerPolicy {
         let checkpoint: InnerCheckpoint =
             train::load_checkpoint(dir, "inner", |c: &InnerCheckpoint| &c.kind)?;
         let c = &checkpoint.model;
-        let obs_stats = NormStats::load_expecting(&dir.join(OBS_STATS_FILE), 2 * c.dof)?;
-        let act_stats = NormStats::load_expecting(&dir.join(ACTION_STATS_FILE), c.dof)?;
+        let ck = nestdex_nn::Checkpoint::open(dir)?;
+        let obs_stats = NormStats::load_expecting(&ck.verified_path(OBS_STATS_FILE)?, 2 * c.dof)?;
+        let act_stats = NormStats::load_expecting(&ck.verified_path(ACTION_STATS_FILE)?, c.dof)?;
         let (model, tensors) = load_weights(dir, device, |vb| InnerModel::new(c, vb))?;
         // On the CPU, inference runs on the dedicated path (same function, far less overhead).
         let fast = if device.is_cpu() {

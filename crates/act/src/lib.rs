@@ -42,11 +42,11 @@ pub use config::{
 pub use error::{Error, Result};
 pub use fast::FastInner;
 pub use inner::{
-    ACTION_STATS_FILE, CONFIG_FILE, InnerCheckpoint, InnerPolicy, MODEL_FILE, OBS_STATS_FILE,
-    SkillInfo, train_inner,
+    ACTION_STATS_FILE, CONFIG_FILE, InnerCheckpoint, InnerOptions, InnerPolicy, MODEL_FILE,
+    OBS_STATS_FILE, SkillInfo, train_inner, train_inner_with,
 };
 pub use model::{DTYPE, ImageInput, InnerModel, OuterModel};
 pub use outer::{
     OuterCheckpoint, OuterOptions, OuterPolicy, train_outer, train_outer_frozen, train_outer_with,
 };
-pub use train::{Convergence, HeldOutLoss, TrainReport};
+pub use train::{Convergence, HeldOutLoss, OPTIMIZER_FILE, TrainReport};

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{ArmActions, FrozenEncoder, OuterConfig, TrainConfig, TransformerConfig};
 use crate::error::{Error, Result};
-use crate::inner::{ACTION_STATS_FILE, CONFIG_FILE, MODEL_FILE, OBS_STATS_FILE};
+use crate::inner::{ACTION_STATS_FILE, OBS_STATS_FILE};
 use crate::model::{DTYPE, ImageInput, OuterModel};
 use crate::train::{self, Batch, Convergence, HeldOutLoss, TrainReport};
 
@@ -180,6 +180,9 @@ pub struct OuterOptions<'a> {
     /// Also keep the checkpoints at these step counts, as `OUT/steps/N/` (each loadable by
     /// [`OuterPolicy::load`]).
     pub snapshots: Vec<usize>,
+    /// Start from step 0 even when `out` holds a checkpoint (replaced at the first save);
+    /// without, an existing checkpoint is resumed or, if it cannot be, training refuses.
+    pub fresh: bool,
 }
 
 /// [`train_outer`] with [`OuterOptions`]: relative arm actions, held-out loss curves, early
@@ -509,6 +512,7 @@ fn train_outer_impl(
     progress: bool,
 ) -> Result<TrainReport> {
     transformer.validate()?;
+    train_cfg.validate()?;
     let set = SampleSet::new(episodes, description, horizon, codec)?;
     let samples = &set.samples;
     if samples.is_empty() {
@@ -608,7 +612,6 @@ fn train_outer_impl(
         device: device.clone(),
     };
     let (s_stats, a_stats) = asm.stats(&set)?;
-    std::fs::create_dir_all(out).map_err(|e| Error::Config(format!("{}: {e}", out.display())))?;
     let varmap = VarMap::new();
     let model = OuterModel::new(
         &config,
@@ -625,25 +628,42 @@ fn train_outer_impl(
         hand_dof,
         hand_latent_dim: codec.map(|c| c.latent_dim()),
     };
-    let start = train::resume(out, &varmap, &mut opt, device, |old: &OuterCheckpoint| {
-        (old.model == config && old.hand_latent_dim == ckpt.hand_latent_dim)
-            .then_some(old.steps_done)
-    })?;
+    let start = train::resume(
+        out,
+        "outer",
+        options.fresh,
+        train_cfg.steps,
+        &varmap,
+        &mut opt,
+        device,
+        |old: &OuterCheckpoint| {
+            train::same("kind", &old.kind.as_str(), &"outer")?;
+            train::same("cameras", &old.cameras, &ckpt.cameras)?;
+            train::same(
+                "hand latent dimension (H-VAE)",
+                &old.hand_latent_dim,
+                &ckpt.hand_latent_dim,
+            )?;
+            train::same("chunk horizon", &old.model.horizon, &config.horizon)?;
+            train::same("arm actions", &old.model.arm_actions, &config.arm_actions)?;
+            train::same("transformer", &old.model.transformer, &config.transformer)?;
+            train::same("model", &old.model, &config)?;
+            Ok(old.steps_done)
+        },
+    )?;
     let save_to = |dir: &Path, step: usize, opt: &nestdex_nn::AdamW| -> Result<()> {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| Error::Config(format!("{}: {e}", dir.display())))?;
-        nestdex_nn::save_tensors(&dir.join(MODEL_FILE), &nestdex_nn::varmap_tensors(&varmap))?;
-        train::save_optimizer(dir, opt)?;
-        s_stats.save(&dir.join(OBS_STATS_FILE))?;
-        a_stats.save(&dir.join(ACTION_STATS_FILE))?;
-        nestdex_nn::save_json(
-            &dir.join(CONFIG_FILE),
+        train::save_checkpoint(
+            dir,
+            "outer",
+            step,
             &OuterCheckpoint {
                 steps_done: step,
                 ..ckpt.clone()
             },
-        )?;
-        Ok(())
+            &varmap,
+            opt,
+            &[(OBS_STATS_FILE, &s_stats), (ACTION_STATS_FILE, &a_stats)],
+        )
     };
     // Held-out samples, evenly spaced, the same at every measurement.
     let eval_idx: Vec<usize> = match &held_samples {
@@ -774,9 +794,13 @@ impl OuterPolicy {
         let checkpoint: OuterCheckpoint =
             train::load_checkpoint(dir, "outer", |c: &OuterCheckpoint| &c.kind)?;
         let c = &checkpoint.model;
-        let s_stats = NormStats::load_expecting(&dir.join(OBS_STATS_FILE), c.pairs * c.state_dim)?;
-        let a_stats =
-            NormStats::load_expecting(&dir.join(ACTION_STATS_FILE), c.pairs * c.action_dim)?;
+        let ck = nestdex_nn::Checkpoint::open(dir)?;
+        let s_stats =
+            NormStats::load_expecting(&ck.verified_path(OBS_STATS_FILE)?, c.pairs * c.state_dim)?;
+        let a_stats = NormStats::load_expecting(
+            &ck.verified_path(ACTION_STATS_FILE)?,
+            c.pairs * c.action_dim,
+        )?;
         let (model, _) = crate::inner::load_weights(dir, device, |vb| OuterModel::new(c, vb))?;
         Ok(OuterPolicy {
             model,

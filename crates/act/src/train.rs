@@ -120,6 +120,29 @@ pub fn l1_loss(
     }
 }
 
+/// Masked L1 summed over the valid elements of `pred − target`, and how many there are: the
+/// pieces of [`l1_loss`] that add across the shards of a data-parallel batch.
+fn l1_sum(
+    pred: &Tensor,
+    target: &Tensor,
+    mask: Option<&Tensor>,
+) -> candle_core::Result<(Tensor, f64)> {
+    let diff = (pred - target)?.abs()?;
+    match mask {
+        None => Ok((diff.sum_all()?, diff.elem_count() as f64)),
+        Some(m) => {
+            let d = diff.dim(2)? as f64;
+            let weighted = diff.broadcast_mul(&m.unsqueeze(2)?)?.sum_all()?;
+            let rows = f64::from(
+                m.sum_all()?
+                    .to_dtype(candle_core::DType::F32)?
+                    .to_scalar::<f32>()?,
+            );
+            Ok((weighted, rows * d))
+        }
+    }
+}
+
 /// A batch: model inputs (whatever the closure needs), targets and an optional mask.
 pub struct Batch<I> {
     /// The inputs.
@@ -145,9 +168,12 @@ pub fn run<I>(
     opt: &mut AdamW,
     progress: bool,
     make_batch: impl FnMut(&[usize]) -> Result<Batch<I>>,
-    forward: impl Fn(&I) -> candle_core::Result<Tensor>,
+    forward: impl Fn(&I) -> candle_core::Result<Tensor> + Sync,
     checkpoint: impl FnMut(usize, &AdamW) -> Result<()>,
-) -> Result<TrainReport> {
+) -> Result<TrainReport>
+where
+    I: Send + Sync,
+{
     run_monitored(
         what,
         varmap,
@@ -166,6 +192,16 @@ pub fn run<I>(
 /// [`run`] with `after_step(steps_done, opt)` called after every optimiser step: it may
 /// measure held-out losses or keep snapshots, and returns `true` to stop training there (the
 /// final checkpoint is then written at that step).
+///
+/// Training is data-parallel over the threads of the current rayon pool (see
+/// [`nestdex_nn::with_threads`]): with n > 1 threads each batch is split into n shards whose
+/// forward and backward passes run at once, each on a thread of its own, and their gradients
+/// are summed — the same gradient as the whole batch's (the loss is normalised by the whole
+/// batch's element count), in a different summation order. Candle parallelises large
+/// element-wise CPU kernels over a worker pool of its own, which competes with the shards for
+/// the cores: a program that trains this way should set `CANDLE_NUM_THREADS=1` before its first
+/// tensor operation (the `nestdex` command does for its training subcommands; on two cores the
+/// tiny outer policy then trains 1.4–1.7× faster on two threads than on one).
 #[allow(clippy::too_many_arguments)]
 pub fn run_monitored<I>(
     what: &str,
@@ -176,17 +212,27 @@ pub fn run_monitored<I>(
     opt: &mut AdamW,
     progress: bool,
     mut make_batch: impl FnMut(&[usize]) -> Result<Batch<I>>,
-    forward: impl Fn(&I) -> candle_core::Result<Tensor>,
+    forward: impl Fn(&I) -> candle_core::Result<Tensor> + Sync,
     mut checkpoint: impl FnMut(usize, &AdamW) -> Result<()>,
     mut after_step: impl FnMut(usize, &AdamW) -> Result<bool>,
-) -> Result<TrainReport> {
+) -> Result<TrainReport>
+where
+    I: Send + Sync,
+{
+    config.validate()?;
     if samples == 0 {
         return Err(Error::Insufficient(format!("{what}: no training samples")));
     }
-    if config.batch == 0 {
-        return Err(Error::Config("batch size must be ≥ 1".into()));
-    }
-    let _ = varmap;
+    let on_cpu = varmap
+        .all_vars()
+        .first()
+        .is_none_or(|v| v.as_tensor().device().is_cpu());
+    let threads = if on_cpu {
+        rayon::current_num_threads()
+    } else {
+        1
+    };
+    let shards = Shards::new(threads.min(config.batch))?;
     let schedule = if config.warmup > 0 {
         LrSchedule::WarmupCosine {
             warmup: config.warmup,
@@ -200,7 +246,7 @@ pub fn run_monitored<I>(
     let todo = config.steps.saturating_sub(start_step);
     let mut bar = TrainProgress::new(what, todo as u64, progress);
     let mut losses = Vec::new();
-    let mut all = Vec::with_capacity(todo);
+    let mut all = Vec::new();
     let mut clipped = 0;
     let mut idx = vec![0usize; config.batch];
     let mut stopped = None;
@@ -208,17 +254,15 @@ pub fn run_monitored<I>(
         for i in idx.iter_mut() {
             *i = rng.below(samples);
         }
-        let batch = make_batch(&idx)?;
-        let pred = forward(&batch.inputs)?;
-        let loss = l1_loss(&pred, &batch.target, batch.mask.as_ref())?;
-        let value = f64::from(loss.to_scalar::<f32>()?);
-        if !value.is_finite() {
-            return Err(Error::Insufficient(format!(
-                "{what}: loss became {value} at step {step}"
-            )));
-        }
+        let (value, grads) = shards.step(varmap, &idx, &mut make_batch, &forward)?;
+        let Some(grads) = grads.filter(|_| value.is_finite()) else {
+            return Err(Error::Diverged {
+                what: what.to_string(),
+                loss: value,
+                step,
+            });
+        };
         opt.set_lr(schedule.rate(config.lr, step));
-        let grads = loss.backward()?;
         let info = opt.step(&grads)?;
         clipped += usize::from(info.clipped);
         all.push(value);
@@ -259,6 +303,108 @@ pub fn run_monitored<I>(
     })
 }
 
+/// The data-parallel workers of a training run: one single-threaded pool per shard (none when
+/// training runs on one thread).
+struct Shards {
+    pools: Vec<rayon::ThreadPool>,
+}
+
+impl Shards {
+    fn new(n: usize) -> Result<Self> {
+        let pools = if n > 1 {
+            (0..n)
+                .map(|_| rayon::ThreadPoolBuilder::new().num_threads(1).build())
+                .collect::<std::result::Result<Vec<_>, _>>()
+                .map_err(|e| Error::Config(format!("data-parallel training threads: {e}")))?
+        } else {
+            Vec::new()
+        };
+        Ok(Shards { pools })
+    }
+
+    /// The loss of batch `idx` and its gradients, over the shards.
+    fn step<I: Send + Sync>(
+        &self,
+        varmap: &VarMap,
+        idx: &[usize],
+        make_batch: &mut impl FnMut(&[usize]) -> Result<Batch<I>>,
+        forward: &(impl Fn(&I) -> candle_core::Result<Tensor> + Sync),
+    ) -> Result<(f64, Option<candle_core::backprop::GradStore>)> {
+        if self.pools.is_empty() {
+            let batch = make_batch(idx)?;
+            let pred = forward(&batch.inputs)?;
+            let loss = l1_loss(&pred, &batch.target, batch.mask.as_ref())?;
+            let value = f64::from(loss.to_scalar::<f32>()?);
+            if !value.is_finite() {
+                return Ok((value, None));
+            }
+            return Ok((value, Some(loss.backward()?)));
+        }
+        let n = self.pools.len();
+        let batches = (0..n)
+            .map(|k| make_batch(&idx[k * idx.len() / n..(k + 1) * idx.len() / n]))
+            .collect::<Result<Vec<_>>>()?;
+        // The whole batch's element count normalises every shard's sum, so the shard losses
+        // (and their gradients) add up to the whole batch's.
+        let mut total = 0.0;
+        for b in &batches {
+            total += match &b.mask {
+                None => b.target.elem_count() as f64,
+                Some(m) => f64::from(m.sum_all()?.to_scalar::<f32>()?) * b.target.dim(2)? as f64,
+            };
+        }
+        let total = total.max(1.0);
+        let shard = |b: &Batch<I>| -> candle_core::Result<(f64, candle_core::backprop::GradStore)> {
+            let pred = forward(&b.inputs)?;
+            let (sum, _) = l1_sum(&pred, &b.target, b.mask.as_ref())?;
+            let loss = (sum / total)?;
+            let value = f64::from(loss.to_scalar::<f32>()?);
+            Ok((value, loss.backward()?))
+        };
+        let results: Vec<candle_core::Result<(f64, candle_core::backprop::GradStore)>> =
+            std::thread::scope(|s| {
+                let handles: Vec<_> = batches[1..]
+                    .iter()
+                    .zip(&self.pools[1..])
+                    .map(|(b, pool)| s.spawn(|| pool.install(|| shard(b))))
+                    .collect();
+                let mut out = vec![self.pools[0].install(|| shard(&batches[0]))];
+                out.extend(handles.into_iter().map(|h| {
+                    h.join().unwrap_or_else(|_| {
+                        Err(candle_core::Error::Msg("a training shard panicked".into()))
+                    })
+                }));
+                out
+            });
+        let mut value = 0.0;
+        let mut stores = Vec::with_capacity(n);
+        for r in results {
+            let (v, g) = r?;
+            value += v;
+            stores.push(g);
+        }
+        let mut first = stores.remove(0);
+        if value.is_finite() {
+            for var in varmap.all_vars() {
+                let t = var.as_tensor();
+                let mut acc = first.remove(t);
+                for other in &stores {
+                    if let Some(g) = other.get(t) {
+                        acc = Some(match acc {
+                            Some(a) => (a + g)?,
+                            None => g.clone(),
+                        });
+                    }
+                }
+                if let Some(a) = acc {
+                    first.insert(t, a);
+                }
+            }
+        }
+        Ok((value, Some(first)))
+    }
+}
+
 /// AdamW configured from a training config.
 pub fn optimizer(varmap: &VarMap, config: &TrainConfig) -> Result<AdamW> {
     Ok(AdamW::new(
@@ -272,49 +418,139 @@ pub fn optimizer(varmap: &VarMap, config: &TrainConfig) -> Result<AdamW> {
     )?)
 }
 
-/// Writes the optimiser state beside a model (`optimizer.safetensors`).
-pub fn save_optimizer(dir: &Path, opt: &AdamW) -> Result<()> {
+/// The optimiser state's file name in a training checkpoint.
+pub const OPTIMIZER_FILE: &str = "optimizer.safetensors";
+
+/// Writes a training checkpoint of `kind` as a whole ([`nestdex_nn::CheckpointWriter`]): the
+/// configuration (`config.json`), the weights, the optimiser state and the named
+/// normalisation statistics. The directory is created on the first save.
+pub fn save_checkpoint<C: Serialize>(
+    dir: &Path,
+    kind: &str,
+    step: usize,
+    config: &C,
+    varmap: &VarMap,
+    opt: &AdamW,
+    stats: &[(&str, &nestdex_data::NormStats)],
+) -> Result<()> {
+    let mut w = nestdex_nn::CheckpointWriter::new(dir, kind, step);
+    w.json(crate::inner::CONFIG_FILE, config)?;
+    w.tensors(
+        crate::inner::MODEL_FILE,
+        &nestdex_nn::varmap_tensors(varmap),
+    )?;
     let (state, _) = opt.state();
-    nestdex_nn::save_tensors(&dir.join("optimizer.safetensors"), &state)?;
-    Ok(())
-}
-
-/// Restores the optimiser state written by [`save_optimizer`] (if present).
-pub fn load_optimizer(dir: &Path, opt: &mut AdamW, step: usize, device: &Device) -> Result<()> {
-    let path = dir.join("optimizer.safetensors");
-    if path.is_file() {
-        let state = nestdex_nn::load_tensors(&path, device)?;
-        opt.load_state(&state, step)
-            .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+    w.tensors(OPTIMIZER_FILE, &state)?;
+    for (name, s) in stats {
+        w.json(name, s)?;
     }
+    w.commit()?;
     Ok(())
 }
 
-/// Resumes from a checkpoint in `dir` when `compatible(old)` accepts its stored configuration:
-/// loads the weights into `varmap` and the optimiser state, and returns the step to continue
-/// from (0 when there is nothing to resume).
+/// What a training run's output directory holds before it starts.
+fn existing(dir: &Path) -> Result<bool> {
+    if !dir.exists() {
+        return Ok(false);
+    }
+    if !dir.is_dir() {
+        return Err(Error::Resume {
+            dir: dir.display().to_string(),
+            reason: "the output path is a file, not a directory".into(),
+        });
+    }
+    let mut entries = std::fs::read_dir(dir).map_err(|e| Error::Resume {
+        dir: dir.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    Ok(entries.next().is_some())
+}
+
+/// Resumes from the checkpoint in `dir`, if there is one: checks it is complete (its manifest
+/// and every file's size and hash), of `kind`, with a `config.json` that `compatible(old)`
+/// accepts (it returns the steps done, or what does not match), and with fewer steps done than
+/// `target_steps`; then loads the weights into `varmap` and the optimiser state, and returns
+/// the step to continue from. An empty or missing directory, or `fresh`, starts at step 0.
+/// Anything else — a partial or unversioned directory, another kind, another shape, a missing
+/// optimiser state, a run already at its steps — is an [`Error::Resume`] naming the mismatch:
+/// training never overwrites a checkpoint it cannot continue.
+#[allow(clippy::too_many_arguments)]
 pub fn resume<C: serde::de::DeserializeOwned>(
     dir: &Path,
+    kind: &str,
+    fresh: bool,
+    target_steps: usize,
     varmap: &VarMap,
     opt: &mut AdamW,
     device: &Device,
-    compatible: impl FnOnce(&C) -> Option<usize>,
+    compatible: impl FnOnce(&C) -> std::result::Result<usize, String>,
 ) -> Result<usize> {
-    let (cfg, weights) = (
-        dir.join(crate::inner::CONFIG_FILE),
-        dir.join(crate::inner::MODEL_FILE),
-    );
-    if !(cfg.is_file() && weights.is_file()) {
+    if fresh || !existing(dir)? {
         return Ok(0);
     }
-    let old: C = nestdex_nn::load_json(&cfg)?;
-    let Some(steps_done) = compatible(&old) else {
-        return Ok(0);
+    let refuse = |reason: String| Error::Resume {
+        dir: dir.display().to_string(),
+        reason,
     };
-    let tensors = nestdex_nn::load_tensors(&weights, device)?;
+    let ck = nestdex_nn::Checkpoint::open(dir)?;
+    let Some(manifest) = ck.manifest() else {
+        return Err(refuse(format!(
+            "it holds files but no manifest ({}): a partial checkpoint, or one written by an older version",
+            nestdex_nn::MANIFEST_FILE
+        )));
+    };
+    if manifest.kind != kind {
+        return Err(refuse(format!(
+            "it holds an {} checkpoint, not an {kind} one",
+            manifest.kind
+        )));
+    }
+    for name in [
+        crate::inner::CONFIG_FILE,
+        crate::inner::MODEL_FILE,
+        OPTIMIZER_FILE,
+    ] {
+        if !ck.has(name) {
+            return Err(refuse(format!("its manifest lists no {name}")));
+        }
+    }
+    ck.verify().map_err(|e| refuse(e.to_string()))?;
+    let old: C = ck
+        .load_json(crate::inner::CONFIG_FILE)
+        .map_err(|e| refuse(e.to_string()))?;
+    let steps_done = compatible(&old).map_err(refuse)?;
+    if steps_done != manifest.step {
+        return Err(refuse(format!(
+            "config.json says {steps_done} steps done, the manifest {}",
+            manifest.step
+        )));
+    }
+    if steps_done >= target_steps {
+        return Err(refuse(format!(
+            "it has already done {steps_done} steps and {target_steps} were asked for: ask for more steps to continue it"
+        )));
+    }
+    let weights = ck.path(crate::inner::MODEL_FILE)?;
+    let tensors = ck.load_tensors(crate::inner::MODEL_FILE, device)?;
     nestdex_nn::load_into_varmap(varmap, &tensors, &weights.display().to_string())?;
-    load_optimizer(dir, opt, steps_done, device)?;
+    let state = ck.load_tensors(OPTIMIZER_FILE, device)?;
+    opt.load_state(&state, steps_done)
+        .map_err(|e| refuse(format!("{OPTIMIZER_FILE}: {e}")))?;
     Ok(steps_done)
+}
+
+/// Describes how two values of a checkpoint's configuration differ, for [`resume`]'s
+/// `compatible`: `Ok(())` when equal, else `"field: old X, now Y"`.
+pub fn same<T: PartialEq + std::fmt::Debug>(
+    field: &str,
+    old: &T,
+    now: &T,
+) -> std::result::Result<(), String> {
+    if old == now {
+        Ok(())
+    } else {
+        Err(format!("its {field} is {old:?}, this run asks for {now:?}"))
+    }
 }
 
 /// Reads a policy's `config.json` and checks its `kind` field (`kind_of(&c)`) is `expected`.
@@ -323,14 +559,34 @@ pub fn load_checkpoint<C: serde::de::DeserializeOwned>(
     expected: &str,
     kind_of: impl FnOnce(&C) -> &str,
 ) -> Result<C> {
-    let path = dir.join(crate::inner::CONFIG_FILE);
-    let c: C = nestdex_nn::load_json(&path)?;
-    let kind = kind_of(&c);
-    if kind != expected {
-        return Err(Error::Config(format!(
+    let ck = nestdex_nn::Checkpoint::open(dir)?;
+    let path = ck.path(crate::inner::CONFIG_FILE)?;
+    let wrong = |kind: &str| {
+        Error::Config(format!(
             "{}: kind '{kind}' is not an {expected} policy",
             path.display()
-        )));
+        ))
+    };
+    if let Some(kind) = ck.kind().filter(|k| *k != expected) {
+        return Err(wrong(kind));
+    }
+    // The kind first, so that another kind's configuration is named as such rather than by the
+    // first field it lacks.
+    let value: serde_json::Value = ck.load_json(crate::inner::CONFIG_FILE)?;
+    if let Some(kind) = value.get("kind").and_then(|k| k.as_str())
+        && kind != expected
+    {
+        return Err(wrong(kind));
+    }
+    let c: C = serde_json::from_value(value).map_err(|e| {
+        Error::Nn(nestdex_nn::Error::Checkpoint {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })
+    })?;
+    let kind = kind_of(&c);
+    if kind != expected {
+        return Err(wrong(kind));
     }
     Ok(c)
 }
@@ -338,6 +594,94 @@ pub fn load_checkpoint<C: serde::de::DeserializeOwned>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Trains a masked linear map for a few steps on `threads` threads; returns its weights.
+    fn train_linear(threads: usize) -> Vec<f32> {
+        nestdex_nn::with_threads(threads, || {
+            let dev = Device::Cpu;
+            let varmap = VarMap::new();
+            let vb = nestdex_nn::seeded_builder(&varmap, 3, candle_core::DType::F32, &dev);
+            let lin = candle_nn::linear(4, 6, vb.pp("lin")).unwrap();
+            let cfg = TrainConfig {
+                steps: 4,
+                batch: 7,
+                lr: 1e-2,
+                weight_decay: 0.0,
+                clip_norm: 1e9,
+                warmup: 0,
+                seed: 1,
+                checkpoint_every: 0,
+            };
+            let mut opt = optimizer(&varmap, &cfg).unwrap();
+            let make = |idx: &[usize]| -> Result<Batch<Tensor>> {
+                let b = idx.len();
+                let x: Vec<f32> = idx
+                    .iter()
+                    .flat_map(|&i| (0..8).map(move |j| ((i * 8 + j) as f32 * 0.37).sin()))
+                    .collect();
+                let y: Vec<f32> = idx
+                    .iter()
+                    .flat_map(|&i| (0..12).map(move |j| ((i * 12 + j) as f32 * 0.11).cos()))
+                    .collect();
+                // Sample i keeps i % 3 of its two rows: shards hold unequal counts.
+                let m: Vec<f32> = idx
+                    .iter()
+                    .flat_map(|&i| [f32::from(i % 3 > 0), f32::from(i % 3 > 1)])
+                    .collect();
+                Ok(Batch {
+                    inputs: Tensor::from_vec(x, (b, 2, 4), &dev)?,
+                    target: Tensor::from_vec(y, (b, 2, 6), &dev)?,
+                    mask: Some(Tensor::from_vec(m, (b, 2), &dev)?),
+                })
+            };
+            run(
+                "linear",
+                &varmap,
+                &cfg,
+                23,
+                0,
+                &mut opt,
+                false,
+                make,
+                |x| x.apply(&lin),
+                |_, _| Ok(()),
+            )
+            .unwrap();
+            lin.weight()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn data_parallel_steps_match_one_thread() {
+        let one = train_linear(1);
+        let two = train_linear(2);
+        let three = train_linear(3);
+        // Every weight moved (4 Adam steps at 1e-2), and the shards reproduce it.
+        let init = {
+            let varmap = VarMap::new();
+            let vb = nestdex_nn::seeded_builder(&varmap, 3, candle_core::DType::F32, &Device::Cpu);
+            let lin = candle_nn::linear(4, 6, vb.pp("lin")).unwrap();
+            lin.weight()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+        };
+        assert!(one.iter().zip(&init).all(|(a, b)| (a - b).abs() > 1e-3));
+        for other in [&two, &three] {
+            let worst = one
+                .iter()
+                .zip(other)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-5, "sharded training differs by {worst}");
+        }
+    }
 
     #[test]
     fn convergence_rule() {

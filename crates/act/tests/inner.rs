@@ -225,11 +225,21 @@ fn broken_checkpoints_are_errors_naming_the_tensor() {
         false,
     )
     .unwrap();
-    // Drop one tensor and change another's shape.
-    let path = out.join("model.safetensors");
-    let mut tensors = nestdex_nn::load_tensors(&path, &dev).unwrap();
+    // Drop one tensor and change another's shape (rewriting the checkpoint through its
+    // manifest, so the hashes match and the shape check is what fails).
+    let ck = nestdex_nn::Checkpoint::open(&out).unwrap();
+    let mut tensors = ck.load_tensors("model.safetensors", &dev).unwrap();
+    let rewrite = |tensors: &std::collections::HashMap<String, Tensor>| {
+        let ck = nestdex_nn::Checkpoint::open(&out).unwrap();
+        let mut w = nestdex_nn::CheckpointWriter::new(&out, "inner", ck.step().unwrap());
+        for name in ck.manifest().unwrap().files.keys() {
+            w.bytes(name, ck.read(name).unwrap());
+        }
+        w.tensors("model.safetensors", tensors).unwrap();
+        w.commit().unwrap();
+    };
     tensors.remove("action_head.weight").unwrap();
-    nestdex_nn::save_tensors(&path, &tensors).unwrap();
+    rewrite(&tensors);
     let e = InnerPolicy::load(&out, &dev).unwrap_err().to_string();
     assert!(
         e.contains("action_head.weight") && e.contains("model.safetensors"),
@@ -239,11 +249,170 @@ fn broken_checkpoints_are_errors_naming_the_tensor() {
         "action_head.weight".into(),
         Tensor::zeros((3, 3), DType::F32, &dev).unwrap(),
     );
-    nestdex_nn::save_tensors(&path, &tensors).unwrap();
+    rewrite(&tensors);
     let e = InnerPolicy::load(&out, &dev).unwrap_err().to_string();
     assert!(e.contains("action_head.weight"), "{e}");
-    std::fs::write(out.join("config.json"), "{not json").unwrap();
+    // A file changed after the save fails verification, naming it.
+    let cfg = nestdex_nn::Checkpoint::open(&out)
+        .unwrap()
+        .path("config.json")
+        .unwrap();
+    std::fs::write(&cfg, "{not json").unwrap();
     let e = InnerPolicy::load(&out, &dev).unwrap_err().to_string();
-    assert!(e.contains("config.json"), "{e}");
+    assert!(e.contains("config.json") && e.contains("manifest"), "{e}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Trains the tiny preset for `steps` (saving every 3) into `out`.
+fn train_tiny(
+    out: &std::path::Path,
+    steps: usize,
+    history: usize,
+    skill: &str,
+    fresh: bool,
+) -> nestdex_act::Result<nestdex_act::TrainReport> {
+    let preset = Preset::tiny();
+    let info = SkillInfo {
+        name: skill.into(),
+        description: "close".into(),
+        joint_names: vec![],
+    };
+    let cfg = TrainConfig {
+        steps,
+        batch: 4,
+        warmup: 0,
+        checkpoint_every: 3,
+        ..preset.inner_train.clone()
+    };
+    nestdex_act::train_inner_with(
+        &demos(),
+        0,
+        &info,
+        &preset.transformer,
+        history,
+        6,
+        &cfg,
+        &nestdex_act::InnerOptions { fresh },
+        &Device::Cpu,
+        out,
+        false,
+    )
+}
+
+fn refusal(r: nestdex_act::Result<nestdex_act::TrainReport>) -> String {
+    match r {
+        Err(e @ nestdex_act::Error::Resume { .. }) => e.to_string(),
+        other => panic!(
+            "expected a refused resume, got {:?}",
+            other.map(|r| r.steps)
+        ),
+    }
+}
+
+#[test]
+fn resume_continues_compatible_checkpoints_and_refuses_everything_else() {
+    let out = tmp("resume");
+    let model_bytes = |d: &std::path::Path| {
+        nestdex_nn::Checkpoint::open(d)
+            .unwrap()
+            .read("model.safetensors")
+            .unwrap()
+    };
+    // Nothing is created before the first save; a rejected configuration creates nothing.
+    let bad = nestdex_act::TrainConfig {
+        lr: -1.0,
+        ..Preset::tiny().inner_train
+    };
+    let e = train_inner(
+        &demos(),
+        0,
+        &SkillInfo {
+            name: "close".into(),
+            description: "close".into(),
+            joint_names: vec![],
+        },
+        &Preset::tiny().transformer,
+        4,
+        6,
+        &bad,
+        &Device::Cpu,
+        &out,
+        false,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("lr = -1"), "{e}");
+    assert!(!out.exists());
+    assert!(
+        train_tiny(&out, 0, 4, "close", false)
+            .unwrap_err()
+            .to_string()
+            .contains("steps = 0")
+    );
+
+    let r = train_tiny(&out, 8, 4, "close", false).unwrap();
+    assert_eq!(r.steps, 8);
+    let ck = nestdex_nn::Checkpoint::open(&out).unwrap();
+    assert_eq!((ck.kind(), ck.step()), (Some("inner"), Some(8)));
+    let at8 = model_bytes(&out);
+
+    // Another history, another skill, fewer or equal steps: refused, the checkpoint untouched.
+    let e = refusal(train_tiny(&out, 12, 5, "close", false));
+    assert!(e.contains("history") && e.contains("--fresh"), "{e}");
+    let e = refusal(train_tiny(&out, 12, 4, "open", false));
+    assert!(
+        e.contains("skill") && e.contains("\"close\"") && e.contains("\"open\""),
+        "{e}"
+    );
+    let e = refusal(train_tiny(&out, 8, 4, "close", false));
+    assert!(e.contains("already done 8 steps"), "{e}");
+    assert_eq!(model_bytes(&out), at8);
+
+    // The compatible resume continues from step 8 (the loss history covers steps 8..12 only).
+    let r = train_tiny(&out, 12, 4, "close", false).unwrap();
+    assert_eq!(r.steps, 12);
+    assert_eq!(
+        r.losses.iter().map(|l| l.0).collect::<Vec<_>>(),
+        vec![10, 11]
+    );
+    assert_ne!(model_bytes(&out), at8);
+
+    // A checkpoint of another kind is refused by kind.
+    let hvae_like = tmp("resume-kind");
+    let mut w = nestdex_nn::CheckpointWriter::new(&hvae_like, "outer", 3);
+    w.bytes("config.json", b"{}".to_vec());
+    w.commit().unwrap();
+    let e = refusal(train_tiny(&hvae_like, 12, 4, "close", false));
+    assert!(e.contains("outer checkpoint, not an inner"), "{e}");
+
+    // Files without a manifest (a partial or old-format checkpoint) are refused.
+    let partial = tmp("resume-partial");
+    std::fs::create_dir_all(&partial).unwrap();
+    std::fs::write(partial.join("model.safetensors"), b"x").unwrap();
+    let e = refusal(train_tiny(&partial, 12, 4, "close", false));
+    assert!(e.contains("no manifest"), "{e}");
+
+    // A checkpoint whose optimiser state is missing from the manifest is refused.
+    let ck = nestdex_nn::Checkpoint::open(&out).unwrap();
+    let no_opt = tmp("resume-noopt");
+    let mut w = nestdex_nn::CheckpointWriter::new(&no_opt, "inner", 12);
+    for name in ck.manifest().unwrap().files.keys() {
+        if name != "optimizer.safetensors" {
+            w.bytes(name, ck.read(name).unwrap());
+        }
+    }
+    w.commit().unwrap();
+    let e = refusal(train_tiny(&no_opt, 16, 4, "close", false));
+    assert!(e.contains("optimizer.safetensors"), "{e}");
+
+    // --fresh replaces any of them.
+    for d in [&hvae_like, &partial, &no_opt] {
+        let r = train_tiny(d, 4, 5, "close", true).unwrap();
+        assert_eq!(r.steps, 4);
+        InnerPolicy::load(d, &Device::Cpu).unwrap();
+        // The old layout's stray file is gone; only the manifest's step directory remains.
+        assert!(!d.join("model.safetensors").exists());
+        let _ = std::fs::remove_dir_all(d);
+    }
     let _ = std::fs::remove_dir_all(&out);
 }

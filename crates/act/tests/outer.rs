@@ -231,6 +231,7 @@ fn relative_arm_actions_with_held_out_curve_and_snapshots() {
             ..Convergence::default()
         }),
         snapshots: vec![60],
+        fresh: false,
     };
     let report = train_outer_with(
         &episodes,

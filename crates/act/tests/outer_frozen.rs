@@ -108,8 +108,10 @@ fn an_outer_policy_trains_on_cached_tokens_and_runs_with_its_encoder() {
     )
     .unwrap();
     assert_eq!(r.steps, 8);
-    let cfg: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
+    let cfg: serde_json::Value = nestdex_nn::Checkpoint::open(&out)
+        .unwrap()
+        .load_json("config.json")
+        .unwrap();
     assert_eq!(cfg["model"]["frozen"]["tokens"], 2, "CLS + pooled patches");
 
     // Without the encoder, or with another one, loading is refused with a clear message.

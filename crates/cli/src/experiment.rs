@@ -1623,7 +1623,7 @@ fn autonomy_diagnostics(layout: &Layout, a: &DiagnosticsArgs) -> CliResult<Outpu
         let mut curves = Vec::new();
         for v in [Variant::Copilot, Variant::CopilotHvae] {
             let policy = layout.outer(task, v);
-            if !policy.join("config.json").exists() {
+            if !policy.join(nestdex_nn::MANIFEST_FILE).exists() {
                 continue;
             }
             let hvae: Vec<String> = if v == Variant::CopilotHvae {

@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
 use nestdex_act::{
-    ArmActions, Convergence, OuterOptions, Preset, SkillInfo, TrainConfig, train_inner,
-    train_outer_with,
+    ArmActions, Convergence, InnerOptions, OuterOptions, Preset, SkillInfo, TrainConfig,
+    train_inner_with, train_outer_with,
 };
 use nestdex_data::{Dataset, Episode};
 use nestdex_hvae::{Hvae, HvaeConfig};
@@ -38,12 +38,20 @@ pub struct CommonTrain {
     /// cpu, or cuda / cuda:N (built with --features cuda).
     #[arg(long, default_value = "cpu")]
     device: String,
-    /// CPU threads for training (0: one per core). The tiny presets train fastest on one.
+    /// CPU threads for training (0: one per core); each batch is split over them (data-parallel).
     #[arg(long, default_value_t = 0)]
     threads: usize,
     /// Hide the progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Also save a checkpoint every this many steps (0: only at the end); each save is
+    /// complete on its own, so a crash loses at most this many steps.
+    #[arg(long, default_value_t = 0)]
+    save_every: usize,
+    /// Start from step 0 even if the output directory holds a checkpoint (it is replaced at
+    /// the first save). Without it, a checkpoint there is resumed, or training refuses.
+    #[arg(long)]
+    fresh: bool,
 }
 
 impl CommonTrain {
@@ -58,6 +66,7 @@ impl CommonTrain {
             } else {
                 base.warmup
             },
+            checkpoint_every: self.save_every,
             ..base.clone()
         }
     }
@@ -126,6 +135,9 @@ pub struct TrainHvaeArgs {
     /// Hide the progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Replace an H-VAE already in the output directory (without it, that is an error).
+    #[arg(long)]
+    fresh: bool,
 }
 
 /// Arguments of `nestdex train-outer`.
@@ -266,7 +278,7 @@ pub fn train_inner_cmd(a: TrainInnerArgs) -> CliResult<Output> {
         joint_names: pair.hand_joints.clone(),
     };
     let cfg = a.common.train_config(&preset.inner_train);
-    let r = train_inner(
+    let r = train_inner_with(
         &chosen,
         a.pair,
         &skill,
@@ -274,6 +286,9 @@ pub fn train_inner_cmd(a: TrainInnerArgs) -> CliResult<Output> {
         a.history,
         a.horizon,
         &cfg,
+        &InnerOptions {
+            fresh: a.common.fresh,
+        },
         &device,
         &a.out,
         !a.common.quiet,
@@ -347,9 +362,16 @@ pub fn train_hvae_cmd(a: TrainHvaeArgs) -> CliResult<Output> {
         seed: a.seed,
         ..HvaeConfig::default()
     };
+    if !a.fresh
+        && nestdex_nn::Checkpoint::open(&a.out).is_ok_and(|c| c.has(nestdex_hvae::CONFIG_FILE))
+    {
+        return fail(format!(
+            "{} already holds an H-VAE (train-hvae does not resume one): pass --fresh to replace it",
+            a.out.display()
+        ));
+    }
     let (vae, r) = Hvae::train(&commands, &cfg, &device, !a.quiet)
         .map_err(err("training the H-VAE".into()))?;
-    std::fs::create_dir_all(&a.out).map_err(err(a.out.display().to_string()))?;
     vae.save(&a.out).map_err(err("saving the H-VAE".into()))?;
     let n = commands.len() / pair.hand_dof();
     Ok(Output {
@@ -420,6 +442,7 @@ pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
             ..Convergence::default()
         }),
         snapshots: a.snapshots.clone(),
+        fresh: a.common.fresh,
     };
     if a.encoder.is_some() && (!held_out.is_empty() || options.arm_actions != ArmActions::Absolute)
     {

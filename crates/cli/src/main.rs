@@ -103,6 +103,24 @@ pub fn run_args<S: AsRef<str>>(args: &[S]) -> CliResult<Output> {
 
 fn main() {
     let cli = Cli::parse();
+    if matches!(
+        cli.command,
+        Command::TrainInner(_)
+            | Command::TrainHvae(_)
+            | Command::TrainOuter(_)
+            | Command::Pipeline(_)
+            | Command::Experiment(_)
+    ) && std::env::var_os("CANDLE_NUM_THREADS").is_none()
+    {
+        // Training is data-parallel over the cores (nestdex_act::train::run_monitored): candle's
+        // own element-wise worker pool would compete with the shards for them (measured in
+        // docs/benchmarks.md), so its kernels run on the calling thread.
+        // SAFETY: no other thread exists yet, and candle reads the variable once, later.
+        #[allow(unsafe_code)]
+        unsafe {
+            std::env::set_var("CANDLE_NUM_THREADS", "1")
+        };
+    }
     let result = dispatch(cli.command);
     match result {
         Ok(out) => {

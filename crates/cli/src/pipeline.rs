@@ -565,10 +565,9 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
                 s(plan.outer_min_steps),
                 s("--eval-every"),
                 s(plan.eval_every),
-                // One thread: the tiny outer policy trains ~1.5x faster on one core than on two
-                // (docs/benchmarks.md).
+                // Data-parallel over every core (docs/benchmarks.md).
                 s("--threads"),
-                s(1),
+                s(0),
                 // Step checkpoints for the diagnostics' success-vs-steps curve.
                 s("--snapshots"),
                 [1, 2, 3]

@@ -100,13 +100,17 @@ fn train_everything_on_a_small_dataset() {
         v["final_loss"].as_f64().unwrap() < v["initial_loss"].as_f64().unwrap(),
         "{v}"
     );
+    let ck = nestdex_nn::Checkpoint::open(&inner).unwrap();
+    assert_eq!((ck.kind(), ck.step()), (Some("inner"), Some(30)));
+    ck.verify().unwrap();
     for f in [
         "model.safetensors",
         "config.json",
         "obs_stats.json",
         "action_stats.json",
+        "optimizer.safetensors",
     ] {
-        assert!(inner.join(f).is_file(), "{f}");
+        assert!(ck.path(f).unwrap().is_file(), "{f}");
     }
 
     let hvae = root.join("hvae");
@@ -127,7 +131,9 @@ fn train_everything_on_a_small_dataset() {
     // Only the successful demonstrations (episodes 0 and 2: 40 + 50 steps) are learned from.
     assert_eq!(v["commands"], 40 + 50);
     assert_eq!(v["episodes"], 2);
-    assert!(hvae.join("model.safetensors").is_file());
+    let ck = nestdex_nn::Checkpoint::open(&hvae).unwrap();
+    assert_eq!(ck.kind(), Some("hvae"));
+    assert!(ck.path("model.safetensors").unwrap().is_file());
     let every = root.join("hvae-all");
     let (code, v, err) = nestdex(&[
         "train-hvae",
@@ -166,8 +172,10 @@ fn train_everything_on_a_small_dataset() {
     ]);
     assert_eq!(code, 0, "{err}");
     assert_eq!(v["steps"], 10);
-    let cfg: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(outer.join("config.json")).unwrap()).unwrap();
+    let cfg: serde_json::Value = nestdex_nn::Checkpoint::open(&outer)
+        .unwrap()
+        .load_json("config.json")
+        .unwrap();
     assert_eq!(cfg["hand_latent_dim"], 10);
 
     // Bad input: unknown skill, unknown preset, missing dataset.
@@ -253,8 +261,10 @@ fn train_outer_on_a_frozen_dinov3_encoder() {
         .unwrap()
         .collect();
     assert_eq!(caches.len(), 1);
-    let cfg: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(outer.join("config.json")).unwrap()).unwrap();
+    let cfg: serde_json::Value = nestdex_nn::Checkpoint::open(&outer)
+        .unwrap()
+        .load_json("config.json")
+        .unwrap();
     assert_eq!(cfg["model"]["frozen"]["tokens"], 2);
     // A bad encoder directory is one clear error.
     let mut bad = args(&root.join("outer2"));

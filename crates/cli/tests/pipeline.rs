@@ -58,11 +58,20 @@ fn quick_pipeline_runs_end_to_end_and_resumes() {
             "{variant}: {o}"
         );
         // Rollouts recorded, every command finite.
+        // (A quick-budget policy may end an episode early by knocking the bottle over: the
+        // recorded length must match the reported duration, at 100 Hz.)
         let ro = Dataset::open(root.join(format!("rollouts/bottle-grasp/{variant}"))).unwrap();
         assert_eq!(ro.len(), 2, "{variant}");
-        for ep in ro.load_all().unwrap() {
+        let attempts = stage(&format!("rollout-bottle-grasp-{variant}"))["attempts"].clone();
+        for (k, ep) in ro.load_all().unwrap().into_iter().enumerate() {
             let cmd = ep.pairs[0].hand_command.as_ref().unwrap();
-            assert!(cmd.rows() > 50 && cmd.as_slice().iter().all(|x| x.is_finite()));
+            assert!(cmd.rows() > 0 && cmd.as_slice().iter().all(|x| x.is_finite()));
+            let duration = num(&attempts[k]["duration_s"]);
+            assert!(
+                (cmd.rows() as f64 / 100.0 - duration).abs() <= 0.011,
+                "{variant} episode {k}: {} rows, {duration} s",
+                cmd.rows()
+            );
         }
     }
 
@@ -154,7 +163,7 @@ fn quick_pipeline_runs_end_to_end_and_resumes() {
         for k in [10, 20, 30] {
             assert!(
                 root.join(format!(
-                    "policies/outer/bottle-grasp/{variant}/steps/{k}/config.json"
+                    "policies/outer/bottle-grasp/{variant}/steps/{k}/checkpoint.json"
                 ))
                 .exists()
             );

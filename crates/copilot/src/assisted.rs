@@ -78,6 +78,7 @@ pub struct Copilot<L, C, A, H, K, P, E, S> {
     devices: Vec<PairDevices<L, C, A, H, K>>,
     setups: Vec<PairSetup<P, E>>,
     selector: S,
+    stop: Option<nestdex_core::StopFlag>,
     config: CopilotConfig,
 }
 
@@ -147,6 +148,7 @@ where
             }
         }
         Ok(Copilot {
+            stop: None,
             devices,
             setups,
             selector,
@@ -182,6 +184,14 @@ where
     /// The loop settings.
     pub fn config(&self) -> &CopilotConfig {
         &self.config
+    }
+
+    /// Watches `flag`: once it is requested, the running episode ends before its next step —
+    /// every pair is sent its guards' last safe commands, a stop event is recorded and the
+    /// outcome is [`Outcome::Interrupted`](crate::Outcome::Interrupted) — and every later episode ends at
+    /// once.
+    pub fn set_stop(&mut self, flag: nestdex_core::StopFlag) {
+        self.stop = Some(flag);
     }
 
     /// Sends every pair its guards' last safe commands (best effort: errors are ignored, the
@@ -243,6 +253,10 @@ where
             .map(|s| s.description.clone())
             .collect();
         'steps: for step in 0..max_steps {
+            if self.stop.as_ref().is_some_and(|f| f.is_requested()) {
+                outcome = record::interrupted(step, &mut events);
+                break 'steps;
+            }
             clock.begin(step);
             for k in 0..n {
                 let dev = &mut self.devices[k];
@@ -414,7 +428,7 @@ where
                 break;
             }
         }
-        if matches!(outcome, Outcome::Fault(_)) {
+        if matches!(outcome, Outcome::Fault(_) | Outcome::Interrupted) {
             self.hold_last_safe();
         }
         record::finish(time, rec, events, outcome, clock.stats())

@@ -71,6 +71,7 @@ pub struct Autonomous<A, H, K, P, E, D> {
     policy: P,
     ensembler: E,
     config: AutonomousConfig,
+    stop: Option<nestdex_core::StopFlag>,
     history: ProprioHistory,
     chunk: ActionChunk,
 }
@@ -134,6 +135,7 @@ where
         }
         let chunk = ActionChunk::zeros(policy.horizon(), action_dim);
         Ok(Autonomous {
+            stop: None,
             devices,
             setups,
             policy,
@@ -168,6 +170,13 @@ where
     /// without loading it again).
     pub fn into_policy(self) -> P {
         self.policy
+    }
+
+    /// Watches `flag`: once it is requested, the running episode ends before its next step —
+    /// every pair is sent its guards' last safe commands, a stop event is recorded and the
+    /// outcome is [`Outcome::Interrupted`] — and every later episode ends at once.
+    pub fn set_stop(&mut self, flag: nestdex_core::StopFlag) {
+        self.stop = Some(flag);
     }
 
     fn hold_last_safe(&mut self) {
@@ -230,6 +239,10 @@ where
         let mut clock = Clock::new(self.config.rate_hz, self.config.realtime);
         let mut outcome = Outcome::StepLimit;
         'steps: for step in 0..max_steps {
+            if self.stop.as_ref().is_some_and(|f| f.is_requested()) {
+                outcome = record::interrupted(step, &mut events);
+                break 'steps;
+            }
             clock.begin(step);
             // 1. Sense every pair; assemble the policy state.
             let mut at = 0;
@@ -337,7 +350,7 @@ where
                 break;
             }
         }
-        if matches!(outcome, Outcome::Fault(_)) {
+        if matches!(outcome, Outcome::Fault(_) | Outcome::Interrupted) {
             self.hold_last_safe();
         }
         record::finish(time, rec, events, outcome, clock.stats())

@@ -76,7 +76,7 @@ mod record;
 
 pub use assisted::{Copilot, CopilotConfig, PairDevices, PairSetup};
 pub use autonomous::{AutoSetup, Autonomous, AutonomousConfig, RobotPair};
-pub use record::{DeadlineStats, EpisodeResult, Outcome, camera_name, timing};
+pub use record::{DeadlineStats, EpisodeResult, META_OUTCOME, Outcome, camera_name, timing};
 
 #[cfg(doc)]
 use nestdex_clutch::{ClutchExecutor, Event};

@@ -18,6 +18,9 @@ pub enum Outcome {
     StepLimit,
     /// A device, the policy or the selector failed; the message names it.
     Fault(String),
+    /// A stop was requested ([`nestdex_core::StopFlag`]: Ctrl-C, SIGTERM, an operator's
+    /// button): the episode ended at the step it was noticed, with a stop event.
+    Interrupted,
 }
 
 /// Per-episode compute-time accounting against the control period.
@@ -156,8 +159,13 @@ pub(crate) fn finish(
     episode.success = match outcome {
         Outcome::Labelled(ok) => Some(ok),
         Outcome::Fault(_) => Some(false),
-        Outcome::StepLimit => None,
+        Outcome::StepLimit | Outcome::Interrupted => None,
     };
+    if outcome == Outcome::Interrupted {
+        episode
+            .metadata
+            .insert(META_OUTCOME.into(), "interrupted".into());
+    }
     if let Outcome::Fault(msg) = &outcome {
         episode
             .metadata
@@ -173,6 +181,20 @@ pub(crate) fn finish(
 /// The recorded name of pair `k`'s wrist camera.
 pub fn camera_name(k: usize) -> String {
     format!("wrist{k}")
+}
+
+/// The metadata key an interrupted episode carries (value `interrupted`).
+pub const META_OUTCOME: &str = "outcome";
+
+/// The stop event at `step` (every pair), and the interrupted outcome.
+pub(crate) fn interrupted(step: usize, events: &mut Vec<Recorded>) -> Outcome {
+    events.push(Recorded {
+        step,
+        pair: None,
+        kind: EventKind::OperatorStop,
+        value: 0.0,
+    });
+    Outcome::Interrupted
 }
 
 /// A fault event for pair `pair` at `step`, and the outcome naming it.

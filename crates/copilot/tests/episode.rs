@@ -294,3 +294,42 @@ fn a_fault_sends_the_last_safe_commands() {
     assert_eq!(arm.target(), last);
     assert!(arm.target().iter().all(|v| v.is_finite()));
 }
+
+#[test]
+fn a_stop_request_ends_the_episode_complete_with_a_stop_event_and_holds() {
+    let mut pilot = copilot(None);
+    let stop = nestdex_core::StopFlag::new();
+    pilot.set_stop(stop.clone());
+    // Requested while step 37 is judged (as a signal handler would, between steps).
+    let result = pilot.run_episode(115, |step, _| {
+        if step == 37 {
+            stop.request();
+        }
+        None
+    });
+    assert_eq!(result.outcome, Outcome::Interrupted);
+    let ep = &result.episode;
+    // Steps 0..=37 are complete; the stop event sits on the last one.
+    assert_eq!(ep.len(), 38);
+    let ev = ep.events.last().unwrap();
+    assert_eq!(
+        (ev.kind.clone(), ev.step, ev.pair),
+        (EventKind::OperatorStop, 37, None)
+    );
+    assert_eq!(ep.success, None);
+    assert_eq!(
+        ep.metadata
+            .get(nestdex_copilot::META_OUTCOME)
+            .map(String::as_str),
+        Some("interrupted")
+    );
+    // The arm was re-sent the last safe command it was given.
+    let arm_cmd = ep.pairs[0].arm_command.as_ref().unwrap();
+    assert_eq!(pilot.devices()[0].arm.target(), arm_cmd.row(37));
+    // Every later episode ends before its first step.
+    let again = pilot.run_episode(115, |_, _| None);
+    assert_eq!(
+        (again.outcome, again.episode.len()),
+        (Outcome::Interrupted, 0)
+    );
+}

@@ -44,6 +44,7 @@ pub mod error;
 pub mod mapping;
 pub mod skill;
 pub mod state;
+pub mod stop;
 pub mod traits;
 pub mod types;
 
@@ -51,6 +52,7 @@ pub use error::{BoxError, Error, Result, all_finite, check_finite, check_len};
 pub use mapping::{JointMap, LeaderFollowerMap};
 pub use skill::SkillSpec;
 pub use state::{ActionChunk, JointState, ProprioHistory};
+pub use stop::StopFlag;
 pub use traits::{
     ActionCodec, Blocking, ChunkPolicy, Ensembler, IdentityCodec, ImageEncoder, ImageView,
     Observation, SelectionService, SkillSelector, Tokens,

@@ -45,6 +45,8 @@ pub const MODEL_FILE: &str = "model.safetensors";
 pub const CONFIG_FILE: &str = "config.json";
 /// Standardisation statistics file.
 pub const STATS_FILE: &str = "stats.json";
+/// The kind recorded in an H-VAE checkpoint's manifest.
+pub const KIND: &str = "hvae";
 
 /// Errors of the H-VAE.
 #[derive(Debug, thiserror::Error)]
@@ -301,26 +303,37 @@ impl Hvae {
         &self.config
     }
 
-    /// Saves `model.safetensors`, `config.json` and `stats.json` into `dir`.
+    /// Saves `model.safetensors`, `config.json` and `stats.json` into `dir` as one checkpoint
+    /// of kind [`KIND`] at step `config.epochs` ([`nestdex_nn::CheckpointWriter`]: a crash
+    /// leaves the previous checkpoint or this one, complete).
     pub fn save(&self, dir: &Path) -> Result<()> {
         let Some(vm) = &self.varmap else {
             return Err(Error::Invalid(
                 "only a trained (not a loaded) H-VAE can be saved".into(),
             ));
         };
-        nestdex_nn::save_tensors(&dir.join(MODEL_FILE), &nestdex_nn::varmap_tensors(vm))?;
-        nestdex_nn::save_json(&dir.join(CONFIG_FILE), &self.config)?;
-        self.stats.save(&dir.join(STATS_FILE))?;
+        let mut w = nestdex_nn::CheckpointWriter::new(dir, KIND, self.config.epochs);
+        w.tensors(MODEL_FILE, &nestdex_nn::varmap_tensors(vm))?;
+        w.json(CONFIG_FILE, &self.config)?;
+        w.json(STATS_FILE, &self.stats)?;
+        w.commit()?;
         Ok(())
     }
 
     /// Loads a directory written by [`Hvae::save`]; a missing or mis-shaped tensor is an error
     /// naming it and the file.
     pub fn load(dir: &Path, device: &Device) -> Result<Self> {
-        let config: HvaeConfig = nestdex_nn::load_json(&dir.join(CONFIG_FILE))?;
-        let stats = NormStats::load_expecting(&dir.join(STATS_FILE), config.command_dim)?;
-        let path = dir.join(MODEL_FILE);
-        let tensors = nestdex_nn::load_tensors(&path, device)?;
+        let ck = nestdex_nn::Checkpoint::open(dir)?;
+        if let Some(kind) = ck.kind().filter(|k| *k != KIND) {
+            return Err(Error::Invalid(format!(
+                "{}: a checkpoint of kind '{kind}', not an H-VAE",
+                dir.display()
+            )));
+        }
+        let config: HvaeConfig = ck.load_json(CONFIG_FILE)?;
+        let stats = NormStats::load_expecting(&ck.verified_path(STATS_FILE)?, config.command_dim)?;
+        let path = ck.path(MODEL_FILE)?;
+        let tensors = ck.load_tensors(MODEL_FILE, device)?;
         let vb = VarBuilder::from_tensors(tensors, DType::F32, device);
         let net = Net::new(&config, vb).map_err(|e| {
             Error::Nn(nestdex_nn::Error::Checkpoint {

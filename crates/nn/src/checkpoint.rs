@@ -42,7 +42,16 @@ pub fn load_tensors(path: &Path, device: &Device) -> Result<HashMap<String, Tens
         path: path.display().to_string(),
         message: e.to_string(),
     })?;
-    candle_core::safetensors::load_buffer(&data, device).map_err(|e| Error::Checkpoint {
+    tensors_from_bytes(&data, path, device)
+}
+
+/// Parses safetensors bytes (read from `path`) onto `device`.
+pub(crate) fn tensors_from_bytes(
+    data: &[u8],
+    path: &Path,
+    device: &Device,
+) -> Result<HashMap<String, Tensor>> {
+    candle_core::safetensors::load_buffer(data, device).map_err(|e| Error::Checkpoint {
         path: path.display().to_string(),
         message: e.to_string(),
     })

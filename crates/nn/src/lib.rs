@@ -36,6 +36,7 @@ mod device;
 mod error;
 mod init;
 mod layers;
+mod manifest;
 mod optim;
 mod progress;
 
@@ -49,6 +50,10 @@ pub use init::{SplitMix64, init_values, seeded_builder};
 pub use layers::{
     DecoderLayer, Dense, EncoderLayer, FeedForward, LayerNorm, MultiHeadAttention, rows,
     sinusoidal, softmax_t,
+};
+pub use manifest::{
+    Checkpoint, CheckpointWriter, MANIFEST_FILE, MANIFEST_FORMAT, Manifest, ManifestEntry,
+    RealStorage, Storage, read_manifest,
 };
 pub use optim::{AdamW, AdamWConfig, LrSchedule, StepInfo, params_without_gradient};
 pub use progress::TrainProgress;
