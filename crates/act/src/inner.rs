@@ -64,11 +64,13 @@ fn fit_stats(windows: &InnerWindows<'_>) -> Result<(NormStats, NormStats)> {
 }
 
 /// Options of [`train_inner_with`].
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default)]
 pub struct InnerOptions {
     /// Start from step 0 even when `out` holds a checkpoint (it is replaced at the first save);
     /// without, an existing checkpoint is resumed or, if it cannot be, training refuses.
     pub fresh: bool,
+    /// Once requested, training ends after the step in progress with its checkpoint saved.
+    pub stop: Option<nestdex_core::StopFlag>,
 }
 
 /// Trains an inner policy for one skill on its demonstrations (`pair` selects the hand) and
@@ -223,7 +225,7 @@ pub fn train_inner_with(
             ],
         )
     };
-    train::run(
+    train::run_monitored(
         &format!("inner '{}'", skill.name),
         &varmap,
         train_cfg,
@@ -231,9 +233,11 @@ pub fn train_inner_with(
         start,
         &mut opt,
         progress,
+        options.stop.as_ref(),
         make_batch,
         |x| model.forward_t(x, true),
         save,
+        |_, _| Ok(false),
     )
 }
 

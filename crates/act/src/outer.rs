@@ -183,6 +183,8 @@ pub struct OuterOptions<'a> {
     /// Start from step 0 even when `out` holds a checkpoint (replaced at the first save);
     /// without, an existing checkpoint is resumed or, if it cannot be, training refuses.
     pub fresh: bool,
+    /// Once requested, training ends after the step in progress with its checkpoint saved.
+    pub stop: Option<nestdex_core::StopFlag>,
 }
 
 /// [`train_outer`] with [`OuterOptions`]: relative arm actions, held-out loss curves, early
@@ -697,6 +699,7 @@ fn train_outer_impl(
         start,
         &mut opt,
         progress,
+        options.stop.as_ref(),
         |idx| asm.batch(&set, idx, &s_stats, &a_stats),
         |(img, state)| model.forward_t(img, state, true),
         |step, opt| save_to(out, step, opt),

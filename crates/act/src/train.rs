@@ -32,6 +32,9 @@ pub struct TrainReport {
     /// The step at which the convergence rule stopped training early (None: ran every step).
     #[serde(default)]
     pub converged_at: Option<usize>,
+    /// Whether a stop request ended training early (its checkpoint is at `steps`).
+    #[serde(default)]
+    pub interrupted: bool,
 }
 
 /// The loss on held-out demonstrations at one training step, in the policy's normalised units:
@@ -182,6 +185,7 @@ where
         start_step,
         opt,
         progress,
+        None,
         make_batch,
         forward,
         checkpoint,
@@ -191,7 +195,8 @@ where
 
 /// [`run`] with `after_step(steps_done, opt)` called after every optimiser step: it may
 /// measure held-out losses or keep snapshots, and returns `true` to stop training there (the
-/// final checkpoint is then written at that step).
+/// final checkpoint is then written at that step). A requested `stop` flag ends training the
+/// same way after the step in progress (the report says `interrupted`).
 ///
 /// Training is data-parallel over the threads of the current rayon pool (see
 /// [`nestdex_nn::with_threads`]): with n > 1 threads each batch is split into n shards whose
@@ -211,6 +216,7 @@ pub fn run_monitored<I>(
     start_step: usize,
     opt: &mut AdamW,
     progress: bool,
+    stop: Option<&nestdex_core::StopFlag>,
     mut make_batch: impl FnMut(&[usize]) -> Result<Batch<I>>,
     forward: impl Fn(&I) -> candle_core::Result<Tensor> + Sync,
     mut checkpoint: impl FnMut(usize, &AdamW) -> Result<()>,
@@ -250,6 +256,7 @@ where
     let mut clipped = 0;
     let mut idx = vec![0usize; config.batch];
     let mut stopped = None;
+    let mut interrupted = false;
     for step in start_step..config.steps {
         for i in idx.iter_mut() {
             *i = rng.below(samples);
@@ -279,6 +286,11 @@ where
             stopped = Some(done);
             break;
         }
+        if stop.is_some_and(|s| s.is_requested()) && done < config.steps {
+            interrupted = true;
+            stopped = Some(done);
+            break;
+        }
     }
     bar.finish();
     let end = stopped.unwrap_or(config.steps.max(start_step));
@@ -299,7 +311,8 @@ where
         samples_per_second: bar.samples_per_second(),
         clipped_steps: clipped,
         held_out: Vec::new(),
-        converged_at: stopped,
+        converged_at: stopped.filter(|_| !interrupted),
+        interrupted,
     })
 }
 

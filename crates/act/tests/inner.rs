@@ -292,7 +292,7 @@ fn train_tiny(
         history,
         6,
         &cfg,
-        &nestdex_act::InnerOptions { fresh },
+        &nestdex_act::InnerOptions { fresh, stop: None },
         &Device::Cpu,
         out,
         false,
@@ -404,6 +404,43 @@ fn resume_continues_compatible_checkpoints_and_refuses_everything_else() {
     w.commit().unwrap();
     let e = refusal(train_tiny(&no_opt, 16, 4, "close", false));
     assert!(e.contains("optimizer.safetensors"), "{e}");
+
+    // A stop request ends training after the step in progress, with its checkpoint saved.
+    let stopped = tmp("resume-stop");
+    let stop = nestdex_core::StopFlag::new();
+    stop.request();
+    let r = nestdex_act::train_inner_with(
+        &demos(),
+        0,
+        &SkillInfo {
+            name: "close".into(),
+            description: "close".into(),
+            joint_names: vec![],
+        },
+        &Preset::tiny().transformer,
+        4,
+        6,
+        &TrainConfig {
+            steps: 50,
+            batch: 4,
+            ..Preset::tiny().inner_train
+        },
+        &nestdex_act::InnerOptions {
+            fresh: false,
+            stop: Some(stop),
+        },
+        &Device::Cpu,
+        &stopped,
+        false,
+    )
+    .unwrap();
+    assert!(r.interrupted && r.converged_at.is_none());
+    assert_eq!(r.steps, 1);
+    assert_eq!(
+        nestdex_nn::Checkpoint::open(&stopped).unwrap().step(),
+        Some(1)
+    );
+    let _ = std::fs::remove_dir_all(&stopped);
 
     // --fresh replaces any of them.
     for d in [&hvae_like, &partial, &no_opt] {

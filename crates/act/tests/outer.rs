@@ -232,6 +232,7 @@ fn relative_arm_actions_with_held_out_curve_and_snapshots() {
         }),
         snapshots: vec![60],
         fresh: false,
+        stop: None,
     };
     let report = train_outer_with(
         &episodes,

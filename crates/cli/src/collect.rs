@@ -418,6 +418,9 @@ pub(crate) fn run_copilot<P: Platform>(
     let bar = Bar::new(label, stop.attempts, !c.quiet);
     let mut results: Vec<Attempt> = Vec::new();
     for e in 0..stop.attempts {
+        if crate::interrupt::requested() {
+            break;
+        }
         let labelled = results
             .iter()
             .filter(|a| matches!(a.outcome, Outcome::Labelled(_)))
@@ -472,6 +475,7 @@ pub(crate) fn run_copilot<P: Platform>(
             CopilotConfig::default(),
         )
         .map_err(err("copilot".into()))?;
+        pilot.set_stop(crate::interrupt::stop_flag());
         let max = platform.max_steps();
         let result = pilot.run_episode(max, |step, p| {
             let arms: Vec<_> = p.devices().iter().map(|d| &d.arm).collect();
@@ -487,6 +491,10 @@ pub(crate) fn run_copilot<P: Platform>(
             META_SCENE_SEED.into(),
             platform.scene_seed(e as u64).to_string(),
         );
+        if attempt.outcome == Outcome::Interrupted && episode.is_empty() {
+            // Stopped before its first step: nothing was recorded.
+            break;
+        }
         on_episode(e, episode, &attempt)?;
         results.push(attempt);
         bar.episode(results.iter().filter(|a| a.success()).count());
@@ -698,6 +706,9 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
         None => Vec::new(),
     };
     for e in 0..a.common.episodes {
+        if crate::interrupt::requested() {
+            break;
+        }
         let mut devices = platform.robot_episode(e as u64)?;
         let (policy, latent): (RolloutPolicy, Option<usize>) = match slot.take() {
             Some(p) => {
@@ -771,6 +782,7 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
             AutonomousConfig::default(),
         )
         .map_err(err("autonomous runner".into()))?;
+        auto.set_stop(crate::interrupt::stop_flag());
         let max = a
             .max_steps
             .map_or(platform.max_steps(), |m| m.min(platform.max_steps()));
@@ -783,6 +795,9 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
             slot = Some(*p);
         }
         let attempt = Attempt::new(&result, description.control_rate_hz);
+        if attempt.outcome == Outcome::Interrupted && result.episode.is_empty() {
+            break;
+        }
         if let Some(ds) = &mut ds {
             let mut episode = result.episode.clone();
             episode

@@ -288,6 +288,7 @@ pub fn train_inner_cmd(a: TrainInnerArgs) -> CliResult<Output> {
         &cfg,
         &InnerOptions {
             fresh: a.common.fresh,
+            stop: Some(crate::interrupt::stop_flag()),
         },
         &device,
         &a.out,
@@ -443,6 +444,7 @@ pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
         }),
         snapshots: a.snapshots.clone(),
         fresh: a.common.fresh,
+        stop: Some(crate::interrupt::stop_flag()),
     };
     if a.encoder.is_some() && (!held_out.is_empty() || options.arm_actions != ArmActions::Absolute)
     {

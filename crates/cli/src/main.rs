@@ -7,6 +7,7 @@ mod collect;
 mod demos;
 mod embed;
 mod experiment;
+mod interrupt;
 mod jerk;
 mod learn;
 mod pipeline;
@@ -105,6 +106,19 @@ fn main() {
     let cli = Cli::parse();
     if matches!(
         cli.command,
+        Command::Collect(_)
+            | Command::Rollout(_)
+            | Command::TrainInner(_)
+            | Command::TrainHvae(_)
+            | Command::TrainOuter(_)
+            | Command::Pipeline(_)
+            | Command::Experiment(_)
+    ) && let Err(e) = interrupt::install()
+    {
+        eprintln!("warning: Ctrl-C cannot be handled cleanly here ({e})");
+    }
+    if matches!(
+        cli.command,
         Command::TrainInner(_)
             | Command::TrainHvae(_)
             | Command::TrainOuter(_)
@@ -124,18 +138,37 @@ fn main() {
     let result = dispatch(cli.command);
     match result {
         Ok(out) => {
-            if cli.json {
-                println!("{}", out.json);
+            let text = if cli.json {
+                out.json.to_string()
             } else {
-                println!("{}", out.text);
+                out.text
+            };
+            print_line(&text);
+            if let Some(code) = interrupt::exit_code() {
+                eprintln!("interrupted: saved what was complete");
+                std::process::exit(code);
             }
         }
         Err(e) => {
             // One line, naming the problem.
             let msg = e.to_string().replace('\n', " ");
             eprintln!("error: {msg}");
-            std::process::exit(2);
+            std::process::exit(interrupt::exit_code().unwrap_or(2));
         }
+    }
+}
+
+/// Prints one result to stdout. A closed stdout (`nestdex … | head`) is a normal end, not a
+/// panic: the reader has what it wanted.
+fn print_line(text: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = writeln!(out, "{text}").and_then(|()| out.flush()) {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::process::exit(0);
+        }
+        eprintln!("error: writing the result: {e}");
+        std::process::exit(2);
     }
 }
 

@@ -325,6 +325,13 @@ impl Runner {
         }
         let t0 = Instant::now();
         let out: Output = run_args(&args).map_err(|e| CliError(format!("stage {name}: {e}")))?;
+        if crate::interrupt::requested() {
+            // What the stage saved is complete, but the stage is not: no record, so the next
+            // run redoes it.
+            return Err(CliError(format!(
+                "interrupted during stage {name}; run the same command again to resume from it"
+            )));
+        }
         let seconds = t0.elapsed().as_secs_f64();
         let lines: Vec<&str> = out.text.lines().collect();
         if lines.len() <= 4 {

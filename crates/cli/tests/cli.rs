@@ -147,3 +147,19 @@ fn jerk_rejects_bad_trajectories() {
     let (code, _, err) = nestdex(&["jerk", p.to_str().unwrap()]);
     assert_one_line_error(code, &err, "no joint columns");
 }
+
+#[test]
+fn a_closed_stdout_is_a_normal_end() {
+    // `nestdex stats fisher … | head -0`: the reader is gone before the result is written.
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_nestdex"))
+        .args(["stats", "fisher", "3", "10", "1", "10"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}

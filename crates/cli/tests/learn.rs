@@ -275,3 +275,94 @@ fn train_outer_on_a_frozen_dinov3_encoder() {
     assert!(err.contains("encoder") && err.contains("nowhere"), "{err}");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// `nestdex train-inner` on the small dataset, tiny preset, many steps, saving every 5.
+fn long_training(data: &Path, out: &Path) -> std::process::Child {
+    std::process::Command::new(env!("CARGO_BIN_EXE_nestdex"))
+        .args(["train-inner", "--dataset"])
+        .arg(data)
+        .args(["--skill", "grasp", "--out"])
+        .arg(out)
+        .args([
+            "--preset",
+            "tiny",
+            "--steps",
+            "1000000",
+            "--save-every",
+            "5",
+            "--history",
+            "4",
+            "--horizon",
+            "6",
+            "--quiet",
+            "--json",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// The checkpoint in `dir` (if any) is complete and loads; returns its step.
+fn complete_step(dir: &Path) -> Option<usize> {
+    let ck = nestdex_nn::Checkpoint::open(dir).ok()?;
+    ck.manifest()?;
+    ck.verify().expect("a complete checkpoint");
+    nestdex_act::InnerPolicy::load(dir, &candle_core::Device::Cpu).expect("it loads");
+    ck.step()
+}
+
+#[test]
+fn killed_and_interrupted_training_leaves_a_complete_checkpoint() {
+    let root = std::env::temp_dir().join(format!("nestdex-cli-kill-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let data = root.join("data");
+    task_dataset(&data);
+    // kill -9 at 10 seeded times: each time the directory holds nothing, or a complete
+    // checkpoint that loads.
+    let mut rng = 0x5eed_u64;
+    let mut steps = Vec::new();
+    for k in 0..10 {
+        rng = rng
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let delay_ms = 300 + (rng >> 33) % 2500;
+        let out = root.join(format!("kill-{k}"));
+        let mut child = long_training(&data, &out);
+        std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        child.kill().unwrap();
+        child.wait().unwrap();
+        steps.push(complete_step(&out));
+    }
+    assert!(steps.iter().any(Option::is_some), "{steps:?}");
+
+    // SIGINT: the run saves its checkpoint at the current step, prints its summary, exits 130.
+    let out = root.join("int");
+    let mut child = long_training(&data, &out);
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    let status = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    let code = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s.code();
+        }
+        assert!(std::time::Instant::now() < deadline, "no exit after SIGINT");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let output = child.wait_with_output().unwrap();
+    assert_eq!(
+        code,
+        Some(130),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let step = complete_step(&out).expect("a checkpoint at the interruption");
+    assert_eq!(v["steps"].as_u64(), Some(step as u64), "{v}");
+    assert!(step > 0 && step < 1_000_000);
+    let _ = std::fs::remove_dir_all(&root);
+}
