@@ -124,6 +124,10 @@ pub struct TrainHvaeArgs {
     #[arg(long, default_value_t = 100)]
     epochs: usize,
     /// Batch size (paper: 512).
+    /// Weight of the KL term against the mean squared reconstruction error per feature
+    /// (default: the crate's, `HvaeConfig::default`).
+    #[arg(long)]
+    kl_weight: Option<f64>,
     #[arg(long, default_value_t = 512)]
     batch: usize,
     /// Seed.
@@ -361,6 +365,7 @@ pub fn train_hvae_cmd(a: TrainHvaeArgs) -> CliResult<Output> {
         epochs: a.epochs,
         batch: a.batch,
         seed: a.seed,
+        kl_weight: a.kl_weight.unwrap_or(HvaeConfig::default().kl_weight),
         ..HvaeConfig::default()
     };
     if !a.fresh

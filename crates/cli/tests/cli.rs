@@ -146,6 +146,32 @@ fn jerk_rejects_bad_trajectories() {
     std::fs::write(&p, "t\n0\n0.01\n").unwrap();
     let (code, _, err) = nestdex(&["jerk", p.to_str().unwrap()]);
     assert_one_line_error(code, &err, "no joint columns");
+
+    // Sizes that would allocate billions of samples, and an order with no third derivative,
+    // are refused by name before anything is computed.
+    let ok = tmp("ok.csv");
+    write_cubic(&ok, 200);
+    let o = ok.to_str().unwrap();
+    let (code, _, err) = nestdex(&["jerk", o, "--rate", "1e9", "--window", "1e-5"]);
+    assert_one_line_error(code, &err, "10^8 samples");
+    let (code, _, err) = nestdex(&["jerk", o, "--window", "1e6"]);
+    assert_one_line_error(code, &err, "window seconds");
+    let (code, _, err) = nestdex(&["jerk", o, "--order", "2"]);
+    assert_one_line_error(code, &err, "order = 2");
+    std::fs::write(&p, "t,j0\n0,1\n0.01,2\n1000000000,3\n").unwrap();
+    let (code, _, err) = nestdex(&["jerk", p.to_str().unwrap()]);
+    assert_one_line_error(code, &err, "check the time stamps");
+    // Fisher's exact test on counts of 10^9 answers at once.
+    let (code, out, err) = nestdex(&[
+        "stats",
+        "fisher",
+        "1000000000",
+        "2000000000",
+        "1000000000",
+        "2000000000",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains('p'), "{out}");
 }
 
 #[test]

@@ -42,6 +42,7 @@
 
 pub mod error;
 pub mod mapping;
+pub mod names;
 pub mod skill;
 pub mod state;
 pub mod stop;
@@ -50,6 +51,7 @@ pub mod types;
 
 pub use error::{BoxError, Error, Result, all_finite, check_finite, check_len};
 pub use mapping::{JointMap, LeaderFollowerMap};
+pub use names::{edit_distance, nearest, suggest_field};
 pub use skill::SkillSpec;
 pub use state::{ActionChunk, JointState, ProprioHistory};
 pub use stop::StopFlag;

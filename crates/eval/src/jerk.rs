@@ -58,6 +58,13 @@ impl JerkConfig {
     /// The third-derivative filter for this configuration.
     pub fn filter(&self) -> Result<SavGol> {
         check_positive("rate_hz", self.rate_hz)?;
+        if self.order < 3 {
+            return Err(Error::InvalidParameter {
+                name: "order",
+                value: self.order as f64,
+                reason: "must be at least 3: a lower polynomial has no third derivative (its jerk is 0)",
+            });
+        }
         SavGol::new(self.window()?, self.order, 3, 1.0 / self.rate_hz)
     }
 }

@@ -86,6 +86,9 @@ pub fn grid_len(t0: f64, t_end: f64, rate_hz: f64) -> usize {
     (span + 1e-9).floor() as usize + 1
 }
 
+/// The most samples per joint [`resample`] produces (10⁸).
+pub const MAX_RESAMPLED: usize = 100_000_000;
+
 /// Resamples a timestamped trajectory to `rate_hz` by linear interpolation.
 ///
 /// `times` must be finite, strictly increasing and at least two long; every column of `joints`
@@ -113,6 +116,16 @@ pub fn resample<C: AsRef<[f64]>>(
     }
     let t0 = times[0];
     let t_end = times[times.len() - 1];
+    // Bounded before anything is allocated: a stamp jumping to 1e9 s, or a rate of 1e9 Hz,
+    // would otherwise ask for billions of samples per joint.
+    let span = (t_end - t0) * rate_hz;
+    if span.is_nan() || span >= MAX_RESAMPLED as f64 {
+        return Err(Error::InvalidParameter {
+            name: "rate_hz × duration",
+            value: span,
+            reason: "resampling would exceed 10^8 samples per joint (check the time stamps and the rate)",
+        });
+    }
     let n = grid_len(t0, t_end, rate_hz);
 
     // Segment index and fraction of each output sample, shared by all joints.

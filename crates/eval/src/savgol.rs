@@ -34,6 +34,9 @@ use crate::error::{Error, Result, check_finite, check_positive};
 /// The highest derivative order supported.
 pub const MAX_DERIV: usize = 3;
 
+/// The longest window [`window_samples`] gives (100 001 samples).
+pub const MAX_WINDOW: usize = 100_001;
+
 /// Converts a window length in seconds at `rate_hz` into an odd number of samples.
 ///
 /// The rule: `n = round(seconds · rate_hz)` (to the nearest integer, halves away from zero); if
@@ -51,6 +54,13 @@ pub fn window_samples(seconds: f64, rate_hz: f64) -> Result<usize> {
         });
     }
     let n = n as usize;
+    if n > MAX_WINDOW {
+        return Err(Error::InvalidParameter {
+            name: "window seconds",
+            value: seconds,
+            reason: "the window would exceed 100 001 samples at this rate",
+        });
+    }
     Ok(if n.is_multiple_of(2) { n + 1 } else { n })
 }
 

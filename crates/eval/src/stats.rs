@@ -59,11 +59,32 @@ pub fn fisher_exact(a_succ: u64, a_trials: u64, b_succ: u64, b_trials: u64) -> R
     let ln_pmf = |k: u64| ln_choose(n1, k) + ln_choose(n2, n - k) - ln_denominator;
     let threshold = ln_pmf(a_succ) + FISHER_REL_TOL.ln_1p();
     let (lo, hi) = (n.saturating_sub(n2), n.min(n1));
-    let p: f64 = (lo..=hi)
-        .map(ln_pmf)
-        .filter(|&lp| lp <= threshold)
-        .map(f64::exp)
-        .sum();
+    // The hypergeometric pmf falls monotonically on both sides of its mode, and a term with
+    // ln p < −745.2 is 0 in f64: walking out from the mode and stopping there sums exactly the
+    // terms a walk over every table would, at a cost that grows with the spread of the
+    // distribution (√counts), not with the counts.
+    const LN_UNDERFLOW: f64 = -745.2;
+    let mode =
+        (((n + 1) as f64 * (n1 + 1) as f64 / (total + 2) as f64).floor() as u64).clamp(lo, hi);
+    let mut p = 0.0;
+    for k in (lo..=mode).rev() {
+        let lp = ln_pmf(k);
+        if lp <= threshold {
+            p += lp.exp();
+        }
+        if lp < LN_UNDERFLOW {
+            break;
+        }
+    }
+    for k in mode + 1..=hi {
+        let lp = ln_pmf(k);
+        if lp <= threshold {
+            p += lp.exp();
+        }
+        if lp < LN_UNDERFLOW {
+            break;
+        }
+    }
     Ok(p.min(1.0))
 }
 
@@ -345,6 +366,47 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The two-sided p as a sum over every table (the definition).
+    fn fisher_every_table(a: u64, at: u64, b: u64, bt: u64) -> f64 {
+        let n = a + b;
+        let den = ln_choose(at + bt, n);
+        let lp = |k: u64| ln_choose(at, k) + ln_choose(bt, n - k) - den;
+        let thr = lp(a) + FISHER_REL_TOL.ln_1p();
+        (n.saturating_sub(bt)..=n.min(at))
+            .map(lp)
+            .filter(|&l| l <= thr)
+            .map(f64::exp)
+            .sum::<f64>()
+            .min(1.0)
+    }
+
+    #[test]
+    fn fisher_from_the_mode_equals_the_sum_over_every_table() {
+        let mut worst = 0f64;
+        for (a, at, b, bt) in [
+            (3, 10, 1, 10),
+            (0, 20, 20, 20),
+            (7, 20, 13, 20),
+            (450, 1000, 520, 1000),
+            (2, 5000, 30, 7000),
+            (1, 1, 0, 1),
+            (4000, 9000, 100, 9000),
+        ] {
+            let fast = fisher_exact(a, at, b, bt).unwrap();
+            let slow = fisher_every_table(a, at, b, bt);
+            worst = worst.max((fast - slow).abs() / slow.max(1e-300));
+        }
+        assert!(worst < 1e-12, "{worst}");
+        // Counts of 10⁹ (cost ∝ √counts) finish at once. Equal rates give p ≈ 1 (to 10⁻³:
+        // ln C(2·10⁹, k) through lgamma carries ~10⁻⁵ absolute error per term at this size).
+        let t = std::time::Instant::now();
+        let p = fisher_exact(1_000_000_000, 2_000_000_000, 1_000_000_000, 2_000_000_000).unwrap();
+        assert!(t.elapsed().as_secs_f64() < 5.0);
+        assert!(p > 0.999, "{p}");
+        let p = fisher_exact(1_000_000_000, 2_000_000_000, 1_000_100_000, 2_000_000_000).unwrap();
+        assert!(p > 0.0 && p < 0.01, "{p}");
+    }
 
     #[test]
     fn ndtri_matches_scipy() {

@@ -105,6 +105,53 @@ impl Default for HvaeConfig {
     }
 }
 
+impl HvaeConfig {
+    /// Checks every field, naming the first bad one: dimensions and widths in 1..=65536,
+    /// at most 16 hidden layers, epochs in 1..=1 000 000, batch in 1..=65536, a finite
+    /// non-negative KL weight and a finite positive learning rate.
+    pub fn validate(&self) -> Result<()> {
+        const MAX: usize = 1 << 16;
+        let bad = |m: String| Err(Error::Invalid(m));
+        for (name, v) in [
+            ("command_dim", self.command_dim),
+            ("latent_dim", self.latent_dim),
+            ("batch", self.batch),
+        ] {
+            if v == 0 || v > MAX {
+                return bad(format!("{name} = {v}: must be between 1 and {MAX}"));
+            }
+        }
+        if self.hidden.is_empty() || self.hidden.len() > 16 {
+            return bad(format!(
+                "hidden = {:?}: one to 16 layer widths",
+                self.hidden
+            ));
+        }
+        if let Some(w) = self.hidden.iter().find(|&&w| w == 0 || w > MAX) {
+            return bad(format!("hidden width {w}: must be between 1 and {MAX}"));
+        }
+        if self.epochs == 0 || self.epochs > 1_000_000 {
+            return bad(format!(
+                "epochs = {}: must be between 1 and 1000000",
+                self.epochs
+            ));
+        }
+        if !(self.kl_weight.is_finite() && self.kl_weight >= 0.0) {
+            return bad(format!(
+                "kl_weight = {}: must be finite and ≥ 0",
+                self.kl_weight
+            ));
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return bad(format!(
+                "lr = {}: must be a finite positive number",
+                self.lr
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Training history.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HvaeReport {
@@ -197,12 +244,8 @@ impl Hvae {
         device: &Device,
         progress: bool,
     ) -> Result<(Self, HvaeReport)> {
+        config.validate()?;
         let d = config.command_dim;
-        if d == 0 || config.latent_dim == 0 || config.hidden.is_empty() || config.batch == 0 {
-            return Err(Error::Invalid(
-                "command_dim, latent_dim, hidden and batch must be non-empty".into(),
-            ));
-        }
         if !commands.len().is_multiple_of(d) || commands.is_empty() {
             return Err(Error::Invalid(format!(
                 "{} values are not a whole number of {d}-D hand commands",

@@ -720,6 +720,7 @@ impl CameraSet {
             FileFormat::Json => serde_json::from_str(text).map_err(|e| e.to_string()),
             FileFormat::Yaml => serde_saphyr::from_str(text).map_err(|e| e.to_string()),
         };
+        let parsed = parsed.map_err(|e| nestdex_core::suggest_field(&e));
         match parsed {
             Ok(spec) => Self::from_spec(&spec).map_err(|e| CameraError::File {
                 origin: origin.to_string(),

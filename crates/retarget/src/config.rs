@@ -97,6 +97,82 @@ struct ConfigFile {
     retargeting: RetargetConfig,
 }
 
+/// The keys of the `retargeting:` block this crate implements.
+pub const KNOWN_KEYS: &[&str] = &[
+    "type",
+    "urdf_path",
+    "target_origin_link_names",
+    "target_task_link_names",
+    "target_link_human_indices",
+    "scaling_factor",
+    "huber_delta",
+    "normal_delta",
+    "low_pass_alpha",
+    "target_joint_names",
+    "ignore_mimic_joint",
+    "add_dummy_free_joint",
+];
+
+/// Keys dex-retargeting 0.5.0 defines for features not implemented here yet.
+pub const NOT_YET_SUPPORTED_KEYS: &[&str] = &[
+    "wrist_link_name",
+    "target_link_names",
+    "finger_tip_link_names",
+    "project_dist",
+    "escape_dist",
+    "has_joint_limits",
+];
+
+/// Checks the keys of a parsed config file: one `retargeting:` mapping whose keys are known.
+fn check_keys(value: &serde_json::Value) -> std::result::Result<(), String> {
+    let top = value
+        .as_object()
+        .ok_or("the file is not a mapping with a 'retargeting:' block")?;
+    for k in top.keys() {
+        if k != "retargeting" {
+            return Err(match nestdex_core::nearest(k, &["retargeting"]) {
+                Some(n) => format!("unknown top-level key '{k}' (did you mean '{n}'?)"),
+                None => {
+                    format!("unknown top-level key '{k}' (the file holds one 'retargeting:' block)")
+                }
+            });
+        }
+    }
+    let block = top
+        .get("retargeting")
+        .ok_or("no 'retargeting:' block")?
+        .as_object()
+        .ok_or("'retargeting:' is not a mapping")?;
+    if let Some(kind) = block.get("type").and_then(|t| t.as_str())
+        && !kind.eq_ignore_ascii_case("vector")
+    {
+        return Err(format!(
+            "type '{kind}' is not supported yet (only 'vector' retargeting is implemented; position and DexPilot are planned)"
+        ));
+    }
+    for k in block.keys() {
+        if KNOWN_KEYS.contains(&k.as_str()) {
+            continue;
+        }
+        // Joint limits are always respected here: dex-retargeting's default.
+        if k == "has_joint_limits" && block[k].as_bool() == Some(true) {
+            continue;
+        }
+        if NOT_YET_SUPPORTED_KEYS.contains(&k.as_str()) {
+            return Err(format!(
+                "key '{k}' (dex-retargeting 0.5.0) is not supported yet by vector retargeting here"
+            ));
+        }
+        let mut all: Vec<&str> = KNOWN_KEYS.to_vec();
+        all.extend_from_slice(NOT_YET_SUPPORTED_KEYS);
+        return Err(match nestdex_core::nearest(k, &all) {
+            Some(n) => format!("unknown key '{k}' (did you mean '{n}'?)"),
+            None => format!("unknown key '{k}' (known keys: {})", KNOWN_KEYS.join(", ")),
+        });
+    }
+    Ok(())
+}
+
 impl RetargetConfig {
     /// Reads a YAML config file (the `retargeting:` block) and validates it.
     pub fn from_yaml_file(path: impl AsRef<Path>) -> Result<(Self, PathBuf)> {
@@ -110,12 +186,19 @@ impl RetargetConfig {
         Ok((cfg, dir))
     }
 
-    /// Parses YAML text; `source` names it in errors.
+    /// Parses YAML text; `source` names it in errors. Keys are checked first: a key this
+    /// crate does not know is an error naming the nearest known one, and a key that
+    /// dex-retargeting 0.5.0 defines for what is not implemented here yet (position and DexPilot
+    /// retargeting, joint-limit switches) is refused as "not supported yet".
     pub fn from_yaml_str(text: &str, source: &str) -> Result<Self> {
-        let file: ConfigFile = serde_saphyr::from_str(text).map_err(|e| Error::Config {
+        let bad = |message: String| Error::Config {
             source_name: source.to_string(),
-            message: e.to_string().replace('\n', " "),
-        })?;
+            message,
+        };
+        let value: serde_json::Value =
+            serde_saphyr::from_str(text).map_err(|e| bad(e.to_string().replace('\n', " ")))?;
+        check_keys(&value).map_err(bad)?;
+        let file: ConfigFile = serde_json::from_value(value).map_err(|e| bad(e.to_string()))?;
         file.retargeting.validate(source)?;
         Ok(file.retargeting)
     }
@@ -300,5 +383,42 @@ mod tests {
         assert!(e(YAML.replace("[palm, palm]", "[palm]")).contains("target_origin_link_names"));
         assert!(e(YAML.replace("1.2", "-1")).contains("scaling_factor"));
         assert!(e(YAML.replace("retargeting:", "retarget:")).contains("t.yml"));
+    }
+
+    #[test]
+    fn unknown_keys_name_the_nearest_and_unimplemented_ones_say_so() {
+        let e = |y: String| {
+            RetargetConfig::from_yaml_str(&y, "t.yml")
+                .unwrap_err()
+                .to_string()
+        };
+        // A misspelt key would otherwise retarget silently with the default 1.0.
+        let m = e(YAML.replace("scaling_factor", "scalling_factor"));
+        assert!(
+            m.contains("unknown key 'scalling_factor'")
+                && m.contains("did you mean 'scaling_factor'"),
+            "{m}"
+        );
+        let m = e(YAML.replace("retargeting:", "retargetting:"));
+        assert!(m.contains("did you mean 'retargeting'"), "{m}");
+        let m = e(format!("{YAML}  colour: red\n"));
+        assert!(
+            m.contains("unknown key 'colour'") && m.contains("known keys"),
+            "{m}"
+        );
+        // dex-retargeting's keys for position / DexPilot retargeting: not supported yet.
+        for key in [
+            "wrist_link_name: base",
+            "project_dist: 0.03",
+            "has_joint_limits: false",
+        ] {
+            let m = e(format!("{YAML}  {key}\n"));
+            assert!(m.contains("not supported yet"), "{key}: {m}");
+        }
+        let m = e(YAML.replace("type: vector", "type: DexPilot"));
+        assert!(m.contains("'DexPilot' is not supported yet"), "{m}");
+        // dex-retargeting's default for joint limits is what this crate does.
+        RetargetConfig::from_yaml_str(&format!("{YAML}  has_joint_limits: true\n"), "t.yml")
+            .unwrap();
     }
 }

@@ -35,8 +35,8 @@ pub mod vlm;
 
 pub use background::BackgroundSelector;
 pub use vlm::{
-    VlmConfig, VlmProtocol, VlmSelector, build_prompt, decode_png_rgb, encode_png_rgb,
-    parse_choice, read_png_rgb,
+    MAX_PNG_PIXELS, VlmConfig, VlmProtocol, VlmSelector, build_prompt, decode_png_rgb,
+    encode_png_rgb, parse_choice, read_png_rgb,
 };
 
 use std::path::{Path, PathBuf};
@@ -80,14 +80,19 @@ impl SkillsManifest {
         let text = std::fs::read_to_string(path)
             .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
         let mut m: SkillsManifest = if path.extension().is_some_and(|e| e == "json") {
-            serde_json::from_str(&text)
-                .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?
+            serde_json::from_str(&text).map_err(|e| {
+                Error::Config(format!(
+                    "{}: {}",
+                    path.display(),
+                    nestdex_core::suggest_field(&e.to_string())
+                ))
+            })?
         } else {
             serde_saphyr::from_str(&text).map_err(|e| {
                 Error::Config(format!(
                     "{}: {}",
                     path.display(),
-                    e.to_string().replace('\n', " ")
+                    nestdex_core::suggest_field(&e.to_string().replace('\n', " "))
                 ))
             })?
         };
@@ -355,6 +360,20 @@ mod tests {
                 .to_string()
                 .contains("skills.yml")
         );
+        // A misspelt key names the nearest known one, in YAML and in JSON.
+        std::fs::write(
+            &y,
+            "skills:\n  - name: a\n    description: x\n    checkpiont: p\n",
+        )
+        .unwrap();
+        let e = SkillsManifest::load(&y).unwrap_err().to_string();
+        assert!(
+            e.contains("checkpiont") && e.contains("did you mean `checkpoint`"),
+            "{e}"
+        );
+        std::fs::write(&j, r#"{"skils": []}"#).unwrap();
+        let e = SkillsManifest::load(&j).unwrap_err().to_string();
+        assert!(e.contains("did you mean `skills`"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

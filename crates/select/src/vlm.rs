@@ -448,6 +448,10 @@ pub fn encode_png_rgb(image: &ImageView<'_>) -> Result<Vec<u8>> {
     Ok(out)
 }
 
+/// The most pixels [`decode_png_rgb`] decodes (64 Mpx); larger headers are refused before
+/// anything is allocated.
+pub const MAX_PNG_PIXELS: u64 = 64 << 20;
+
 /// Decodes a PNG file (any colour type and depth) into `(width, height, rgb)`, RGB8 row-major:
 /// palettes are expanded, 16-bit samples reduced to 8, grey replicated, alpha dropped.
 pub fn decode_png_rgb(bytes: &[u8]) -> Result<(usize, usize, Vec<u8>)> {
@@ -455,6 +459,12 @@ pub fn decode_png_rgb(bytes: &[u8]) -> Result<(usize, usize, Vec<u8>)> {
     let mut dec = png::Decoder::new(Cursor::new(bytes));
     dec.set_transformations(png::Transformations::normalize_to_color8());
     let mut reader = dec.read_info().map_err(|e| Error::backend(ctx, e))?;
+    let (w, h) = (reader.info().width, reader.info().height);
+    if u64::from(w) * u64::from(h) > MAX_PNG_PIXELS {
+        return Err(Error::Insufficient(format!(
+            "the PNG header says {w} × {h} pixels, more than the {MAX_PNG_PIXELS} this decoder accepts"
+        )));
+    }
     let size = reader.output_buffer_size().ok_or_else(|| {
         Error::Insufficient("the PNG image is too large to decode in memory".into())
     })?;

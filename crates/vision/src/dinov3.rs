@@ -233,15 +233,23 @@ impl Dinov3Config {
                 format!("'{t}' is not a DINOv3 ViT ('{MODEL_TYPE}')"),
             );
         }
-        for (field, v) in [
-            ("hidden_size", self.hidden_size),
-            ("intermediate_size", self.intermediate_size),
-            ("num_hidden_layers", self.num_hidden_layers),
-            ("num_attention_heads", self.num_attention_heads),
-            ("num_channels", self.num_channels),
+        // Upper bounds far above every published variant (ViT-7B: 4096 wide, 40 blocks), so
+        // that an absurd value is refused before anything is allocated for it.
+        for (field, v, max) in [
+            ("hidden_size", self.hidden_size, 1 << 14),
+            ("intermediate_size", self.intermediate_size, 1 << 16),
+            ("num_hidden_layers", self.num_hidden_layers, 1 << 10),
+            ("num_attention_heads", self.num_attention_heads, 1 << 10),
+            ("num_channels", self.num_channels, 64),
         ] {
             if v == 0 {
                 return bad(field, "must be positive".into());
+            }
+            if v > max {
+                return bad(
+                    field,
+                    format!("{v} is beyond any DINOv3 model (at most {max})"),
+                );
             }
         }
         if !self.hidden_size.is_multiple_of(self.num_attention_heads) {
@@ -506,9 +514,23 @@ impl Taker<'_> {
             });
         }
         self.used.insert(name.to_string());
-        candle(self.src.load(name, &self.device), || {
+        let t = candle(self.src.load(name, &self.device), || {
             format!("{}: loading tensor '{name}'", self.src.origin(name))
-        })
+        })?;
+        // NaN or ±inf anywhere makes 0 · t non-finite in its sum.
+        let probe = candle((&t * 0.0).and_then(|z| z.sum_all()), || {
+            format!("checking tensor '{name}'")
+        })?;
+        let probe = candle(probe.to_scalar::<f32>(), || {
+            format!("checking tensor '{name}'")
+        })?;
+        if !probe.is_finite() {
+            return Err(Error::backend(
+                self.src.origin(name),
+                format!("tensor '{name}' holds NaN or infinite values"),
+            ));
+        }
+        Ok(t)
     }
 
     fn take_if(&mut self, on: bool, name: &str, shape: &[usize]) -> Result<Option<Tensor>> {
@@ -836,6 +858,7 @@ impl Dinov3Vit {
         } else {
             "layer."
         };
+        check_against_weights(&config, src, layer)?;
         let mut tk = Taker {
             src,
             device: device.clone(),
@@ -1177,6 +1200,42 @@ impl Dinov3Vit {
     }
 }
 
+/// Checks the configuration's sizes against the weights before anything is built: the block
+/// count against the `layer.N.` indices present (the weights must hold at least as many), and `hidden_size` against the CLS token's
+/// width; errors name the `config.json` field.
+fn check_against_weights(config: &Dinov3Config, src: &dyn WeightSource, layer: &str) -> Result<()> {
+    let blocks = src
+        .names()
+        .iter()
+        .filter_map(|n| {
+            n.strip_prefix(layer)?
+                .split('.')
+                .next()?
+                .parse::<usize>()
+                .ok()
+        })
+        .max()
+        .map_or(0, |m| m + 1);
+    // More blocks in the weights than configured is allowed (they are reported unused).
+    if blocks < config.num_hidden_layers {
+        return Err(Error::Config(format!(
+            "{CONFIG_FILE}: num_hidden_layers is {} but the weights ({}) hold {blocks} blocks",
+            config.num_hidden_layers,
+            src.origin("embeddings.cls_token")
+        )));
+    }
+    if let Some((shape, _)) = src.info("embeddings.cls_token")
+        && shape.last() != Some(&config.hidden_size)
+    {
+        return Err(Error::Config(format!(
+            "{CONFIG_FILE}: hidden_size is {} but embeddings.cls_token in {} has shape {shape:?}",
+            config.hidden_size,
+            src.origin("embeddings.cls_token")
+        )));
+    }
+    Ok(())
+}
+
 /// The weight files of a checkpoint directory: `model.safetensors`, or the shards named by
 /// `model.safetensors.index.json` (sorted, each once).
 fn weight_files(dir: &Path) -> Result<Vec<PathBuf>> {
@@ -1200,6 +1259,16 @@ fn weight_files(dir: &Path) -> Result<Vec<PathBuf>> {
     let parsed: Index = serde_json::from_str(&text)
         .map_err(|e| Error::Config(format!("{}: {e}", index.display())))?;
     let shards: BTreeSet<String> = parsed.weight_map.into_values().collect();
+    if let Some(bad) = shards.iter().find(|s| {
+        let p = Path::new(s.as_str());
+        p.components().count() != 1
+            || !matches!(p.components().next(), Some(std::path::Component::Normal(_)))
+    }) {
+        return Err(Error::Config(format!(
+            "{}: shard '{bad}' is not a file name inside the checkpoint directory",
+            index.display()
+        )));
+    }
     if shards.is_empty() {
         return Err(Error::Config(format!(
             "{}: weight_map is empty",

@@ -48,7 +48,9 @@ pub use dinov3::{
     Dinov3Config, Dinov3Encoder, Dinov3Output, Dinov3Summary, Dinov3Variant, Dinov3Vit,
     TokenSelection, parse_dtype,
 };
-pub use preprocess::{IMAGENET_MEAN, IMAGENET_STD, Preprocess, RgbImage, read_png};
+pub use preprocess::{
+    IMAGENET_MEAN, IMAGENET_STD, MAX_IMAGE_PIXELS, Preprocess, RgbImage, read_png,
+};
 
 use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, VarBuilder, conv2d};

@@ -253,6 +253,10 @@ impl RgbImage {
     }
 }
 
+/// The most pixels [`read_png`] decodes (64 Mpx: 192 MiB of RGB); larger headers are refused
+/// before anything is allocated.
+pub const MAX_IMAGE_PIXELS: u64 = 64 << 20;
+
 /// Reads a PNG file as RGB u8: palette and low bit depths are expanded, 16-bit samples keep
 /// their high byte, grey is replicated into R, G and B, and alpha is dropped (as PIL's
 /// `convert("RGB")` does). Errors name the file.
@@ -263,6 +267,13 @@ pub fn read_png(path: impl AsRef<Path>) -> Result<RgbImage> {
     let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
     decoder.set_transformations(png::Transformations::normalize_to_color8());
     let mut reader = decoder.read_info().map_err(|e| Error::backend(ctx(), e))?;
+    let (w, h) = (reader.info().width, reader.info().height);
+    if u64::from(w) * u64::from(h) > MAX_IMAGE_PIXELS {
+        return Err(Error::Config(format!(
+            "{}: the PNG header says {w} × {h} pixels, more than the {MAX_IMAGE_PIXELS} this reader decodes",
+            path.display()
+        )));
+    }
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| Error::backend(ctx(), "image too large"))?;
@@ -303,6 +314,56 @@ pub fn read_png(path: impl AsRef<Path>) -> Result<RgbImage> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn crc32(bytes: &[u8]) -> u32 {
+        let mut c = 0xFFFF_FFFFu32;
+        for &b in bytes {
+            c ^= u32::from(b);
+            for _ in 0..8 {
+                c = if c & 1 != 0 {
+                    0xEDB8_8320 ^ (c >> 1)
+                } else {
+                    c >> 1
+                };
+            }
+        }
+        !c
+    }
+
+    /// A valid 1 × 1 RGB PNG whose header is rewritten to claim `w × h` (CRC fixed).
+    fn png_claiming(w: u32, h: u32) -> Vec<u8> {
+        let mut bytes = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut bytes, 1, 1);
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            let mut wr = enc.write_header().unwrap();
+            wr.write_image_data(&[1, 2, 3]).unwrap();
+        }
+        // Signature (8), IHDR length (4), "IHDR" (4), width, height …, CRC over type + data.
+        bytes[16..20].copy_from_slice(&w.to_be_bytes());
+        bytes[20..24].copy_from_slice(&h.to_be_bytes());
+        let crc = crc32(&bytes[12..29]);
+        bytes[29..33].copy_from_slice(&crc.to_be_bytes());
+        bytes
+    }
+
+    #[test]
+    fn oversized_png_headers_are_refused_before_decoding() {
+        let dir = std::env::temp_dir().join(format!("nestdex-png-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("huge.png");
+        std::fs::write(&path, png_claiming(100_000, 100_000)).unwrap();
+        let e = read_png(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("100000 × 100000") && e.contains("huge.png"),
+            "{e}"
+        );
+        // The untouched image still reads.
+        std::fs::write(&path, png_claiming(1, 1)).unwrap();
+        assert_eq!(read_png(&path).unwrap().rgb, vec![1, 2, 3]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn identity_size_and_constant_images() {

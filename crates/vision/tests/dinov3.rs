@@ -255,6 +255,70 @@ fn missing_and_mis_shaped_tensors_are_named_with_the_expected_shape() {
     let m = Dinov3Vit::load(&dir, &Device::Cpu, DType::F32).unwrap();
     assert_eq!(m.unused_tensors(), ["layer.2.norm1.weight"]);
 
+    // Config fields that do not match the weights name the field, before anything is built.
+    let t = tensors_of("plain");
+    write_checkpoint(&dir, &t);
+    let cfg = std::fs::read_to_string(dir.join("config.json")).unwrap();
+    let with = |from: &str, to: &str| {
+        assert!(cfg.contains(from), "{from}");
+        std::fs::write(dir.join("config.json"), cfg.replace(from, to)).unwrap();
+        Dinov3Vit::load(&dir, &Device::Cpu, DType::F32)
+            .unwrap_err()
+            .to_string()
+    };
+    let e = with(
+        "\"num_hidden_layers\": 2",
+        "\"num_hidden_layers\": 1000000000",
+    );
+    assert!(
+        e.contains("num_hidden_layers") && e.contains("beyond any DINOv3"),
+        "{e}"
+    );
+    let e = with("\"num_hidden_layers\": 2", "\"num_hidden_layers\": 5");
+    assert!(
+        e.contains("num_hidden_layers is 5") && e.contains("hold 2 blocks"),
+        "{e}"
+    );
+    let e = with("\"hidden_size\": 24", "\"hidden_size\": 48");
+    assert!(
+        e.contains("hidden_size is 48") && e.contains("cls_token"),
+        "{e}"
+    );
+    std::fs::write(dir.join("config.json"), &cfg).unwrap();
+    // Non-finite weights are refused, naming the tensor.
+    let mut t = tensors_of("plain");
+    let w = &t["layer.0.norm1.weight"];
+    let mut v = w.to_vec1::<f32>().unwrap();
+    v[3] = f32::NAN;
+    t.insert(
+        "layer.0.norm1.weight".into(),
+        Tensor::from_vec(v, w.dims(), &Device::Cpu).unwrap(),
+    );
+    write_checkpoint(&dir, &t);
+    let e = Dinov3Vit::load(&dir, &Device::Cpu, DType::F32)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("'layer.0.norm1.weight' holds NaN or infinite"),
+        "{e}"
+    );
+    // A shard index naming a file outside the directory is refused.
+    std::fs::remove_file(dir.join("model.safetensors")).unwrap();
+    std::fs::write(
+        dir.join("model.safetensors.index.json"),
+        r#"{"weight_map": {"embeddings.cls_token": "../../elsewhere.safetensors"}}"#,
+    )
+    .unwrap();
+    let e = Dinov3Vit::load(&dir, &Device::Cpu, DType::F32)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("'../../elsewhere.safetensors' is not a file name inside"),
+        "{e}"
+    );
+    std::fs::remove_file(dir.join("model.safetensors.index.json")).unwrap();
+    write_checkpoint(&dir, &tensors_of("plain"));
+
     // No weights at all.
     std::fs::remove_file(dir.join("model.safetensors")).unwrap();
     let e = Dinov3Vit::load(&dir, &Device::Cpu, DType::F32)
