@@ -48,6 +48,20 @@ pub fn run(args: EmbedArgs) -> CliResult<Output> {
             args.size
         ));
     }
+    // Attention costs tokens² per head: 1024 × 1024 at patch 16 is 4096 tokens (64 MiB per
+    // head's score matrix); beyond that a single image would need gigabytes.
+    const MAX_SIZE: usize = 1024;
+    if args.size > MAX_SIZE {
+        return fail(format!(
+            "--size {}: at most {MAX_SIZE} (attention over {} tokens would need {:.0} GiB per head)",
+            args.size,
+            (args.size / ph) * (args.size / pw),
+            ((args.size / ph) * (args.size / pw)) as f64
+                * ((args.size / ph) * (args.size / pw)) as f64
+                * 4.0
+                / (1u64 << 30) as f64
+        ));
+    }
     let pre = Preprocess::new(args.size, args.size);
     let px = pre
         .to_tensor(&[image.view()], &device, dtype)

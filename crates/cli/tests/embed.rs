@@ -96,6 +96,18 @@ fn embed_errors_are_one_line_and_name_the_problem() {
         "100",
     ]);
     assert_one_line_error(code, &err, "multiple of the 16×16 patch");
+    for size in ["4096", "100000"] {
+        let (code, _, err) = nestdex(&[
+            "embed",
+            "--weights",
+            &weights,
+            "--image",
+            &image,
+            "--size",
+            size,
+        ]);
+        assert_one_line_error(code, &err, "at most 1024");
+    }
     let (code, _, err) = nestdex(&[
         "embed",
         "--weights",

@@ -113,6 +113,19 @@ fn train_everything_on_a_small_dataset() {
         assert!(ck.path(f).unwrap().is_file(), "{f}");
     }
 
+    // An inner checkpoint given where an outer policy is wanted is named by its kind.
+    let (code, _, err) = nestdex(&[
+        "rollout",
+        "--platform",
+        "stub",
+        "--task",
+        "reach",
+        "--policy",
+        inner.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("kind 'inner' is not an outer policy"), "{err}");
+
     let hvae = root.join("hvae");
     let (code, v, err) = nestdex(&[
         "train-hvae",

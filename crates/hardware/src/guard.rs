@@ -43,6 +43,12 @@ impl GuardConfig {
                     "guard, joint {j}: limits [{lo}, {hi}] and per-step limit {step} are invalid"
                 )));
             }
+            // An infinite per-step limit would switch the rate guard off without a word.
+            if !step.is_finite() {
+                return Err(Error::Config(format!(
+                    "guard, joint {j}: the per-step limit must be finite (got {step}); the rate guard cannot be switched off"
+                )));
+            }
         }
         Ok(())
     }
@@ -266,6 +272,9 @@ mod tests {
             max_step: vec![0.0],
         };
         assert!(bad.validate().is_err());
+        let off = GuardConfig::from_limits(&[(0.0, 1.0)], f64::INFINITY);
+        let e = off.validate().unwrap_err().to_string();
+        assert!(e.contains("per-step limit must be finite"), "{e}");
     }
 
     #[test]

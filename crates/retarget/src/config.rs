@@ -307,6 +307,33 @@ impl RetargetConfig {
         if self.add_dummy_free_joint {
             return bad("add_dummy_free_joint: true is not supported".into());
         }
+        // Degenerate key vectors: zero-length on either side, or the same vector twice.
+        let mut seen = std::collections::HashSet::new();
+        for k in 0..m {
+            let (o, t) = (
+                &self.target_origin_link_names[k],
+                &self.target_task_link_names[k],
+            );
+            if o == t {
+                return bad(format!(
+                    "key vector {k}: origin and task link are both '{o}' (a zero-length vector)"
+                ));
+            }
+            let (ho, ht) = (
+                self.target_link_human_indices[0][k],
+                self.target_link_human_indices[1][k],
+            );
+            if ho == ht {
+                return bad(format!(
+                    "key vector {k}: human landmarks ({ho}, {ht}) are the same (a zero-length vector)"
+                ));
+            }
+            if !seen.insert((o, t, ho, ht)) {
+                return bad(format!(
+                    "key vector {k} ({o} → {t}, landmarks {ho} → {ht}) is listed twice"
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -383,6 +410,15 @@ mod tests {
         assert!(e(YAML.replace("[palm, palm]", "[palm]")).contains("target_origin_link_names"));
         assert!(e(YAML.replace("1.2", "-1")).contains("scaling_factor"));
         assert!(e(YAML.replace("retargeting:", "retarget:")).contains("t.yml"));
+        // Degenerate vectors.
+        assert!(e(YAML.replace("[a, b]", "[palm, b]")).contains("both 'palm'"));
+        assert!(
+            e(YAML.replace("[[0, 0], [4, 8]]", "[[0, 0], [0, 8]]")).contains("landmarks (0, 0)")
+        );
+        assert!(
+            e(YAML.replace("[a, b]", "[a, a]").replace("[4, 8]", "[4, 4]"))
+                .contains("listed twice")
+        );
     }
 
     #[test]
