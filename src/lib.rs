@@ -31,3 +31,8 @@ pub use nestdex_retarget as retarget;
 pub use nestdex_select as select;
 pub use nestdex_sim as sim;
 pub use nestdex_vision as vision;
+
+/// The code blocks of `docs/hardware.md` compile and run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../docs/hardware.md")]
+mod hardware_guide {}

@@ -343,6 +343,14 @@ impl InnerPolicy {
             )));
         }
         self.obs.copy_from_slice(history);
+        self.run()?;
+        Ok(self.out.clone())
+    }
+
+    /// Normalises the raw history in `self.obs`, runs the model (the fast path when there is
+    /// one) and leaves the raw chunk in `self.out`. The fast path allocates nothing.
+    fn run(&mut self) -> Result<()> {
+        let c = &self.checkpoint.model;
         for row in self.obs.chunks_exact_mut(2 * c.dof) {
             self.obs_stats.normalize_f32(row)?;
         }
@@ -354,11 +362,10 @@ impl InnerPolicy {
                 self.out.copy_from_slice(&y);
             }
         }
-        let mut out = self.out.clone();
-        for row in out.chunks_exact_mut(c.dof) {
+        for row in self.out.chunks_exact_mut(c.dof) {
             self.act_stats.denormalize_f32(row)?;
         }
-        Ok(out)
+        Ok(())
     }
 }
 
@@ -376,30 +383,30 @@ impl ChunkPolicy for InnerPolicy {
         obs: &Observation<'_>,
         out: &mut ActionChunk,
     ) -> nestdex_core::Result<()> {
-        let c = self.checkpoint.model.clone();
+        let c = &self.checkpoint.model;
+        let (history, dof, horizon) = (c.history, c.dof, c.horizon);
         let hist = obs.history;
-        if hist.len() != c.history || hist.dim() != 2 * c.dof {
+        if hist.len() != history || hist.dim() != 2 * dof {
             return Err(nestdex_core::Error::Shape {
                 what: format!("inner policy '{}' history", self.checkpoint.skill.name),
-                expected: format!("{} states of {}", c.history, 2 * c.dof),
+                expected: format!("{} states of {}", history, 2 * dof),
                 got: format!("{} states of {}", hist.len(), hist.dim()),
             });
         }
-        let mut flat = vec![0f32; c.history * 2 * c.dof];
-        for (row, s) in flat.chunks_exact_mut(2 * c.dof).zip(hist.iter()) {
+        if out.horizon() != horizon || out.dim() != dof {
+            return Err(nestdex_core::Error::Shape {
+                what: "inner policy chunk buffer".into(),
+                expected: format!("{horizon}×{dof}"),
+                got: format!("{}×{}", out.horizon(), out.dim()),
+            });
+        }
+        for (row, s) in self.obs.chunks_exact_mut(2 * dof).zip(hist.iter()) {
             for (d, v) in row.iter_mut().zip(s) {
                 *d = *v as f32;
             }
         }
-        let chunk = self.predict_raw(&flat).map_err(nestdex_core::Error::from)?;
-        if out.horizon() != c.horizon || out.dim() != c.dof {
-            return Err(nestdex_core::Error::Shape {
-                what: "inner policy chunk buffer".into(),
-                expected: format!("{}×{}", c.horizon, c.dof),
-                got: format!("{}×{}", out.horizon(), out.dim()),
-            });
-        }
-        for (d, v) in out.as_mut_slice().iter_mut().zip(&chunk) {
+        self.run().map_err(nestdex_core::Error::from)?;
+        for (d, v) in out.as_mut_slice().iter_mut().zip(&self.out) {
             *d = f64::from(*v);
         }
         nestdex_core::check_finite("inner policy chunk", out.as_slice())

@@ -13,7 +13,9 @@ use nestdex_copilot::{
 use nestdex_core::{ActionCodec, Blocking, ChunkPolicy, IdentityCodec, SelectionService, SkillId};
 use nestdex_data::{Dataset, DatasetDescription, Episode, META_TASK};
 use nestdex_ensemble::{AnyEnsembler, EnsembleMode};
-use nestdex_hardware::{CommandGuard, DexterousHand, FollowerArm, GuardConfig};
+use nestdex_hardware::{
+    CommandGuard, DexterousHand, Error as _, ErrorKind, FollowerArm, GuardConfig,
+};
 use nestdex_hvae::Hvae;
 use nestdex_kinematics::robots;
 use nestdex_select::{ScriptedSelector, SkillsManifest};
@@ -23,7 +25,8 @@ use nestdex_sim::teleop::RetargetedOperator;
 use serde_json::json;
 
 use crate::platform::{
-    META_SCENE_SEED, Platform, PlatformKind, SimPlatform, StubPlatform, check_platform,
+    FaultSpec, Faulty, META_SCENE_SEED, Platform, PlatformKind, SimPlatform, StubPlatform,
+    check_platform,
 };
 use crate::{CliError, CliResult, Output, fail};
 
@@ -60,6 +63,27 @@ pub struct RunCommon {
     pub(crate) quiet: bool,
 }
 
+impl RunCommon {
+    /// Checks the shared arguments, naming the flag: at least one episode, finite positive
+    /// per-step limits (an infinite one would switch the guard off).
+    pub(crate) fn validate(&self) -> CliResult<()> {
+        if self.episodes == 0 {
+            return fail("--episodes 0: run at least one episode");
+        }
+        for (flag, v) in [
+            ("--arm-step-limit", self.arm_step_limit),
+            ("--hand-step-limit", self.hand_step_limit),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return fail(format!(
+                    "{flag} {v}: must be a finite positive angle (rad per step); the guard cannot be switched off"
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Arguments of `nestdex collect`.
 #[derive(Args, Debug)]
 pub struct CollectArgs {
@@ -88,6 +112,14 @@ pub struct CollectArgs {
     /// With `--hand skills`: `temporal` (Eq. 2) or `first` (the first action of each chunk).
     #[arg(long, default_value = "temporal")]
     ensemble: String,
+    /// Inject device faults, e.g. `timeout=0.01,nan=0.001,stale=0.01,disconnect@step=900`:
+    /// rates per device exchange on every device, and pair 0's hand disconnecting at a step.
+    /// Drawn from `--seed`.
+    #[arg(long)]
+    inject_faults: Option<String>,
+    /// Stop collecting after an attempt that ended on a fault (default: go on to the next).
+    #[arg(long)]
+    stop_on_fault: bool,
 }
 
 /// Arguments of `nestdex rollout`.
@@ -210,14 +242,32 @@ pub(crate) struct Attempt {
     pub timing: DeadlineStats,
     /// Simulated (or wall) duration of the recording (s).
     pub duration_s: f64,
+    /// Device faults the episode met (the `faults.<kind>` metadata, summed).
+    pub faults_met: usize,
+    /// Cycles it held after a timeout or an unusable reading.
+    pub held_cycles: usize,
 }
 
 impl Attempt {
     fn new(result: &EpisodeResult, rate_hz: f64) -> Self {
+        let meta = |k: &str| -> usize {
+            result
+                .episode
+                .metadata
+                .get(k)
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(0)
+        };
+        let faults_met = nestdex_hardware::ErrorKind::ALL
+            .iter()
+            .map(|k| meta(&format!("faults.{}", k.name())))
+            .sum();
         Attempt {
             outcome: result.outcome.clone(),
             timing: result.timing.clone(),
             duration_s: result.episode.len() as f64 / rate_hz,
+            faults_met,
+            held_cycles: meta("faults.held_cycles"),
         }
     }
 
@@ -229,6 +279,9 @@ impl Attempt {
 
 /// What a set of episodes came to.
 pub(crate) struct Summary {
+    /// Device faults met, and cycles held, over all attempts.
+    faults_met: usize,
+    held_cycles: usize,
     episodes: usize,
     successes: usize,
     faults: usize,
@@ -237,6 +290,10 @@ pub(crate) struct Summary {
     total_s: f64,
     p99_step_ms: f64,
     missed: usize,
+    /// (episode, reason) of each fault.
+    fault_reasons: Vec<(usize, String)>,
+    /// Episodes ended by a stop request.
+    interrupted: usize,
 }
 
 impl Summary {
@@ -247,6 +304,8 @@ impl Summary {
             .map(|a| a.duration_s)
             .collect();
         Summary {
+            faults_met: results.iter().map(|a| a.faults_met).sum(),
+            held_cycles: results.iter().map(|a| a.held_cycles).sum(),
             episodes: results.len(),
             successes: ok.len(),
             faults: results
@@ -260,6 +319,18 @@ impl Summary {
                 .map(|a| a.timing.p99_s * 1e3)
                 .fold(0.0, f64::max),
             missed: results.iter().map(|a| a.timing.missed).sum(),
+            fault_reasons: results
+                .iter()
+                .enumerate()
+                .filter_map(|(e, a)| match &a.outcome {
+                    Outcome::Fault(f) => Some((e, f.message.clone())),
+                    _ => None,
+                })
+                .collect(),
+            interrupted: results
+                .iter()
+                .filter(|a| a.outcome == Outcome::Interrupted)
+                .count(),
         }
     }
 
@@ -267,24 +338,58 @@ impl Summary {
         let mean = self
             .mean_success_s
             .map_or("n/a".to_string(), |m| format!("{m:.2} s"));
-        format!(
+        let mut line = format!(
             "{what}: {}/{} successful, {} faults, mean successful episode {mean}, {:.1} s simulated, worst step p99 {:.2} ms, {} missed deadlines",
             self.successes, self.episodes, self.faults, self.total_s, self.p99_step_ms, self.missed
-        )
+        );
+        if self.faults_met > 0 {
+            line.push_str(&format!(
+                "; {} device faults met, {} cycles held",
+                self.faults_met, self.held_cycles
+            ));
+        }
+        if self.interrupted > 0 {
+            line.push_str(", interrupted");
+        }
+        for (e, reason) in &self.fault_reasons {
+            line.push_str(&format!("\n  episode {e} fault: {reason}"));
+        }
+        line
     }
 
     pub fn json(&self) -> serde_json::Value {
         json!({ "episodes": self.episodes, "successes": self.successes, "faults": self.faults,
                 "mean_success_s": self.mean_success_s, "total_s": self.total_s,
-                "p99_step_ms": self.p99_step_ms, "missed_deadlines": self.missed })
+                "p99_step_ms": self.p99_step_ms, "missed_deadlines": self.missed,
+                "fault_reasons": self.fault_reasons.iter().map(|(e, r)| json!({"episode": e, "reason": r})).collect::<Vec<_>>(),
+                "interrupted": self.interrupted, "device_faults_met": self.faults_met,
+                "held_cycles": self.held_cycles })
     }
 }
 
 /// Runs `nestdex collect`.
 pub fn collect_cmd(a: CollectArgs) -> CliResult<Output> {
-    match check_platform(&a.common.platform)? {
-        PlatformKind::Stub => collect_on(StubPlatform::new(&a.common.task, a.common.seed)?, a),
-        PlatformKind::Sim => collect_on(SimPlatform::new(&a.common.task, a.common.seed)?, a),
+    a.common.validate()?;
+    if a.until == Some(0) {
+        return fail("--until 0: ask for at least one success");
+    }
+    let faults = a
+        .inject_faults
+        .as_deref()
+        .map(FaultSpec::parse)
+        .transpose()?;
+    let seed = a.common.seed;
+    match (check_platform(&a.common.platform)?, faults) {
+        (PlatformKind::Stub, None) => collect_on(StubPlatform::new(&a.common.task, seed)?, a),
+        (PlatformKind::Sim, None) => collect_on(SimPlatform::new(&a.common.task, seed)?, a),
+        (PlatformKind::Stub, Some(f)) => collect_on(
+            Faulty::new(StubPlatform::new(&a.common.task, seed)?, f, seed),
+            a,
+        ),
+        (PlatformKind::Sim, Some(f)) => collect_on(
+            Faulty::new(SimPlatform::new(&a.common.task, seed)?, f, seed),
+            a,
+        ),
     }
 }
 
@@ -315,6 +420,8 @@ pub(crate) struct StopRule {
     pub successes: Option<usize>,
     /// Stop early once this many were adjudicated (labelled a success or a failure).
     pub adjudicated: Option<usize>,
+    /// Stop after an attempt that ended on a fault.
+    pub on_fault: bool,
 }
 
 /// The manifest's inner policies, loaded from their checkpoints (once per pair and episode:
@@ -495,9 +602,16 @@ pub(crate) fn run_copilot<P: Platform>(
             // Stopped before its first step: nothing was recorded.
             break;
         }
-        on_episode(e, episode, &attempt)?;
+        // A fault before the first step leaves nothing to record; its reason is in the summary.
+        if !episode.is_empty() {
+            on_episode(e, episode, &attempt)?;
+        }
+        let faulted = matches!(attempt.outcome, Outcome::Fault(_));
         results.push(attempt);
         bar.episode(results.iter().filter(|a| a.success()).count());
+        if faulted && stop.on_fault {
+            break;
+        }
     }
     Ok(results)
 }
@@ -541,6 +655,7 @@ fn collect_on<P: Platform>(mut platform: P, a: CollectArgs) -> CliResult<Output>
         attempts: a.common.episodes,
         successes: a.until,
         adjudicated: None,
+        on_fault: a.stop_on_fault,
     };
     let results = run_copilot(
         &mut platform,
@@ -587,6 +702,7 @@ pub fn rollout_cmd(mut a: RolloutArgs) -> CliResult<Output> {
     if !a.scene_seeds.is_empty() {
         a.common.episodes = a.scene_seeds.len();
     }
+    a.common.validate()?;
     match check_platform(&a.common.platform)? {
         PlatformKind::Stub => rollout_on(StubPlatform::new(&a.common.task, a.common.seed)?, a),
         PlatformKind::Sim => {
@@ -798,7 +914,8 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
         if attempt.outcome == Outcome::Interrupted && result.episode.is_empty() {
             break;
         }
-        if let Some(ds) = &mut ds {
+        // A fault before the first step leaves nothing to record; its reason is in the summary.
+        if let Some(ds) = ds.as_mut().filter(|_| !result.episode.is_empty()) {
             let mut episode = result.episode.clone();
             episode
                 .metadata
@@ -835,9 +952,40 @@ fn measured(
 ) -> CliResult<(Vec<f64>, Vec<f64>)> {
     let mut a = nestdex_core::JointState::zeros(arm.dof());
     let mut h = nestdex_core::JointState::zeros(hand.dof());
-    arm.read_state(&mut a)
-        .map_err(err(format!("pair {k} arm")))?;
-    hand.read_state(&mut h)
-        .map_err(err(format!("pair {k} hand")))?;
+    // As in the loop's fault policy: a timeout or an unusable reading is retried (up to 5
+    // more times), anything else fails.
+    fn usable(s: &nestdex_core::JointState) -> bool {
+        s.q.iter().chain(&s.effort).all(|v| v.is_finite())
+    }
+    for what in ["arm", "hand"] {
+        let mut tries = 0;
+        loop {
+            tries += 1;
+            let (r, s) = if what == "arm" {
+                (
+                    arm.read_state(&mut a)
+                        .map_err(|e| (e.kind(), e.to_string())),
+                    &a,
+                )
+            } else {
+                (
+                    hand.read_state(&mut h)
+                        .map_err(|e| (e.kind(), e.to_string())),
+                    &h,
+                )
+            };
+            match r {
+                Ok(()) if usable(s) => break,
+                Ok(()) if tries < 6 => {}
+                Err((ErrorKind::Timeout, _)) if tries < 6 => {}
+                Ok(()) => {
+                    return fail(format!(
+                        "pair {k} {what}: no finite reading in {tries} reads"
+                    ));
+                }
+                Err((_, e)) => return fail(format!("pair {k} {what}: {e}")),
+            }
+        }
+    }
     Ok((a.q, h.q))
 }

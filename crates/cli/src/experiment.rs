@@ -789,6 +789,7 @@ fn q4_run(
                 attempts: 3 * trials,
                 successes: None,
                 adjudicated: Some(trials),
+                on_fault: false,
             },
             &format!("q4 {key}"),
             &mut |_, ep, attempt| {
@@ -1418,6 +1419,7 @@ fn q6(layout: &Layout, quiet: bool) -> CliResult<Output> {
                 attempts: episodes,
                 successes: None,
                 adjudicated: None,
+                on_fault: false,
             },
             &format!("q6 {task}"),
             &mut |_, ep, attempt| {

@@ -3,6 +3,7 @@
 
 use nestdex_copilot::{PairDevices, RobotPair};
 use nestdex_data::{CameraDescription, DatasetDescription, PairDescription};
+use nestdex_hardware::inject::{Injected, InjectionPlan};
 use nestdex_hardware::stub::{LagServo, ScriptedClutch, ScriptedLeader, StubCamera};
 use nestdex_hardware::{Camera, Clutch, DexterousHand, FollowerArm, LeaderArm};
 use nestdex_kinematics::robots;
@@ -64,6 +65,161 @@ pub trait Platform {
     /// The seed of the scene episode `episode` draws (recorded as [`META_SCENE_SEED`] metadata,
     /// so a recording names the scene it was made on).
     fn scene_seed(&self, episode: u64) -> u64;
+}
+
+/// Any platform with faults injected into every device of every episode
+/// ([`nestdex_hardware::inject::Injected`]): `nestdex collect --inject-faults`.
+pub struct Faulty<P> {
+    inner: P,
+    plan: FaultSpec,
+    seed: u64,
+}
+
+/// What `--inject-faults` asks for: rates on every device, and the hand of pair 0 disconnecting
+/// at a step.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FaultSpec {
+    /// Rates per device exchange (timeouts, non-finite readings, stale frames).
+    pub rates: InjectionPlan,
+    /// Pair 0's hand disconnects at this control step of every episode (its read of that
+    /// step).
+    pub disconnect_step: Option<u64>,
+}
+
+impl FaultSpec {
+    /// Parses `timeout=0.01,nan=0.001,stale=0.01,disconnect@step=900` (any subset).
+    pub fn parse(spec: &str) -> CliResult<Self> {
+        let mut f = FaultSpec::default();
+        for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+            let Some((key, value)) = item.split_once('=') else {
+                return fail(format!(
+                    "--inject-faults '{item}': expected KEY=VALUE (timeout, nan, stale, disconnect@step)"
+                ));
+            };
+            let bad =
+                |what: &str| fail::<FaultSpec>(format!("--inject-faults {key}={value}: {what}"));
+            match key.trim() {
+                "timeout" | "nan" | "stale" => {
+                    let Ok(p) = value.trim().parse::<f64>() else {
+                        return bad("not a number");
+                    };
+                    if !(0.0..=1.0).contains(&p) {
+                        return bad("a rate must be in [0, 1]");
+                    }
+                    match key.trim() {
+                        "timeout" => f.rates.timeout = p,
+                        "nan" => f.rates.nan = p,
+                        _ => f.rates.stale = p,
+                    }
+                }
+                "disconnect@step" => {
+                    let Ok(n) = value.trim().parse::<u64>() else {
+                        return bad("not a step number");
+                    };
+                    f.disconnect_step = Some(n);
+                }
+                other => {
+                    let known = ["timeout", "nan", "stale", "disconnect@step"];
+                    let hint = nestdex_core::nearest(other, &known)
+                        .map(|k| format!(" (did you mean '{k}'?)"))
+                        .unwrap_or_default();
+                    return fail(format!(
+                        "--inject-faults: unknown fault '{other}'{hint}; known: {}",
+                        known.join(", ")
+                    ));
+                }
+            }
+        }
+        Ok(f)
+    }
+}
+
+impl<P> Faulty<P> {
+    /// `inner` with `spec`'s faults; each episode's devices draw them from `seed`.
+    pub fn new(inner: P, spec: FaultSpec, seed: u64) -> Self {
+        Faulty {
+            inner,
+            plan: spec,
+            seed,
+        }
+    }
+
+    fn plan_for(&self, device: u64, hand_of_pair0: bool) -> (InjectionPlan, u64) {
+        let mut p = self.plan.rates.clone();
+        if hand_of_pair0 {
+            // `collect` reads the hand once before the episode (the guards start from it), then
+            // reads and commands it once per step: exchange 2N + 1 is the read of step N.
+            p.disconnect_at = self.plan.disconnect_step.map(|s| 2 * s + 1);
+        }
+        (p, device)
+    }
+
+    fn wrap<D>(&self, d: D, episode: u64, k: usize, device: u64, hand0: bool) -> Injected<D> {
+        let (plan, n) = self.plan_for(device, hand0);
+        let seed = self
+            .seed
+            .wrapping_mul(0x9E37_79B9)
+            .wrapping_add(episode * 1000 + k as u64 * 10 + n);
+        Injected::new(d, plan, seed)
+    }
+}
+
+impl<P: Platform> Platform for Faulty<P> {
+    type Leader = Injected<P::Leader>;
+    type Clutch = Injected<P::Clutch>;
+    type Arm = Injected<P::Arm>;
+    type Hand = Injected<P::Hand>;
+    type Camera = Injected<P::Camera>;
+
+    fn task(&self) -> &str {
+        self.inner.task()
+    }
+    fn description(&self) -> DatasetDescription {
+        self.inner.description()
+    }
+    fn max_steps(&self) -> usize {
+        self.inner.max_steps()
+    }
+    fn arm_limits(&self, k: usize) -> Vec<(f64, f64)> {
+        self.inner.arm_limits(k)
+    }
+    fn operator_episode(&mut self, episode: u64) -> CliResult<OperatorPairs<Self>> {
+        let pairs = self.inner.operator_episode(episode)?;
+        Ok(pairs
+            .into_iter()
+            .enumerate()
+            .map(|(k, d)| PairDevices {
+                leader: self.wrap(d.leader, episode, k, 0, false),
+                clutch: self.wrap(d.clutch, episode, k, 1, false),
+                arm: self.wrap(d.arm, episode, k, 2, false),
+                hand: self.wrap(d.hand, episode, k, 3, k == 0),
+                camera: self.wrap(d.camera, episode, k, 4, false),
+            })
+            .collect())
+    }
+    fn robot_episode(&mut self, episode: u64) -> CliResult<RobotPairs<Self>> {
+        let pairs = self.inner.robot_episode(episode)?;
+        Ok(pairs
+            .into_iter()
+            .enumerate()
+            .map(|(k, d)| RobotPair {
+                arm: self.wrap(d.arm, episode, k, 2, false),
+                hand: self.wrap(d.hand, episode, k, 3, k == 0),
+                camera: self.wrap(d.camera, episode, k, 4, false),
+            })
+            .collect())
+    }
+    fn judge(&mut self, step: usize, arms: &[&Self::Arm], hands: &[&Self::Hand]) -> Option<bool> {
+        let arms: Vec<&P::Arm> = arms.iter().map(|a| a.inner()).collect();
+        let hands: Vec<&P::Hand> = hands.iter().map(|h| h.inner()).collect();
+        self.inner.judge(step, &arms, &hands)
+    }
+    fn skill_order(&self) -> Option<Vec<String>> {
+        self.inner.skill_order()
+    }
+    fn scene_seed(&self, episode: u64) -> u64 {
+        self.inner.scene_seed(episode)
+    }
 }
 
 /// Episode metadata key: the seed of the simulated scene the episode was recorded on.

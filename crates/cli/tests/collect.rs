@@ -132,6 +132,102 @@ fn collect_then_train_then_roll_out_on_the_stub() {
     let last = |ep: &Episode| ep.pairs[0].arm_command.as_ref().unwrap().row(ep.len() - 1)[0];
     assert!((last(&eps[0]) - last(&eps[1])).abs() > 1e-6);
 
+    // The same collection with 1 % timeouts on every device: no fewer successes than one
+    // short of the fault-free run's, in no more attempts, every attempt recorded and readable,
+    // and every command finite.
+    let faulty = root.join("faulty");
+    let (code, fv, err) = nestdex(&[
+        "collect",
+        "--platform",
+        "stub",
+        "--task",
+        "reach",
+        "--episodes",
+        "3",
+        "--skills",
+        manifest.to_str().unwrap(),
+        "--out",
+        faulty.to_str().unwrap(),
+        "--inject-faults",
+        "timeout=0.01,nan=0.001",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let fs = &fv["summary"];
+    assert_eq!(fs["episodes"], 3, "{fv}");
+    assert!(
+        fs["successes"].as_u64().unwrap() + 1 >= labelled_ok as u64,
+        "{fv}"
+    );
+    assert!(fs["device_faults_met"].as_u64().unwrap() > 5, "{fv}");
+    assert!(fs["held_cycles"].as_u64().unwrap() > 5, "{fv}");
+    let fds = Dataset::open(&faulty).unwrap();
+    assert_eq!(fds.len(), 3);
+    for ep in fds.load_all().unwrap() {
+        let p = &ep.pairs[0];
+        for s in [
+            p.hand_command.as_ref().unwrap(),
+            p.arm_command.as_ref().unwrap(),
+        ] {
+            assert!(s.as_slice().iter().all(|v| v.is_finite()));
+        }
+        assert!(
+            ep.metadata.contains_key("faults.held_cycles"),
+            "{:?}",
+            ep.metadata
+        );
+    }
+    // A disconnect ends its attempt; --stop-on-fault ends the collection there.
+    let (code, dv, err) = nestdex(&[
+        "collect",
+        "--platform",
+        "stub",
+        "--task",
+        "reach",
+        "--episodes",
+        "3",
+        "--skills",
+        manifest.to_str().unwrap(),
+        "--out",
+        root.join("disconnected").to_str().unwrap(),
+        "--inject-faults",
+        "disconnect@step=30",
+        "--stop-on-fault",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(dv["summary"]["episodes"], 1, "{dv}");
+    assert_eq!(dv["summary"]["faults"], 1, "{dv}");
+    let reason = dv["summary"]["fault_reasons"][0]["reason"]
+        .as_str()
+        .unwrap();
+    assert!(
+        reason.contains("hand") && reason.contains("disconnected"),
+        "{reason}"
+    );
+    let d = Dataset::open(root.join("disconnected"))
+        .unwrap()
+        .episode(0)
+        .unwrap();
+    assert_eq!(d.len(), 30);
+    let (code, _, err) = nestdex(&[
+        "collect",
+        "--platform",
+        "stub",
+        "--task",
+        "reach",
+        "--skills",
+        manifest.to_str().unwrap(),
+        "--out",
+        root.join("z").to_str().unwrap(),
+        "--inject-faults",
+        "timeuot=0.1",
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("did you mean 'timeout'"), "{err}");
+
     // Train a tiny outer policy on them and roll it out.
     let outer = root.join("outer");
     let (code, _, err) = nestdex(&[
@@ -228,4 +324,51 @@ fn collect_then_train_then_roll_out_on_the_stub() {
     assert_eq!(code, 2);
     assert!(err.contains("pinch"), "{err}");
     let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn bad_run_arguments_are_refused_by_flag_before_anything_runs() {
+    let run = |args: &[&str]| {
+        let (code, _, err) = common::run(args);
+        assert_eq!(code, 2, "{err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        err
+    };
+    let base = [
+        "collect",
+        "--task",
+        "reach",
+        "--platform",
+        "stub",
+        "--skills",
+        "none.yml",
+        "--out",
+        "/nonexistent/out",
+    ];
+    let with = |extra: &[&str]| {
+        let mut a: Vec<&str> = base.to_vec();
+        a.extend_from_slice(extra);
+        run(&a)
+    };
+    assert!(with(&["--episodes", "0"]).contains("--episodes 0"));
+    assert!(with(&["--until", "0"]).contains("--until 0"));
+    let e = with(&["--hand-step-limit", "inf"]);
+    assert!(
+        e.contains("--hand-step-limit inf") && e.contains("cannot be switched off"),
+        "{e}"
+    );
+    let e = with(&["--arm-step-limit=-1"]);
+    assert!(e.contains("--arm-step-limit -1"), "{e}");
+    let e = run(&[
+        "rollout",
+        "--task",
+        "reach",
+        "--platform",
+        "stub",
+        "--policy",
+        "none",
+        "--episodes",
+        "0",
+    ]);
+    assert!(e.contains("--episodes 0"), "{e}");
 }

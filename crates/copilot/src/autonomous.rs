@@ -8,7 +8,11 @@ use nestdex_data::Event as Recorded;
 use nestdex_hardware::{Camera, CommandGuard, DexterousHand, FollowerArm, Frame};
 use serde::{Deserialize, Serialize};
 
-use crate::record::{self, Clock, EpisodeResult, Outcome, Recorder, fault, record_guard};
+use crate::fault::{FaultCounts, FaultSource};
+use crate::record::{
+    self, Clock, EpisodeResult, Outcome, RESERVED_STEPS, Recorder, SimClock, Timer, WallClock,
+    device_fault, fault, record_guard, stage_fault,
+};
 
 /// The devices of one pair under autonomous control (no leader, no clutch).
 pub struct RobotPair<A, H, K> {
@@ -235,25 +239,43 @@ where
             .map(|s| s.arm_guard.last_safe().to_vec())
             .collect();
         let mut events: Vec<Recorded> = Vec::new();
-        let mut time = Vec::new();
-        let mut clock = Clock::new(self.config.rate_hz, self.config.realtime);
+        let reserve = max_steps.min(RESERVED_STEPS);
+        for r in &mut rec {
+            r.reserve(reserve, reserve / self.config.camera_every.max(1) + 1);
+        }
+        let mut time = Vec::with_capacity(reserve);
+        let mut timer = Timer::new(self.config.rate_hz, reserve);
+        let mut clock: Box<dyn Clock> = if self.config.realtime {
+            Box::new(WallClock::new())
+        } else {
+            Box::new(SimClock)
+        };
+        clock.start();
         let mut outcome = Outcome::StepLimit;
         'steps: for step in 0..max_steps {
             if self.stop.as_ref().is_some_and(|f| f.is_requested()) {
                 outcome = record::interrupted(step, &mut events);
                 break 'steps;
             }
-            clock.begin(step);
+            let tick = clock.begin_step(step, step as f64 * timer.period());
+            timer.begin(&tick);
+            let when = (step, tick.time);
             // 1. Sense every pair; assemble the policy state.
             let mut at = 0;
             for k in 0..n {
                 let dev = &mut self.devices[k];
                 if let Err(e) = dev.arm.read_state(&mut arm[k]) {
-                    outcome = fault(step, k, format!("pair {k} arm: {e}"), &mut events);
+                    outcome = fault(
+                        device_fault(when, k, FaultSource::Arm, "arm", &e),
+                        &mut events,
+                    );
                     break 'steps;
                 }
                 if let Err(e) = dev.hand.read_state(&mut hand[k]) {
-                    outcome = fault(step, k, format!("pair {k} hand: {e}"), &mut events);
+                    outcome = fault(
+                        device_fault(when, k, FaultSource::Hand, "hand", &e),
+                        &mut events,
+                    );
                     break 'steps;
                 }
                 for part in [&arm[k].q, &arm[k].effort, &hand[k].q, &hand[k].effort] {
@@ -263,12 +285,18 @@ where
                 if step.is_multiple_of(self.config.camera_every.max(1))
                     && let Err(e) = dev.camera.read_frame(&mut frames[k])
                 {
-                    outcome = fault(step, k, format!("pair {k} camera: {e}"), &mut events);
+                    outcome = fault(
+                        device_fault(when, k, FaultSource::Camera, "camera", &e),
+                        &mut events,
+                    );
                     break 'steps;
                 }
             }
             if let Err(e) = self.history.push(&state) {
-                outcome = fault(step, 0, format!("robot state: {e}"), &mut events);
+                outcome = fault(
+                    stage_fault(when, None, FaultSource::Policy, format!("robot state: {e}")),
+                    &mut events,
+                );
                 break 'steps;
             }
             // 2. Policy → ensembler.
@@ -287,12 +315,28 @@ where
                     self.ensembler.add(&self.chunk)
                 });
                 if let Err(e) = predicted {
-                    outcome = fault(step, 0, format!("outer policy: {e}"), &mut events);
+                    outcome = fault(
+                        stage_fault(
+                            when,
+                            None,
+                            FaultSource::Policy,
+                            format!("outer policy: {e}"),
+                        ),
+                        &mut events,
+                    );
                     break 'steps;
                 }
             }
             if let Err(e) = self.ensembler.next(&mut action) {
-                outcome = fault(step, 0, format!("ensembler: {e}"), &mut events);
+                outcome = fault(
+                    stage_fault(
+                        when,
+                        None,
+                        FaultSource::Ensembler,
+                        format!("ensembler: {e}"),
+                    ),
+                    &mut events,
+                );
                 break 'steps;
             }
             // 3. Split, decode, guard, act, record.
@@ -305,29 +349,59 @@ where
                 let latent = &action[at + ad..at + ad + ld];
                 at += ad + ld;
                 if let Err(e) = setup.codec.decode(latent, &mut hand_raw[k]) {
-                    outcome = fault(step, k, format!("pair {k} hand decode: {e}"), &mut events);
+                    outcome = fault(
+                        stage_fault(
+                            when,
+                            Some(k),
+                            FaultSource::Decoder,
+                            format!("pair {k} hand decode: {e}"),
+                        ),
+                        &mut events,
+                    );
                     break 'steps;
                 }
                 let arm_report = match setup.arm_guard.apply(arm_raw, &mut arm_safe[k]) {
                     Ok(r) => r,
                     Err(e) => {
-                        outcome = fault(step, k, format!("pair {k} arm guard: {e}"), &mut events);
+                        outcome = fault(
+                            stage_fault(
+                                when,
+                                Some(k),
+                                FaultSource::ArmGuard,
+                                format!("pair {k} arm guard: {e}"),
+                            ),
+                            &mut events,
+                        );
                         break 'steps;
                     }
                 };
                 let hand_report = match setup.hand_guard.apply(&hand_raw[k], &mut hand_safe[k]) {
                     Ok(r) => r,
                     Err(e) => {
-                        outcome = fault(step, k, format!("pair {k} hand guard: {e}"), &mut events);
+                        outcome = fault(
+                            stage_fault(
+                                when,
+                                Some(k),
+                                FaultSource::HandGuard,
+                                format!("pair {k} hand guard: {e}"),
+                            ),
+                            &mut events,
+                        );
                         break 'steps;
                     }
                 };
                 if let Err(e) = dev.arm.command(&arm_safe[k]) {
-                    outcome = fault(step, k, format!("pair {k} arm: {e}"), &mut events);
+                    outcome = fault(
+                        device_fault(when, k, FaultSource::Arm, "arm", &e),
+                        &mut events,
+                    );
                     break 'steps;
                 }
                 if let Err(e) = dev.hand.command(&hand_safe[k]) {
-                    outcome = fault(step, k, format!("pair {k} hand: {e}"), &mut events);
+                    outcome = fault(
+                        device_fault(when, k, FaultSource::Hand, "hand", &e),
+                        &mut events,
+                    );
                     break 'steps;
                 }
                 let r = &mut rec[k];
@@ -342,8 +416,8 @@ where
                     record_guard(&mut events, step, k, rep);
                 }
             }
-            time.push(step as f64 * clock.period());
-            clock.end();
+            time.push(tick.time);
+            timer.end();
             if let Some(ok) = label(step, self) {
                 events.push(record::label_event(step, ok));
                 outcome = Outcome::Labelled(ok);
@@ -353,6 +427,13 @@ where
         if matches!(outcome, Outcome::Fault(_) | Outcome::Interrupted) {
             self.hold_last_safe();
         }
-        record::finish(time, rec, events, outcome, clock.stats())
+        record::finish(
+            time,
+            rec,
+            events,
+            outcome,
+            timer.stats(),
+            &FaultCounts::default(),
+        )
     }
 }

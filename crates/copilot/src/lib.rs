@@ -16,9 +16,17 @@
 //! 5. everything is recorded into a `nestdex-data` [`Episode`]: states, commands before and after
 //!    the guards, clutch, skill, execution index, events and camera frames.
 //!
-//! A device error stops the episode cleanly: every device is sent its guard's last safe
-//! command, the episode is marked with a fault event and the `fault_reason` metadata, and it is
-//! returned complete. Compute time per step is accounted against the control period
+//! The loop runs one control cycle per [`Copilot::step`], at the time a [`Clock`] gives
+//! ([`SimClock`], [`WallClock`] for real-time pacing, or an [`ExternalClock`] the caller's own
+//! timer advances), so a robot stack's timer callback can drive it; [`Copilot::run_episode`]
+//! is the whole loop.
+//!
+//! Device faults are data ([`Fault`]: pair, device, [`ErrorKind`](nestdex_hardware::ErrorKind),
+//! step, time, message) met by a [`FaultPolicy`]: a timeout holds every pair's last safe
+//! commands and retries (5 cycles by default), a refused command is recorded, a camera timeout
+//! reuses the previous frame, a disconnect ends the episode at once. An episode that ends on a
+//! fault is returned complete up to its last full step, every device sent its guard's last
+//! safe command, marked with a fault event and the `fault_reason` metadata. Compute time per step is accounted against the control period
 //! ([`DeadlineStats`]); with `realtime` on, the loop sleeps to each period's start and reports
 //! its jitter.
 //!
@@ -72,11 +80,16 @@
 
 mod assisted;
 mod autonomous;
+pub mod fault;
 mod record;
 
-pub use assisted::{Copilot, CopilotConfig, PairDevices, PairSetup};
+pub use assisted::{ControlSession, Copilot, CopilotConfig, PairDevices, PairSetup, StepStatus};
 pub use autonomous::{AutoSetup, Autonomous, AutonomousConfig, RobotPair};
-pub use record::{DeadlineStats, EpisodeResult, META_OUTCOME, Outcome, camera_name, timing};
+pub use fault::{Fault, FaultCounts, FaultPolicy, FaultSource};
+pub use record::{
+    Clock, ClockHandle, DeadlineStats, EpisodeResult, ExternalClock, META_OUTCOME, Outcome,
+    SimClock, Tick, WallClock, camera_name, timing,
+};
 
 #[cfg(doc)]
 use nestdex_clutch::{ClutchExecutor, Event};

@@ -1,6 +1,8 @@
 //! What both runners share: per-pair recording, episode assembly, guard events, deadline
-//! accounting and real-time pacing.
+//! accounting, and the clocks that pace a loop.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use nestdex_data::{
@@ -9,6 +11,8 @@ use nestdex_data::{
 use nestdex_hardware::GuardReport;
 use serde::{Deserialize, Serialize};
 
+use crate::fault::{Fault, FaultCounts, FaultSource};
+
 /// How an episode ended.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Outcome {
@@ -16,8 +20,8 @@ pub enum Outcome {
     Labelled(bool),
     /// The step limit was reached unlabelled.
     StepLimit,
-    /// A device, the policy or the selector failed; the message names it.
-    Fault(String),
+    /// A device, the policy or the selector failed; the fault says which, how and when.
+    Fault(Fault),
     /// A stop was requested ([`nestdex_core::StopFlag`]: Ctrl-C, SIGTERM, an operator's
     /// button): the episode ended at the step it was noticed, with a stop event.
     Interrupted,
@@ -84,6 +88,29 @@ impl Recorder {
         }
     }
 
+    /// Reserves room for `steps` rows and `frames` camera frames, so recording that many
+    /// does not allocate.
+    pub fn reserve(&mut self, steps: usize, frames: usize) {
+        for s in [
+            &mut self.hand_q,
+            &mut self.hand_e,
+            &mut self.hand_raw,
+            &mut self.hand_cmd,
+            &mut self.arm_q,
+            &mut self.arm_e,
+            &mut self.arm_raw,
+            &mut self.arm_cmd,
+        ] {
+            s.reserve(steps);
+        }
+        if let Some((c, k, r)) = &mut self.assisted {
+            c.reserve(steps);
+            k.reserve(steps);
+            r.reserve(steps);
+        }
+        self.frames.reserve(frames);
+    }
+
     /// One row of every signal. Rows have the widths given at construction (the runners
     /// check the devices' sizes up front), so pushing cannot fail.
     pub fn push(
@@ -137,6 +164,7 @@ pub(crate) fn finish(
     mut events: Vec<Recorded>,
     outcome: Outcome,
     timing: DeadlineStats,
+    faults: &FaultCounts,
 ) -> EpisodeResult {
     let steps = time.len();
     let mut episode = Episode::skill_demo(time, Signal::with_cols(0), Signal::with_cols(0));
@@ -166,10 +194,13 @@ pub(crate) fn finish(
             .metadata
             .insert(META_OUTCOME.into(), "interrupted".into());
     }
-    if let Outcome::Fault(msg) = &outcome {
+    if let Outcome::Fault(f) = &outcome {
         episode
             .metadata
-            .insert(META_FAULT_REASON.into(), msg.clone());
+            .insert(META_FAULT_REASON.into(), f.message.clone());
+    }
+    for (k, v) in faults.metadata() {
+        episode.metadata.insert(k, v);
     }
     EpisodeResult {
         episode,
@@ -197,15 +228,67 @@ pub(crate) fn interrupted(step: usize, events: &mut Vec<Recorded>) -> Outcome {
     Outcome::Interrupted
 }
 
-/// A fault event for pair `pair` at `step`, and the outcome naming it.
-pub(crate) fn fault(step: usize, pair: usize, msg: String, events: &mut Vec<Recorded>) -> Outcome {
+/// The fault event of `f` (the episode ends on it), and the outcome naming it.
+pub(crate) fn fault(f: Fault, events: &mut Vec<Recorded>) -> Outcome {
     events.push(Recorded {
-        step,
-        pair: Some(pair),
+        step: f.step,
+        pair: f.pair,
         kind: EventKind::Fault,
-        value: 0.0,
+        value: crate::fault::kind_code(f.kind),
     });
-    Outcome::Fault(msg)
+    Outcome::Fault(f)
+}
+
+/// The fault of pair `pair`'s device `source` (`what` names it in the message) at `step`.
+pub(crate) fn device_fault<E: nestdex_hardware::Error>(
+    (step, time): (usize, f64),
+    pair: usize,
+    source: FaultSource,
+    what: &str,
+    e: &E,
+) -> Fault {
+    Fault {
+        pair: Some(pair),
+        source,
+        kind: e.kind(),
+        step,
+        time,
+        message: format!("pair {pair} {what}: {e}"),
+    }
+}
+
+/// A fault of a software stage (kind [`ErrorKind::Other`](nestdex_hardware::ErrorKind), or
+/// `InvalidCommand` for a guard).
+pub(crate) fn stage_fault(
+    (step, time): (usize, f64),
+    pair: Option<usize>,
+    source: FaultSource,
+    message: String,
+) -> Fault {
+    let kind = match source {
+        FaultSource::ArmGuard | FaultSource::HandGuard => {
+            nestdex_hardware::ErrorKind::InvalidCommand
+        }
+        _ => nestdex_hardware::ErrorKind::Other,
+    };
+    Fault {
+        pair,
+        source,
+        kind,
+        step,
+        time,
+        message,
+    }
+}
+
+/// An [`EventKind::Other`] event named `name` for pair `pair` at `step`.
+pub(crate) fn named_event(step: usize, pair: Option<usize>, name: &str, value: f64) -> Recorded {
+    Recorded {
+        step,
+        pair,
+        kind: EventKind::Other(name.into()),
+        value,
+    }
 }
 
 /// One [`EventKind::GuardClamp`] event per guard application that changed anything; the value
@@ -232,25 +315,166 @@ pub(crate) fn label_event(step: usize, ok: bool) -> Recorded {
     }
 }
 
-/// Compute-time and schedule accounting of one episode.
-pub(crate) struct Clock {
-    period: f64,
-    realtime: bool,
+/// The time stamp of one control step, from a [`Clock`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tick {
+    /// The step's time, in seconds since the episode started (what is recorded).
+    pub time: f64,
+    /// How late the step started against its slot (s), for a clock that paces the loop; its
+    /// spread is the episode's jitter.
+    pub late_s: Option<f64>,
+}
+
+/// Where a loop's steps get their time from, and whether it waits for them.
+///
+/// Three clocks come with the crate: [`SimClock`] (no waiting; step k is at k / rate, for
+/// simulation and tests), [`WallClock`] (sleeps to each period's start: real-time pacing on a
+/// robot), and [`ExternalClock`] (the caller's own timer sets the time through a
+/// [`ClockHandle`]: a ROS 2 timer, a dora tick, a copper task).
+pub trait Clock: Send {
+    /// The episode starts now.
+    fn start(&mut self) {}
+    /// Step `step` begins; its slot on the ideal schedule starts `due` s after the episode's
+    /// start. A pacing clock waits for the slot first.
+    fn begin_step(&mut self, step: usize, due: f64) -> Tick;
+}
+
+impl<T: Clock + ?Sized> Clock for Box<T> {
+    fn start(&mut self) {
+        (**self).start()
+    }
+    fn begin_step(&mut self, step: usize, due: f64) -> Tick {
+        (**self).begin_step(step, due)
+    }
+}
+
+impl<T: Clock + ?Sized> Clock for &mut T {
+    fn start(&mut self) {
+        (**self).start()
+    }
+    fn begin_step(&mut self, step: usize, due: f64) -> Tick {
+        (**self).begin_step(step, due)
+    }
+}
+
+/// Simulated time: no waiting, step k is stamped k · period.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SimClock;
+
+impl Clock for SimClock {
+    fn begin_step(&mut self, _step: usize, due: f64) -> Tick {
+        Tick {
+            time: due,
+            late_s: None,
+        }
+    }
+}
+
+/// Real-time pacing: each step waits for its slot (episode start + k · period) and is stamped
+/// with the slot's time; how late it started is measured.
+#[derive(Clone, Copy, Debug)]
+pub struct WallClock {
     start: Instant,
+}
+
+impl Default for WallClock {
+    fn default() -> Self {
+        WallClock {
+            start: Instant::now(),
+        }
+    }
+}
+
+impl WallClock {
+    /// A wall clock (its episode start is set when the episode starts).
+    pub fn new() -> Self {
+        Self::default()
+    }
+}
+
+impl Clock for WallClock {
+    fn start(&mut self) {
+        self.start = Instant::now();
+    }
+
+    fn begin_step(&mut self, _step: usize, due: f64) -> Tick {
+        let slot = self.start + Duration::from_secs_f64(due);
+        let now = Instant::now();
+        if slot > now {
+            std::thread::sleep(slot - now);
+        }
+        let late = Instant::now().saturating_duration_since(slot).as_secs_f64();
+        Tick {
+            time: due,
+            late_s: Some(late),
+        }
+    }
+}
+
+/// The caller's time, shared with an [`ExternalClock`]: the caller's timer sets it before each
+/// step. Cloning shares it.
+#[derive(Clone, Debug, Default)]
+pub struct ClockHandle(Arc<AtomicU64>);
+
+impl ClockHandle {
+    /// Sets the present time (s, any origin; the episode's first step is its zero).
+    pub fn set(&self, seconds: f64) {
+        self.0.store(seconds.to_bits(), Ordering::Release);
+    }
+
+    /// The present time.
+    pub fn get(&self) -> f64 {
+        f64::from_bits(self.0.load(Ordering::Acquire))
+    }
+}
+
+/// Time set from outside: steps are stamped with the handle's time, relative to the time at the
+/// episode's first step; nothing waits (the caller's timer paces the loop).
+#[derive(Clone, Debug, Default)]
+pub struct ExternalClock {
+    handle: ClockHandle,
+    origin: Option<f64>,
+}
+
+impl ExternalClock {
+    /// A clock and the handle its caller advances.
+    pub fn new() -> (Self, ClockHandle) {
+        let c = ExternalClock::default();
+        let h = c.handle.clone();
+        (c, h)
+    }
+}
+
+impl Clock for ExternalClock {
+    fn start(&mut self) {
+        self.origin = None;
+    }
+
+    fn begin_step(&mut self, _step: usize, _due: f64) -> Tick {
+        let now = self.handle.get();
+        let origin = *self.origin.get_or_insert(now);
+        Tick {
+            time: now - origin,
+            late_s: None,
+        }
+    }
+}
+
+/// Compute-time and schedule accounting of one episode.
+pub(crate) struct Timer {
+    period: f64,
     step_start: Instant,
     compute: Vec<f64>,
     lateness: Vec<f64>,
 }
 
-impl Clock {
-    pub fn new(rate_hz: f64, realtime: bool) -> Self {
-        let now = Instant::now();
-        Clock {
+impl Timer {
+    /// Accounting for `steps` steps at `rate_hz` (room reserved for them).
+    pub fn new(rate_hz: f64, steps: usize) -> Self {
+        Timer {
             period: 1.0 / rate_hz,
-            realtime,
-            start: now,
-            step_start: now,
-            compute: Vec::new(),
+            step_start: Instant::now(),
+            compute: Vec::with_capacity(steps),
             lateness: Vec::new(),
         }
     }
@@ -260,17 +484,13 @@ impl Clock {
         self.period
     }
 
-    /// Marks the start of step `step`; in real time, first waits for its slot.
-    pub fn begin(&mut self, step: usize) {
-        if self.realtime {
-            let due = self.start + Duration::from_secs_f64(step as f64 * self.period);
-            let now = Instant::now();
-            if due > now {
-                std::thread::sleep(due - now);
+    /// Marks the start of a step's computation (after any wait for its slot).
+    pub fn begin(&mut self, tick: &Tick) {
+        if let Some(late) = tick.late_s {
+            if self.lateness.capacity() == 0 {
+                self.lateness.reserve(self.compute.capacity());
             }
-            let now = Instant::now();
-            self.lateness
-                .push(now.saturating_duration_since(due).as_secs_f64());
+            self.lateness.push(late);
         }
         self.step_start = Instant::now();
     }
@@ -296,6 +516,10 @@ impl Clock {
         stats
     }
 }
+
+/// Steps whose recording room is reserved up front (10 min 55 s at 100 Hz); longer episodes
+/// grow their buffers as they go.
+pub(crate) const RESERVED_STEPS: usize = 1 << 16;
 
 /// Median, p99, maximum and missed deadlines of per-step compute times.
 pub fn timing(compute: &[f64], period: f64) -> DeadlineStats {
@@ -332,14 +556,33 @@ mod tests {
 
     #[test]
     fn a_paced_clock_keeps_the_schedule() {
-        let mut clock = Clock::new(500.0, true);
+        let mut clock = WallClock::new();
+        let mut timer = Timer::new(500.0, 10);
         let t0 = Instant::now();
+        clock.start();
         for step in 0..10 {
-            clock.begin(step);
-            clock.end();
+            let tick = clock.begin_step(step, step as f64 * timer.period());
+            assert_eq!(tick.time, step as f64 * 0.002);
+            timer.begin(&tick);
+            timer.end();
         }
         // Step 9 starts no earlier than 9 periods after the start.
         assert!(t0.elapsed().as_secs_f64() >= 9.0 * 0.002 - 1e-4);
-        assert!(clock.stats().jitter_s < 0.002);
+        assert!(timer.stats().jitter_s < 0.002);
+    }
+
+    #[test]
+    fn an_external_clock_stamps_the_callers_time_from_the_first_step() {
+        let (mut clock, handle) = ExternalClock::new();
+        clock.start();
+        handle.set(100.5);
+        assert_eq!(clock.begin_step(0, 0.0).time, 0.0);
+        handle.set(100.53);
+        let t = clock.begin_step(1, 0.01).time;
+        assert!((t - 0.03).abs() < 1e-12, "{t}");
+        // A new episode starts from zero again.
+        clock.start();
+        assert_eq!(clock.begin_step(0, 0.0).time, 0.0);
+        assert_eq!(SimClock.begin_step(7, 0.07).time, 0.07);
     }
 }

@@ -206,7 +206,8 @@ fn a_non_finite_policy_output_never_reaches_a_device() {
     let cmd = ep.pairs[0].hand_command.as_ref().unwrap();
     assert!(cmd.as_slice().iter().all(|v| v.is_finite()));
     match &result.outcome {
-        Outcome::Fault(msg) => {
+        Outcome::Fault(f) => {
+            let msg = &f.message;
             assert!(
                 msg.contains("outer policy") || msg.contains("ensembler"),
                 "{msg}"

@@ -1,129 +1,13 @@
 //! A full copilot episode on the stub platform with replay policies: reselection, hesitation,
 //! reversal, guard clamps, recording and read-back, and a fault mid-episode.
 
-use nestdex_clutch::{ClutchExecutor, ClutchMap, ExecutorConfig, ReplayPolicy, SkillSlot};
-use nestdex_copilot::{Copilot, CopilotConfig, Outcome, PairDevices, PairSetup};
-use nestdex_core::{
-    Blocking, ImageView, JointMap, LeaderFollowerMap, SelectionService, SkillId, SkillSpec,
-};
-use nestdex_data::{CameraDescription, Dataset, DatasetDescription, EventKind, PairDescription};
-use nestdex_ensemble::TemporalEnsembler;
-use nestdex_hardware::stub::{Fault, LagServo, ScriptedClutch, ScriptedLeader, StubCamera};
-use nestdex_hardware::{CommandGuard, ErrorKind, GuardConfig};
-use nestdex_select::ScriptedSelector;
+mod common;
 
-const HAND: usize = 20;
-const ARM: usize = 7;
-const T_MAX: usize = 21;
-
-fn skill(name: &str, start: f64, end: f64) -> SkillSlot<ReplayPolicy, TemporalEnsembler> {
-    let demo: Vec<Vec<f64>> = (0..T_MAX)
-        .map(|t| vec![start + (end - start) * t as f64 / (T_MAX - 1) as f64; HAND])
-        .collect();
-    SkillSlot {
-        spec: SkillSpec {
-            name: name.into(),
-            description: format!("{name} skill"),
-            start_posture: vec![start; HAND],
-            t_max: T_MAX,
-            history_len: 2,
-            chunk_horizon: 5,
-            joint_names: vec![],
-        },
-        policy: ReplayPolicy::new(&demo, 5).unwrap(),
-        ensembler: TemporalEnsembler::new(5, HAND, 0.01).unwrap(),
-    }
-}
-
-/// Clutch: rest, squeeze to 50 %, hesitate, squeeze fully, release fully (reselection), squeeze.
-fn clutch_profile() -> Vec<f64> {
-    let mut c = vec![0.0; 5];
-    c.extend(std::iter::repeat_n(0.5, 20));
-    c.extend(std::iter::repeat_n(1.0, 20));
-    c.extend(std::iter::repeat_n(0.0, 21));
-    c.extend(std::iter::repeat_n(1.0, 40));
-    c
-}
-
-type Pilot<S = Blocking<ScriptedSelector>> = Copilot<
-    ScriptedLeader,
-    ScriptedClutch,
-    LagServo,
-    LagServo,
-    StubCamera,
-    ReplayPolicy,
-    TemporalEnsembler,
-    S,
->;
-
-fn copilot(hand_fault: Option<u64>) -> Pilot {
-    copilot_with(
-        hand_fault,
-        Blocking::new(ScriptedSelector::new(vec![SkillId(0), SkillId(1)])),
-    )
-}
-
-fn copilot_with<S: SelectionService>(hand_fault: Option<u64>, selector: S) -> Pilot<S> {
-    let hand_limits = vec![(0.0, 1.6); HAND];
-    let arm_limits = vec![(-2.0, 2.0); ARM];
-    let leader: Vec<Vec<f64>> = (0..120).map(|t| vec![0.005 * t as f64; ARM]).collect();
-    let mut hand = LagServo::new("hand", vec![0.0; HAND], hand_limits.clone(), 0.5);
-    hand.fault = Fault {
-        after: hand_fault,
-        kind: Some(ErrorKind::Timeout),
-    };
-    let devices = PairDevices {
-        leader: ScriptedLeader::new(leader),
-        clutch: ScriptedClutch::new(clutch_profile()),
-        arm: LagServo::new("arm", vec![0.0; ARM], arm_limits.clone(), 0.5),
-        hand,
-        camera: StubCamera::new(16, 16),
-    };
-    let executor = ClutchExecutor::new(
-        ExecutorConfig::new(ClutchMap::new(0.0, 1.0).unwrap()),
-        vec![skill("grasp", 0.1, 1.1), skill("pinch", 0.3, 0.8)],
-        SkillId(0),
-    )
-    .unwrap();
-    let setup = PairSetup {
-        executor,
-        arm_map: LeaderFollowerMap {
-            joints: (0..ARM).map(|j| format!("a{j}")).collect(),
-            maps: vec![JointMap::identity(-2.0, 2.0); ARM],
-        },
-        arm_guard: CommandGuard::new(GuardConfig::from_limits(&arm_limits, 0.1), &[0.0; ARM])
-            .unwrap(),
-        // A tight per-step limit so the jump to a start posture is rate-limited (clamps recorded).
-        hand_guard: CommandGuard::new(GuardConfig::from_limits(&hand_limits, 0.04), &[0.0; HAND])
-            .unwrap(),
-    };
-    let cfg = CopilotConfig {
-        camera_every: 5,
-        start_tolerance: 0.03,
-        ..CopilotConfig::default()
-    };
-    Copilot::new(vec![devices], vec![setup], selector, cfg).unwrap()
-}
-
-fn description() -> DatasetDescription {
-    DatasetDescription {
-        name: "copilot-test".into(),
-        control_rate_hz: 100.0,
-        pairs: vec![PairDescription {
-            name: "right".into(),
-            hand_joints: (0..HAND).map(|j| format!("h{j}")).collect(),
-            arm_joints: (0..ARM).map(|j| format!("a{j}")).collect(),
-        }],
-        skills: vec!["grasp".into(), "pinch".into()],
-        cameras: vec![CameraDescription {
-            name: "wrist0".into(),
-            height: 16,
-            width: 16,
-            fps: 20.0,
-        }],
-        meta: Default::default(),
-    }
-}
+use common::{HAND, build, copilot, copilot_with, description, stub_devices};
+use nestdex_copilot::{FaultPolicy, FaultSource, Outcome};
+use nestdex_core::{ImageView, SelectionService, SkillId};
+use nestdex_data::{Dataset, EventKind};
+use nestdex_hardware::ErrorKind;
 
 #[test]
 fn a_full_episode_with_reversal_and_reselection() {
@@ -192,16 +76,27 @@ fn a_full_episode_with_reversal_and_reselection() {
 
 #[test]
 fn a_fault_mid_episode_leaves_a_complete_marked_episode() {
-    // The hand stops answering at its 100th exchange (two per step: read, command).
-    let mut pilot = copilot(Some(100));
+    // The hand stops answering at its 100th exchange (two per step: read, command); with the
+    // strict policy the first timeout ends the episode.
+    let mut pilot = build(
+        stub_devices(Some(100)),
+        common::selector(),
+        FaultPolicy::strict(),
+    );
     let result = pilot.run_episode(115, |_, _| None);
-    let Outcome::Fault(msg) = &result.outcome else {
+    let Outcome::Fault(fault) = &result.outcome else {
         panic!("expected a fault, got {:?}", result.outcome)
     };
+    let msg = &fault.message;
     assert!(
         msg.contains("hand") && msg.contains("stopped answering"),
         "{msg}"
     );
+    assert_eq!(
+        (fault.pair, fault.source, fault.kind, fault.step),
+        (Some(0), FaultSource::Hand, ErrorKind::Timeout, 50)
+    );
+    assert!((fault.time - 0.5).abs() < 1e-12);
     let ep = &result.episode;
     assert_eq!(ep.len(), 50);
     assert_eq!(ep.success, Some(false));
@@ -282,7 +177,11 @@ fn a_slow_selection_holds_the_hand_while_the_arm_keeps_following() {
 
 #[test]
 fn a_fault_sends_the_last_safe_commands() {
-    let mut pilot = copilot(Some(100));
+    let mut pilot = build(
+        stub_devices(Some(100)),
+        common::selector(),
+        FaultPolicy::strict(),
+    );
     let result = pilot.run_episode(115, |_, _| None);
     assert!(matches!(result.outcome, Outcome::Fault(_)));
     let ep = &result.episode;

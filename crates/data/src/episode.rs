@@ -177,6 +177,12 @@ impl CameraFrames {
         })
     }
 
+    /// Reserves room for `frames` more frames, so pushing that many does not allocate.
+    pub fn reserve(&mut self, frames: usize) {
+        self.steps.reserve(frames);
+        self.images.reserve(frames.saturating_mul(self.frame_len()));
+    }
+
     /// Appends the frame taken at control `step` (`height · width · 3` bytes, row-major RGB).
     pub fn push(&mut self, step: usize, image: &[u8]) -> Result<()> {
         if image.len() != self.frame_len() {

@@ -98,6 +98,11 @@ impl Signal {
         &mut self.data[t * self.cols..(t + 1) * self.cols]
     }
 
+    /// Reserves room for `rows` more rows, so pushing that many does not allocate.
+    pub fn reserve(&mut self, rows: usize) {
+        self.data.reserve(rows.saturating_mul(self.cols));
+    }
+
     /// Appends one row, which must have `cols` values.
     pub fn push_row(&mut self, row: &[f64]) -> Result<()> {
         if row.len() != self.cols {

@@ -10,7 +10,9 @@
 //! Every command passes a [`CommandGuard`] first (joint limits, the per-step change limit, NaN
 //! rejection; every clamp is counted and reported), and a [`Watchdog`] declares a device that
 //! stops answering unresponsive. [`stub`] is a kinematic stub platform (first-order-lag servos,
-//! scripted leader and clutch, a drawing camera, fault injection) for tests and examples.
+//! scripted leader and clutch, a drawing camera, fault injection) for tests and examples;
+//! [`inject::Injected`] wraps any device to inject timeouts, disconnects, non-finite readings
+//! and stale frames at given rates, from a seed.
 //! `docs/hardware.md` shows how to wrap a real arm, hand, clutch and camera.
 //!
 //! ```
@@ -33,6 +35,7 @@
 //! ```
 
 mod guard;
+pub mod inject;
 pub mod stub;
 mod traits;
 

@@ -15,8 +15,58 @@ pub enum ErrorKind {
     LimitViolation,
     /// The command was malformed (wrong length, not finite).
     InvalidCommand,
+    /// The device answered with a reading that cannot be used (not finite).
+    InvalidReading,
     /// Anything else.
     Other,
+}
+
+impl ErrorKind {
+    /// A short lower-case name (`timeout`, `disconnected`, `limit_violation`,
+    /// `invalid_command`, `invalid_reading`, `other`), used as the metadata and event names of recorded faults.
+    pub fn name(self) -> &'static str {
+        match self {
+            ErrorKind::Timeout => "timeout",
+            ErrorKind::Disconnected => "disconnected",
+            ErrorKind::LimitViolation => "limit_violation",
+            ErrorKind::InvalidCommand => "invalid_command",
+            ErrorKind::InvalidReading => "invalid_reading",
+            ErrorKind::Other => "other",
+        }
+    }
+
+    /// Every kind, in declaration order.
+    pub const ALL: [ErrorKind; 6] = [
+        ErrorKind::Timeout,
+        ErrorKind::Disconnected,
+        ErrorKind::LimitViolation,
+        ErrorKind::InvalidCommand,
+        ErrorKind::InvalidReading,
+        ErrorKind::Other,
+    ];
+}
+
+impl std::fmt::Display for ErrorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ErrorKind::Timeout => "the device did not answer in time",
+            ErrorKind::Disconnected => "the device is disconnected",
+            ErrorKind::LimitViolation => "the device refused a command outside its limits",
+            ErrorKind::InvalidCommand => "the device refused a malformed command",
+            ErrorKind::InvalidReading => "the device's reading is not usable",
+            ErrorKind::Other => "device error",
+        })
+    }
+}
+
+impl std::error::Error for ErrorKind {}
+
+/// The kind is itself an error, so a simple driver can use `ErrorKind` as its error type (as
+/// embedded-hal's `ErrorKind` can be).
+impl Error for ErrorKind {
+    fn kind(&self) -> ErrorKind {
+        *self
+    }
 }
 
 /// A device error: any error type that can say its [`ErrorKind`].
@@ -32,6 +82,10 @@ pub trait ErrorType {
 }
 
 impl<T: ErrorType + ?Sized> ErrorType for &mut T {
+    type Error = T::Error;
+}
+
+impl<T: ErrorType + ?Sized> ErrorType for Box<T> {
     type Error = T::Error;
 }
 
@@ -104,53 +158,61 @@ pub trait Camera: ErrorType {
     fn read_frame(&mut self, frame: &mut Frame) -> Result<(), Self::Error>;
 }
 
-impl<T: LeaderArm + ?Sized> LeaderArm for &mut T {
-    fn dof(&self) -> usize {
-        (**self).dof()
-    }
-    fn read_positions(&mut self, q: &mut [f64]) -> Result<(), Self::Error> {
-        (**self).read_positions(q)
-    }
+/// Implements every device trait for a pointer type that derefs mutably to `T` (`&mut T`,
+/// `Box<T>`), so a caller can lend a device or hold one boxed.
+macro_rules! forward_devices {
+    ($($ptr:ty),*) => {$(
+        impl<T: LeaderArm + ?Sized> LeaderArm for $ptr {
+            fn dof(&self) -> usize {
+                (**self).dof()
+            }
+            fn read_positions(&mut self, q: &mut [f64]) -> Result<(), Self::Error> {
+                (**self).read_positions(q)
+            }
+        }
+
+        impl<T: Clutch + ?Sized> Clutch for $ptr {
+            fn read(&mut self) -> Result<ClutchReading, Self::Error> {
+                (**self).read()
+            }
+        }
+
+        impl<T: FollowerArm + ?Sized> FollowerArm for $ptr {
+            fn dof(&self) -> usize {
+                (**self).dof()
+            }
+            fn command(&mut self, q: &[f64]) -> Result<(), Self::Error> {
+                (**self).command(q)
+            }
+            fn read_state(&mut self, state: &mut JointState) -> Result<(), Self::Error> {
+                (**self).read_state(state)
+            }
+        }
+
+        impl<T: DexterousHand + ?Sized> DexterousHand for $ptr {
+            fn dof(&self) -> usize {
+                (**self).dof()
+            }
+            fn limits(&self) -> &[(f64, f64)] {
+                (**self).limits()
+            }
+            fn command(&mut self, q: &[f64]) -> Result<(), Self::Error> {
+                (**self).command(q)
+            }
+            fn read_state(&mut self, state: &mut JointState) -> Result<(), Self::Error> {
+                (**self).read_state(state)
+            }
+        }
+
+        impl<T: Camera + ?Sized> Camera for $ptr {
+            fn size(&self) -> (usize, usize) {
+                (**self).size()
+            }
+            fn read_frame(&mut self, frame: &mut Frame) -> Result<(), Self::Error> {
+                (**self).read_frame(frame)
+            }
+        }
+    )*};
 }
 
-impl<T: Clutch + ?Sized> Clutch for &mut T {
-    fn read(&mut self) -> Result<ClutchReading, Self::Error> {
-        (**self).read()
-    }
-}
-
-impl<T: FollowerArm + ?Sized> FollowerArm for &mut T {
-    fn dof(&self) -> usize {
-        (**self).dof()
-    }
-    fn command(&mut self, q: &[f64]) -> Result<(), Self::Error> {
-        (**self).command(q)
-    }
-    fn read_state(&mut self, state: &mut JointState) -> Result<(), Self::Error> {
-        (**self).read_state(state)
-    }
-}
-
-impl<T: DexterousHand + ?Sized> DexterousHand for &mut T {
-    fn dof(&self) -> usize {
-        (**self).dof()
-    }
-    fn limits(&self) -> &[(f64, f64)] {
-        (**self).limits()
-    }
-    fn command(&mut self, q: &[f64]) -> Result<(), Self::Error> {
-        (**self).command(q)
-    }
-    fn read_state(&mut self, state: &mut JointState) -> Result<(), Self::Error> {
-        (**self).read_state(state)
-    }
-}
-
-impl<T: Camera + ?Sized> Camera for &mut T {
-    fn size(&self) -> (usize, usize) {
-        (**self).size()
-    }
-    fn read_frame(&mut self, frame: &mut Frame) -> Result<(), Self::Error> {
-        (**self).read_frame(frame)
-    }
-}
+forward_devices!(&mut T, Box<T>);
