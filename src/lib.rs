@@ -4,6 +4,11 @@
 //! facade crate re-exporting the NestDex library crates under one name. Depend on a single crate
 //! (say `nestdex-ensemble`) if that is all you need.
 //!
+//! Features: none by default — the control stack (`core`, `ensemble`, `clutch`, `kinematics`,
+//! `retarget`, `hardware`, `copilot`, `eval`, `data`, and `select` without its HTTP client);
+//! `learn` adds `nn`, `vision`, `act` and `hvae` (candle); `sim` the embedded simulator; `vlm`
+//! the vision-language-model selector's HTTP client; `full` all of them.
+//!
 //! ```
 //! use nestdex::ensemble::TemporalEnsembler;
 //! use nestdex::core::{ActionChunk, Ensembler};
@@ -16,6 +21,7 @@
 //! # Ok::<(), nestdex::core::Error>(())
 //! ```
 
+#[cfg(feature = "learn")]
 pub use nestdex_act as act;
 pub use nestdex_clutch as clutch;
 pub use nestdex_copilot as copilot;
@@ -24,12 +30,16 @@ pub use nestdex_data as data;
 pub use nestdex_ensemble as ensemble;
 pub use nestdex_eval as eval;
 pub use nestdex_hardware as hardware;
+#[cfg(feature = "learn")]
 pub use nestdex_hvae as hvae;
 pub use nestdex_kinematics as kinematics;
+#[cfg(feature = "learn")]
 pub use nestdex_nn as nn;
 pub use nestdex_retarget as retarget;
 pub use nestdex_select as select;
+#[cfg(feature = "sim")]
 pub use nestdex_sim as sim;
+#[cfg(feature = "learn")]
 pub use nestdex_vision as vision;
 
 /// The code blocks of `docs/hardware.md` compile and run as doctests.

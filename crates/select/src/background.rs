@@ -51,7 +51,7 @@ struct Shared {
 /// * Dropping never blocks on the selector: it tells the worker to stop, joins it when it is
 ///   idle (which takes microseconds), and otherwise detaches it: a detached worker finishes
 ///   the one request it is running (bounded by the selector's own timeout, for
-///   [`crate::VlmSelector`] `(1 + retries) · timeout_s`), drops the selector and exits without
+///   `VlmSelector` `(1 + retries) · timeout_s`), drops the selector and exits without
 ///   taking another request.
 ///
 /// ```

@@ -8,9 +8,10 @@
 //! * [`ScriptedSelector`]: a fixed sequence of choices, for tests and simulated tasks;
 //! * [`PrototypeSelector`]: the nearest labelled example embedding (cosine similarity of pooled
 //!   image tokens from any [`nestdex_core::ImageEncoder`]), offline, no server;
-//! * [`VlmSelector`]: a vision-language model over HTTP (OpenAI-compatible chat completions as
-//!   served by vLLM or llama.cpp, or Ollama's native API), configured by a [`VlmConfig`], with
-//!   strict answer parsing and retries (module [`vlm`] tells how to run a server).
+//! * `VlmSelector` (the `vlm` feature): a vision-language model over HTTP (OpenAI-compatible
+//!   chat completions as served by vLLM or llama.cpp, or Ollama's native API), configured by a
+//!   [`VlmConfig`], with strict answer parsing and retries (module [`vlm`] tells how to run a
+//!   server).
 //!
 //! [`BackgroundSelector`] runs any of them on a worker thread behind the non-blocking
 //! [`nestdex_core::SelectionService`], so the 100 Hz control loop never waits for a server;
@@ -34,9 +35,11 @@ pub mod background;
 pub mod vlm;
 
 pub use background::BackgroundSelector;
+#[cfg(feature = "vlm")]
+pub use vlm::VlmSelector;
 pub use vlm::{
-    MAX_PNG_PIXELS, VlmConfig, VlmProtocol, VlmSelector, build_prompt, decode_png_rgb,
-    encode_png_rgb, parse_choice, read_png_rgb,
+    MAX_PNG_PIXELS, VlmConfig, VlmProtocol, build_prompt, decode_png_rgb, encode_png_rgb,
+    parse_choice, read_png_rgb,
 };
 
 use std::path::{Path, PathBuf};

@@ -89,17 +89,15 @@ use std::io::Cursor;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use base64::Engine as _;
-use base64::engine::general_purpose::STANDARD as BASE64;
-use nestdex_core::{Error, ImageView, Result, SkillId, SkillSelector};
+use nestdex_core::{Error, ImageView, Result, SkillId};
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
 
 /// How long the selector waits before retrying after an HTTP-level failure (status, timeout,
 /// connection). An unusable answer is retried without a pause.
 pub const RETRY_PAUSE: Duration = Duration::from_millis(100);
 
 /// The largest response body read (1 MiB); a longer one is a failed attempt.
+#[cfg(feature = "vlm")]
 const MAX_RESPONSE_BYTES: u64 = 1 << 20;
 
 /// The most characters of a server's text quoted in an error message.
@@ -514,247 +512,260 @@ pub fn read_png_rgb(path: &Path) -> Result<(usize, usize, Vec<u8>)> {
     decode_png_rgb(&bytes).map_err(|e| Error::State(format!("{}: {e}", path.display())))
 }
 
-/// One failed attempt, and whether a pause should precede the next.
-struct Failure {
-    text: String,
-    transport: bool,
-}
+#[cfg(feature = "vlm")]
+pub use client::VlmSelector;
 
-impl Failure {
-    fn transport(text: String) -> Self {
-        Failure {
-            text,
-            transport: true,
+/// The HTTP client (the `vlm` feature: it pulls in ureq).
+#[cfg(feature = "vlm")]
+mod client {
+    use super::*;
+    use base64::Engine as _;
+    use base64::engine::general_purpose::STANDARD as BASE64;
+    use nestdex_core::SkillSelector;
+    use serde_json::{Value, json};
+
+    /// One failed attempt, and whether a pause should precede the next.
+    struct Failure {
+        text: String,
+        transport: bool,
+    }
+
+    impl Failure {
+        fn transport(text: String) -> Self {
+            Failure {
+                text,
+                transport: true,
+            }
+        }
+        fn answer(text: String) -> Self {
+            Failure {
+                text,
+                transport: false,
+            }
         }
     }
-    fn answer(text: String) -> Self {
-        Failure {
-            text,
-            transport: false,
+
+    /// A [`SkillSelector`] asking a vision-language model over HTTP (see the [module docs](super)).
+    ///
+    /// Blocking: one `select` may take up to `(1 + retries) · timeout_s`; wrap it in
+    /// [`crate::BackgroundSelector`] for the control loop.
+    pub struct VlmSelector {
+        config: VlmConfig,
+        endpoint: String,
+        authorization: Option<String>,
+        agent: ureq::Agent,
+        attempts: u64,
+    }
+
+    impl fmt::Debug for VlmSelector {
+        fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            // The bearer token is never printed.
+            f.debug_struct("VlmSelector")
+                .field("protocol", &self.config.protocol)
+                .field("endpoint", &self.endpoint)
+                .field("model", &self.config.model)
+                .field(
+                    "authorization",
+                    &self.authorization.as_ref().map(|_| "<set>"),
+                )
+                .field("attempts", &self.attempts)
+                .finish()
         }
     }
-}
 
-/// A [`SkillSelector`] asking a vision-language model over HTTP (see the [module docs](self)).
-///
-/// Blocking: one `select` may take up to `(1 + retries) · timeout_s`; wrap it in
-/// [`crate::BackgroundSelector`] for the control loop.
-pub struct VlmSelector {
-    config: VlmConfig,
-    endpoint: String,
-    authorization: Option<String>,
-    agent: ureq::Agent,
-    attempts: u64,
-}
-
-impl fmt::Debug for VlmSelector {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        // The bearer token is never printed.
-        f.debug_struct("VlmSelector")
-            .field("protocol", &self.config.protocol)
-            .field("endpoint", &self.endpoint)
-            .field("model", &self.config.model)
-            .field(
-                "authorization",
-                &self.authorization.as_ref().map(|_| "<set>"),
-            )
-            .field("attempts", &self.attempts)
-            .finish()
-    }
-}
-
-impl VlmSelector {
-    /// Validates `config`, reads the API key from `api_key_env` (an error if the variable is
-    /// unset or empty) and builds the HTTP agent with the configured timeout. An `https` URL
-    /// needs the crate feature `tls`.
-    pub fn new(config: VlmConfig) -> Result<Self> {
-        config.validate()?;
-        let endpoint = config.endpoint();
-        if endpoint.to_ascii_lowercase().starts_with("https://") && !cfg!(feature = "tls") {
-            return Err(Error::Config(format!(
-                "VLM endpoint {endpoint} is https, but nestdex-select was built without its `tls` feature"
-            )));
+    impl VlmSelector {
+        /// Validates `config`, reads the API key from `api_key_env` (an error if the variable is
+        /// unset or empty) and builds the HTTP agent with the configured timeout. An `https` URL
+        /// needs the crate feature `tls`.
+        pub fn new(config: VlmConfig) -> Result<Self> {
+            config.validate()?;
+            let endpoint = config.endpoint();
+            if endpoint.to_ascii_lowercase().starts_with("https://") && !cfg!(feature = "tls") {
+                return Err(Error::Config(format!(
+                    "VLM endpoint {endpoint} is https, but nestdex-select was built without its `tls` feature"
+                )));
+            }
+            let authorization = match &config.api_key_env {
+                None => None,
+                Some(var) => match std::env::var(var.trim()) {
+                    Ok(v) if !v.trim().is_empty() => Some(format!("Bearer {}", v.trim())),
+                    Ok(_) => {
+                        return Err(Error::Config(format!(
+                            "VLM api_key_env names the environment variable {var}, which is empty"
+                        )));
+                    }
+                    Err(_) => {
+                        return Err(Error::Config(format!(
+                            "VLM api_key_env names the environment variable {var}, which is not set (or not unicode)"
+                        )));
+                    }
+                },
+            };
+            let agent: ureq::Agent = ureq::Agent::config_builder()
+                .timeout_global(Some(config.timeout()))
+                .http_status_as_error(false)
+                .build()
+                .into();
+            Ok(VlmSelector {
+                config,
+                endpoint,
+                authorization,
+                agent,
+                attempts: 0,
+            })
         }
-        let authorization = match &config.api_key_env {
-            None => None,
-            Some(var) => match std::env::var(var.trim()) {
-                Ok(v) if !v.trim().is_empty() => Some(format!("Bearer {}", v.trim())),
-                Ok(_) => {
-                    return Err(Error::Config(format!(
-                        "VLM api_key_env names the environment variable {var}, which is empty"
-                    )));
+
+        /// The configuration.
+        pub fn config(&self) -> &VlmConfig {
+            &self.config
+        }
+
+        /// The URL requests are posted to.
+        pub fn endpoint(&self) -> &str {
+            &self.endpoint
+        }
+
+        /// HTTP requests sent so far (every attempt, retries included).
+        pub fn attempts(&self) -> u64 {
+            self.attempts
+        }
+
+        /// The prompt this selector sends for `descriptions`.
+        pub fn prompt(&self, descriptions: &[&str]) -> String {
+            build_prompt(self.config.prompt.as_deref(), descriptions)
+        }
+
+        /// The JSON request body for a prompt, a base64 PNG and `count` skills.
+        fn body(&self, prompt: &str, png_base64: &str, count: usize) -> Value {
+            let c = &self.config;
+            match c.protocol {
+                VlmProtocol::OpenAi => {
+                    let mut body = json!({
+                        "model": c.model,
+                        "temperature": 0,
+                        "max_tokens": c.max_tokens,
+                        "messages": [{
+                            "role": "user",
+                            "content": [
+                                {"type": "text", "text": prompt},
+                                {"type": "image_url",
+                                 "image_url": {"url": format!("data:image/png;base64,{png_base64}")}},
+                            ],
+                        }],
+                    });
+                    if c.structured_outputs {
+                        let choices: Vec<String> = (0..count).map(|i| i.to_string()).collect();
+                        body["structured_outputs"] = json!({ "choice": choices });
+                    }
+                    body
                 }
-                Err(_) => {
-                    return Err(Error::Config(format!(
-                        "VLM api_key_env names the environment variable {var}, which is not set (or not unicode)"
-                    )));
-                }
-            },
-        };
-        let agent: ureq::Agent = ureq::Agent::config_builder()
-            .timeout_global(Some(config.timeout()))
-            .http_status_as_error(false)
-            .build()
-            .into();
-        Ok(VlmSelector {
-            config,
-            endpoint,
-            authorization,
-            agent,
-            attempts: 0,
-        })
-    }
-
-    /// The configuration.
-    pub fn config(&self) -> &VlmConfig {
-        &self.config
-    }
-
-    /// The URL requests are posted to.
-    pub fn endpoint(&self) -> &str {
-        &self.endpoint
-    }
-
-    /// HTTP requests sent so far (every attempt, retries included).
-    pub fn attempts(&self) -> u64 {
-        self.attempts
-    }
-
-    /// The prompt this selector sends for `descriptions`.
-    pub fn prompt(&self, descriptions: &[&str]) -> String {
-        build_prompt(self.config.prompt.as_deref(), descriptions)
-    }
-
-    /// The JSON request body for a prompt, a base64 PNG and `count` skills.
-    fn body(&self, prompt: &str, png_base64: &str, count: usize) -> Value {
-        let c = &self.config;
-        match c.protocol {
-            VlmProtocol::OpenAi => {
-                let mut body = json!({
+                VlmProtocol::Ollama => json!({
                     "model": c.model,
-                    "temperature": 0,
-                    "max_tokens": c.max_tokens,
+                    "stream": false,
+                    "options": {"temperature": 0, "num_predict": c.max_tokens},
                     "messages": [{
                         "role": "user",
-                        "content": [
-                            {"type": "text", "text": prompt},
-                            {"type": "image_url",
-                             "image_url": {"url": format!("data:image/png;base64,{png_base64}")}},
-                        ],
+                        "content": prompt,
+                        "images": [png_base64],
                     }],
-                });
-                if c.structured_outputs {
-                    let choices: Vec<String> = (0..count).map(|i| i.to_string()).collect();
-                    body["structured_outputs"] = json!({ "choice": choices });
-                }
-                body
+                }),
             }
-            VlmProtocol::Ollama => json!({
-                "model": c.model,
-                "stream": false,
-                "options": {"temperature": 0, "num_predict": c.max_tokens},
-                "messages": [{
-                    "role": "user",
-                    "content": prompt,
-                    "images": [png_base64],
-                }],
-            }),
         }
-    }
 
-    /// One HTTP exchange: the chosen skill, or why this attempt failed.
-    fn attempt(&mut self, body: &[u8], count: usize) -> std::result::Result<SkillId, Failure> {
-        self.attempts += 1;
-        let mut req = self
-            .agent
-            .post(&self.endpoint)
-            .header("Content-Type", "application/json")
-            .header("Accept", "application/json");
-        if let Some(a) = &self.authorization {
-            req = req.header("Authorization", a);
-        }
-        let timeout_s = self.config.timeout_s;
-        let describe = |e: ureq::Error| match e {
-            ureq::Error::Timeout(t) => format!("timed out after {timeout_s} s ({t})"),
-            other => other.to_string(),
-        };
-        let mut resp = req
-            .send(body)
-            .map_err(|e| Failure::transport(format!("request failed: {}", describe(e))))?;
-        let status = resp.status().as_u16();
-        let text = resp
-            .body_mut()
-            .with_config()
-            .limit(MAX_RESPONSE_BYTES)
-            .read_to_string()
-            .map_err(|e| {
-                Failure::transport(format!(
-                    "HTTP {status}, reading the response failed: {}",
-                    describe(e)
+        /// One HTTP exchange: the chosen skill, or why this attempt failed.
+        fn attempt(&mut self, body: &[u8], count: usize) -> std::result::Result<SkillId, Failure> {
+            self.attempts += 1;
+            let mut req = self
+                .agent
+                .post(&self.endpoint)
+                .header("Content-Type", "application/json")
+                .header("Accept", "application/json");
+            if let Some(a) = &self.authorization {
+                req = req.header("Authorization", a);
+            }
+            let timeout_s = self.config.timeout_s;
+            let describe = |e: ureq::Error| match e {
+                ureq::Error::Timeout(t) => format!("timed out after {timeout_s} s ({t})"),
+                other => other.to_string(),
+            };
+            let mut resp = req
+                .send(body)
+                .map_err(|e| Failure::transport(format!("request failed: {}", describe(e))))?;
+            let status = resp.status().as_u16();
+            let text = resp
+                .body_mut()
+                .with_config()
+                .limit(MAX_RESPONSE_BYTES)
+                .read_to_string()
+                .map_err(|e| {
+                    Failure::transport(format!(
+                        "HTTP {status}, reading the response failed: {}",
+                        describe(e)
+                    ))
+                })?;
+            if !(200..300).contains(&status) {
+                return Err(Failure::transport(format!(
+                    "HTTP status {status}: {:?}",
+                    quote(text.trim())
+                )));
+            }
+            let v: Value = serde_json::from_str(&text).map_err(|e| {
+                Failure::answer(format!(
+                    "response is not JSON ({e}): {:?}",
+                    quote(text.trim())
                 ))
             })?;
-        if !(200..300).contains(&status) {
-            return Err(Failure::transport(format!(
-                "HTTP status {status}: {:?}",
-                quote(text.trim())
-            )));
+            let (pointer, field) = match self.config.protocol {
+                VlmProtocol::OpenAi => ("/choices/0/message/content", "choices[0].message.content"),
+                VlmProtocol::Ollama => ("/message/content", "message.content"),
+            };
+            let Some(content) = v.pointer(pointer).and_then(Value::as_str) else {
+                return Err(Failure::answer(format!(
+                    "response has no text {field}: {:?}",
+                    quote(text.trim())
+                )));
+            };
+            parse_choice(content, count).map_err(|e| Failure::answer(e.to_string()))
         }
-        let v: Value = serde_json::from_str(&text).map_err(|e| {
-            Failure::answer(format!(
-                "response is not JSON ({e}): {:?}",
-                quote(text.trim())
-            ))
-        })?;
-        let (pointer, field) = match self.config.protocol {
-            VlmProtocol::OpenAi => ("/choices/0/message/content", "choices[0].message.content"),
-            VlmProtocol::Ollama => ("/message/content", "message.content"),
-        };
-        let Some(content) = v.pointer(pointer).and_then(Value::as_str) else {
-            return Err(Failure::answer(format!(
-                "response has no text {field}: {:?}",
-                quote(text.trim())
-            )));
-        };
-        parse_choice(content, count).map_err(|e| Failure::answer(e.to_string()))
     }
-}
 
-impl SkillSelector for VlmSelector {
-    fn select(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> Result<SkillId> {
-        if descriptions.is_empty() {
-            return Err(Error::Insufficient(
-                "the VLM selector was given no skill descriptions to choose from".into(),
-            ));
-        }
-        let png = encode_png_rgb(image)?;
-        let prompt = self.prompt(descriptions);
-        let body = self.body(&prompt, &BASE64.encode(&png), descriptions.len());
-        let body = serde_json::to_vec(&body)
-            .map_err(|e| Error::backend("serialising the VLM request", e))?;
-        let total = self.config.retries as usize + 1;
-        let mut failures = Vec::with_capacity(total);
-        for i in 0..total {
-            match self.attempt(&body, descriptions.len()) {
-                Ok(id) => return Ok(id),
-                Err(f) => {
-                    let pause = f.transport && i + 1 < total;
-                    failures.push(format!("attempt {}: {}", i + 1, f.text));
-                    if pause {
-                        std::thread::sleep(RETRY_PAUSE);
+    impl SkillSelector for VlmSelector {
+        fn select(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> Result<SkillId> {
+            if descriptions.is_empty() {
+                return Err(Error::Insufficient(
+                    "the VLM selector was given no skill descriptions to choose from".into(),
+                ));
+            }
+            let png = encode_png_rgb(image)?;
+            let prompt = self.prompt(descriptions);
+            let body = self.body(&prompt, &BASE64.encode(&png), descriptions.len());
+            let body = serde_json::to_vec(&body)
+                .map_err(|e| Error::backend("serialising the VLM request", e))?;
+            let total = self.config.retries as usize + 1;
+            let mut failures = Vec::with_capacity(total);
+            for i in 0..total {
+                match self.attempt(&body, descriptions.len()) {
+                    Ok(id) => return Ok(id),
+                    Err(f) => {
+                        let pause = f.transport && i + 1 < total;
+                        failures.push(format!("attempt {}: {}", i + 1, f.text));
+                        if pause {
+                            std::thread::sleep(RETRY_PAUSE);
+                        }
                     }
                 }
             }
+            Err(Error::backend(
+                format!(
+                    "VLM selector ({} protocol, {}, model '{}'): no usable answer after {total} attempt{}",
+                    self.config.protocol,
+                    self.endpoint,
+                    self.config.model,
+                    if total == 1 { "" } else { "s" }
+                ),
+                failures.join("; "),
+            ))
         }
-        Err(Error::backend(
-            format!(
-                "VLM selector ({} protocol, {}, model '{}'): no usable answer after {total} attempt{}",
-                self.config.protocol,
-                self.endpoint,
-                self.config.model,
-                if total == 1 { "" } else { "s" }
-            ),
-            failures.join("; "),
-        ))
     }
 }
 
@@ -883,7 +894,7 @@ mod tests {
         let bad = |f: &dyn Fn(&mut VlmConfig), needle: &str| {
             let mut c = VlmConfig::new(VlmProtocol::OpenAi, "http://127.0.0.1:8000", "m");
             f(&mut c);
-            let e = VlmSelector::new(c).unwrap_err().to_string();
+            let e = c.validate().unwrap_err().to_string();
             assert!(e.contains(needle), "{needle}: {e}");
         };
         bad(
@@ -900,10 +911,17 @@ mod tests {
         bad(&|c| c.timeout_s = f64::NAN, "timeout_s");
         bad(&|c| c.max_tokens = 0, "max_tokens");
         bad(&|c| c.prompt = Some("".into()), "prompt");
-        bad(
-            &|c| c.api_key_env = Some("NESTDEX_SELECT_SURELY_UNSET_VARIABLE".into()),
-            "NESTDEX_SELECT_SURELY_UNSET_VARIABLE, which is not set",
-        );
+        // The API key is read when the client is built.
+        #[cfg(feature = "vlm")]
+        {
+            let mut c = VlmConfig::new(VlmProtocol::OpenAi, "http://127.0.0.1:8000", "m");
+            c.api_key_env = Some("NESTDEX_SELECT_SURELY_UNSET_VARIABLE".into());
+            let e = VlmSelector::new(c).unwrap_err().to_string();
+            assert!(
+                e.contains("NESTDEX_SELECT_SURELY_UNSET_VARIABLE, which is not set"),
+                "{e}"
+            );
+        }
         bad(
             &|c| {
                 c.protocol = VlmProtocol::Ollama;
@@ -911,11 +929,12 @@ mod tests {
             },
             "structured_outputs",
         );
-        #[cfg(not(feature = "tls"))]
-        bad(
-            &|c| c.base_url = "https://vlm.example".into(),
-            "`tls` feature",
-        );
+        #[cfg(all(feature = "vlm", not(feature = "tls")))]
+        {
+            let c = VlmConfig::new(VlmProtocol::OpenAi, "https://vlm.example", "m");
+            let e = VlmSelector::new(c).unwrap_err().to_string();
+            assert!(e.contains("`tls` feature"), "{e}");
+        }
         #[cfg(feature = "tls")]
         assert!(
             VlmSelector::new(VlmConfig::new(
@@ -955,6 +974,7 @@ mod tests {
     }
 
     #[test]
+    #[cfg(feature = "vlm")]
     fn debug_hides_the_token() {
         // Setting a variable needs `unsafe` in edition 2024 (denied here), so read one that is
         // always set: cargo sets CARGO_PKG_NAME for the test run, PATH is the fallback.
