@@ -627,11 +627,20 @@ fn collect_on<P: Platform>(mut platform: P, a: CollectArgs) -> CliResult<Output>
     } else {
         a.select.clone()
     };
+    let chosen_by = if a.select.is_empty() {
+        format!("task {} uses", platform.task())
+    } else {
+        "--select names".to_string()
+    };
     let order: Vec<SkillId> = names
         .iter()
         .map(|s| manifest.id(s))
         .collect::<Result<_, _>>()
-        .map_err(err("skill order".into()))?;
+        .map_err(err(format!(
+            "skill order ({chosen_by} {}; manifest {})",
+            names.join(", "),
+            a.skills.display()
+        )))?;
     let drive = match a.hand.as_str() {
         "skills" => HandDrive::Skills(parse_ensemble(&a.ensemble)?),
         "operator" => HandDrive::Operator {

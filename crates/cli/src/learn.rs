@@ -376,13 +376,17 @@ pub fn train_hvae_cmd(a: TrainHvaeArgs) -> CliResult<Output> {
             a.out.display()
         ));
     }
-    let (vae, r) = Hvae::train(&commands, &cfg, &device, !a.quiet)
+    let stop = crate::interrupt::stop_flag();
+    let (vae, r) = Hvae::train_with(&commands, &cfg, &device, !a.quiet, Some(&stop))
         .map_err(err("training the H-VAE".into()))?;
+    if r.epochs == 0 {
+        return fail("interrupted before the first epoch: nothing was trained or saved");
+    }
     vae.save(&a.out).map_err(err("saving the H-VAE".into()))?;
     let n = commands.len() / pair.hand_dof();
     Ok(Output {
         text: format!(
-            "H-VAE ({n} hand commands of {} episodes, {} → {}): reconstruction {:.4} → {:.4}, KL {:.3}, {:.1} s\nwrote {}",
+            "H-VAE ({n} hand commands of {} episodes, {} → {}): reconstruction {:.4} → {:.4}, KL {:.3}, {:.1} s{}\nwrote {}",
             eps.len(),
             cfg.command_dim,
             cfg.latent_dim,
@@ -390,10 +394,15 @@ pub fn train_hvae_cmd(a: TrainHvaeArgs) -> CliResult<Output> {
             r.final_recon,
             r.final_kl,
             r.seconds,
+            if r.interrupted {
+                format!(", interrupted after {} of {} epochs", r.epochs, cfg.epochs)
+            } else {
+                String::new()
+            },
             a.out.display()
         ),
         json: json!({ "commands": n, "episodes": eps.len(), "initial_recon": r.initial_recon, "final_recon": r.final_recon,
-                      "final_kl": r.final_kl, "seconds": r.seconds, "out": a.out }),
+                      "final_kl": r.final_kl, "seconds": r.seconds, "epochs": r.epochs, "interrupted": r.interrupted, "out": a.out }),
     })
 }
 

@@ -24,7 +24,8 @@ pub struct RetargetArgs {
     /// Landmarks CSV: `frame,x0,y0,z0,…,x20,y20,z20`, wrist-frame landmarks in metres.
     #[arg(long)]
     keypoints: PathBuf,
-    /// Output CSV: `frame,<joint names in URDF order>`.
+    /// Output CSV: `frame,<joint names in URDF order>,solved` (`solved` 0: the frame's
+    /// landmarks were missing or unusable and its row repeats the previous solution).
     #[arg(long)]
     out: PathBuf,
     /// Write the raw solutions, without the config's low-pass filter.
@@ -74,27 +75,42 @@ pub fn run(args: RetargetArgs) -> CliResult<Output> {
     let mut seq = SequenceRetargeter::new(solver, alpha);
     let mut out_cols: Vec<Vec<f64>> = vec![Vec::with_capacity(frame_col.len()); dof];
     let mut flat = vec![0.0; 3 * LANDMARK_COUNT];
+    let mut solved_col: Vec<f64> = Vec::with_capacity(frame_col.len());
+    let mut seen = std::collections::HashMap::with_capacity(frame_col.len());
     for (row, frame) in frame_col.iter().enumerate() {
+        let line = row + 2;
         if !frame.is_finite() {
+            return fail(format!("{src}: line {line}: the frame number is missing"));
+        }
+        if *frame < 0.0 || frame.fract() != 0.0 {
             return fail(format!(
-                "{src}: line {}: the frame number is missing",
-                row + 2
+                "{src}: line {line}: frame number {frame} is not a whole number ≥ 0"
+            ));
+        }
+        if let Some(first) = seen.insert(*frame as u64, line) {
+            return fail(format!(
+                "{src}: line {line}: frame {frame} appears again (first on line {first})"
             ));
         }
         for (f, c) in flat.iter_mut().zip(&coords) {
             *f = c[row];
         }
         let lm = landmarks_from_flat(&flat);
-        seq.step(lm.as_ref())
-            .map_err(err(&format!("{src}: frame {frame}")))?;
+        let solved = seq
+            .step(lm.as_ref())
+            .map_err(err(&format!("{src}: frame {frame}")))?
+            .is_some();
+        solved_col.push(f64::from(u8::from(solved)));
         for (col, v) in out_cols.iter_mut().zip(seq.output()) {
             col.push(*v);
         }
     }
     let mut header = vec!["frame".to_string()];
     header.extend(names.iter().cloned());
+    header.push("solved".into());
     let mut cols: Vec<&[f64]> = vec![&frame_col];
     cols.extend(out_cols.iter().map(Vec::as_slice));
+    cols.push(&solved_col);
     write_columns(&args.out, &header, &cols)?;
     let s = seq.stats();
     let median = s.solve_time_percentile(50.0).unwrap_or(f64::NAN) * 1e6;

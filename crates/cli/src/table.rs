@@ -45,6 +45,18 @@ impl Table {
         if names.is_empty() || names.iter().all(|n| n.is_empty()) {
             return fail(format!("{source}: the header is empty"));
         }
+        if let [only] = names.as_slice()
+            && let Some(sep) = [';', '\t', ' '].into_iter().find(|c| only.contains(*c))
+        {
+            let sep = match sep {
+                ';' => "semicolons",
+                '\t' => "tabs",
+                _ => "spaces",
+            };
+            return fail(format!(
+                "{source}: the header is a single column separated by {sep}; write the file comma-separated"
+            ));
+        }
         let mut columns = vec![Vec::new(); names.len()];
         for (i, rec) in rdr.records().enumerate() {
             let line = i + 2;

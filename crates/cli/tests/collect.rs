@@ -323,6 +323,61 @@ fn collect_then_train_then_roll_out_on_the_stub() {
     ]);
     assert_eq!(code, 2);
     assert!(err.contains("pinch"), "{err}");
+    // A manifest that lacks the task's skill names both; an --out that is a file is named.
+    let wrong = root.join("wrong.json");
+    std::fs::write(
+        &wrong,
+        r#"{"skills": [{"name": "pinch", "description": "pinch", "checkpoint": "grasp"}]}"#,
+    )
+    .unwrap();
+    let (code, _, err) = nestdex(&[
+        "collect",
+        "--task",
+        "bottle-grasp",
+        "--skills",
+        wrong.to_str().unwrap(),
+        "--out",
+        root.join("w").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("task bottle-grasp uses grasp") && err.contains("it lists: pinch"),
+        "{err}"
+    );
+    let file = root.join("a-file");
+    std::fs::write(&file, "").unwrap();
+    let (code, _, err) = nestdex(&[
+        "collect",
+        "--platform",
+        "stub",
+        "--task",
+        "reach",
+        "--skills",
+        manifest.to_str().unwrap(),
+        "--out",
+        file.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("is a file, not a directory"), "{err}");
+    let listed = root.join("list.json");
+    std::fs::write(
+        &listed,
+        r#"[{"name": "grasp", "description": "d", "checkpoint": "grasp"}]"#,
+    )
+    .unwrap();
+    let (code, _, err) = nestdex(&[
+        "collect",
+        "--platform",
+        "stub",
+        "--task",
+        "reach",
+        "--skills",
+        listed.to_str().unwrap(),
+        "--out",
+        root.join("l").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("bare list of skills"), "{err}");
     let _ = std::fs::remove_dir_all(&root);
 }
 

@@ -71,8 +71,12 @@ fn retargets_the_robots_own_key_vectors_back_to_its_posture() {
         .map(|l| l.split(',').map(|c| c.parse().unwrap()).collect())
         .collect();
     assert_eq!(rows.len(), 30);
-    // The skipped frame repeats the previous solution.
-    assert_eq!(rows[10][1..], rows[9][1..]);
+    let dof = tree.dofs().len();
+    assert!(header.ends_with(",solved"), "{header}");
+    // The skipped frame repeats the previous solution and is marked unsolved.
+    assert_eq!(rows[10][1..=dof], rows[9][1..=dof]);
+    assert_eq!((rows[9][dof + 1], rows[10][dof + 1]), (1.0, 0.0));
+    assert_eq!(rows.iter().filter(|r| r[dof + 1] == 1.0).count(), 29);
     for r in &rows {
         for (q, d) in r[1..].iter().zip(tree.dofs()) {
             assert!(*q >= d.lower && *q <= d.upper);
@@ -124,4 +128,136 @@ fn bad_configs_and_inputs_are_one_line_errors() {
     ]);
     assert_eq!(code, 2);
     assert!(err.contains("nowhere.urdf"), "{err}");
+
+    // Landmark files: frame numbers must be whole, non-negative and unique; a file written with
+    // semicolons is named as such; landmarks at 1e308 are skipped frames, not solves.
+    let mut header = String::from("frame");
+    for i in 0..21 {
+        header.push_str(&format!(",x{i},y{i},z{i}"));
+    }
+    let row = |frame: &str, v: f64| {
+        let mut r = frame.to_string();
+        for i in 0..63 {
+            r.push_str(&format!(",{}", v * (1.0 + i as f64 * 0.01)));
+        }
+        r
+    };
+    for (frames_rows, needle) in [
+        (
+            vec![row("0", 0.01), row("0", 0.01)],
+            "frame 0 appears again (first on line 2)",
+        ),
+        (
+            vec![row("-1", 0.01)],
+            "frame number -1 is not a whole number",
+        ),
+        (
+            vec![row("1.5", 0.01)],
+            "frame number 1.5 is not a whole number",
+        ),
+    ] {
+        std::fs::write(
+            &frames,
+            format!(
+                "{header}
+{}
+",
+                frames_rows.join(
+                    "
+"
+                )
+            ),
+        )
+        .unwrap();
+        let (code, _, err) = nestdex(&[
+            "retarget",
+            "--keypoints",
+            frames.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 2, "{needle}");
+        assert!(err.contains(needle), "{needle}: {err}");
+    }
+    std::fs::write(
+        &frames,
+        format!(
+            "{}
+{}
+",
+            header.replace(',', ";"),
+            row("0", 0.01).replace(',', ";")
+        ),
+    )
+    .unwrap();
+    let (code, _, err) = nestdex(&[
+        "retarget",
+        "--keypoints",
+        frames.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("separated by semicolons"), "{err}");
+    std::fs::write(
+        &frames,
+        format!(
+            "{header}
+{}
+{}
+",
+            row("0", 1e308),
+            row("1", 1e308)
+        ),
+    )
+    .unwrap();
+    let (code, stdout, err) = nestdex(&[
+        "retarget",
+        "--keypoints",
+        frames.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(
+        (v["solved"].as_u64(), v["skipped"].as_u64()),
+        (Some(0), Some(2)),
+        "{v}"
+    );
+    let written = std::fs::read_to_string(&out).unwrap();
+    assert!(
+        written.lines().skip(1).all(|l| l.ends_with(",0")),
+        "{written}"
+    );
+
+    // URDFs: a vector holding a non-number names its line; no movable joint is named.
+    let joint = |kind: &str, xyz: &str| {
+        format!(
+            "<robot name=\"r\">\n<link name=\"a\"/><link name=\"b\"/>\n<joint name=\"j\" type=\"{kind}\"><parent link=\"a\"/><child link=\"b\"/>\n<origin xyz=\"{xyz}\"/><axis xyz=\"0 0 1\"/><limit lower=\"0\" upper=\"1\" effort=\"1\" velocity=\"1\"/></joint>\n</robot>\n"
+        )
+    };
+    let urdf = dir.join("r.urdf");
+    for (text, needle) in [
+        (
+            joint("revolute", "0 abc 0"),
+            "line 4: xyz=\"0 abc 0\": 'abc' is not a number",
+        ),
+        (joint("fixed", "0 0 0"), "has no movable joint"),
+    ] {
+        std::fs::write(&urdf, text).unwrap();
+        std::fs::write(&frames, format!("{header}\n{}\n", row("0", 0.01))).unwrap();
+        let (code, _, err) = nestdex(&[
+            "retarget",
+            "--urdf",
+            urdf.to_str().unwrap(),
+            "--keypoints",
+            frames.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 2, "{needle}");
+        assert!(err.contains(needle), "{needle}: {err}");
+    }
 }

@@ -144,7 +144,22 @@ fn skill_demos_to_collection_to_rollout_on_the_simulator() {
         .unwrap()
         .episode(0)
         .unwrap();
-    assert!(r.len() > 100);
+    // How long a 10-step policy keeps the bottle up is not a property of the code; that the
+    // rollout ran until the task judge decided (a label on its last step) or to the step limit
+    // is.
+    let last_label = r
+        .events
+        .iter()
+        .rev()
+        .find(|e| e.kind == EventKind::SuccessLabel);
+    assert!(
+        r.len() == 1800 || last_label.is_some_and(|e| e.step + 1 == r.len()),
+        "{} steps, events {:?}",
+        r.len(),
+        r.events
+    );
+    assert_eq!(v["attempts"][0]["success"], r.success == Some(true), "{v}");
+    assert!(r.len() > 10, "{} steps", r.len());
     assert!(
         r.pairs[0]
             .hand_command

@@ -126,6 +126,13 @@ impl Dataset {
         let dir = dir.as_ref().to_path_buf();
         let json_path = dir.join(DATASET_FILE);
         description.validate_at(&json_path)?;
+        if dir.exists() && !dir.is_dir() {
+            return Err(Error::invalid(
+                &dir,
+                "dataset",
+                "is a file, not a directory (a dataset is a directory: give a new path)",
+            ));
+        }
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, "creating directory", e))?;
         if json_path.exists() {
             return Err(Error::invalid(

@@ -163,6 +163,12 @@ pub struct HvaeReport {
     pub final_kl: f64,
     /// Wall-clock seconds of training.
     pub seconds: f64,
+    /// Epochs trained.
+    #[serde(default)]
+    pub epochs: usize,
+    /// A stop request ended training before `config.epochs`.
+    #[serde(default)]
+    pub interrupted: bool,
 }
 
 struct Net {
@@ -226,6 +232,8 @@ pub struct Hvae {
     stats: NormStats,
     device: Device,
     varmap: Option<VarMap>,
+    /// Epochs trained (the checkpoint's step).
+    epochs_done: usize,
 }
 
 impl std::fmt::Debug for Hvae {
@@ -243,6 +251,19 @@ impl Hvae {
         config: &HvaeConfig,
         device: &Device,
         progress: bool,
+    ) -> Result<(Self, HvaeReport)> {
+        Self::train_with(commands, config, device, progress, None)
+    }
+
+    /// [`Hvae::train`], watching `stop`: once it is requested, training ends after the
+    /// current epoch and the model trained so far is returned ([`HvaeReport::interrupted`];
+    /// [`Hvae::save`] records the epochs done as the checkpoint's step).
+    pub fn train_with(
+        commands: &[f64],
+        config: &HvaeConfig,
+        device: &Device,
+        progress: bool,
+        stop: Option<&nestdex_core::StopFlag>,
     ) -> Result<(Self, HvaeReport)> {
         config.validate()?;
         let d = config.command_dim;
@@ -283,7 +304,12 @@ impl Hvae {
         let start = std::time::Instant::now();
         let (mut first, mut last, mut last_kl) = (f64::NAN, f64::NAN, f64::NAN);
         let mut batch_buf = Vec::with_capacity(config.batch * d);
+        let mut epochs_done = 0;
         for epoch in 0..config.epochs {
+            if stop.is_some_and(|f| f.is_requested()) {
+                break;
+            }
+            epochs_done = epoch + 1;
             for i in (1..n).rev() {
                 order.swap(i, rng.below(i + 1));
             }
@@ -328,6 +354,8 @@ impl Hvae {
             final_recon: last,
             final_kl: last_kl,
             seconds: start.elapsed().as_secs_f64(),
+            epochs: epochs_done,
+            interrupted: epochs_done < config.epochs,
         };
         Ok((
             Hvae {
@@ -336,6 +364,7 @@ impl Hvae {
                 stats,
                 device: device.clone(),
                 varmap: Some(varmap),
+                epochs_done,
             },
             report,
         ))
@@ -347,7 +376,7 @@ impl Hvae {
     }
 
     /// Saves `model.safetensors`, `config.json` and `stats.json` into `dir` as one checkpoint
-    /// of kind [`KIND`] at step `config.epochs` ([`nestdex_nn::CheckpointWriter`]: a crash
+    /// of kind [`KIND`] at step = the epochs trained ([`nestdex_nn::CheckpointWriter`]: a crash
     /// leaves the previous checkpoint or this one, complete).
     pub fn save(&self, dir: &Path) -> Result<()> {
         let Some(vm) = &self.varmap else {
@@ -355,7 +384,7 @@ impl Hvae {
                 "only a trained (not a loaded) H-VAE can be saved".into(),
             ));
         };
-        let mut w = nestdex_nn::CheckpointWriter::new(dir, KIND, self.config.epochs);
+        let mut w = nestdex_nn::CheckpointWriter::new(dir, KIND, self.epochs_done);
         w.tensors(MODEL_FILE, &nestdex_nn::varmap_tensors(vm))?;
         w.json(CONFIG_FILE, &self.config)?;
         w.json(STATS_FILE, &self.stats)?;
@@ -384,12 +413,14 @@ impl Hvae {
                 message: e.to_string(),
             })
         })?;
+        let epochs_done = ck.step().unwrap_or(config.epochs);
         Ok(Hvae {
             net,
             config,
             stats,
             device: device.clone(),
             varmap: None,
+            epochs_done,
         })
     }
 

@@ -76,12 +76,60 @@ fn reconstructs_synergy_commands_through_ten_latents() {
     let mut nan = test[..20].to_vec();
     nan[3] = f64::NAN;
     assert!(vae.encode(&nan, &mut zl).is_err());
-    // A mis-shaped checkpoint names the tensor.
-    let path = dir.join("model.safetensors");
-    let mut t = nestdex_nn::load_tensors(&path, &dev).unwrap();
+    // A checkpoint whose model lacks a tensor (written whole, so it passes the manifest's
+    // checks) names the tensor.
+    let ck = nestdex_nn::Checkpoint::open(&dir).unwrap();
+    let mut t = ck.load_tensors(nestdex_hvae::MODEL_FILE, &dev).unwrap();
     t.remove("mu.weight");
-    nestdex_nn::save_tensors(&path, &t).unwrap();
+    let mut w = nestdex_nn::CheckpointWriter::new(&dir, nestdex_hvae::KIND, ck.step().unwrap());
+    w.tensors(nestdex_hvae::MODEL_FILE, &t).unwrap();
+    for f in [nestdex_hvae::CONFIG_FILE, nestdex_hvae::STATS_FILE] {
+        w.bytes(f, ck.read(f).unwrap());
+    }
+    w.commit().unwrap();
     let e = Hvae::load(&dir, &dev).unwrap_err().to_string();
     assert!(e.contains("mu.weight"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_stop_request_ends_training_after_the_current_epoch_and_the_model_saves() {
+    let dev = Device::Cpu;
+    let train = synergy_commands(500, 3);
+    let cfg = HvaeConfig {
+        epochs: 3,
+        batch: 128,
+        ..HvaeConfig::default()
+    };
+    let stop = nestdex_core::StopFlag::new();
+    stop.request();
+    let (_, r) = Hvae::train_with(&train, &cfg, &dev, false, Some(&stop)).unwrap();
+    assert_eq!((r.epochs, r.interrupted), (0, true));
+    let idle = nestdex_core::StopFlag::new();
+    let (_, r) = Hvae::train_with(&train, &cfg, &dev, false, Some(&idle)).unwrap();
+    assert_eq!((r.epochs, r.interrupted), (3, false));
+    // Requested from another thread while a long run trains (as a signal handler would).
+    let long = HvaeConfig {
+        epochs: 1_000_000,
+        ..cfg
+    };
+    let stop = nestdex_core::StopFlag::new();
+    let handler = stop.clone();
+    let t = std::thread::spawn(move || {
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        handler.request();
+    });
+    let (vae, r) = Hvae::train_with(&train, &long, &dev, false, Some(&stop)).unwrap();
+    t.join().unwrap();
+    assert!(r.interrupted && r.epochs < 1_000_000, "{r:?}");
+    if r.epochs > 0 {
+        assert!(r.final_recon.is_finite());
+        let dir = std::env::temp_dir().join(format!("nestdex-hvae-stop-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        vae.save(&dir).unwrap();
+        // The checkpoint records the epochs actually trained.
+        let ck = nestdex_nn::Checkpoint::open(&dir).unwrap();
+        assert_eq!(ck.step(), Some(r.epochs));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

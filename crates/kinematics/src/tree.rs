@@ -140,6 +140,7 @@ impl KinematicTree {
 
     /// Parses a URDF document; `source_name` names it in errors.
     pub fn from_urdf_str_named(urdf: &str, source_name: &str, opts: BuildOptions) -> Result<Self> {
+        check_vectors(urdf, source_name)?;
         let robot = urdf_rs::read_from_string(urdf).map_err(|e| Error::Parse {
             source_name: source_name.to_string(),
             message: e.to_string(),
@@ -563,4 +564,31 @@ impl KinematicTree {
         }
         Ok(())
     }
+}
+
+/// Names the first `xyz` / `rpy` / `axis`-style vector attribute holding something that is not a
+/// number (urdf-rs only reports a wrong element count), with its line.
+fn check_vectors(urdf: &str, source_name: &str) -> Result<()> {
+    for (i, line) in urdf.lines().enumerate() {
+        for attr in ["xyz", "rpy"] {
+            let key = format!("{attr}=\"");
+            let mut rest = line;
+            while let Some(at) = rest.find(&key) {
+                let after = &rest[at + key.len()..];
+                let Some(end) = after.find('"') else { break };
+                let value = &after[..end];
+                if let Some(bad) = value.split_whitespace().find(|t| t.parse::<f64>().is_err()) {
+                    return Err(Error::Parse {
+                        source_name: source_name.to_string(),
+                        message: format!(
+                            "line {}: {attr}=\"{value}\": '{bad}' is not a number",
+                            i + 1
+                        ),
+                    });
+                }
+                rest = &after[end..];
+            }
+        }
+    }
+    Ok(())
 }

@@ -111,6 +111,12 @@ impl SequenceRetargeter {
             &mut self.ws,
             &mut self.solution,
         )?;
+        if !(report.mean_error.is_finite() && self.solution.iter().all(|v| v.is_finite())) {
+            // Landmarks far outside any hand (1e308 overflows the key vectors): not a solve.
+            // The output keeps the last solution, as for a frame with missing landmarks.
+            self.stats.skipped += 1;
+            return Ok(None);
+        }
         self.stats.solve_seconds.push(t0.elapsed().as_secs_f64());
         self.stats.errors.push(report.mean_error);
         self.stats.solved += 1;

@@ -142,6 +142,15 @@ impl VectorRetargeter {
     /// `fold_mimic = !ignore_mimic_joint`, see [`RetargetConfig::load_tree`]).
     pub fn new(config: &RetargetConfig, tree: KinematicTree) -> Result<Self> {
         config.validate("<config>")?;
+        if tree.dof() == 0 {
+            return Err(Error::Config {
+                source_name: "robot description".into(),
+                message: format!(
+                    "'{}' has no movable joint (every joint is fixed): there is nothing to retarget",
+                    tree.name()
+                ),
+            });
+        }
         let link = |n: &String| tree.link(n).map_err(Error::from);
         let origins = config
             .target_origin_link_names

@@ -82,6 +82,13 @@ impl SkillsManifest {
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+        let first = text.trim_start().chars().next();
+        if first == Some('[') || (first == Some('-') && !text.trim_start().starts_with("---")) {
+            return Err(Error::Config(format!(
+                "{}: the manifest is a bare list of skills; write it as a map with one key, `skills`: {{\"skills\": [{{\"name\": …, \"description\": …, \"checkpoint\": …}}]}}",
+                path.display()
+            )));
+        }
         let mut m: SkillsManifest = if path.extension().is_some_and(|e| e == "json") {
             serde_json::from_str(&text).map_err(|e| {
                 Error::Config(format!(
@@ -132,9 +139,12 @@ impl SkillsManifest {
             .iter()
             .position(|s| s.name == name)
             .map(SkillId)
-            .ok_or_else(|| Error::Unknown {
-                kind: "skill",
-                name: name.to_string(),
+            .ok_or_else(|| {
+                let listed: Vec<&str> = self.skills.iter().map(|s| s.name.as_str()).collect();
+                Error::Config(format!(
+                    "no skill '{name}' in the manifest (it lists: {})",
+                    listed.join(", ")
+                ))
             })
     }
 
