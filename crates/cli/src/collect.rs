@@ -13,9 +13,7 @@ use nestdex_copilot::{
 use nestdex_core::{ActionCodec, Blocking, ChunkPolicy, IdentityCodec, SelectionService, SkillId};
 use nestdex_data::{Dataset, DatasetDescription, Episode, META_TASK};
 use nestdex_ensemble::{AnyEnsembler, EnsembleMode};
-use nestdex_hardware::{
-    CommandGuard, DexterousHand, Error as _, ErrorKind, FollowerArm, GuardConfig,
-};
+use nestdex_hardware::{CommandGuard, DexterousHand, ErrorKind, FollowerArm, GuardConfig};
 use nestdex_hvae::Hvae;
 use nestdex_kinematics::robots;
 use nestdex_select::{ScriptedSelector, SkillsManifest};
@@ -961,40 +959,28 @@ fn measured(
 ) -> CliResult<(Vec<f64>, Vec<f64>)> {
     let mut a = nestdex_core::JointState::zeros(arm.dof());
     let mut h = nestdex_core::JointState::zeros(hand.dof());
-    // As in the loop's fault policy: a timeout or an unusable reading is retried (up to 5
-    // more times), anything else fails.
-    fn usable(s: &nestdex_core::JointState) -> bool {
-        s.q.iter().chain(&s.effort).all(|v| v.is_finite())
-    }
-    for what in ["arm", "hand"] {
-        let mut tries = 0;
-        loop {
-            tries += 1;
-            let (r, s) = if what == "arm" {
-                (
-                    arm.read_state(&mut a)
-                        .map_err(|e| (e.kind(), e.to_string())),
-                    &a,
-                )
-            } else {
-                (
-                    hand.read_state(&mut h)
-                        .map_err(|e| (e.kind(), e.to_string())),
-                    &h,
-                )
-            };
-            match r {
-                Ok(()) if usable(s) => break,
-                Ok(()) if tries < 6 => {}
-                Err((ErrorKind::Timeout, _)) if tries < 6 => {}
-                Ok(()) => {
-                    return fail(format!(
-                        "pair {k} {what}: no finite reading in {tries} reads"
-                    ));
-                }
-                Err((_, e)) => return fail(format!("pair {k} {what}: {e}")),
+    read_retrying(&format!("pair {k} arm"), &mut a, |s| arm.read_state(s))?;
+    read_retrying(&format!("pair {k} hand"), &mut h, |s| hand.read_state(s))?;
+    Ok((a.q, h.q))
+}
+
+/// One joint-state read that, as the loop's fault policy does, retries a timeout or a
+/// non-finite reading (up to 5 more times); any other error fails, naming `what`.
+fn read_retrying<E: nestdex_hardware::Error>(
+    what: &str,
+    state: &mut nestdex_core::JointState,
+    mut read: impl FnMut(&mut nestdex_core::JointState) -> Result<(), E>,
+) -> CliResult<()> {
+    let mut last = String::from("no finite reading");
+    for _ in 0..6 {
+        match read(state) {
+            Ok(()) if state.q.iter().chain(&state.effort).all(|v| v.is_finite()) => {
+                return Ok(());
             }
+            Ok(()) => {}
+            Err(e) if e.kind() == ErrorKind::Timeout => last = e.to_string(),
+            Err(e) => return fail(format!("{what}: {e}")),
         }
     }
-    Ok((a.q, h.q))
+    fail(format!("{what}: {last} (6 reads)"))
 }

@@ -10,6 +10,23 @@ use nestdex_kinematics::robots;
 
 use common::run_json as nestdex;
 
+/// `nestdex collect --platform stub --task reach --skills MANIFEST --out OUT EXTRA…`.
+fn collect_reach(manifest: &Path, out: &Path, extra: &[&str]) -> (i32, serde_json::Value, String) {
+    let mut args = vec![
+        "collect",
+        "--platform",
+        "stub",
+        "--task",
+        "reach",
+        "--skills",
+        manifest.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    nestdex(&args)
+}
+
 /// Ten demos of one closing skill on the built-in hand: from 0 (clamped into the limits) to a
 /// closed posture at 60 % of each joint's range, over 80–98 steps.
 fn skill_demos(dir: &Path) -> Vec<f64> {
@@ -83,21 +100,7 @@ fn collect_then_train_then_roll_out_on_the_stub() {
 
     // Collect three copilot episodes.
     let data = root.join("collected");
-    let (code, v, err) = nestdex(&[
-        "collect",
-        "--platform",
-        "stub",
-        "--task",
-        "reach",
-        "--episodes",
-        "3",
-        "--skills",
-        manifest.to_str().unwrap(),
-        "--out",
-        data.to_str().unwrap(),
-        "--quiet",
-        "--json",
-    ]);
+    let (code, v, err) = collect_reach(&manifest, &data, &["--episodes", "3", "--quiet", "--json"]);
     assert_eq!(code, 0, "{err}");
     let summary = &v["summary"];
     assert_eq!(summary["episodes"], 3, "{v}");
@@ -136,23 +139,18 @@ fn collect_then_train_then_roll_out_on_the_stub() {
     // short of the fault-free run's, in no more attempts, every attempt recorded and readable,
     // and every command finite.
     let faulty = root.join("faulty");
-    let (code, fv, err) = nestdex(&[
-        "collect",
-        "--platform",
-        "stub",
-        "--task",
-        "reach",
-        "--episodes",
-        "3",
-        "--skills",
-        manifest.to_str().unwrap(),
-        "--out",
-        faulty.to_str().unwrap(),
-        "--inject-faults",
-        "timeout=0.01,nan=0.001",
-        "--quiet",
-        "--json",
-    ]);
+    let (code, fv, err) = collect_reach(
+        &manifest,
+        &faulty,
+        &[
+            "--episodes",
+            "3",
+            "--inject-faults",
+            "timeout=0.01,nan=0.001",
+            "--quiet",
+            "--json",
+        ],
+    );
     assert_eq!(code, 0, "{err}");
     let fs = &fv["summary"];
     assert_eq!(fs["episodes"], 3, "{fv}");
@@ -179,24 +177,19 @@ fn collect_then_train_then_roll_out_on_the_stub() {
         );
     }
     // A disconnect ends its attempt; --stop-on-fault ends the collection there.
-    let (code, dv, err) = nestdex(&[
-        "collect",
-        "--platform",
-        "stub",
-        "--task",
-        "reach",
-        "--episodes",
-        "3",
-        "--skills",
-        manifest.to_str().unwrap(),
-        "--out",
-        root.join("disconnected").to_str().unwrap(),
-        "--inject-faults",
-        "disconnect@step=30",
-        "--stop-on-fault",
-        "--quiet",
-        "--json",
-    ]);
+    let (code, dv, err) = collect_reach(
+        &manifest,
+        &root.join("disconnected"),
+        &[
+            "--episodes",
+            "3",
+            "--inject-faults",
+            "disconnect@step=30",
+            "--stop-on-fault",
+            "--quiet",
+            "--json",
+        ],
+    );
     assert_eq!(code, 0, "{err}");
     assert_eq!(dv["summary"]["episodes"], 1, "{dv}");
     assert_eq!(dv["summary"]["faults"], 1, "{dv}");
@@ -212,19 +205,11 @@ fn collect_then_train_then_roll_out_on_the_stub() {
         .episode(0)
         .unwrap();
     assert_eq!(d.len(), 30);
-    let (code, _, err) = nestdex(&[
-        "collect",
-        "--platform",
-        "stub",
-        "--task",
-        "reach",
-        "--skills",
-        manifest.to_str().unwrap(),
-        "--out",
-        root.join("z").to_str().unwrap(),
-        "--inject-faults",
-        "timeuot=0.1",
-    ]);
+    let (code, _, err) = collect_reach(
+        &manifest,
+        &root.join("z"),
+        &["--inject-faults", "timeuot=0.1"],
+    );
     assert_eq!(code, 2);
     assert!(err.contains("did you mean 'timeout'"), "{err}");
 
@@ -346,17 +331,7 @@ fn collect_then_train_then_roll_out_on_the_stub() {
     );
     let file = root.join("a-file");
     std::fs::write(&file, "").unwrap();
-    let (code, _, err) = nestdex(&[
-        "collect",
-        "--platform",
-        "stub",
-        "--task",
-        "reach",
-        "--skills",
-        manifest.to_str().unwrap(),
-        "--out",
-        file.to_str().unwrap(),
-    ]);
+    let (code, _, err) = collect_reach(&manifest, &file, &[]);
     assert_eq!(code, 2);
     assert!(err.contains("is a file, not a directory"), "{err}");
     let listed = root.join("list.json");

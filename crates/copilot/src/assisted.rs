@@ -13,8 +13,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::fault::{self, Fault, FaultCounts, FaultPolicy, FaultSource};
 use crate::record::{
-    self, Clock, EpisodeResult, Outcome, RESERVED_STEPS, Recorder, SimClock, Tick, Timer,
-    WallClock, device_fault, named_event, record_guard, stage_fault,
+    self, Clock, EpisodeResult, Outcome, RESERVED_STEPS, Recorder, Tick, Timer, device_fault,
+    fault_event, named_event, pair_stage_fault, record_guard,
 };
 
 /// The devices of one arm–hand pair.
@@ -233,11 +233,7 @@ where
                 )));
             }
         }
-        let clock: Box<dyn Clock> = if config.realtime {
-            Box::new(WallClock::new())
-        } else {
-            Box::new(SimClock)
-        };
+        let clock = record::default_clock(config.realtime);
         Ok(Copilot {
             stop: None,
             devices,
@@ -612,22 +608,12 @@ where
         match self.react(st, &f) {
             Reaction::Hold => {
                 *held = true;
-                st.events.push(named_event(
-                    f.step,
-                    f.pair,
-                    fault::events::HELD,
-                    fault::kind_code(f.kind),
-                ));
+                st.events.push(fault_event(&f, fault::events::HELD));
                 Ok(())
             }
             Reaction::Record => {
                 st.faults.refused_commands += 1;
-                st.events.push(named_event(
-                    f.step,
-                    f.pair,
-                    fault::events::REFUSED,
-                    fault::kind_code(f.kind),
-                ));
+                st.events.push(fault_event(&f, fault::events::REFUSED));
                 Ok(())
             }
             Reaction::Stop => Err(f),
@@ -642,7 +628,7 @@ where
         if let Err(f) = self.sense(st, at) {
             return match self.react(st, &f) {
                 Reaction::Hold => {
-                    self.hold_cycle(st, step, &f);
+                    self.hold_cycle(st, &f);
                     Ok(true)
                 }
                 _ => Err(f),
@@ -708,15 +694,10 @@ where
 
     /// A held cycle after a sensing timeout: every pair is re-sent its last safe commands and
     /// recorded with the readings of the last full step.
-    fn hold_cycle(&mut self, st: &mut EpisodeState, step: usize, f: &Fault) {
+    fn hold_cycle(&mut self, st: &mut EpisodeState, f: &Fault) {
         st.timeouts_in_a_row += 1;
         st.faults.held_cycles += 1;
-        st.events.push(named_event(
-            step,
-            f.pair,
-            fault::events::HELD,
-            fault::kind_code(f.kind),
-        ));
+        st.events.push(fault_event(f, fault::events::HELD));
         self.hold_last_safe();
         for k in 0..self.devices.len() {
             let ps = &st.pairs[k];
@@ -761,25 +742,11 @@ where
             setup
                 .arm_map
                 .apply(&ps.leader_q, &mut ps.arm_raw)
-                .map_err(|e| {
-                    stage_fault(
-                        at,
-                        Some(k),
-                        FaultSource::ArmMap,
-                        format!("pair {k} leader map: {e}"),
-                    )
-                })?;
+                .map_err(|e| pair_stage_fault(at, k, FaultSource::ArmMap, "leader map", &e))?;
             ps.reports[0] = setup
                 .arm_guard
                 .apply(&ps.arm_raw, &mut ps.arm_safe)
-                .map_err(|e| {
-                    stage_fault(
-                        at,
-                        Some(k),
-                        FaultSource::ArmGuard,
-                        format!("pair {k} arm guard: {e}"),
-                    )
-                })?;
+                .map_err(|e| pair_stage_fault(at, k, FaultSource::ArmGuard, "arm guard", &e))?;
             // 3. Hand: clutch executor.
             let s = setup
                 .executor
@@ -789,12 +756,7 @@ where
                     &ps.hand.effort,
                 )
                 .map_err(|e| {
-                    stage_fault(
-                        at,
-                        Some(k),
-                        FaultSource::Executor,
-                        format!("pair {k} clutch executor: {e}"),
-                    )
+                    pair_stage_fault(at, k, FaultSource::Executor, "clutch executor", &e)
                 })?;
             ps.event = s.event;
             ps.index = s.index.get() as i64;
@@ -812,12 +774,7 @@ where
             ImageView::new(ps.frame.width, ps.frame.height, &ps.frame.rgb)
                 .and_then(|img| self.selector.begin(&img, &descs))
                 .map_err(|e| {
-                    stage_fault(
-                        at,
-                        Some(k),
-                        FaultSource::Selector,
-                        format!("pair {k} skill selection: {e}"),
-                    )
+                    pair_stage_fault(at, k, FaultSource::Selector, "skill selection", &e)
                 })?;
             st.serving = Some(k);
         }
@@ -847,11 +804,12 @@ where
                     ps.event = Event::AtStart;
                 }
                 Err(e) => {
-                    return Err(stage_fault(
+                    return Err(pair_stage_fault(
                         at,
-                        Some(k),
+                        k,
                         FaultSource::Selector,
-                        format!("pair {k} skill selection: {e}"),
+                        "skill selection",
+                        &e,
                     ));
                 }
             }
@@ -872,14 +830,7 @@ where
         ps.reports[1] = setup
             .hand_guard
             .apply(&ps.hand_raw, &mut ps.hand_safe)
-            .map_err(|e| {
-                stage_fault(
-                    at,
-                    Some(k),
-                    FaultSource::HandGuard,
-                    format!("pair {k} hand guard: {e}"),
-                )
-            })?;
+            .map_err(|e| pair_stage_fault(at, k, FaultSource::HandGuard, "hand guard", &e))?;
         // 4. Act.
         let dev = &mut self.devices[k];
         let arm = dev

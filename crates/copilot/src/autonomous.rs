@@ -10,8 +10,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::fault::{FaultCounts, FaultSource};
 use crate::record::{
-    self, Clock, EpisodeResult, Outcome, RESERVED_STEPS, Recorder, SimClock, Timer, WallClock,
-    device_fault, fault, record_guard, stage_fault,
+    self, EpisodeResult, Outcome, RESERVED_STEPS, Recorder, Timer, device_fault, fault,
+    pair_stage_fault, record_guard, stage_fault,
 };
 
 /// The devices of one pair under autonomous control (no leader, no clutch).
@@ -245,11 +245,7 @@ where
         }
         let mut time = Vec::with_capacity(reserve);
         let mut timer = Timer::new(self.config.rate_hz, reserve);
-        let mut clock: Box<dyn Clock> = if self.config.realtime {
-            Box::new(WallClock::new())
-        } else {
-            Box::new(SimClock)
-        };
+        let mut clock = record::default_clock(self.config.realtime);
         clock.start();
         let mut outcome = Outcome::StepLimit;
         'steps: for step in 0..max_steps {
@@ -350,12 +346,7 @@ where
                 at += ad + ld;
                 if let Err(e) = setup.codec.decode(latent, &mut hand_raw[k]) {
                     outcome = fault(
-                        stage_fault(
-                            when,
-                            Some(k),
-                            FaultSource::Decoder,
-                            format!("pair {k} hand decode: {e}"),
-                        ),
+                        pair_stage_fault(when, k, FaultSource::Decoder, "hand decode", &e),
                         &mut events,
                     );
                     break 'steps;
@@ -364,12 +355,7 @@ where
                     Ok(r) => r,
                     Err(e) => {
                         outcome = fault(
-                            stage_fault(
-                                when,
-                                Some(k),
-                                FaultSource::ArmGuard,
-                                format!("pair {k} arm guard: {e}"),
-                            ),
+                            pair_stage_fault(when, k, FaultSource::ArmGuard, "arm guard", &e),
                             &mut events,
                         );
                         break 'steps;
@@ -379,12 +365,7 @@ where
                     Ok(r) => r,
                     Err(e) => {
                         outcome = fault(
-                            stage_fault(
-                                when,
-                                Some(k),
-                                FaultSource::HandGuard,
-                                format!("pair {k} hand guard: {e}"),
-                            ),
+                            pair_stage_fault(when, k, FaultSource::HandGuard, "hand guard", &e),
                             &mut events,
                         );
                         break 'steps;

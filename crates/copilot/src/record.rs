@@ -281,6 +281,33 @@ pub(crate) fn stage_fault(
     }
 }
 
+/// A fault of pair `pair`'s software stage `source` (`what` names it in the message).
+pub(crate) fn pair_stage_fault(
+    at: (usize, f64),
+    pair: usize,
+    source: FaultSource,
+    what: &str,
+    e: &dyn std::fmt::Display,
+) -> Fault {
+    stage_fault(at, Some(pair), source, format!("pair {pair} {what}: {e}"))
+}
+
+/// The [`EventKind::Other`] event `name` recording fault `f`, survived (the value is its
+/// kind's code).
+pub(crate) fn fault_event(f: &Fault, name: &str) -> Recorded {
+    named_event(f.step, f.pair, name, crate::fault::kind_code(f.kind))
+}
+
+/// The clock a runner uses unless told otherwise: a [`WallClock`] when it paces in real time,
+/// else a [`SimClock`].
+pub(crate) fn default_clock(realtime: bool) -> Box<dyn Clock> {
+    if realtime {
+        Box::new(WallClock::new())
+    } else {
+        Box::new(SimClock)
+    }
+}
+
 /// An [`EventKind::Other`] event named `name` for pair `pair` at `step`.
 pub(crate) fn named_event(step: usize, pair: Option<usize>, name: &str, value: f64) -> Recorded {
     Recorded {
