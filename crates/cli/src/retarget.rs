@@ -4,12 +4,12 @@ use std::path::PathBuf;
 
 use clap::Args;
 use nestdex_kinematics::{KinematicTree, robots};
-use nestdex_retarget::landmarks::{LANDMARK_COUNT, landmarks_from_flat};
+use nestdex_retarget::landmark_csv::LandmarkSequence;
 use nestdex_retarget::{RetargetConfig, SequenceRetargeter};
 use serde_json::json;
 
-use crate::table::{Table, write_columns};
-use crate::{CliError, CliResult, Output, fail};
+use crate::table::write_columns;
+use crate::{CliError, CliResult, Output};
 
 /// Arguments of `nestdex retarget`.
 #[derive(Args, Debug)]
@@ -62,40 +62,15 @@ pub fn run(args: RetargetArgs) -> CliResult<Output> {
         config.filter_alpha()
     };
     let src = args.keypoints.display().to_string();
-    let table = Table::read_with(&args.keypoints, true)?;
-    let frame_col = table.column("frame", &src)?.to_vec();
-    let mut coords = Vec::with_capacity(3 * LANDMARK_COUNT);
-    for i in 0..LANDMARK_COUNT {
-        for axis in ["x", "y", "z"] {
-            coords.push(table.column(&format!("{axis}{i}"), &src)?);
-        }
-    }
+    let landmarks = LandmarkSequence::read(&args.keypoints).map_err(|e| CliError(e.to_string()))?;
+    let frame_col: Vec<f64> = landmarks.frames().iter().map(|&f| f as f64).collect();
     let names: Vec<String> = solver.tree().dof_names().map(str::to_string).collect();
     let dof = names.len();
     let mut seq = SequenceRetargeter::new(solver, alpha);
-    let mut out_cols: Vec<Vec<f64>> = vec![Vec::with_capacity(frame_col.len()); dof];
-    let mut flat = vec![0.0; 3 * LANDMARK_COUNT];
-    let mut solved_col: Vec<f64> = Vec::with_capacity(frame_col.len());
-    let mut seen = std::collections::HashMap::with_capacity(frame_col.len());
-    for (row, frame) in frame_col.iter().enumerate() {
-        let line = row + 2;
-        if !frame.is_finite() {
-            return fail(format!("{src}: line {line}: the frame number is missing"));
-        }
-        if *frame < 0.0 || frame.fract() != 0.0 {
-            return fail(format!(
-                "{src}: line {line}: frame number {frame} is not a whole number ≥ 0"
-            ));
-        }
-        if let Some(first) = seen.insert(*frame as u64, line) {
-            return fail(format!(
-                "{src}: line {line}: frame {frame} appears again (first on line {first})"
-            ));
-        }
-        for (f, c) in flat.iter_mut().zip(&coords) {
-            *f = c[row];
-        }
-        let lm = landmarks_from_flat(&flat);
+    let mut out_cols: Vec<Vec<f64>> = vec![Vec::with_capacity(landmarks.len()); dof];
+    let mut solved_col: Vec<f64> = Vec::with_capacity(landmarks.len());
+    for (row, frame) in landmarks.frames().iter().enumerate() {
+        let lm = landmarks.landmarks(row);
         let solved = seq
             .step(lm.as_ref())
             .map_err(err(&format!("{src}: frame {frame}")))?

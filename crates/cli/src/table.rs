@@ -15,23 +15,13 @@ pub struct Table {
 impl Table {
     /// Reads a CSV file with a header row; every cell must be a finite number.
     pub fn read(path: &Path) -> CliResult<Table> {
-        Self::read_with(path, false)
-    }
-
-    /// Reads a CSV file with a header row. With `allow_missing`, empty and NaN cells become NaN
-    /// (a missing value the caller handles); otherwise every cell must be a finite number.
-    pub fn read_with(path: &Path, allow_missing: bool) -> CliResult<Table> {
         let file = std::fs::File::open(path)
             .map_err(|e| CliError(format!("{}: cannot open: {e}", path.display())))?;
-        Self::from_reader(file, &path.display().to_string(), allow_missing)
+        Self::from_reader(file, &path.display().to_string())
     }
 
     /// Reads CSV from any reader; `source` names it in errors.
-    pub fn from_reader<R: std::io::Read>(
-        reader: R,
-        source: &str,
-        allow_missing: bool,
-    ) -> CliResult<Table> {
+    pub fn from_reader<R: std::io::Read>(reader: R, source: &str) -> CliResult<Table> {
         let mut rdr = csv::ReaderBuilder::new()
             .trim(csv::Trim::All)
             .flexible(true)
@@ -69,10 +59,6 @@ impl Table {
                 ));
             }
             for (c, cell) in rec.iter().enumerate() {
-                if allow_missing && (cell.is_empty() || cell.eq_ignore_ascii_case("nan")) {
-                    columns[c].push(f64::NAN);
-                    continue;
-                }
                 let v: f64 = cell.parse().map_err(|_| {
                     CliError(format!(
                         "{source}: line {line}, column '{}': '{cell}' is not a number",

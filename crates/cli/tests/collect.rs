@@ -213,6 +213,87 @@ fn collect_then_train_then_roll_out_on_the_stub() {
     assert_eq!(code, 2);
     assert!(err.contains("did you mean 'timeout'"), "{err}");
 
+    // Ctrl-C in the middle of a collection: exit 130 with the summary printed, every attempt
+    // on disk and readable, the episode in progress saved up to its last step with an
+    // operator-stop event and the `interrupted` outcome. The signal is sent once the first
+    // episode is on disk; if it lands between two episodes, no episode is in progress, so the
+    // run is repeated (at most three times) until one is interrupted mid-way.
+    let mut mid_episode = false;
+    for attempt in 0..3 {
+        let out = root.join(format!("sigint-{attempt}"));
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_nestdex"))
+            .args([
+                "collect",
+                "--platform",
+                "stub",
+                "--task",
+                "reach",
+                "--skills",
+            ])
+            .arg(&manifest)
+            .arg("--out")
+            .arg(&out)
+            .args(["--episodes", "1000", "--quiet", "--json"])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+        while Dataset::open(&out).map_or(0, |d| d.len()) == 0 {
+            assert!(std::time::Instant::now() < deadline, "no episode recorded");
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(37 * (attempt + 1)));
+        let status = std::process::Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success());
+        let code = loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break s.code();
+            }
+            assert!(std::time::Instant::now() < deadline, "no exit after SIGINT");
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        };
+        let output = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(code, Some(130), "{stderr}");
+        let v: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+        let summary = &v["summary"];
+        let n = summary["episodes"].as_u64().unwrap() as usize;
+        assert!((1..1000).contains(&n), "{v}");
+        let ds = Dataset::open(&out).unwrap();
+        assert_eq!(ds.len(), n, "every attempt is on disk");
+        let eps = ds.load_all().unwrap();
+        if summary["interrupted"] == 1 {
+            let last = eps.last().unwrap();
+            assert_eq!(
+                last.metadata["outcome"], "interrupted",
+                "{:?}",
+                last.metadata
+            );
+            let stop = last
+                .events
+                .iter()
+                .find(|e| e.kind == EventKind::OperatorStop)
+                .expect("a stop event");
+            assert_eq!(stop.step, last.len() - 1);
+            assert!(last.len() < 500, "stopped at step {}", last.len());
+            let cmd = last.pairs[0].hand_command.as_ref().unwrap();
+            assert!(cmd.as_slice().iter().all(|v| v.is_finite()));
+            assert!(
+                eps[..n - 1]
+                    .iter()
+                    .all(|e| e.metadata.get("outcome").map(String::as_str) != Some("interrupted"))
+            );
+            mid_episode = true;
+            break;
+        }
+        assert_eq!(summary["interrupted"], 0, "{v}");
+    }
+    assert!(mid_episode, "three signals, none landed in an episode");
+
     // Train a tiny outer policy on them and roll it out.
     let outer = root.join("outer");
     let (code, _, err) = nestdex(&[

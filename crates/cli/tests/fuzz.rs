@@ -21,6 +21,7 @@ const PARSERS: &[&str] = &[
     "checkpoint",
     "dinov3",
     "png",
+    "landmark-csv",
 ];
 
 struct Rng(u64);
@@ -320,6 +321,26 @@ fn target(name: &str, work: &Path) -> Target {
                     let bytes = std::fs::read(d.join("frame.png")).unwrap();
                     let b = nestdex_select::decode_png_rgb(&bytes).is_ok();
                     a && b
+                }),
+            }
+        }
+        "landmark-csv" => {
+            let mut text = String::from("frame");
+            for i in 0..21 {
+                text += &format!(",x{i},y{i},z{i}");
+            }
+            for f in 0..4 {
+                text += &format!("\n{f}");
+                for v in 0..63 {
+                    text += &format!(",{:.5}", (f * 63 + v) as f64 * 1.3e-3 - 0.04);
+                }
+            }
+            text.push('\n');
+            Target {
+                files: one("hand.csv", text.as_bytes()),
+                parse: Box::new(|d| {
+                    nestdex_retarget::landmark_csv::LandmarkSequence::read(d.join("hand.csv"))
+                        .is_ok()
                 }),
             }
         }

@@ -48,6 +48,7 @@
 pub mod camera;
 pub mod config;
 pub mod error;
+pub mod landmark_csv;
 pub mod landmarks;
 pub mod sequence;
 pub mod triangulate;

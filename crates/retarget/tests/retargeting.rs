@@ -3,7 +3,7 @@
 
 use nalgebra::Vector3;
 use nestdex_kinematics::{KinematicTree, robots};
-use nestdex_retarget::landmarks::{Landmarks, landmarks_from_flat};
+use nestdex_retarget::landmarks::Landmarks;
 use nestdex_retarget::{RetargetConfig, SequenceRetargeter, VectorRetargeter};
 use proptest::prelude::*;
 
@@ -210,16 +210,15 @@ fn recorded_sequence_on_the_project_hand() {
     let Some(shared) = nestdex_testkit::shared_dir("recorded_sequence_on_the_project_hand") else {
         return;
     };
-    let text = std::fs::read_to_string(shared.join("data/human_hand_right_621.csv")).unwrap();
-    let frames: Vec<Landmarks> = text
-        .lines()
-        .skip(1)
-        .map(|l| {
-            let v: Vec<f64> = l.split(',').skip(1).map(|c| c.parse().unwrap()).collect();
-            landmarks_from_flat(&v).unwrap()
-        })
+    let recorded = nestdex_retarget::landmark_csv::LandmarkSequence::read(
+        shared.join("data/human_hand_right_621.csv"),
+    )
+    .unwrap();
+    assert_eq!(recorded.len(), 621);
+    assert_eq!(recorded.frames()[620], 620);
+    let frames: Vec<Landmarks> = (0..recorded.len())
+        .map(|i| recorded.landmarks(i).unwrap())
         .collect();
-    assert_eq!(frames.len(), 621);
     let mut seq = SequenceRetargeter::new(builtin(), None);
     for f in &frames {
         seq.step(Some(f)).unwrap();
