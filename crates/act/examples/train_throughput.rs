@@ -13,7 +13,9 @@
 use std::time::Instant;
 
 use candle_core::Device;
-use nestdex_act::{OuterOptions, Preset, SkillInfo, TrainConfig, train_inner, train_outer_with};
+use nestdex_act::{
+    OuterOptions, Preset, SkillInfo, StateFeatures, TrainConfig, train_inner, train_outer_with,
+};
 use nestdex_data::{
     CameraDescription, CameraFrames, DatasetDescription, Episode, PairDescription, PairRecord,
     Signal,
@@ -168,7 +170,11 @@ fn main() {
                 &preset.transformer,
                 horizon,
                 &cfg(n),
-                &OuterOptions::default(),
+                // Every state feature, as the PyTorch replica reads them (equal parameter counts).
+                &OuterOptions {
+                    state_features: StateFeatures::All,
+                    ..OuterOptions::default()
+                },
                 &dev,
                 &out,
                 false,

@@ -236,6 +236,10 @@ pub struct OuterConfig {
     /// existed are absolute).
     #[serde(default)]
     pub arm_actions: ArmActions,
+    /// Which robot-state features it reads (`state_dim` counts them; checkpoints written before
+    /// this field existed read all).
+    #[serde(default = "StateFeatures::legacy")]
+    pub state_features: StateFeatures,
 }
 
 /// How an outer policy expresses its arm commands.
@@ -275,6 +279,73 @@ impl ArmActions {
     }
 }
 
+/// Which of each pair's robot-state features the outer policy reads. The recorded state of a
+/// pair is arm q, arm effort, hand q, hand effort (in that order); a policy reads a selection.
+///
+/// The default is [`Positions`](Self::Positions). Measured on the simulator
+/// (`docs/benchmarks.md`): the demonstrations' arm efforts stay within ±1 N·m, while a policy's
+/// first chunks move the arm harder and its efforts reach 10–33 N·m, tens of the
+/// demonstrations' spreads; a policy reading them then acts on inputs it never saw.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StateFeatures {
+    /// All four (what checkpoints written before this field read: [`legacy`](Self::legacy)).
+    All,
+    /// Arm q, hand q and hand effort: the arm's effort is left out.
+    NoArmEffort,
+    /// Arm q and hand q only.
+    #[default]
+    Positions,
+}
+
+impl StateFeatures {
+    /// Every selection, in the order of [`name`](Self::name)'s list.
+    pub const ALL: [StateFeatures; 3] = [
+        StateFeatures::All,
+        StateFeatures::NoArmEffort,
+        StateFeatures::Positions,
+    ];
+
+    /// What a checkpoint written before the selection existed reads: [`All`](Self::All).
+    pub fn legacy() -> Self {
+        StateFeatures::All
+    }
+
+    /// The name on the command line (`all`, `no-arm-effort`, `positions`).
+    pub fn name(self) -> &'static str {
+        match self {
+            StateFeatures::All => "all",
+            StateFeatures::NoArmEffort => "no-arm-effort",
+            StateFeatures::Positions => "positions",
+        }
+    }
+
+    /// The selection called `name`.
+    pub fn named(name: &str) -> Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|f| f.name() == name)
+            .ok_or_else(|| {
+                Error::Config(format!(
+                    "unknown state features '{name}' (all, no-arm-effort, positions)"
+                ))
+            })
+    }
+
+    /// The columns a policy reads from one pair's state `[arm q, arm effort, hand q, hand
+    /// effort]` of an arm with `arm` and a hand with `hand` joints, in order.
+    pub fn columns(self, arm: usize, hand: usize) -> Vec<usize> {
+        let arm_q = 0..arm;
+        let hand_q = 2 * arm..2 * arm + hand;
+        let hand_effort = 2 * arm + hand..2 * (arm + hand);
+        match self {
+            StateFeatures::All => (0..2 * (arm + hand)).collect(),
+            StateFeatures::NoArmEffort => arm_q.chain(hand_q).chain(hand_effort).collect(),
+            StateFeatures::Positions => arm_q.chain(hand_q).collect(),
+        }
+    }
+}
+
 /// The frozen image encoder an outer policy was trained on.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FrozenEncoder {
@@ -284,4 +355,28 @@ pub struct FrozenEncoder {
     pub tokens: usize,
     /// Token dimension.
     pub dim: usize,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::StateFeatures;
+
+    #[test]
+    fn state_features_pick_their_columns_of_a_pair() {
+        // arm 2, hand 3: [aq0 aq1 | ae0 ae1 | hq0 hq1 hq2 | he0 he1 he2].
+        assert_eq!(
+            StateFeatures::All.columns(2, 3),
+            (0..10).collect::<Vec<_>>()
+        );
+        assert_eq!(
+            StateFeatures::NoArmEffort.columns(2, 3),
+            vec![0, 1, 4, 5, 6, 7, 8, 9]
+        );
+        assert_eq!(StateFeatures::Positions.columns(2, 3), vec![0, 1, 4, 5, 6]);
+        for f in StateFeatures::ALL {
+            assert_eq!(StateFeatures::named(f.name()).unwrap(), f);
+        }
+        let e = StateFeatures::named("efforts").unwrap_err().to_string();
+        assert!(e.contains("no-arm-effort"), "{e}");
+    }
 }

@@ -37,7 +37,8 @@ mod outer;
 pub mod train;
 
 pub use config::{
-    ArmActions, FrozenEncoder, InnerConfig, OuterConfig, Preset, TrainConfig, TransformerConfig,
+    ArmActions, FrozenEncoder, InnerConfig, OuterConfig, Preset, StateFeatures, TrainConfig,
+    TransformerConfig,
 };
 pub use error::{Error, Result};
 pub use fast::FastInner;
@@ -47,6 +48,7 @@ pub use inner::{
 };
 pub use model::{DTYPE, ImageInput, InnerModel, OuterModel};
 pub use outer::{
-    OuterCheckpoint, OuterOptions, OuterPolicy, train_outer, train_outer_frozen, train_outer_with,
+    MAX_IMAGE_SHIFT, OuterCheckpoint, OuterOptions, OuterPolicy, train_outer, train_outer_frozen,
+    train_outer_with,
 };
 pub use train::{Convergence, HeldOutLoss, OPTIMIZER_FILE, TrainReport};

@@ -10,11 +10,14 @@ use nestdex_data::{DatasetDescription, Episode, NormAccumulator, NormStats, Oute
 use nestdex_vision::{CacheableEncoder, ConvEncoderConfig, EmbeddingCache};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ArmActions, FrozenEncoder, OuterConfig, TrainConfig, TransformerConfig};
+use crate::config::{
+    ArmActions, FrozenEncoder, OuterConfig, StateFeatures, TrainConfig, TransformerConfig,
+};
 use crate::error::{Error, Result};
 use crate::inner::{ACTION_STATS_FILE, OBS_STATS_FILE};
 use crate::model::{DTYPE, ImageInput, OuterModel};
 use crate::train::{self, Batch, Convergence, HeldOutLoss, TrainReport};
+use nestdex_nn::SplitMix64;
 
 /// The JSON stored beside an outer policy's weights.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -185,7 +188,19 @@ pub struct OuterOptions<'a> {
     pub fresh: bool,
     /// Once requested, training ends after the step in progress with its checkpoint saved.
     pub stop: Option<nestdex_core::StopFlag>,
+    /// Random-shift augmentation of the training frames: each frame of a training batch is
+    /// shifted by a random whole-pixel offset in −n..=n along each axis, the border repeating
+    /// its edge pixels (the same as padding by n and cropping back at a random place). 0 (the
+    /// default): off. Held-out batches and inference are never shifted. At most
+    /// [`MAX_IMAGE_SHIFT`]; not with a frozen encoder's cached tokens.
+    pub image_shift: usize,
+    /// Which robot-state features the policy reads (by default arm and hand positions:
+    /// [`StateFeatures`]).
+    pub state_features: StateFeatures,
 }
+
+/// The largest [`OuterOptions::image_shift`] (pixels).
+pub const MAX_IMAGE_SHIFT: usize = 16;
 
 /// [`train_outer`] with [`OuterOptions`]: relative arm actions, held-out loss curves, early
 /// stopping on convergence and step snapshots.
@@ -273,6 +288,8 @@ impl<'a> SampleSet<'a> {
 /// held-out sets).
 struct Assembler<'c> {
     caches: Option<&'c [EmbeddingCache]>,
+    /// The H-VAE of a latent policy (decodes its hand latents for the held-out joint error).
+    codec: Option<&'c dyn ActionCodec>,
     frozen: Option<FrozenEncoder>,
     arm_actions: ArmActions,
     horizon: usize,
@@ -280,7 +297,10 @@ struct Assembler<'c> {
     arm_dof: usize,
     hand_dof: usize,
     hand_act: usize,
+    /// The recorded state's length (every pair's arm q, arm effort, hand q, hand effort).
     state_dim: usize,
+    /// The columns of the recorded state the policy reads ([`StateFeatures`]), over all pairs.
+    state_cols: Vec<usize>,
     ncam: usize,
     image: (usize, usize),
     device: Device,
@@ -346,18 +366,27 @@ impl Assembler<'_> {
         Ok(())
     }
 
+    /// The policy's state features of a recorded state `full`, into `out`.
+    fn select(&self, full: &[f32], out: &mut [f32]) {
+        for (o, &c) in out.iter_mut().zip(&self.state_cols) {
+            *o = full[c];
+        }
+    }
+
     /// Normalisation statistics over states and (valid) action rows.
     fn stats(&self, set: &SampleSet<'_>) -> Result<(NormStats, NormStats)> {
         let samples = &set.samples;
         let row_len = self.row_len();
-        let mut acc_s = NormAccumulator::new(self.state_dim)?;
+        let mut acc_s = NormAccumulator::new(self.state_cols.len())?;
         let mut acc_a = NormAccumulator::new(row_len)?;
-        let mut st = vec![0f32; self.state_dim];
+        let mut full = vec![0f32; self.state_dim];
+        let mut st = vec![0f32; self.state_cols.len()];
         let mut acts = vec![0f32; self.horizon * row_len];
         let mut mask = vec![0f32; self.horizon];
         let stride = (samples.len() / 2000).max(1);
         for i in (0..samples.len()).step_by(stride) {
-            samples.fill_state(i, &mut st)?;
+            samples.fill_state(i, &mut full)?;
+            self.select(&full, &mut st);
             acc_s.push_f32(&st)?;
             self.actions(set, i, &mut acts, &mut mask)?;
             for (k, m) in mask.iter().enumerate() {
@@ -369,19 +398,25 @@ impl Assembler<'_> {
         Ok((acc_s.finish(1e-2)?, acc_a.finish(1e-2)?))
     }
 
-    /// A normalised batch of samples `idx`.
+    /// A normalised batch of samples `idx`; with `shift` (the largest offset and a generator),
+    /// every frame shifted by a random offset ([`OuterOptions::image_shift`]).
     fn batch(
         &self,
         set: &SampleSet<'_>,
         idx: &[usize],
         s_stats: &NormStats,
         a_stats: &NormStats,
+        mut shift: Option<(usize, &mut SplitMix64)>,
     ) -> Result<Batch<(ImageInput, Tensor)>> {
         let samples = &set.samples;
         let b = idx.len();
         let (h_img, w_img) = self.image;
-        let (ncam, state_dim, horizon, row_len) =
-            (self.ncam, self.state_dim, self.horizon, self.row_len());
+        let (ncam, state_dim, horizon, row_len) = (
+            self.ncam,
+            self.state_cols.len(),
+            self.horizon,
+            self.row_len(),
+        );
         let mut px = Vec::with_capacity(if self.caches.is_some() {
             0
         } else {
@@ -391,6 +426,7 @@ impl Assembler<'_> {
         let mut states = Vec::with_capacity(b * state_dim);
         let mut targets = Vec::with_capacity(b * horizon * row_len);
         let mut masks = Vec::with_capacity(b * horizon);
+        let mut full = vec![0f32; self.state_dim];
         let mut st = vec![0f32; state_dim];
         let mut acts = vec![0f32; horizon * row_len];
         let mut mask = vec![0f32; horizon];
@@ -409,19 +445,20 @@ impl Assembler<'_> {
             } else {
                 for c in 0..ncam {
                     let frame = samples.frame(i, c)?;
-                    // HWC u8 → CHW in [−1, 1].
-                    for ch in 0..3 {
-                        px.extend(
-                            frame
-                                .iter()
-                                .skip(ch)
-                                .step_by(3)
-                                .map(|&p| p as f32 / 127.5 - 1.0),
-                        );
+                    match shift.as_mut() {
+                        Some((n, rng)) => {
+                            let n = *n as i64;
+                            let mut draw = || rng.below(2 * n as usize + 1) as i64 - n;
+                            let (dy, dx) = (draw(), draw());
+                            push_shifted(&mut px, frame, (h_img, w_img), (dy, dx));
+                        }
+                        // HWC u8 → CHW in [−1, 1].
+                        None => push_shifted(&mut px, frame, (h_img, w_img), (0, 0)),
                     }
                 }
             }
-            samples.fill_state(i, &mut st)?;
+            samples.fill_state(i, &mut full)?;
+            self.select(&full, &mut st);
             s_stats.normalize_f32(&mut st)?;
             states.extend_from_slice(&st);
             self.actions(set, i, &mut acts, &mut mask)?;
@@ -458,10 +495,12 @@ impl Assembler<'_> {
     ) -> Result<HeldOutLoss> {
         let apr = self.act_per_pair();
         let (mut all, mut arm, mut hand) = ([0f64; 2], [0f64; 2], [0f64; 2]);
+        let mut joint = [0f64; 2];
         for part in idx.chunks(64) {
-            let batch = self.batch(samples, part, stats.0, stats.1)?;
+            let batch = self.batch(samples, part, stats.0, stats.1, None)?;
             let pred = model.forward_t(&batch.inputs.0, &batch.inputs.1, false)?;
             let pred: Vec<f32> = pred.flatten_all()?.to_vec1()?;
+            self.hand_joint_error(samples, part, &pred, stats.1, &mut joint)?;
             let target: Vec<f32> = batch.target.flatten_all()?.to_vec1()?;
             let mask: Vec<f32> = match &batch.mask {
                 Some(m) => m.flatten_all()?.to_vec1()?,
@@ -495,7 +534,75 @@ impl Assembler<'_> {
             loss: mean(all),
             arm: mean(arm),
             hand: mean(hand),
+            hand_joint: mean(joint),
         })
+    }
+
+    /// Adds to `acc` (sum, count) the absolute errors of the hand commands that the normalised
+    /// predictions `pred` of samples `idx` come to (H-VAE latents decoded by the codec) against
+    /// the commands recorded, over the valid chunk rows.
+    fn hand_joint_error(
+        &self,
+        set: &SampleSet<'_>,
+        idx: &[usize],
+        pred: &[f32],
+        a_stats: &NormStats,
+        acc: &mut [f64; 2],
+    ) -> Result<()> {
+        let (horizon, row_len, apr) = (self.horizon, self.row_len(), self.act_per_pair());
+        let mut row = vec![0f32; row_len];
+        let mut truth = vec![0f32; horizon * self.hand_dof];
+        let mut mask = vec![0f32; horizon];
+        let mut latent = vec![0f64; self.hand_act];
+        let mut command = vec![0f64; self.hand_dof];
+        for (j, &i) in idx.iter().enumerate() {
+            set.samples.fill_mask(i, &mut mask)?;
+            for p in 0..self.pairs {
+                set.samples.fill_hand_actions(i, p, &mut truth)?;
+                for k in (0..horizon).filter(|&k| mask[k] > 0.0) {
+                    row.copy_from_slice(&pred[(j * horizon + k) * row_len..][..row_len]);
+                    a_stats.denormalize_f32(&mut row)?;
+                    let h = &row[p * apr + self.arm_dof..(p + 1) * apr];
+                    match self.codec {
+                        Some(c) => {
+                            for (l, v) in latent.iter_mut().zip(h) {
+                                *l = f64::from(*v);
+                            }
+                            c.decode(&latent, &mut command)
+                                .map_err(|e| Error::Config(e.to_string()))?;
+                        }
+                        None => {
+                            for (c, v) in command.iter_mut().zip(h) {
+                                *c = f64::from(*v);
+                            }
+                        }
+                    }
+                    let t = &truth[k * self.hand_dof..(k + 1) * self.hand_dof];
+                    for (c, t) in command.iter().zip(t) {
+                        acc[0] += (c - f64::from(*t)).abs();
+                        acc[1] += 1.0;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Appends HWC u8 `frame` (`h` × `w` × 3) to `px` as CHW values in [−1, 1], shifted by
+/// `(dy, dx)` pixels: output pixel (y, x) is input pixel (y + dy, x + dx), clamped to the image
+/// (the edge repeats).
+fn push_shifted(px: &mut Vec<f32>, frame: &[u8], (h, w): (usize, usize), (dy, dx): (i64, i64)) {
+    let clamp = |v: i64, n: usize| v.clamp(0, n as i64 - 1) as usize;
+    for ch in 0..3 {
+        for y in 0..h {
+            let sy = clamp(y as i64 + dy, h);
+            let row = &frame[sy * w * 3..(sy + 1) * w * 3];
+            px.extend((0..w).map(|x| {
+                let sx = clamp(x as i64 + dx, w);
+                row[sx * 3 + ch] as f32 / 127.5 - 1.0
+            }));
+        }
     }
 }
 
@@ -515,6 +622,17 @@ fn train_outer_impl(
 ) -> Result<TrainReport> {
     transformer.validate()?;
     train_cfg.validate()?;
+    if options.image_shift > MAX_IMAGE_SHIFT {
+        return Err(Error::Config(format!(
+            "image shift {} px: at most {MAX_IMAGE_SHIFT}",
+            options.image_shift
+        )));
+    }
+    if options.image_shift > 0 && caches.is_some() {
+        return Err(Error::Config(
+            "image shift augmentation needs pixels; a frozen encoder's cached tokens cannot be shifted".into(),
+        ));
+    }
     let set = SampleSet::new(episodes, description, horizon, codec)?;
     let samples = &set.samples;
     if samples.is_empty() {
@@ -588,19 +706,36 @@ fn train_outer_impl(
         None => None,
     };
     let state_dim = samples.state_dim();
+    if state_dim != pairs * 2 * (arm_dof + hand_dof) {
+        return Err(Error::Config(format!(
+            "the outer policy needs each pair's arm q, arm effort, hand q and hand effort ({} values per pair); the dataset's state has {}",
+            2 * (arm_dof + hand_dof),
+            state_dim / pairs.max(1)
+        )));
+    }
+    let per_pair = options.state_features.columns(arm_dof, hand_dof);
+    let state_cols: Vec<usize> = (0..pairs)
+        .flat_map(|p| {
+            per_pair
+                .iter()
+                .map(move |c| p * 2 * (arm_dof + hand_dof) + c)
+        })
+        .collect();
     let config = OuterConfig {
         transformer: transformer.clone(),
         horizon,
         pairs,
-        state_dim: state_dim / pairs,
+        state_dim: per_pair.len(),
         action_dim: act_per_pair,
         vision,
         cameras: cameras.len(),
         frozen: frozen.clone(),
         arm_actions: options.arm_actions,
+        state_features: options.state_features,
     };
     let asm = Assembler {
         caches,
+        codec,
         frozen,
         arm_actions: options.arm_actions,
         horizon,
@@ -609,6 +744,7 @@ fn train_outer_impl(
         hand_dof,
         hand_act,
         state_dim,
+        state_cols,
         ncam: cameras.len(),
         image: config.vision.image_size,
         device: device.clone(),
@@ -685,6 +821,8 @@ fn train_outer_impl(
     } else {
         options.eval_every
     };
+    // The shift augmentation's draws, reproducible for a seed and a starting step.
+    let mut shift_rng = SplitMix64::new(train_cfg.seed ^ 0x5_41F7_A06D ^ start as u64);
     let mut held: Vec<HeldOutLoss> = Vec::new();
     if let Some(h) = &held_samples
         && start == 0
@@ -700,7 +838,10 @@ fn train_outer_impl(
         &mut opt,
         progress,
         options.stop.as_ref(),
-        |idx| asm.batch(&set, idx, &s_stats, &a_stats),
+        |idx| {
+            let shift = (options.image_shift > 0).then_some((options.image_shift, &mut shift_rng));
+            asm.batch(&set, idx, &s_stats, &a_stats, shift)
+        },
         |(img, state)| model.forward_t(img, state, true),
         |step, opt| save_to(out, step, opt),
         |done, opt| {
@@ -797,6 +938,20 @@ impl OuterPolicy {
         let checkpoint: OuterCheckpoint =
             train::load_checkpoint(dir, "outer", |c: &OuterCheckpoint| &c.kind)?;
         let c = &checkpoint.model;
+        let features = c
+            .state_features
+            .columns(checkpoint.arm_dof, checkpoint.hand_dof)
+            .len();
+        if c.state_dim != features {
+            return Err(Error::Config(format!(
+                "outer policy {}: state_dim {} does not match its state features '{}' of a {}-joint arm and a {}-joint hand ({features} values)",
+                dir.display(),
+                c.state_dim,
+                c.state_features.name(),
+                checkpoint.arm_dof,
+                checkpoint.hand_dof
+            )));
+        }
         let ck = nestdex_nn::Checkpoint::open(dir)?;
         let s_stats =
             NormStats::load_expecting(&ck.verified_path(OBS_STATS_FILE)?, c.pairs * c.state_dim)?;
@@ -830,10 +985,13 @@ impl OuterPolicy {
         frames: &[nestdex_core::ImageView<'_>],
     ) -> Result<Vec<f32>> {
         let c = &self.checkpoint.model;
-        if state.len() != c.pairs * c.state_dim {
+        let (arm_dof, hand_dof) = (self.checkpoint.arm_dof, self.checkpoint.hand_dof);
+        // The recorded state of a pair: arm q, arm effort, hand q, hand effort.
+        let full = 2 * (arm_dof + hand_dof);
+        if state.len() != c.pairs * full {
             return Err(Error::Observation(format!(
                 "expected a {}-value robot state, got {}",
-                c.pairs * c.state_dim,
+                c.pairs * full,
                 state.len()
             )));
         }
@@ -848,7 +1006,10 @@ impl OuterPolicy {
                 c.cameras, c.vision.image_size.0, c.vision.image_size.1
             )));
         }
-        let mut st: Vec<f32> = state.iter().map(|&v| v as f32).collect();
+        let columns = c.state_features.columns(arm_dof, hand_dof);
+        let mut st: Vec<f32> = (0..c.pairs)
+            .flat_map(|p| columns.iter().map(move |&k| state[p * full + k] as f32))
+            .collect();
         self.s_stats.normalize_f32(&mut st)?;
         let images = match (&c.frozen, &self.encoder) {
             (Some(f), Some(encoder)) => {
@@ -903,12 +1064,11 @@ impl OuterPolicy {
         let state_t = Tensor::from_vec(st, (1, c.pairs, c.state_dim), &self.device)?;
         let y = self.model.forward_t(&images, &state_t, false)?;
         let mut out: Vec<f32> = y.flatten_all()?.to_vec1()?;
-        let arm_dof = self.checkpoint.arm_dof;
         for row in out.chunks_exact_mut(c.pairs * c.action_dim) {
             self.a_stats.denormalize_f32(row)?;
             if c.arm_actions == ArmActions::Relative {
                 for p in 0..c.pairs {
-                    let q = &state[p * c.state_dim..p * c.state_dim + arm_dof];
+                    let q = &state[p * full..p * full + arm_dof];
                     for (a, q) in row[p * c.action_dim..p * c.action_dim + arm_dof]
                         .iter_mut()
                         .zip(q)
@@ -955,5 +1115,51 @@ impl ChunkPolicy for OuterPolicy {
             *d = f64::from(*v);
         }
         nestdex_core::check_finite("outer policy chunk", out.as_slice())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::push_shifted;
+
+    /// A 2 × 3 RGB frame whose pixel (y, x), channel c holds 100·c + 10·y + x.
+    fn frame() -> Vec<u8> {
+        let mut f = Vec::new();
+        for y in 0..2u8 {
+            for x in 0..3u8 {
+                for c in 0..3u8 {
+                    f.push(100 * c + 10 * y + x);
+                }
+            }
+        }
+        f
+    }
+
+    /// The shifted frame back as CHW byte values.
+    fn shifted(dy: i64, dx: i64) -> Vec<u8> {
+        let mut px = Vec::new();
+        push_shifted(&mut px, &frame(), (2, 3), (dy, dx));
+        px.iter()
+            .map(|v| ((v + 1.0) * 127.5).round() as u8)
+            .collect()
+    }
+
+    #[test]
+    fn no_shift_is_the_chw_frame() {
+        let want: Vec<u8> = (0..3u8)
+            .flat_map(|c| (0..2u8).flat_map(move |y| (0..3u8).map(move |x| 100 * c + 10 * y + x)))
+            .collect();
+        assert_eq!(shifted(0, 0), want);
+    }
+
+    #[test]
+    fn a_shift_moves_the_content_and_repeats_the_edge() {
+        // Output (y, x) reads input (y + dy, x + dx), clamped. Channel 0 only.
+        assert_eq!(&shifted(0, 1)[..6], &[1, 2, 2, 11, 12, 12]);
+        assert_eq!(&shifted(0, -1)[..6], &[0, 0, 1, 10, 10, 11]);
+        assert_eq!(&shifted(1, 0)[..6], &[10, 11, 12, 10, 11, 12]);
+        assert_eq!(&shifted(-5, 7)[..6], &[2, 2, 2, 2, 2, 2]);
+        // Channel 2 of a shifted frame.
+        assert_eq!(&shifted(-1, 1)[12..], &[201, 202, 202, 201, 202, 202]);
     }
 }

@@ -49,6 +49,16 @@ pub struct HeldOutLoss {
     pub arm: f64,
     /// Mean |error| over the hand columns (commands or latents).
     pub hand: f64,
+    /// Mean |error| of the hand commands the policy's chunks come to, in the hand's joint units
+    /// (rad): for an H-VAE policy its latents decoded, otherwise its hand commands, against the
+    /// commands recorded, so both variants compare on what is sent to the hand (NaN where not
+    /// measured).
+    #[serde(default = "nan")]
+    pub hand_joint: f64,
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 /// When to stop training: the mean held-out loss over the last `window` fraction of the steps

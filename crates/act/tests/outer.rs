@@ -93,6 +93,7 @@ fn every_parameter_receives_a_gradient() {
         cameras: 1,
         frozen: None,
         arm_actions: Default::default(),
+        state_features: nestdex_act::StateFeatures::All,
     };
     let model =
         OuterModel::new(&cfg, nestdex_nn::seeded_builder(&vm, 2, DType::F32, &dev)).unwrap();
@@ -185,6 +186,26 @@ fn learns_where_to_go_from_the_image() {
         policy.predict_raw(&[0.0; 54], &views).unwrap(),
         again.predict_raw(&[0.0; 54], &views).unwrap()
     );
+    // By default the policy reads positions only: efforts leave its chunk unchanged, a joint
+    // position does not.
+    assert_eq!(
+        policy.checkpoint().model.state_features,
+        nestdex_act::StateFeatures::Positions
+    );
+    assert_eq!(policy.checkpoint().model.state_dim, 27);
+    let mut efforts = [0.0; 54];
+    efforts[7..14].fill(25.0);
+    efforts[34..54].fill(3.0);
+    assert_eq!(
+        policy.predict_raw(&efforts, &views).unwrap(),
+        policy.predict_raw(&[0.0; 54], &views).unwrap()
+    );
+    let mut moved = [0.0; 54];
+    moved[14] = 0.5;
+    assert_ne!(
+        policy.predict_raw(&moved, &views).unwrap(),
+        policy.predict_raw(&[0.0; 54], &views).unwrap()
+    );
     // Wrong observations are errors.
     assert!(policy.predict_raw(&[0.0; 53], &views).is_err());
     let small = vec![0u8; 16 * 16 * 3];
@@ -233,6 +254,8 @@ fn relative_arm_actions_with_held_out_curve_and_snapshots() {
         snapshots: vec![60],
         fresh: false,
         stop: None,
+        image_shift: 2,
+        state_features: nestdex_act::StateFeatures::NoArmEffort,
     };
     let report = train_outer_with(
         &episodes,

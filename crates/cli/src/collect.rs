@@ -19,12 +19,13 @@ use nestdex_kinematics::robots;
 use nestdex_select::{ScriptedSelector, SkillsManifest};
 use nestdex_sim::Rng;
 use nestdex_sim::human::HumanSkill;
+use nestdex_sim::tasks::Diagnosis;
 use nestdex_sim::teleop::RetargetedOperator;
 use serde_json::json;
 
 use crate::platform::{
-    FaultSpec, Faulty, META_SCENE_SEED, Platform, PlatformKind, SimPlatform, StubPlatform,
-    check_platform,
+    FaultSpec, Faulty, META_FAILURE, META_SCENE_SEED, Platform, PlatformKind, SimPlatform,
+    StubPlatform, check_platform,
 };
 use crate::{CliError, CliResult, Output, fail};
 
@@ -244,6 +245,8 @@ pub(crate) struct Attempt {
     pub faults_met: usize,
     /// Cycles it held after a timeout or an unusable reading.
     pub held_cycles: usize,
+    /// What the episode's objects went through, where the platform can tell.
+    pub diagnosis: Option<Diagnosis>,
 }
 
 impl Attempt {
@@ -266,7 +269,32 @@ impl Attempt {
             duration_s: result.episode.len() as f64 / rate_hz,
             faults_met,
             held_cycles: meta("faults.held_cycles"),
+            diagnosis: None,
         }
+    }
+
+    /// Takes the platform's diagnosis of the episode just run and records it in `episode`'s
+    /// metadata (`failure`, `first_hold_s`, `max_lift_m`, `peak_force_n`).
+    fn diagnose<P: Platform + ?Sized>(&mut self, platform: &P, episode: &mut Episode) {
+        let Some(d) = platform.diagnosis(self.success()) else {
+            return;
+        };
+        let m = &mut episode.metadata;
+        m.insert(
+            META_FAILURE.into(),
+            d.failure.map_or("none", |f| f.name()).into(),
+        );
+        if let Some(t) = d.first_hold_s {
+            m.insert("first_hold_s".into(), format!("{t:.2}"));
+        }
+        m.insert("max_lift_m".into(), format!("{:.4}", d.max_lift_m));
+        m.insert("peak_force_n".into(), format!("{:.2}", d.peak_force_n));
+        self.diagnosis = Some(d);
+    }
+
+    /// The failure mode's name, if the platform diagnosed one.
+    pub fn failure(&self) -> Option<&'static str> {
+        self.diagnosis.as_ref()?.failure.map(|f| f.name())
     }
 
     /// True when the episode was labelled successful.
@@ -292,6 +320,8 @@ pub(crate) struct Summary {
     fault_reasons: Vec<(usize, String)>,
     /// Episodes ended by a stop request.
     interrupted: usize,
+    /// Failed episodes per diagnosed failure mode.
+    failures: std::collections::BTreeMap<&'static str, usize>,
 }
 
 impl Summary {
@@ -329,6 +359,13 @@ impl Summary {
                 .iter()
                 .filter(|a| a.outcome == Outcome::Interrupted)
                 .count(),
+            failures: results.iter().filter_map(Attempt::failure).fold(
+                std::collections::BTreeMap::new(),
+                |mut m, f| {
+                    *m.entry(f).or_insert(0) += 1;
+                    m
+                },
+            ),
         }
     }
 
@@ -349,6 +386,14 @@ impl Summary {
         if self.interrupted > 0 {
             line.push_str(", interrupted");
         }
+        if !self.failures.is_empty() {
+            let f: Vec<String> = self
+                .failures
+                .iter()
+                .map(|(k, n)| format!("{k} {n}"))
+                .collect();
+            line.push_str(&format!("; failures: {}", f.join(", ")));
+        }
         for (e, reason) in &self.fault_reasons {
             line.push_str(&format!("\n  episode {e} fault: {reason}"));
         }
@@ -361,7 +406,7 @@ impl Summary {
                 "p99_step_ms": self.p99_step_ms, "missed_deadlines": self.missed,
                 "fault_reasons": self.fault_reasons.iter().map(|(e, r)| json!({"episode": e, "reason": r})).collect::<Vec<_>>(),
                 "interrupted": self.interrupted, "device_faults_met": self.faults_met,
-                "held_cycles": self.held_cycles })
+                "held_cycles": self.held_cycles, "failures": self.failures })
     }
 }
 
@@ -587,8 +632,9 @@ pub(crate) fn run_copilot<P: Platform>(
             let hands: Vec<_> = p.devices().iter().map(|d| &d.hand).collect();
             platform.judge(step, &arms, &hands)
         });
-        let attempt = Attempt::new(&result, rate);
+        let mut attempt = Attempt::new(&result, rate);
         let mut episode = result.episode;
+        attempt.diagnose(&*platform, &mut episode);
         episode
             .metadata
             .insert(META_TASK.into(), platform.task().to_string());
@@ -917,13 +963,14 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
         if let RolloutPolicy::Outer(p) = auto.into_policy() {
             slot = Some(*p);
         }
-        let attempt = Attempt::new(&result, description.control_rate_hz);
-        if attempt.outcome == Outcome::Interrupted && result.episode.is_empty() {
+        let mut attempt = Attempt::new(&result, description.control_rate_hz);
+        let mut episode = result.episode;
+        attempt.diagnose(&platform, &mut episode);
+        if attempt.outcome == Outcome::Interrupted && episode.is_empty() {
             break;
         }
         // A fault before the first step leaves nothing to record; its reason is in the summary.
-        if let Some(ds) = ds.as_mut().filter(|_| !result.episode.is_empty()) {
-            let mut episode = result.episode.clone();
+        if let Some(ds) = ds.as_mut().filter(|_| !episode.is_empty()) {
             episode
                 .metadata
                 .insert(META_TASK.into(), platform.task().to_string());
@@ -947,7 +994,7 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
         text,
         json: json!({ "task": platform.task(), "policy": a.policy, "hvae": a.hvae, "ensemble": a.ensemble,
                       "summary": s.json(),
-                      "attempts": results.iter().enumerate().map(|(e, a)| json!({"scene_seed": platform.scene_seed(e as u64), "success": a.success(), "duration_s": a.duration_s})).collect::<Vec<_>>() }),
+                      "attempts": results.iter().enumerate().map(|(e, a)| json!({"scene_seed": platform.scene_seed(e as u64), "success": a.success(), "duration_s": a.duration_s, "diagnosis": a.diagnosis})).collect::<Vec<_>>() }),
     })
 }
 

@@ -207,6 +207,21 @@ fn attempts(dir: &Path, n: usize) -> CliResult<Vec<Attempt>> {
         .collect())
 }
 
+/// The failed episodes' diagnosed failure modes, counted: `never_held 3, slipped 1` (episodes
+/// recorded before diagnoses were kept count as `undiagnosed`).
+fn failure_counts(eps: &[Episode]) -> String {
+    let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
+    for e in eps.iter().filter(|e| e.success != Some(true)) {
+        let mode = e
+            .metadata
+            .get(crate::platform::META_FAILURE)
+            .map_or("undiagnosed", String::as_str);
+        *counts.entry(mode).or_insert(0) += 1;
+    }
+    let parts: Vec<String> = counts.iter().map(|(k, n)| format!("{k} {n}")).collect();
+    parts.join(", ")
+}
+
 /// The recorded time of a skill-demonstration dataset (s).
 fn demo_time(dir: &Path) -> CliResult<(usize, f64)> {
     let (ds, eps) = open(dir)?;
@@ -327,7 +342,7 @@ fn q1(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
 
 fn q2q3(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
     let mut md = String::from(
-        "## Q2/Q3: autonomous outer policies (Table III)\n\nSuccess over the rollouts of each outer policy, trained on the successful demonstrations of its collection, with the Wilson 95 % interval.\n\n| task | policy | successes | Wilson 95 % |\n|---|---|---:|---|\n",
+        "## Q2/Q3: autonomous outer policies (Table III)\n\nSuccess over the rollouts of each outer policy, trained on the successful demonstrations of its collection, with the Wilson 95 % interval, and how the failed rollouts failed (the simulator's diagnosis of each, `nestdex_sim::tasks::FailureMode`).\n\n| task | policy | successes | Wilson 95 % | failures |\n|---|---|---:|---|---|\n",
     );
     let mut rows = Vec::new();
     for task in &plan.tasks {
@@ -335,7 +350,7 @@ fn q2q3(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
         let mut per_rollout = BTreeMap::new();
         for v in Variant::ALL {
             let dir = layout.rollouts(task, v);
-            let (cell, ci) = if dir.join("dataset.json").exists() {
+            let (cell, ci, failures) = if dir.join("dataset.json").exists() {
                 let (_, eps) = open(&dir)?;
                 let ok = eps.iter().filter(|e| e.success == Some(true)).count() as u64;
                 let n = eps.len() as u64;
@@ -349,6 +364,9 @@ fn q2q3(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
                                     .and_then(|s| s.parse::<u64>().ok()),
                                 "success": e.success == Some(true),
                                 "steps": e.len(),
+                                "failure": e.metadata.get(crate::platform::META_FAILURE),
+                                "first_hold_s": e.metadata.get("first_hold_s").and_then(|s| s.parse::<f64>().ok()),
+                                "max_lift_m": e.metadata.get("max_lift_m").and_then(|s| s.parse::<f64>().ok()),
                             })
                         })
                         .collect::<Vec<_>>(),
@@ -359,14 +377,19 @@ fn q2q3(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
                     ci.map_or("n/a".into(), |c| {
                         format!("{:.0}–{:.0} %", 100.0 * c.lower, 100.0 * c.upper)
                     }),
+                    failure_counts(&eps),
                 )
             } else {
                 (
                     "N/A (no successful demonstration to train on)".into(),
                     String::new(),
+                    String::new(),
                 )
             };
-            md.push_str(&format!("| {task} | {} | {cell} | {ci} |\n", v.label()));
+            md.push_str(&format!(
+                "| {task} | {} | {cell} | {ci} | {failures} |\n",
+                v.label()
+            ));
         }
         let p = match (counts.get("copilot"), counts.get("copilot-hvae")) {
             (Some(a), Some(b)) => fisher_exact(a.0, a.1, b.0, b.1).ok(),
@@ -1536,20 +1559,110 @@ fn diag_rollouts(
         .count() as u64;
     let n = attempts.len() as u64;
     let ci = nestdex_eval::success_interval(ok, n.max(1), 0.95).ok();
+    let mut modes: BTreeMap<&str, usize> = BTreeMap::new();
+    for a in attempts
+        .iter()
+        .filter(|a| a["success"].as_bool() != Some(true))
+    {
+        let mode = a["diagnosis"]["failure"].as_str().unwrap_or("undiagnosed");
+        *modes.entry(mode).or_insert(0) += 1;
+    }
+    let modes: Vec<String> = modes.iter().map(|(k, n)| format!("{k} {n}")).collect();
     md.push_str(&format!(
-        "| {label} | {} | {} |\n",
+        "| {label} | {} | {} | {} |\n",
         frac(ok, n),
         ci.map_or("n/a".into(), |c| format!(
             "{:.0}–{:.0} %",
             100.0 * c.lower,
             100.0 * c.upper
-        ))
+        )),
+        modes.join(", ")
     ));
     rows.push(
         json!({ "what": label, "successes": ok, "rollouts": n, "wilson95": ci,
                       "command": format!("nestdex {}", args.join(" ")), "attempts": attempts }),
     );
     Ok((ok, n))
+}
+
+/// The robot-state feature groups of pair 0, as the outer policy's state lays them out.
+const STATE_GROUPS: [&str; 4] = ["arm q", "arm effort", "hand q", "hand effort"];
+
+fn state_group(p: &nestdex_data::PairRecord, g: usize) -> Option<&nestdex_data::Signal> {
+    match g {
+        0 => p.arm_q.as_ref(),
+        1 => p.arm_effort.as_ref(),
+        2 => Some(&p.hand_q),
+        _ => Some(&p.hand_effort),
+    }
+}
+
+/// How far the robot states of `rollouts` stray from those of the training demonstrations
+/// `demos`: each feature standardised by its mean and spread over the demonstrations (spread
+/// floored at 1 % of the feature's largest magnitude, and at 1e-6), then per group of pair 0
+/// the 99th percentile over steps of the largest |z| of the group's features, for the
+/// demonstrations and for the rollouts. A rollout group far above the demonstrations' is a
+/// policy input the training never showed.
+fn state_shift(demos: &[Episode], rollouts: &[Episode]) -> Vec<Value> {
+    let mut out = Vec::new();
+    for (g, name) in STATE_GROUPS.iter().enumerate() {
+        let cols = demos
+            .iter()
+            .find_map(|e| e.pairs.first().and_then(|p| state_group(p, g)))
+            .map_or(0, |s| s.cols());
+        if cols == 0 {
+            continue;
+        }
+        let (mut n, mut sum, mut sq, mut big) =
+            (0f64, vec![0f64; cols], vec![0f64; cols], vec![0f64; cols]);
+        for s in demos
+            .iter()
+            .filter_map(|e| e.pairs.first().and_then(|p| state_group(p, g)))
+        {
+            for t in 0..s.rows() {
+                n += 1.0;
+                for (j, v) in s.row(t).iter().enumerate().take(cols) {
+                    sum[j] += v;
+                    sq[j] += v * v;
+                    big[j] = big[j].max(v.abs());
+                }
+            }
+        }
+        if n == 0.0 {
+            continue;
+        }
+        let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+        let std: Vec<f64> = (0..cols)
+            .map(|j| {
+                let var = (sq[j] / n - mean[j] * mean[j]).max(0.0);
+                var.sqrt().max(0.01 * big[j]).max(1e-6)
+            })
+            .collect();
+        let p99 = |eps: &[Episode]| -> Option<f64> {
+            let mut m: Vec<f64> = eps
+                .iter()
+                .filter_map(|e| e.pairs.first().and_then(|p| state_group(p, g)))
+                .flat_map(|s| {
+                    let (mean, std) = (&mean, &std);
+                    (0..s.rows()).map(move |t| {
+                        s.row(t)
+                            .iter()
+                            .zip(mean)
+                            .zip(std)
+                            .map(|((v, m), sd)| ((v - m) / sd).abs())
+                            .fold(0.0, f64::max)
+                    })
+                })
+                .collect();
+            if m.is_empty() {
+                return None;
+            }
+            m.sort_by(f64::total_cmp);
+            Some(m[((m.len() - 1) as f64 * 0.99).round() as usize])
+        };
+        out.push(json!({ "group": name, "demonstrations_p99_abs_z": p99(demos), "rollouts_p99_abs_z": p99(rollouts) }));
+    }
+    out
 }
 
 /// The scene seeds of a dataset's successful episodes (the `scene_seed` metadata; a
@@ -1594,7 +1707,7 @@ fn autonomy_diagnostics(layout: &Layout, a: &DiagnosticsArgs) -> CliResult<Outpu
     for task in &plan.tasks {
         let mut rows = Vec::new();
         md.push_str(&format!(
-            "### {task}\n\n| measurement | successes | Wilson 95 % |\n|---|---:|---|\n"
+            "### {task}\n\n| measurement | successes | Wilson 95 % | failures |\n|---|---:|---|---|\n"
         ));
         let rollout_seed = plan
             .seed
@@ -1623,6 +1736,7 @@ fn autonomy_diagnostics(layout: &Layout, a: &DiagnosticsArgs) -> CliResult<Outpu
             &mut md,
         )?;
         let mut curves = Vec::new();
+        let mut shifts: Vec<(&str, Vec<Value>)> = Vec::new();
         for v in [Variant::Copilot, Variant::CopilotHvae] {
             let policy = layout.outer(task, v);
             if !policy.join(nestdex_nn::MANIFEST_FILE).exists() {
@@ -1695,7 +1809,23 @@ fn autonomy_diagnostics(layout: &Layout, a: &DiagnosticsArgs) -> CliResult<Outpu
                 )?;
                 by_steps.push(json!({ "steps": k, "successes": ok, "rollouts": m }));
             }
+            // Do the rollouts' robot states stay where the demonstrations' were?
+            let demos: Vec<Episode> = open(&copilot)?
+                .1
+                .into_iter()
+                .filter(|e| e.success == Some(true))
+                .collect();
+            let final_dir = dir
+                .join(task)
+                .join(v.name())
+                .join(format!("steps-{final_steps}"));
+            let shift = match open(&final_dir) {
+                Ok((_, rolled)) => state_shift(&demos, &rolled),
+                Err(_) => Vec::new(),
+            };
+            shifts.push((v.label(), shift.clone()));
             curves.push(json!({
+                "state_shift": shift,
                 "policy": v.label(),
                 "steps": final_steps,
                 "converged_at": out["converged_at"],
@@ -1704,7 +1834,7 @@ fn autonomy_diagnostics(layout: &Layout, a: &DiagnosticsArgs) -> CliResult<Outpu
                 "success_by_steps": by_steps,
             }));
         }
-        md.push_str("\n| policy | steps | final train loss | held-out loss: first → min → last | held-out arm / hand error (last) |\n|---|---:|---:|---|---|\n");
+        md.push_str("\n| policy | steps | final train loss | held-out loss: first → min → last | held-out arm / hand error (last) | held-out hand command error, rad (last) |\n|---|---:|---:|---|---|---:|\n");
         for c in &curves {
             let held: Vec<&Value> = c["held_out"].as_array().into_iter().flatten().collect();
             let get = |h: &Value, k: &str| h[k].as_f64().unwrap_or(f64::NAN);
@@ -1718,7 +1848,7 @@ fn autonomy_diagnostics(layout: &Layout, a: &DiagnosticsArgs) -> CliResult<Outpu
                 .and_then(|p| p[1].as_f64())
                 .unwrap_or(f64::NAN);
             md.push_str(&format!(
-                "| {} | {}{} | {train_last:.4} | {} | {} |\n",
+                "| {} | {}{} | {train_last:.4} | {} | {} | {} |\n",
                 c["policy"].as_str().unwrap_or("?"),
                 c["steps"],
                 c["converged_at"]
@@ -1733,10 +1863,25 @@ fn autonomy_diagnostics(layout: &Layout, a: &DiagnosticsArgs) -> CliResult<Outpu
                     "{:.4} / {:.4}",
                     get(l, "arm"),
                     get(l, "hand")
-                ))
+                )),
+                held.last()
+                    .map_or("n/a".into(), |l| format!("{:.4}", get(l, "hand_joint")))
             ));
         }
-        md.push_str("\nLosses are masked L1 in the policy's normalised action units (per column, over valid chunk rows); the held-out set is the plan's held-out copilot demonstrations (their own scenes). Every curve point is in `result.json`.\n\n");
+        if !shifts.is_empty() {
+            md.push_str("\nRobot states met in the rollouts (the final policy, rollout scenes) against the training demonstrations: per feature group of pair 0, the 99th percentile over steps of the largest |z| (each feature standardised by the demonstrations' mean and spread).\n\n| policy | group | demonstrations | rollouts |\n|---|---|---:|---:|\n");
+            for (label, rows) in &shifts {
+                for r in rows {
+                    md.push_str(&format!(
+                        "| {label} | {} | {} | {} |\n",
+                        r["group"].as_str().unwrap_or("?"),
+                        fmt_opt(r["demonstrations_p99_abs_z"].as_f64(), 2),
+                        fmt_opt(r["rollouts_p99_abs_z"].as_f64(), 2)
+                    ));
+                }
+            }
+        }
+        md.push_str("\nLosses are masked L1 in the policy's normalised action units (per column, over valid chunk rows); the held-out set is the plan's held-out copilot demonstrations (their own scenes). The hand command error is the mean absolute error, in radians, of the hand commands the predicted chunks come to (an H-VAE policy's latents decoded) against the recorded commands, the same quantity for both variants. Every curve point is in `result.json`.\n\n");
         tasks.push(json!({ "task": task, "rollouts": rows, "curves": curves }));
     }
     let seconds = t0.elapsed().as_secs_f64();
@@ -1958,6 +2103,43 @@ mod tests {
         p.exec = Some((0..n as i64).map(|t| t.min(299)).collect());
         ep.success = Some(success);
         ep
+    }
+
+    /// An episode of `n` steps whose arm effort is `effort(t)` on every joint and whose other
+    /// state features follow t.
+    fn state_episode(n: usize, effort: impl Fn(usize) -> f64) -> Episode {
+        let time: Vec<f64> = (0..n).map(|i| i as f64 / 100.0).collect();
+        let mut ep = Episode::skill_demo(
+            time,
+            Signal::from_fn(n, 3, |t, _| t as f64 * 1e-3),
+            Signal::from_fn(n, 3, |t, _| (t % 7) as f64 * 0.1),
+        );
+        let p = &mut ep.pairs[0];
+        p.arm_q = Some(Signal::from_fn(n, 2, |t, j| (t + j) as f64 * 1e-3));
+        p.arm_effort = Some(Signal::from_fn(n, 2, |t, _| effort(t)));
+        ep
+    }
+
+    #[test]
+    fn state_shift_finds_the_feature_the_rollouts_drive_out_of_range() {
+        // Demonstrations: arm effort alternating ±0.1 (mean 0, spread 0.1). Rollouts: the same
+        // states but an arm effort of 3 — z = 30 — on the last 10 % of their steps.
+        let demos = vec![
+            state_episode(200, |t| if t % 2 == 0 { 0.1 } else { -0.1 }),
+            state_episode(100, |t| if t % 2 == 0 { 0.1 } else { -0.1 }),
+        ];
+        let rolled = vec![state_episode(100, |t| if t >= 90 { 3.0 } else { 0.1 })];
+        let shift = state_shift(&demos, &rolled);
+        assert_eq!(shift.len(), 4);
+        let get = |g: &str, k: &str| {
+            shift.iter().find(|r| r["group"] == g).unwrap()[k]
+                .as_f64()
+                .unwrap()
+        };
+        assert!((get("arm effort", "demonstrations_p99_abs_z") - 1.0).abs() < 1e-9);
+        assert!((get("arm effort", "rollouts_p99_abs_z") - 30.0).abs() < 1e-9);
+        // The hand states of the rollouts are those of the demonstrations' first 100 steps.
+        assert!(get("hand q", "rollouts_p99_abs_z") <= get("hand q", "demonstrations_p99_abs_z"));
     }
 
     #[test]

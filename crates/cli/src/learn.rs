@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
 use nestdex_act::{
-    ArmActions, Convergence, InnerOptions, OuterOptions, Preset, SkillInfo, TrainConfig,
-    train_inner_with, train_outer_with,
+    ArmActions, Convergence, InnerOptions, OuterOptions, Preset, SkillInfo, StateFeatures,
+    TrainConfig, train_inner_with, train_outer_with,
 };
 use nestdex_data::{Dataset, Episode};
 use nestdex_hvae::{Hvae, HvaeConfig};
@@ -191,6 +191,14 @@ pub struct TrainOuterArgs {
     /// Keep the checkpoints at these step counts as OUT/steps/N/ (comma-separated).
     #[arg(long, value_delimiter = ',')]
     snapshots: Vec<usize>,
+    /// Random-shift augmentation: shift each training frame by up to this many pixels along
+    /// each axis, edges repeated (0: off; at most 16).
+    #[arg(long, default_value_t = 0)]
+    image_shift: usize,
+    /// Robot-state features the policy reads: `positions` (arm and hand q), `no-arm-effort`
+    /// or `all` (arm q, arm effort, hand q, hand effort).
+    #[arg(long, default_value = "positions")]
+    state_features: String,
     #[command(flatten)]
     common: CommonTrain,
 }
@@ -459,6 +467,9 @@ pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
         snapshots: a.snapshots.clone(),
         fresh: a.common.fresh,
         stop: Some(crate::interrupt::stop_flag()),
+        image_shift: a.image_shift,
+        state_features: StateFeatures::named(&a.state_features)
+            .map_err(err("--state-features".into()))?,
     };
     if a.encoder.is_some() && (!held_out.is_empty() || options.arm_actions != ArmActions::Absolute)
     {

@@ -575,6 +575,10 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
                 // Data-parallel over every core (docs/benchmarks.md).
                 s("--threads"),
                 s(0),
+                // Arm and hand positions (docs/benchmarks.md: arm efforts leave the training
+                // range in closed loop).
+                s("--state-features"),
+                s("positions"),
                 // Step checkpoints for the diagnostics' success-vs-steps curve.
                 s("--snapshots"),
                 [1, 2, 3]

@@ -65,6 +65,12 @@ pub trait Platform {
     /// The seed of the scene episode `episode` draws (recorded as [`META_SCENE_SEED`] metadata,
     /// so a recording names the scene it was made on).
     fn scene_seed(&self, episode: u64) -> u64;
+    /// After an episode: what its objects went through (the simulator's
+    /// [`Diagnosis`](nestdex_sim::tasks::Diagnosis)), given whether it succeeded; `None` where
+    /// the platform cannot tell.
+    fn diagnosis(&self, _success: bool) -> Option<nestdex_sim::tasks::Diagnosis> {
+        None
+    }
 }
 
 /// Any platform with faults injected into every device of every episode
@@ -220,10 +226,17 @@ impl<P: Platform> Platform for Faulty<P> {
     fn scene_seed(&self, episode: u64) -> u64 {
         self.inner.scene_seed(episode)
     }
+    fn diagnosis(&self, success: bool) -> Option<nestdex_sim::tasks::Diagnosis> {
+        self.inner.diagnosis(success)
+    }
 }
 
 /// Episode metadata key: the seed of the simulated scene the episode was recorded on.
 pub const META_SCENE_SEED: &str = "scene_seed";
+
+/// Episode metadata key: the diagnosed failure mode (`none` for a success; see
+/// [`nestdex_sim::tasks::FailureMode`]), beside `first_hold_s`, `max_lift_m` and `peak_force_n`.
+pub const META_FAILURE: &str = "failure";
 
 /// The platforms.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -392,6 +405,12 @@ impl Platform for SimPlatform {
             Some(&s) => s,
             None => nestdex_sim::tasks::scene_seed(self.seed, episode),
         }
+    }
+
+    fn diagnosis(&self, success: bool) -> Option<nestdex_sim::tasks::Diagnosis> {
+        let (world, judge) = (self.world.as_ref()?, self.judge.as_ref()?);
+        let w = world.lock().ok()?;
+        Some(judge.diagnose(&w, success))
     }
 }
 

@@ -289,6 +289,7 @@ impl TaskInstance {
 pub struct Judge {
     kind: TaskKind,
     stages: Vec<Stage>,
+    /// Per stage: the step its object was first held off the table.
     closure_step: Vec<Option<u64>>,
     together_since: Option<u64>,
 }
@@ -309,6 +310,11 @@ impl Judge {
         let step = world.steps();
         let rate = world.config().rate_hz;
         let objects = world.objects();
+        for (k, s) in self.stages.iter().enumerate() {
+            if objects[s.object].is_held() && self.closure_step[k].is_none() {
+                self.closure_step[k] = Some(step);
+            }
+        }
         if self.stages.iter().any(|s| objects[s.object].crushed) {
             return Some(false);
         }
@@ -317,9 +323,6 @@ impl Judge {
                 let o = &objects[0];
                 if o.dropped || o.slip >= 0.005 {
                     return Some(false);
-                }
-                if o.is_held() && self.closure_step[0].is_none() {
-                    self.closure_step[0] = Some(step);
                 }
                 let since = self.closure_step[0]?;
                 let held_s = (step - since) as f64 / rate;
@@ -359,6 +362,141 @@ impl Judge {
                     }
                 }
             }
+        }
+    }
+}
+
+/// How an episode ended for its objects: the first way the task failed (if it did) and what
+/// the first stage's object went through, read after the episode ([`Judge::diagnose`]). It
+/// tells failures apart (a policy that never closes from one that drops), so a report can name
+/// what went wrong from a measurement.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Diagnosis {
+    /// Why the task failed, `None` when it succeeded.
+    pub failure: Option<FailureMode>,
+    /// Seconds from the start to the first stage's object first held off the table.
+    pub first_hold_s: Option<f64>,
+    /// Highest lift the first stage's object reached while held (m).
+    pub max_lift_m: f64,
+    /// Largest contact normal force on the first stage's object (N).
+    pub peak_force_n: f64,
+}
+
+/// The ways a simulated task fails, checked in this order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureMode {
+    /// A fragile object was squeezed above its crush force.
+    Crushed,
+    /// An object was lifted and fell free.
+    Dropped,
+    /// An object slipped 5 mm or more in the hand.
+    Slipped,
+    /// An object was never picked up off the table.
+    NeverHeld,
+    /// An object was picked up but never lifted 3 cm.
+    NotLifted,
+    /// Picked up and lifted, but not kept up long enough (or not together, bimanual) before the
+    /// step limit.
+    NotKept,
+    /// Put down outside its target.
+    PlacedOutside,
+    /// Lifted but never put down at rest (placing tasks).
+    NotPlaced,
+}
+
+impl FailureMode {
+    /// Every mode, in the order they are checked.
+    pub const ALL: [FailureMode; 8] = [
+        FailureMode::Crushed,
+        FailureMode::Dropped,
+        FailureMode::Slipped,
+        FailureMode::NeverHeld,
+        FailureMode::NotLifted,
+        FailureMode::NotKept,
+        FailureMode::PlacedOutside,
+        FailureMode::NotPlaced,
+    ];
+
+    /// The snake-case name (as serialised): `"never_held"`, ….
+    pub fn name(self) -> &'static str {
+        match self {
+            FailureMode::Crushed => "crushed",
+            FailureMode::Dropped => "dropped",
+            FailureMode::Slipped => "slipped",
+            FailureMode::NeverHeld => "never_held",
+            FailureMode::NotLifted => "not_lifted",
+            FailureMode::NotKept => "not_kept",
+            FailureMode::PlacedOutside => "placed_outside",
+            FailureMode::NotPlaced => "not_placed",
+        }
+    }
+
+    /// The mode named `name` (as [`name`](Self::name) writes it).
+    pub fn named(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| m.name() == name)
+    }
+}
+
+impl std::fmt::Display for FailureMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl Judge {
+    /// What the episode in `world` went through, given whether the task succeeded: the first
+    /// failure mode that applies over all stages' objects (crushed, dropped, slipped, never
+    /// held, not lifted 3 cm; then, for placing tasks, placed outside or not placed; otherwise
+    /// not kept up long enough), and the first stage's object's hold time, lift and peak force.
+    pub fn diagnose(&self, world: &World, success: bool) -> Diagnosis {
+        let objects = world.objects();
+        let rate = world.config().rate_hz;
+        let first = self.stages.first().map(|s| &objects[s.object]);
+        let first_hold_s = self
+            .closure_step
+            .first()
+            .copied()
+            .flatten()
+            .map(|s| s as f64 / rate);
+        let failure = if success {
+            None
+        } else {
+            let staged = || self.stages.iter().map(|s| &objects[s.object]);
+            let placing = matches!(self.kind, TaskKind::PickPlace | TaskKind::TwoStage);
+            Some(if staged().any(|o| o.crushed) {
+                FailureMode::Crushed
+            } else if staged().any(|o| o.dropped) {
+                FailureMode::Dropped
+            } else if staged().any(|o| o.slip >= 0.005) {
+                FailureMode::Slipped
+            } else if self.closure_step.iter().any(Option::is_none) {
+                FailureMode::NeverHeld
+            } else if staged().any(|o| o.max_lift < 0.03) {
+                FailureMode::NotLifted
+            } else if placing {
+                let outside = self.stages.iter().any(|s| {
+                    let o = &objects[s.object];
+                    let resting = !o.is_held() && o.lift().abs() < 2e-3;
+                    resting
+                        && s.target
+                            .and_then(|t| world.targets().get(t))
+                            .is_some_and(|t| !t.contains(&o.pose.pos))
+                });
+                if outside {
+                    FailureMode::PlacedOutside
+                } else {
+                    FailureMode::NotPlaced
+                }
+            } else {
+                FailureMode::NotKept
+            })
+        };
+        Diagnosis {
+            failure,
+            first_hold_s,
+            max_lift_m: first.map_or(0.0, |o| o.max_lift),
+            peak_force_n: first.map_or(0.0, |o| o.peak_force),
         }
     }
 }

@@ -4,12 +4,12 @@
 
 use nestdex_sim::operator::OperatorStyle;
 use nestdex_sim::scene::{closing_command, open_hand};
-use nestdex_sim::tasks::{Judge, TaskInstance, TaskKind};
+use nestdex_sim::tasks::{Diagnosis, FailureMode, Judge, TaskInstance, TaskKind};
 use nestdex_sim::world::WorldConfig;
 
 /// Runs `kind` with the operator's arm script and a hand command open + clutch · (closed −
 /// open), `fraction` per skill.
-fn run(kind: TaskKind, seed: u64, fractions: &[f64]) -> (Option<bool>, usize) {
+fn run(kind: TaskKind, seed: u64, fractions: &[f64]) -> (Option<bool>, usize, Diagnosis) {
     let mut task = TaskInstance::new(
         kind,
         seed,
@@ -65,37 +65,67 @@ fn run(kind: TaskKind, seed: u64, fractions: &[f64]) -> (Option<bool>, usize) {
         }
         task.world.step();
         if let Some(v) = judge.judge(&task.world) {
-            return (Some(v), step);
+            return (Some(v), step, judge.diagnose(&task.world, v));
         }
     }
-    (None, kind.max_steps())
+    let d = judge.diagnose(&task.world, false);
+    (None, kind.max_steps(), d)
 }
 
 #[test]
 fn the_bottle_grasp_succeeds_with_a_firm_hand_and_fails_with_a_weak_one() {
-    let (ok, step) = run(TaskKind::BottleGrasp, 1, &[0.5]);
+    let (ok, step, d) = run(TaskKind::BottleGrasp, 1, &[0.5]);
     assert_eq!(ok, Some(true), "step {step}");
-    let (weak, _) = run(TaskKind::BottleGrasp, 1, &[0.15]);
+    assert_eq!(d.failure, None);
+    // Held 5.5 s before success, at 100 Hz.
+    let held = d.first_hold_s.expect("held");
+    assert!(
+        (step as f64 / 100.0 - held - 5.5).abs() < 0.011,
+        "{held} s, step {step}"
+    );
+    assert!(d.max_lift_m >= 0.03 && d.peak_force_n > 0.0, "{d:?}");
+    let (weak, _, d) = run(TaskKind::BottleGrasp, 1, &[0.15]);
     assert_ne!(weak, Some(true));
+    // A weak hand touches the bottle but cannot carry its weight.
+    assert_eq!(d.failure, Some(FailureMode::NeverHeld), "{d:?}");
+    assert!(d.peak_force_n > 0.5, "{d:?}");
+    let (open, _, d) = run(TaskKind::BottleGrasp, 1, &[0.0]);
+    assert_ne!(open, Some(true));
+    assert_eq!(d.failure, Some(FailureMode::NeverHeld), "{d:?}");
+    assert_eq!((d.first_hold_s, d.max_lift_m), (None, 0.0));
+}
+
+#[test]
+fn failure_modes_round_trip_by_name() {
+    for m in FailureMode::ALL {
+        assert_eq!(FailureMode::named(m.name()), Some(m));
+        assert_eq!(
+            serde_json::to_string(&m).unwrap(),
+            format!("\"{}\"", m.name())
+        );
+    }
 }
 
 #[test]
 fn pick_and_place_puts_the_radish_in_the_target() {
-    let (ok, step) = run(TaskKind::PickPlace, 2, &[0.5]);
+    let (ok, step, d) = run(TaskKind::PickPlace, 2, &[0.5]);
     assert_eq!(ok, Some(true), "step {step}");
-    let (never, _) = run(TaskKind::PickPlace, 2, &[0.0]);
+    assert_eq!(d.failure, None);
+    assert!(d.first_hold_s.is_some(), "{d:?}");
+    let (never, _, d) = run(TaskKind::PickPlace, 2, &[0.0]);
     assert_ne!(never, Some(true));
+    assert_eq!(d.failure, Some(FailureMode::NeverHeld), "{d:?}");
 }
 
 #[test]
 fn the_two_stage_task_needs_both_objects_placed() {
-    let (ok, step) = run(TaskKind::TwoStage, 3, &[0.5, 0.5]);
+    let (ok, step, _) = run(TaskKind::TwoStage, 3, &[0.5, 0.5]);
     assert_eq!(ok, Some(true), "step {step}");
 }
 
 #[test]
 fn the_bimanual_lift_needs_both_hands() {
-    let (ok, step) = run(TaskKind::BimanualLift, 4, &[0.5]);
+    let (ok, step, _) = run(TaskKind::BimanualLift, 4, &[0.5]);
     assert_eq!(ok, Some(true), "step {step}");
 }
 
