@@ -304,32 +304,8 @@ fn q1(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
             .collect::<Vec<_>>()
             .join(", "),
     );
-    md.push_str(".\n\n*Paper (hardware, Table II):* the copilot succeeded in 100 % of attempts on all six tasks; AnyTeleop in 0 %, 50 %, 30 %, 75 %, 0 % and 0 %, with 1.3–2.8× the time per success where it succeeded.\n\n");
-    let rate = |r: &Value, who: &str| r[who]["rate"].as_f64().unwrap_or(0.0);
-    let named = |keep: &dyn Fn(&Value) -> bool| -> Vec<String> {
-        rows.iter()
-            .filter(|r| keep(r))
-            .map(|r| r["task"].as_str().unwrap_or("").to_string())
-            .collect()
-    };
-    let lower = named(&|r| rate(r, "baseline") < rate(r, "copilot"));
-    let equal = named(&|r| rate(r, "baseline") >= rate(r, "copilot"));
-    md.push_str(&format!(
-        "*In the simulator:* the simulated operator closes the hand as its clutch intent says and cannot feel contact; its finger wander is {:.2} of the closure range. ",
-        plan.hand_noise
-    ));
-    if !lower.is_empty() {
-        md.push_str(&format!(
-            "The baseline succeeded less often on {}. ",
-            lower.join(", ")
-        ));
-    }
-    if !equal.is_empty() {
-        md.push_str(&format!(
-            "On {} it succeeded as often as the copilot: there the simulator does not reproduce the paper's collection gap, because its objects forgive a hand that closes past contact (position servos with compliant transmissions), which a real object under a real hand need not; the copilot's time per success then mostly reflects the skill demonstrations it needs.",
-            equal.join(", ")
-        ));
-    }
+    md.push_str(".\n\n*Paper (hardware, Table II):* the copilot succeeded in 100 % of attempts on all six tasks; AnyTeleop in 0 %, 50 %, 30 %, 75 %, 0 % and 0 %, with 1.28–3.36× the copilot's time per success where it succeeded.\n\n");
+    md.push_str(&q1_notes(&rows, plan.hand_noise));
     md.push('\n');
     Ok((
         json!({ "attempts_per_method": Q1_ATTEMPTS, "tasks": rows }),
@@ -425,6 +401,16 @@ fn q2q3(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
         plan.outer_min_steps,
         plan.outer.1
     ));
+    // The image input, read from the first task's collection.
+    if let Some(task) = plan.tasks.first()
+        && let Ok(ds) = Dataset::open(layout.collection(task, false))
+        && let Some(cam) = ds.description().cameras.first()
+    {
+        md.push_str(&format!(
+            "\nImage input: each outer policy trains its own convolutional encoder (three stride-2 convolutions) on the {}×{} frames of camera `{}` at {} Hz; no pretrained encoder (DINOv3 needs `train-outer --encoder`).\n",
+            cam.width, cam.height, cam.name, cam.fps
+        ));
+    }
     if plan.mode.starts_with("quick") {
         md.push_str("\n**`--quick` budget:** these outer policies trained for a few dozen steps on a handful of demonstrations; their success rates say nothing about the method.\n");
     }
@@ -893,6 +879,37 @@ fn q4_markdown(
     md
 }
 
+/// The measured outcome of Q1 in words: the simulated operator's setting, then on which tasks
+/// the baseline succeeded less often than the copilot and on which as often or more. States
+/// what was measured only.
+fn q1_notes(rows: &[Value], hand_noise: f64) -> String {
+    let rate = |r: &Value, who: &str| r[who]["rate"].as_f64().unwrap_or(0.0);
+    let named = |keep: &dyn Fn(&Value) -> bool| -> Vec<String> {
+        rows.iter()
+            .filter(|r| keep(r))
+            .map(|r| r["task"].as_str().unwrap_or("").to_string())
+            .collect()
+    };
+    let lower = named(&|r| rate(r, "baseline") < rate(r, "copilot"));
+    let equal = named(&|r| rate(r, "baseline") >= rate(r, "copilot"));
+    let mut md = format!(
+        "*In the simulator:* the simulated operator closes the hand as its clutch intent says and cannot feel contact; its finger wander is {hand_noise:.2} of the closure range. "
+    );
+    if !lower.is_empty() {
+        md.push_str(&format!(
+            "The baseline succeeded less often than the copilot on {}. ",
+            lower.join(", ")
+        ));
+    }
+    if !equal.is_empty() {
+        md.push_str(&format!(
+            "It succeeded as often as the copilot or more on {}; the paper's collection gap is not reproduced there.",
+            equal.join(", ")
+        ));
+    }
+    md
+}
+
 /// What the simulator's Q4 numbers do and do not show, in words.
 fn q4_verdict(cmp: &Value) -> String {
     let mut out = String::from("*In the simulator:* ");
@@ -902,7 +919,7 @@ fn q4_verdict(cmp: &Value) -> String {
             fmt_p(Some(p))
         )),
         Some(p) => out.push_str(&format!(
-            "the success gap between replay and closed-loop execution is not reproduced (p = {}): the simulated objects vary little from scene to scene and forgive a command trajectory that ignores contact. ",
+            "the success gap between replay and closed-loop execution is not reproduced (p = {}). ",
             fmt_p(Some(p))
         )),
         None => out.push_str("there is no replay condition to compare. "),
@@ -926,7 +943,7 @@ fn q4_verdict(cmp: &Value) -> String {
             out.push_str("Temporal ensembling smooths the executed commands significantly at every window, as in the paper.");
         } else {
             out.push_str(&format!(
-                "Temporal ensembling smooths the executed commands significantly at the {} window(s) only; the wider windows filter away most of the difference.",
+                "Temporal ensembling smooths the executed commands significantly at the {} window(s) only.",
                 shown.join(", ")
             ));
         }
@@ -2140,6 +2157,68 @@ mod tests {
         assert!((get("arm effort", "rollouts_p99_abs_z") - 30.0).abs() < 1e-9);
         // The hand states of the rollouts are those of the demonstrations' first 100 steps.
         assert!(get("hand q", "rollouts_p99_abs_z") <= get("hand q", "demonstrations_p99_abs_z"));
+    }
+
+    /// Words that introduce a cause; none may appear in a section's prose unless a diagnostic
+    /// measured in the same run backs it.
+    const CAUSE_WORDS: [&str; 8] = [
+        "because",
+        "due to",
+        "since",
+        "forgive",
+        "vary little",
+        "filter away",
+        "budget limit",
+        "as a result",
+    ];
+
+    fn assert_neutral(text: &str) {
+        let lower = text.to_lowercase();
+        for w in CAUSE_WORDS {
+            assert!(!lower.contains(w), "cause wording '{w}' in: {text}");
+        }
+    }
+
+    #[test]
+    fn q1_and_q4_prose_states_outcomes_only_whichever_way_they_go() {
+        let row = |task: &str, copilot: f64, baseline: f64| json!({ "task": task, "copilot": { "rate": copilot }, "baseline": { "rate": baseline } });
+        // Opposite outcomes: the baseline behind, then level.
+        let behind = q1_notes(&[row("bottle-grasp", 1.0, 0.4)], 0.1);
+        assert!(
+            behind.contains("less often than the copilot on bottle-grasp"),
+            "{behind}"
+        );
+        assert!(!behind.contains("as often as"), "{behind}");
+        let level = q1_notes(&[row("bottle-grasp", 1.0, 1.0)], 0.1);
+        assert!(
+            level.contains("as often as the copilot or more on bottle-grasp"),
+            "{level}"
+        );
+        assert!(!level.contains("less often"), "{level}");
+        let cmp = |p: f64, jerk_p: f64| {
+            json!({ "fisher_p": { "replay_vs_temporal": p },
+                    "first_vs_temporal_jerk": [
+                        { "window_s": 0.11, "executed": { "mann_whitney_p": jerk_p, "median_ratio": 1.6 } },
+                        { "window_s": 0.31, "executed": { "mann_whitney_p": 0.4, "median_ratio": 1.1 } } ] })
+        };
+        let shown = q4_verdict(&cmp(0.01, 0.001));
+        assert!(
+            shown.contains("significantly more often than replay (p = 0.0100)"),
+            "{shown}"
+        );
+        assert!(shown.contains("at the 0.11 s window(s) only"), "{shown}");
+        let not_shown = q4_verdict(&cmp(0.6, 0.3));
+        assert!(
+            not_shown.contains("not reproduced (p = 0.6000)"),
+            "{not_shown}"
+        );
+        assert!(
+            not_shown.contains("does not measurably smooth"),
+            "{not_shown}"
+        );
+        for text in [behind, level, shown, not_shown] {
+            assert_neutral(&text);
+        }
     }
 
     #[test]
