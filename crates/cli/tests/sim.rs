@@ -104,6 +104,48 @@ fn skill_demos_to_collection_to_rollout_on_the_simulator() {
         assert!(sum(ep.len() - 1) > 5.0 * sum(0).max(0.02));
     }
 
+    // The same six attempts with 1 % timeouts on every device exchange: the copilot's fault
+    // policy holds and retries, so at most one success is lost, every attempt is recorded, and
+    // every command recorded (what the devices were sent) is finite.
+    let (code, fv, err) = nestdex(&[
+        "collect",
+        "--platform",
+        "sim",
+        "--task",
+        "bottle-grasp",
+        "--episodes",
+        "6",
+        "--skills",
+        &p("skills.json"),
+        "--out",
+        &p("task-faulty"),
+        "--inject-faults",
+        "timeout=0.01",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let fs = &fv["summary"];
+    assert_eq!(fs["episodes"], 6, "{fv}");
+    assert!(
+        fs["successes"].as_u64().unwrap() + 1 >= successes,
+        "{} with faults against {successes} without: {fv}",
+        fs["successes"]
+    );
+    assert!(fs["device_faults_met"].as_u64().unwrap() > 10, "{fv}");
+    assert!(fs["held_cycles"].as_u64().unwrap() > 10, "{fv}");
+    let faulty = Dataset::open(root.join("task-faulty")).unwrap();
+    assert_eq!(faulty.len(), 6);
+    for ep in faulty.load_all().unwrap() {
+        let pair = &ep.pairs[0];
+        for sig in [
+            pair.hand_command.as_ref().unwrap(),
+            pair.arm_command.as_ref().unwrap(),
+        ] {
+            assert!(sig.as_slice().iter().all(|v| v.is_finite()));
+        }
+    }
+
     // An outer policy on the successful demos, then one autonomous rollout recorded.
     let (code, _, err) = nestdex(&[
         "train-outer",
