@@ -123,11 +123,11 @@ pub struct TrainHvaeArgs {
     /// Epochs (paper: 100).
     #[arg(long, default_value_t = 100)]
     epochs: usize,
-    /// Batch size (paper: 512).
     /// Weight of the KL term against the mean squared reconstruction error per feature
     /// (default: the crate's, `HvaeConfig::default`).
     #[arg(long)]
     kl_weight: Option<f64>,
+    /// Batch size (paper: 512).
     #[arg(long, default_value_t = 512)]
     batch: usize,
     /// Seed.

@@ -11,7 +11,7 @@ use nestdex_hardware::{
 };
 use serde::{Deserialize, Serialize};
 
-use crate::fault::{self, Fault, FaultCounts, FaultPolicy, FaultSource};
+use crate::fault::{self, Fault, FaultCounts, FaultPolicy, FaultSource, Reaction};
 use crate::record::{
     self, Clock, EpisodeResult, Outcome, RESERVED_STEPS, Recorder, Tick, Timer, device_fault,
     fault_event, named_event, pair_stage_fault, record_guard,
@@ -171,16 +171,6 @@ struct EpisodeState {
     faults: FaultCounts,
     /// Consecutive cycles that met a device timeout.
     timeouts_in_a_row: usize,
-}
-
-/// How a device error is met.
-enum Reaction {
-    /// Hold this cycle (a timeout within the retries).
-    Hold,
-    /// Record it and go on (a refused command).
-    Record,
-    /// End the episode.
-    Stop,
 }
 
 impl<L, C, A, H, K, P, E, S> Copilot<L, C, A, H, K, P, E, S>
@@ -496,21 +486,8 @@ where
 
     /// How the policy meets device fault `f` (counting it).
     fn react(&self, st: &mut EpisodeState, f: &Fault) -> Reaction {
-        let policy = &self.config.faults;
         st.faults.count(f.kind);
-        match f.kind {
-            ErrorKind::Timeout | ErrorKind::InvalidReading
-                if st.timeouts_in_a_row < policy.timeout_retries =>
-            {
-                Reaction::Hold
-            }
-            ErrorKind::InvalidCommand | ErrorKind::LimitViolation
-                if !policy.stop_on_refused_command =>
-            {
-                Reaction::Record
-            }
-            _ => Reaction::Stop,
-        }
+        self.config.faults.reaction(f.kind, st.timeouts_in_a_row)
     }
 
     /// Reads every pair's devices; the first error is returned.

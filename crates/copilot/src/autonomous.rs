@@ -8,10 +8,10 @@ use nestdex_data::Event as Recorded;
 use nestdex_hardware::{Camera, CommandGuard, DexterousHand, FollowerArm, Frame};
 use serde::{Deserialize, Serialize};
 
-use crate::fault::{FaultCounts, FaultSource};
+use crate::fault::{self as faults, Fault, FaultCounts, FaultPolicy, FaultSource, Reaction};
 use crate::record::{
     self, EpisodeResult, Outcome, RESERVED_STEPS, Recorder, Timer, device_fault, fault,
-    pair_stage_fault, record_guard, stage_fault,
+    fault_event, named_event, pair_stage_fault, record_guard, stage_fault,
 };
 
 /// The devices of one pair under autonomous control (no leader, no clutch).
@@ -49,6 +49,12 @@ pub struct AutonomousConfig {
     /// Pace the loop in real time.
     #[serde(default)]
     pub realtime: bool,
+    /// What device faults do, as in the copilot ([`FaultPolicy::default`]: a timeout or an
+    /// unusable reading holds every pair's last safe commands and retries for up to 5 cycles,
+    /// a camera timeout reuses the previous frame up to 3 times, a refused command is recorded,
+    /// a disconnect ends the episode).
+    #[serde(default)]
+    pub faults: FaultPolicy,
 }
 
 impl Default for AutonomousConfig {
@@ -58,6 +64,7 @@ impl Default for AutonomousConfig {
             camera_every: 5,
             query_every: 1,
             realtime: false,
+            faults: FaultPolicy::default(),
         }
     }
 }
@@ -247,6 +254,16 @@ where
         let mut timer = Timer::new(self.config.rate_hz, reserve);
         let mut clock = record::default_clock(self.config.realtime);
         clock.start();
+        let policy = self.config.faults.clone();
+        let mut counts = FaultCounts::default();
+        let mut held_in_a_row = 0usize;
+        // The readings of the last cycle whose sensing succeeded (what a held cycle records),
+        // the last raw arm command of each pair, and each camera's misses in a row.
+        let mut good_arm = arm.clone();
+        let mut good_hand = hand.clone();
+        let mut arm_raw_last = arm_safe.clone();
+        let mut camera_misses = vec![0usize; n];
+        let mut has_frame = vec![false; n];
         let mut outcome = Outcome::StepLimit;
         'steps: for step in 0..max_steps {
             if self.stop.as_ref().is_some_and(|f| f.is_requested()) {
@@ -256,36 +273,81 @@ where
             let tick = clock.begin_step(step, step as f64 * timer.period());
             timer.begin(&tick);
             let when = (step, tick.time);
-            // 1. Sense every pair; assemble the policy state.
+            // 1. Sense every pair. A timeout or unusable reading within the fault policy's
+            //    retries holds the whole cycle: every pair is re-sent its last safe commands
+            //    and recorded with the last good readings.
+            if let Err(f) = sense(&mut self.devices, &mut arm, &mut hand, when) {
+                counts.count(f.kind);
+                if policy.reaction(f.kind, held_in_a_row) != Reaction::Hold {
+                    outcome = fault(f, &mut events);
+                    break 'steps;
+                }
+                held_in_a_row += 1;
+                counts.held_cycles += 1;
+                events.push(fault_event(&f, faults::events::HELD));
+                self.hold_last_safe();
+                for k in 0..n {
+                    rec[k].push(
+                        (
+                            &good_hand[k].q,
+                            &good_hand[k].effort,
+                            &hand_raw[k],
+                            &hand_safe[k],
+                        ),
+                        (
+                            &good_arm[k].q,
+                            &good_arm[k].effort,
+                            &arm_raw_last[k],
+                            &arm_safe[k],
+                        ),
+                    );
+                }
+                time.push(tick.time);
+                timer.end();
+                if let Some(ok) = label(step, self) {
+                    events.push(record::label_event(step, ok));
+                    outcome = Outcome::Labelled(ok);
+                    break;
+                }
+                continue 'steps;
+            }
             let mut at = 0;
             for k in 0..n {
-                let dev = &mut self.devices[k];
-                if let Err(e) = dev.arm.read_state(&mut arm[k]) {
-                    outcome = fault(
-                        device_fault(when, k, FaultSource::Arm, "arm", &e),
-                        &mut events,
-                    );
-                    break 'steps;
-                }
-                if let Err(e) = dev.hand.read_state(&mut hand[k]) {
-                    outcome = fault(
-                        device_fault(when, k, FaultSource::Hand, "hand", &e),
-                        &mut events,
-                    );
-                    break 'steps;
-                }
+                copy_state(&arm[k], &mut good_arm[k]);
+                copy_state(&hand[k], &mut good_hand[k]);
                 for part in [&arm[k].q, &arm[k].effort, &hand[k].q, &hand[k].effort] {
                     state[at..at + part.len()].copy_from_slice(part);
                     at += part.len();
                 }
-                if step.is_multiple_of(self.config.camera_every.max(1))
-                    && let Err(e) = dev.camera.read_frame(&mut frames[k])
-                {
-                    outcome = fault(
-                        device_fault(when, k, FaultSource::Camera, "camera", &e),
-                        &mut events,
-                    );
-                    break 'steps;
+                if !step.is_multiple_of(self.config.camera_every.max(1)) {
+                    continue;
+                }
+                match self.devices[k].camera.read_frame(&mut frames[k]) {
+                    Ok(()) => {
+                        has_frame[k] = true;
+                        camera_misses[k] = 0;
+                    }
+                    Err(e) => {
+                        let f = device_fault(when, k, FaultSource::Camera, "camera", &e);
+                        counts.count(f.kind);
+                        if f.kind != nestdex_hardware::ErrorKind::Timeout
+                            || camera_misses[k] >= policy.camera_stale_frames
+                        {
+                            outcome = fault(f, &mut events);
+                            break 'steps;
+                        }
+                        // Reuse the previous frame (the policy sees it again).
+                        camera_misses[k] += 1;
+                        if has_frame[k] {
+                            counts.reused_frames += 1;
+                        }
+                        events.push(named_event(
+                            step,
+                            Some(k),
+                            faults::events::FRAME_REUSED,
+                            f64::from(u8::from(has_frame[k])),
+                        ));
+                    }
                 }
             }
             if let Err(e) = self.history.push(&state) {
@@ -336,6 +398,7 @@ where
                 break 'steps;
             }
             // 3. Split, decode, guard, act, record.
+            let mut cycle_held = false;
             let mut at = 0;
             for k in 0..n {
                 let dev = &mut self.devices[k];
@@ -371,19 +434,33 @@ where
                         break 'steps;
                     }
                 };
-                if let Err(e) = dev.arm.command(&arm_safe[k]) {
-                    outcome = fault(
-                        device_fault(when, k, FaultSource::Arm, "arm", &e),
-                        &mut events,
-                    );
-                    break 'steps;
-                }
-                if let Err(e) = dev.hand.command(&hand_safe[k]) {
-                    outcome = fault(
-                        device_fault(when, k, FaultSource::Hand, "hand", &e),
-                        &mut events,
-                    );
-                    break 'steps;
+                arm_raw_last[k].copy_from_slice(arm_raw);
+                // A refused command is recorded and the loop goes on (the device keeps its
+                // previous target); a timeout on a command is survived like a sensing timeout.
+                let sent = [
+                    dev.arm
+                        .command(&arm_safe[k])
+                        .map_err(|e| device_fault(when, k, FaultSource::Arm, "arm", &e)),
+                    dev.hand
+                        .command(&hand_safe[k])
+                        .map_err(|e| device_fault(when, k, FaultSource::Hand, "hand", &e)),
+                ];
+                for f in sent.into_iter().filter_map(Result::err) {
+                    counts.count(f.kind);
+                    match policy.reaction(f.kind, held_in_a_row) {
+                        Reaction::Record => {
+                            counts.refused_commands += 1;
+                            events.push(fault_event(&f, faults::events::REFUSED));
+                        }
+                        Reaction::Hold => {
+                            cycle_held = true;
+                            events.push(fault_event(&f, faults::events::HELD));
+                        }
+                        Reaction::Stop => {
+                            outcome = fault(f, &mut events);
+                            break 'steps;
+                        }
+                    }
                 }
                 let r = &mut rec[k];
                 if step.is_multiple_of(self.config.camera_every.max(1)) {
@@ -397,6 +474,19 @@ where
                     record_guard(&mut events, step, k, rep);
                 }
             }
+            if cycle_held {
+                held_in_a_row += 1;
+                counts.held_cycles += 1;
+            } else if held_in_a_row > 0 {
+                events.push(named_event(
+                    step,
+                    None,
+                    faults::events::RECOVERED,
+                    held_in_a_row as f64,
+                ));
+                counts.recoveries += 1;
+                held_in_a_row = 0;
+            }
             time.push(tick.time);
             timer.end();
             if let Some(ok) = label(step, self) {
@@ -408,13 +498,46 @@ where
         if matches!(outcome, Outcome::Fault(_) | Outcome::Interrupted) {
             self.hold_last_safe();
         }
-        record::finish(
-            time,
-            rec,
-            events,
-            outcome,
-            timer.stats(),
-            &FaultCounts::default(),
-        )
+        record::finish(time, rec, events, outcome, timer.stats(), &counts)
     }
+}
+
+/// Reads every pair's arm and hand; the first error, or the first reading that is not finite
+/// ([`nestdex_hardware::ErrorKind::InvalidReading`]), is returned as a fault.
+fn sense<A: FollowerArm, H: DexterousHand, K>(
+    devices: &mut [RobotPair<A, H, K>],
+    arm: &mut [JointState],
+    hand: &mut [JointState],
+    when: (usize, f64),
+) -> Result<(), Fault> {
+    let finite = |s: &JointState| s.q.iter().chain(&s.effort).all(|v| v.is_finite());
+    for (k, dev) in devices.iter_mut().enumerate() {
+        dev.arm
+            .read_state(&mut arm[k])
+            .map_err(|e| device_fault(when, k, FaultSource::Arm, "arm", &e))?;
+        dev.hand
+            .read_state(&mut hand[k])
+            .map_err(|e| device_fault(when, k, FaultSource::Hand, "hand", &e))?;
+        for (ok, source, what) in [
+            (finite(&arm[k]), FaultSource::Arm, "arm"),
+            (finite(&hand[k]), FaultSource::Hand, "hand"),
+        ] {
+            if !ok {
+                return Err(device_fault(
+                    when,
+                    k,
+                    source,
+                    what,
+                    &nestdex_hardware::ErrorKind::InvalidReading,
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Copies a joint state into a buffer of the same size (no allocation).
+fn copy_state(from: &JointState, to: &mut JointState) {
+    to.q.copy_from_slice(&from.q);
+    to.effort.copy_from_slice(&from.effort);
 }

@@ -118,6 +118,34 @@ impl FaultPolicy {
             camera_stale_frames: 0,
         }
     }
+
+    /// How a device error of `kind` is met after `held_in_a_row` consecutive held cycles.
+    pub(crate) fn reaction(&self, kind: ErrorKind, held_in_a_row: usize) -> Reaction {
+        match kind {
+            ErrorKind::Timeout | ErrorKind::InvalidReading
+                if held_in_a_row < self.timeout_retries =>
+            {
+                Reaction::Hold
+            }
+            ErrorKind::InvalidCommand | ErrorKind::LimitViolation
+                if !self.stop_on_refused_command =>
+            {
+                Reaction::Record
+            }
+            _ => Reaction::Stop,
+        }
+    }
+}
+
+/// How a device error is met.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Reaction {
+    /// Hold this cycle (a timeout within the retries).
+    Hold,
+    /// Record it and go on (a refused command).
+    Record,
+    /// End the episode.
+    Stop,
 }
 
 /// Counts of the faults an episode met and survived; written to the episode's metadata

@@ -2,12 +2,13 @@
 //! known function of its observation, so the state layout, the images, the ensembling, the
 //! decode and the guards can be checked step by step.
 
-use nestdex_copilot::{AutoSetup, Autonomous, AutonomousConfig, Outcome, RobotPair};
+use nestdex_copilot::{AutoSetup, Autonomous, AutonomousConfig, FaultPolicy, Outcome, RobotPair};
 use nestdex_core::{
     ActionChunk, ActionCodec, ChunkPolicy, Error, IdentityCodec, Observation, Result,
 };
 use nestdex_data::EventKind;
 use nestdex_ensemble::{FirstAction, TemporalEnsembler};
+use nestdex_hardware::inject::{Injected, InjectionPlan};
 use nestdex_hardware::stub::{LagServo, StubCamera};
 use nestdex_hardware::{CommandGuard, GuardConfig};
 
@@ -242,4 +243,125 @@ fn mismatched_dimensions_are_named() {
     assert!(matches!(err, Error::Config(_)));
     let msg = err.to_string();
     assert!(msg.contains("4-D") && msg.contains("5-D"), "{msg}");
+}
+
+fn injected_pair(
+    plan: &InjectionPlan,
+    seed: u64,
+) -> RobotPair<Injected<LagServo>, Injected<LagServo>, Injected<StubCamera>> {
+    let d = pair();
+    RobotPair {
+        arm: Injected::new(d.arm, plan.clone(), seed),
+        hand: Injected::new(d.hand, plan.clone(), seed + 1),
+        camera: Injected::new(d.camera, plan.clone(), seed + 2),
+    }
+}
+
+fn faulty_runner(
+    plan: &InjectionPlan,
+    seed: u64,
+    faults: FaultPolicy,
+) -> Autonomous<
+    Injected<LagServo>,
+    Injected<LagServo>,
+    Injected<StubCamera>,
+    Probe,
+    FirstAction,
+    Spread,
+> {
+    let probe = Probe {
+        horizon: 4,
+        calls: 0,
+        nan_at: None,
+        latent: 1,
+    };
+    Autonomous::new(
+        vec![injected_pair(plan, seed)],
+        vec![setup(Spread, 0.05)],
+        probe,
+        FirstAction::new(4, ARM + 1).unwrap(),
+        AutonomousConfig {
+            faults,
+            ..AutonomousConfig::default()
+        },
+    )
+    .unwrap()
+}
+
+#[test]
+fn transient_device_faults_hold_the_robot_and_the_rollout_goes_on() {
+    // 3 % timeouts and 1 % NaN readings on every device exchange, over 6 seeded 120-step
+    // rollouts: each runs to its step limit, every held cycle is recorded with a hold event and
+    // counted, no non-finite value is recorded or sent, and the arm still climbs.
+    let plan = InjectionPlan {
+        timeout: 0.03,
+        nan: 0.01,
+        ..InjectionPlan::default()
+    };
+    let mut held_total = 0;
+    for seed in 0..6 {
+        let mut auto = faulty_runner(&plan, 10 * seed, FaultPolicy::default());
+        let result = auto.run_episode(120, |_, _| None);
+        assert_eq!(result.outcome, Outcome::StepLimit, "seed {seed}");
+        let ep = &result.episode;
+        assert_eq!(ep.len(), 120);
+        let held: usize = ep.metadata["faults.held_cycles"].parse().unwrap();
+        let hold_events = ep
+            .events
+            .iter()
+            .filter(|e| matches!(&e.kind, EventKind::Other(n) if n == "fault_hold"))
+            .count();
+        assert!(
+            held > 0 && hold_events >= held,
+            "{held} held, {hold_events} events"
+        );
+        held_total += held;
+        let p = &ep.pairs[0];
+        for s in [
+            p.arm_q.as_ref().unwrap(),
+            p.arm_command.as_ref().unwrap(),
+            p.hand_command.as_ref().unwrap(),
+            &p.hand_q,
+        ] {
+            assert!(s.as_slice().iter().all(|v| v.is_finite()));
+        }
+        let d = &auto.devices()[0];
+        assert!(d.arm.inner().target().iter().all(|v| v.is_finite()));
+        assert!(d.hand.inner().target().iter().all(|v| v.is_finite()));
+        // 0.01 rad per non-held step: well past a third of the fault-free climb of 1.19 rad.
+        let q = p.arm_q.as_ref().unwrap();
+        assert!(q.row(119)[0] > 0.4, "arm at {}", q.row(119)[0]);
+    }
+    assert!(held_total > 6);
+
+    // The same faults under the strict policy end the first rollout at its first fault.
+    let mut strict = faulty_runner(&plan, 0, FaultPolicy::strict());
+    let result = strict.run_episode(120, |_, _| None);
+    assert!(
+        matches!(result.outcome, Outcome::Fault(_)),
+        "{:?}",
+        result.outcome
+    );
+    assert!(result.episode.len() < 120);
+}
+
+#[test]
+fn a_disconnect_ends_the_rollout_at_its_step_with_the_last_safe_commands_sent() {
+    let plan = InjectionPlan {
+        disconnect_at: Some(40),
+        ..InjectionPlan::default()
+    };
+    let mut auto = faulty_runner(&InjectionPlan::default(), 0, FaultPolicy::default());
+    auto.devices_mut()[0].hand = Injected::new(pair().hand, plan, 0);
+    let result = auto.run_episode(120, |_, _| None);
+    let Outcome::Fault(f) = &result.outcome else {
+        panic!("{:?}", result.outcome);
+    };
+    assert_eq!(f.kind, nestdex_hardware::ErrorKind::Disconnected);
+    assert!(f.message.contains("hand"), "{}", f.message);
+    // The hand's 41st exchange (step 20's command: a read and a command per step) failed.
+    let ep = &result.episode;
+    assert_eq!(ep.len(), 20);
+    let last = ep.pairs[0].arm_command.as_ref().unwrap().row(19).to_vec();
+    assert_eq!(auto.devices()[0].arm.inner().target(), &last[..]);
 }
