@@ -123,8 +123,9 @@ pub struct TrainHvaeArgs {
     /// Epochs (paper: 100).
     #[arg(long, default_value_t = 100)]
     epochs: usize,
-    /// Weight of the KL term against the mean squared reconstruction error per feature
-    /// (default: the crate's, `HvaeConfig::default`).
+    /// β, the weight of the KL term in the negative ELBO (½·summed squared reconstruction
+    /// error of the standardised command + β·KL); default 1, the original VAE's objective
+    /// (`HvaeConfig::default`).
     #[arg(long)]
     kl_weight: Option<f64>,
     /// Batch size (paper: 512).

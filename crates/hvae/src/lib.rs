@@ -1,9 +1,10 @@
 //! # nestdex-hvae
 //!
 //! The hand-action VAE of NestDex (Section 4.3): a standardised hand command (20-D) → MLP
-//! \[128, 64\] → a 10-D Gaussian latent → the mirrored decoder. Trained with reconstruction
-//! (squared error) + KL weight · KL(q(z|x) ‖ N(0, I)) and the reparameterisation trick; the
-//! paper's defaults are 100 epochs, batch 512, learning rate 1e-3 ([`HvaeConfig::default`]).
+//! \[128, 64\] → a 10-D Gaussian latent → the mirrored decoder. Trained on the original VAE's
+//! objective — ½·squared reconstruction error summed over the command + β·KL(q(z|x) ‖ N(0, I)),
+//! β = 1 ([`HvaeConfig::kl_weight`]) — with the reparameterisation trick; the paper's defaults
+//! are 100 epochs, batch 512, learning rate 1e-3 ([`HvaeConfig::default`]).
 //! [`Hvae::encode`] returns the posterior mean (the outer policy's targets) and
 //! [`Hvae::decode`] the full hand command; [`Hvae`] implements [`nestdex_core::ActionCodec`].
 //! Saved as `model.safetensors` + `config.json` + `stats.json` (the standardisation).
@@ -78,7 +79,10 @@ pub struct HvaeConfig {
     pub latent_dim: usize,
     /// Encoder hidden widths; the decoder mirrors them (\[128, 64\] in the paper).
     pub hidden: Vec<usize>,
-    /// Weight of the KL term.
+    /// Weight β of the KL term in the training objective, the negative evidence lower bound of
+    /// a decoder with unit-variance Gaussian output on the standardised commands: per command,
+    /// ½·Σ_j (x̂_j − x_j)² + β·KL(q(z|x) ‖ N(0, I)). β = 1 (the default) is the original VAE's
+    /// objective (Kingma and Welling), as the paper states; smaller β weighs reconstruction more.
     pub kl_weight: f64,
     /// Training epochs.
     pub epochs: usize,
@@ -96,7 +100,7 @@ impl Default for HvaeConfig {
             command_dim: 20,
             latent_dim: 10,
             hidden: vec![128, 64],
-            kl_weight: 1e-3,
+            kl_weight: 1.0,
             epochs: 100,
             batch: 512,
             lr: 1e-3,
@@ -327,12 +331,14 @@ impl Hvae {
                     .collect();
                 let eps = Tensor::from_vec(eps, (idx.len(), config.latent_dim), device)?;
                 let z = (&mu + (&logvar * 0.5)?.exp()?.mul(&eps)?)?;
+                // Mean squared error per feature (what the report shows), and the ELBO's
+                // ½·Σ over features of it.
                 let recon = (net.decode(&z)? - &x)?.sqr()?.mean_all()?;
                 let kl = ((mu.sqr()? + logvar.exp()? - &logvar)? - 1.0)?
                     .sum(1)?
                     .mean_all()?
                     .affine(0.5, 0.0)?;
-                let loss = (&recon + (&kl * config.kl_weight)?)?;
+                let loss = ((&recon * (0.5 * d as f64))? + (&kl * config.kl_weight)?)?;
                 let grads = loss.backward()?;
                 opt.step(&grads)?;
                 let r = f64::from(recon.to_scalar::<f32>()?);
