@@ -13,8 +13,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::fault::{self, Fault, FaultCounts, FaultPolicy, FaultSource, Reaction};
 use crate::record::{
-    self, Clock, EpisodeResult, Outcome, RESERVED_STEPS, Recorder, Tick, Timer, device_fault,
-    fault_event, named_event, pair_stage_fault, record_guard,
+    self, Clock, EpisodeResult, Outcome, RESERVED_STEPS, Recorder, Tick, Timer, copy_state,
+    device_fault, fault_event, named_event, pair_stage_fault, record_guard,
 };
 
 /// The devices of one arm–hand pair.
@@ -864,12 +864,6 @@ where
     fn finish_episode(&mut self) -> Option<EpisodeResult> {
         Copilot::finish_episode(self)
     }
-}
-
-/// Copies `from` into `to`, reusing its buffers (no allocation at equal sizes).
-fn copy_state(from: &JointState, to: &mut JointState) {
-    to.q.clone_from(&from.q);
-    to.effort.clone_from(&from.effort);
 }
 
 fn event_kind(e: Event) -> EventKind {

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::fault::{self as faults, Fault, FaultCounts, FaultPolicy, FaultSource, Reaction};
 use crate::record::{
-    self, EpisodeResult, Outcome, RESERVED_STEPS, Recorder, Timer, device_fault, fault,
+    self, EpisodeResult, Outcome, RESERVED_STEPS, Recorder, Timer, copy_state, device_fault, fault,
     fault_event, named_event, pair_stage_fault, record_guard, stage_fault,
 };
 
@@ -276,202 +276,198 @@ where
             // 1. Sense every pair. A timeout or unusable reading within the fault policy's
             //    retries holds the whole cycle: every pair is re-sent its last safe commands
             //    and recorded with the last good readings.
-            if let Err(f) = sense(&mut self.devices, &mut arm, &mut hand, when) {
-                counts.count(f.kind);
-                if policy.reaction(f.kind, held_in_a_row) != Reaction::Hold {
-                    outcome = fault(f, &mut events);
+            // Steps 1–3 of the cycle; a held cycle leaves the block early.
+            let mut cycle_held = false;
+            'cycle: {
+                if let Err(f) = sense(&mut self.devices, &mut arm, &mut hand, when) {
+                    counts.count(f.kind);
+                    if policy.reaction(f.kind, held_in_a_row) != Reaction::Hold {
+                        outcome = fault(f, &mut events);
+                        break 'steps;
+                    }
+                    events.push(fault_event(&f, faults::events::HELD));
+                    self.hold_last_safe();
+                    for k in 0..n {
+                        rec[k].push(
+                            (
+                                &good_hand[k].q,
+                                &good_hand[k].effort,
+                                &hand_raw[k],
+                                &hand_safe[k],
+                            ),
+                            (
+                                &good_arm[k].q,
+                                &good_arm[k].effort,
+                                &arm_raw_last[k],
+                                &arm_safe[k],
+                            ),
+                        );
+                    }
+                    cycle_held = true;
+                    break 'cycle;
+                }
+                let mut at = 0;
+                for k in 0..n {
+                    copy_state(&arm[k], &mut good_arm[k]);
+                    copy_state(&hand[k], &mut good_hand[k]);
+                    for part in [&arm[k].q, &arm[k].effort, &hand[k].q, &hand[k].effort] {
+                        state[at..at + part.len()].copy_from_slice(part);
+                        at += part.len();
+                    }
+                    if !step.is_multiple_of(self.config.camera_every.max(1)) {
+                        continue;
+                    }
+                    match self.devices[k].camera.read_frame(&mut frames[k]) {
+                        Ok(()) => {
+                            has_frame[k] = true;
+                            camera_misses[k] = 0;
+                        }
+                        Err(e) => {
+                            let f = device_fault(when, k, FaultSource::Camera, "camera", &e);
+                            counts.count(f.kind);
+                            if f.kind != nestdex_hardware::ErrorKind::Timeout
+                                || camera_misses[k] >= policy.camera_stale_frames
+                            {
+                                outcome = fault(f, &mut events);
+                                break 'steps;
+                            }
+                            // Reuse the previous frame (the policy sees it again).
+                            camera_misses[k] += 1;
+                            if has_frame[k] {
+                                counts.reused_frames += 1;
+                            }
+                            events.push(named_event(
+                                step,
+                                Some(k),
+                                faults::events::FRAME_REUSED,
+                                f64::from(u8::from(has_frame[k])),
+                            ));
+                        }
+                    }
+                }
+                if let Err(e) = self.history.push(&state) {
+                    outcome = fault(
+                        stage_fault(when, None, FaultSource::Policy, format!("robot state: {e}")),
+                        &mut events,
+                    );
                     break 'steps;
                 }
-                held_in_a_row += 1;
-                counts.held_cycles += 1;
-                events.push(fault_event(&f, faults::events::HELD));
-                self.hold_last_safe();
-                for k in 0..n {
-                    rec[k].push(
-                        (
-                            &good_hand[k].q,
-                            &good_hand[k].effort,
-                            &hand_raw[k],
-                            &hand_safe[k],
-                        ),
-                        (
-                            &good_arm[k].q,
-                            &good_arm[k].effort,
-                            &arm_raw_last[k],
-                            &arm_safe[k],
-                        ),
-                    );
-                }
-                time.push(tick.time);
-                timer.end();
-                if let Some(ok) = label(step, self) {
-                    events.push(record::label_event(step, ok));
-                    outcome = Outcome::Labelled(ok);
-                    break;
-                }
-                continue 'steps;
-            }
-            let mut at = 0;
-            for k in 0..n {
-                copy_state(&arm[k], &mut good_arm[k]);
-                copy_state(&hand[k], &mut good_hand[k]);
-                for part in [&arm[k].q, &arm[k].effort, &hand[k].q, &hand[k].effort] {
-                    state[at..at + part.len()].copy_from_slice(part);
-                    at += part.len();
-                }
-                if !step.is_multiple_of(self.config.camera_every.max(1)) {
-                    continue;
-                }
-                match self.devices[k].camera.read_frame(&mut frames[k]) {
-                    Ok(()) => {
-                        has_frame[k] = true;
-                        camera_misses[k] = 0;
-                    }
-                    Err(e) => {
-                        let f = device_fault(when, k, FaultSource::Camera, "camera", &e);
-                        counts.count(f.kind);
-                        if f.kind != nestdex_hardware::ErrorKind::Timeout
-                            || camera_misses[k] >= policy.camera_stale_frames
-                        {
-                            outcome = fault(f, &mut events);
-                            break 'steps;
-                        }
-                        // Reuse the previous frame (the policy sees it again).
-                        camera_misses[k] += 1;
-                        if has_frame[k] {
-                            counts.reused_frames += 1;
-                        }
-                        events.push(named_event(
-                            step,
-                            Some(k),
-                            faults::events::FRAME_REUSED,
-                            f64::from(u8::from(has_frame[k])),
-                        ));
+                // 2. Policy → ensembler.
+                if step.is_multiple_of(self.config.query_every) || self.ensembler.is_empty() {
+                    let images: Result<Vec<ImageView<'_>>, _> = frames
+                        .iter()
+                        .map(|f| ImageView::new(f.width, f.height, &f.rgb))
+                        .collect();
+                    let predicted = images.and_then(|images| {
+                        let obs = Observation {
+                            history: &self.history,
+                            images: &images,
+                            index: ExecIndex(step),
+                        };
+                        self.policy.predict(&obs, &mut self.chunk)?;
+                        self.ensembler.add(&self.chunk)
+                    });
+                    if let Err(e) = predicted {
+                        outcome = fault(
+                            stage_fault(
+                                when,
+                                None,
+                                FaultSource::Policy,
+                                format!("outer policy: {e}"),
+                            ),
+                            &mut events,
+                        );
+                        break 'steps;
                     }
                 }
-            }
-            if let Err(e) = self.history.push(&state) {
-                outcome = fault(
-                    stage_fault(when, None, FaultSource::Policy, format!("robot state: {e}")),
-                    &mut events,
-                );
-                break 'steps;
-            }
-            // 2. Policy → ensembler.
-            if step.is_multiple_of(self.config.query_every) || self.ensembler.is_empty() {
-                let images: Result<Vec<ImageView<'_>>, _> = frames
-                    .iter()
-                    .map(|f| ImageView::new(f.width, f.height, &f.rgb))
-                    .collect();
-                let predicted = images.and_then(|images| {
-                    let obs = Observation {
-                        history: &self.history,
-                        images: &images,
-                        index: ExecIndex(step),
-                    };
-                    self.policy.predict(&obs, &mut self.chunk)?;
-                    self.ensembler.add(&self.chunk)
-                });
-                if let Err(e) = predicted {
+                if let Err(e) = self.ensembler.next(&mut action) {
                     outcome = fault(
                         stage_fault(
                             when,
                             None,
-                            FaultSource::Policy,
-                            format!("outer policy: {e}"),
+                            FaultSource::Ensembler,
+                            format!("ensembler: {e}"),
                         ),
                         &mut events,
                     );
                     break 'steps;
                 }
-            }
-            if let Err(e) = self.ensembler.next(&mut action) {
-                outcome = fault(
-                    stage_fault(
-                        when,
-                        None,
-                        FaultSource::Ensembler,
-                        format!("ensembler: {e}"),
-                    ),
-                    &mut events,
-                );
-                break 'steps;
-            }
-            // 3. Split, decode, guard, act, record.
-            let mut cycle_held = false;
-            let mut at = 0;
-            for k in 0..n {
-                let dev = &mut self.devices[k];
-                let setup = &mut self.setups[k];
-                let (ad, ld) = (dev.arm.dof(), setup.codec.latent_dim());
-                let arm_raw = &action[at..at + ad];
-                let latent = &action[at + ad..at + ad + ld];
-                at += ad + ld;
-                if let Err(e) = setup.codec.decode(latent, &mut hand_raw[k]) {
-                    outcome = fault(
-                        pair_stage_fault(when, k, FaultSource::Decoder, "hand decode", &e),
-                        &mut events,
-                    );
-                    break 'steps;
-                }
-                let arm_report = match setup.arm_guard.apply(arm_raw, &mut arm_safe[k]) {
-                    Ok(r) => r,
-                    Err(e) => {
+                // 3. Split, decode, guard, act, record.
+                let mut at = 0;
+                for k in 0..n {
+                    let dev = &mut self.devices[k];
+                    let setup = &mut self.setups[k];
+                    let (ad, ld) = (dev.arm.dof(), setup.codec.latent_dim());
+                    let arm_raw = &action[at..at + ad];
+                    let latent = &action[at + ad..at + ad + ld];
+                    at += ad + ld;
+                    if let Err(e) = setup.codec.decode(latent, &mut hand_raw[k]) {
                         outcome = fault(
-                            pair_stage_fault(when, k, FaultSource::ArmGuard, "arm guard", &e),
+                            pair_stage_fault(when, k, FaultSource::Decoder, "hand decode", &e),
                             &mut events,
                         );
                         break 'steps;
                     }
-                };
-                let hand_report = match setup.hand_guard.apply(&hand_raw[k], &mut hand_safe[k]) {
-                    Ok(r) => r,
-                    Err(e) => {
-                        outcome = fault(
-                            pair_stage_fault(when, k, FaultSource::HandGuard, "hand guard", &e),
-                            &mut events,
-                        );
-                        break 'steps;
-                    }
-                };
-                arm_raw_last[k].copy_from_slice(arm_raw);
-                // A refused command is recorded and the loop goes on (the device keeps its
-                // previous target); a timeout on a command is survived like a sensing timeout.
-                let sent = [
-                    dev.arm
-                        .command(&arm_safe[k])
-                        .map_err(|e| device_fault(when, k, FaultSource::Arm, "arm", &e)),
-                    dev.hand
-                        .command(&hand_safe[k])
-                        .map_err(|e| device_fault(when, k, FaultSource::Hand, "hand", &e)),
-                ];
-                for f in sent.into_iter().filter_map(Result::err) {
-                    counts.count(f.kind);
-                    match policy.reaction(f.kind, held_in_a_row) {
-                        Reaction::Record => {
-                            counts.refused_commands += 1;
-                            events.push(fault_event(&f, faults::events::REFUSED));
-                        }
-                        Reaction::Hold => {
-                            cycle_held = true;
-                            events.push(fault_event(&f, faults::events::HELD));
-                        }
-                        Reaction::Stop => {
-                            outcome = fault(f, &mut events);
+                    let arm_report = match setup.arm_guard.apply(arm_raw, &mut arm_safe[k]) {
+                        Ok(r) => r,
+                        Err(e) => {
+                            outcome = fault(
+                                pair_stage_fault(when, k, FaultSource::ArmGuard, "arm guard", &e),
+                                &mut events,
+                            );
                             break 'steps;
                         }
+                    };
+                    let hand_report = match setup.hand_guard.apply(&hand_raw[k], &mut hand_safe[k])
+                    {
+                        Ok(r) => r,
+                        Err(e) => {
+                            outcome = fault(
+                                pair_stage_fault(when, k, FaultSource::HandGuard, "hand guard", &e),
+                                &mut events,
+                            );
+                            break 'steps;
+                        }
+                    };
+                    arm_raw_last[k].copy_from_slice(arm_raw);
+                    // A refused command is recorded and the loop goes on (the device keeps its
+                    // previous target); a timeout on a command is survived like a sensing timeout.
+                    let sent = [
+                        dev.arm
+                            .command(&arm_safe[k])
+                            .map_err(|e| device_fault(when, k, FaultSource::Arm, "arm", &e)),
+                        dev.hand
+                            .command(&hand_safe[k])
+                            .map_err(|e| device_fault(when, k, FaultSource::Hand, "hand", &e)),
+                    ];
+                    for f in sent.into_iter().filter_map(Result::err) {
+                        counts.count(f.kind);
+                        match policy.reaction(f.kind, held_in_a_row) {
+                            Reaction::Record => {
+                                counts.refused_commands += 1;
+                                events.push(fault_event(&f, faults::events::REFUSED));
+                            }
+                            Reaction::Hold => {
+                                cycle_held = true;
+                                events.push(fault_event(&f, faults::events::HELD));
+                            }
+                            Reaction::Stop => {
+                                outcome = fault(f, &mut events);
+                                break 'steps;
+                            }
+                        }
                     }
-                }
-                let r = &mut rec[k];
-                if step.is_multiple_of(self.config.camera_every.max(1)) {
-                    let _ = r.frames.push(step, &frames[k].rgb);
-                }
-                r.push(
-                    (&hand[k].q, &hand[k].effort, &hand_raw[k], &hand_safe[k]),
-                    (&arm[k].q, &arm[k].effort, arm_raw, &arm_safe[k]),
-                );
-                for rep in [arm_report, hand_report] {
-                    record_guard(&mut events, step, k, rep);
+                    let r = &mut rec[k];
+                    if step.is_multiple_of(self.config.camera_every.max(1)) {
+                        let _ = r.frames.push(step, &frames[k].rgb);
+                    }
+                    r.push(
+                        (&hand[k].q, &hand[k].effort, &hand_raw[k], &hand_safe[k]),
+                        (&arm[k].q, &arm[k].effort, arm_raw, &arm_safe[k]),
+                    );
+                    for rep in [arm_report, hand_report] {
+                        record_guard(&mut events, step, k, rep);
+                    }
                 }
             }
             if cycle_held {
@@ -534,10 +530,4 @@ fn sense<A: FollowerArm, H: DexterousHand, K>(
         }
     }
     Ok(())
-}
-
-/// Copies a joint state into a buffer of the same size (no allocation).
-fn copy_state(from: &JointState, to: &mut JointState) {
-    to.q.copy_from_slice(&from.q);
-    to.effort.copy_from_slice(&from.effort);
 }

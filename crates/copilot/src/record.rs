@@ -566,6 +566,12 @@ pub fn timing(compute: &[f64], period: f64) -> DeadlineStats {
     }
 }
 
+/// Copies a joint state into another of the same size (no allocation then).
+pub(crate) fn copy_state(from: &nestdex_core::JointState, to: &mut nestdex_core::JointState) {
+    to.q.clone_from(&from.q);
+    to.effort.clone_from(&from.effort);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
