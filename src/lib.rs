@@ -7,7 +7,8 @@
 //! Features: none by default — the control stack (`core`, `ensemble`, `clutch`, `kinematics`,
 //! `retarget`, `hardware`, `copilot`, `eval`, `data`, and `select` without its HTTP client);
 //! `learn` adds `nn`, `vision`, `act` and `hvae` (candle); `sim` the embedded simulator; `vlm`
-//! the vision-language-model selector's HTTP client; `full` all of them.
+//! the vision-language-model selector's HTTP client; `plots` the PNG figures and episode views;
+//! `full` all of them.
 //!
 //! ```
 //! use nestdex::ensemble::TemporalEnsembler;
@@ -35,6 +36,8 @@ pub use nestdex_hvae as hvae;
 pub use nestdex_kinematics as kinematics;
 #[cfg(feature = "learn")]
 pub use nestdex_nn as nn;
+#[cfg(feature = "plots")]
+pub use nestdex_plot as plot;
 pub use nestdex_retarget as retarget;
 pub use nestdex_select as select;
 #[cfg(feature = "sim")]

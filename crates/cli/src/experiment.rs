@@ -32,8 +32,8 @@ use serde_json::{Value, json};
 use crate::collect::{HandDrive, RunCommon, Skills, StopRule, run_copilot, scripted_choices};
 use crate::pipeline::{Layout, Plan, Variant, path_str, peak_memory_mib, write_atomic, write_json};
 use crate::platform::SimPlatform;
-use crate::plot::{Figure, Panel, PanelKind, Series, StripPoint, render_png};
 use crate::{CliError, CliResult, Output, fail};
+use nestdex_plot::{Figure, Panel, PanelKind, Series, StripPoint, render_png};
 
 /// The experiments.
 #[derive(Subcommand, Debug)]

@@ -12,9 +12,7 @@ mod jerk;
 mod learn;
 mod pipeline;
 mod platform;
-mod plot;
 mod retarget;
-mod rrd;
 mod stats;
 mod table;
 mod view;
@@ -183,6 +181,12 @@ impl std::fmt::Display for CliError {
 }
 
 impl std::error::Error for CliError {}
+
+impl From<nestdex_plot::PlotError> for CliError {
+    fn from(e: nestdex_plot::PlotError) -> Self {
+        CliError(e.to_string())
+    }
+}
 
 impl From<nestdex_eval::Error> for CliError {
     fn from(e: nestdex_eval::Error) -> Self {

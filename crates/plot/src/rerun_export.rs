@@ -1,6 +1,6 @@
-//! `nestdex view … --rrd FILE`: one recorded episode as a recording for the rerun viewer
-//! (<https://rerun.io>), behind the `rerun` cargo feature (the rerun SDK is large; CI does not
-//! build it).
+//! One recorded episode as a recording for the rerun viewer (<https://rerun.io>), behind the
+//! `rerun` cargo feature (the rerun SDK is large; CI does not build it). `nestdex view … --rrd
+//! FILE` calls [`export`].
 //!
 //! Timelines: `step` (the control step) and `time` (the episode's timestamps). Per pair k:
 //! * `pair{k}/arm/links` and `pair{k}/hand/links`: link origins (points and the kinematic
@@ -16,16 +16,19 @@ use std::path::Path;
 
 use nestdex_data::{DatasetDescription, Episode};
 
-use crate::CliResult;
+use crate::Result;
 
 /// Writes `ep` (described by `desc`) to `path` as a rerun recording; returns the number of
 /// steps written.
 #[cfg(feature = "rerun")]
-pub fn export(desc: &DatasetDescription, ep: &Episode, path: &Path) -> CliResult<usize> {
-    use crate::CliError;
+pub fn export(desc: &DatasetDescription, ep: &Episode, path: &Path) -> Result<usize> {
+    use crate::PlotError;
     use nestdex_kinematics::{FkState, robots};
 
-    let rr = |e: &dyn std::fmt::Display| CliError(format!("rerun export {}: {e}", path.display()));
+    let rr = |e: &dyn std::fmt::Display| PlotError::Rerun {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
     let rec = rerun::RecordingStreamBuilder::new("nestdex")
         .save(path)
         .map_err(|e| rr(&e))?;
@@ -68,7 +71,7 @@ pub fn export(desc: &DatasetDescription, ep: &Episode, path: &Path) -> CliResult
                 .get(k)
                 .map(|p| p.hand_joints.clone())
                 .unwrap_or_default();
-            let scalars = |what: &str, row: &[f64]| -> CliResult<()> {
+            let scalars = |what: &str, row: &[f64]| -> Result<()> {
                 for (j, v) in row.iter().enumerate() {
                     let name = names.get(j).cloned().unwrap_or_else(|| format!("j{j}"));
                     rec.log(
@@ -181,9 +184,8 @@ pub fn export(desc: &DatasetDescription, ep: &Episode, path: &Path) -> CliResult
 
 /// Without the `rerun` feature: an error that says how to build with it.
 #[cfg(not(feature = "rerun"))]
-pub fn export(_desc: &DatasetDescription, _ep: &Episode, path: &Path) -> CliResult<usize> {
-    crate::fail(format!(
-        "cannot write {}: this nestdex was built without the `rerun` feature (cargo run --release -p nestdex-cli --features rerun -- view … --rrd FILE)",
-        path.display()
-    ))
+pub fn export(_desc: &DatasetDescription, _ep: &Episode, path: &Path) -> Result<usize> {
+    Err(crate::PlotError::NoRerun {
+        path: path.to_path_buf(),
+    })
 }

@@ -1,4 +1,4 @@
-//! PNG figures: panels of line series or categorical strip plots, stacked vertically.
+//! Figures: panels of line series or categorical strip plots, stacked vertically.
 //!
 //! Drawing is done by `plotters` into an in-memory RGB buffer, and the file is written with
 //! `png`. `plotters` is built without any font feature (no system fonts, no font files), and
@@ -18,7 +18,12 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use backend::TextBackend;
 
-use crate::{CliError, CliResult, fail};
+use crate::{PlotError, Result};
+
+/// `Err(PlotError::Figure(msg))`.
+fn fail<T>(msg: String) -> Result<T> {
+    Err(PlotError::Figure(msg))
+}
 
 /// A figure: a title over panels stacked vertically, all of the same width.
 #[derive(Clone, Debug)]
@@ -127,17 +132,28 @@ const MARKER: RGBColor = RGBColor(110, 110, 110);
 /// Renders `fig` and writes it to `path` as an 8-bit RGB PNG. Errors name the problem: an empty
 /// or too small figure, a panel without finite data, a strip point of an unknown category, or
 /// the file that could not be written.
-pub fn render_png(fig: &Figure, path: &Path) -> CliResult<()> {
+pub fn render_png(fig: &Figure, path: &Path) -> Result<()> {
+    let bytes = encode_png(fig)?;
+    nestdex_data::atomic::write_atomic(path, &bytes).map_err(|e| PlotError::Write {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+/// Renders `fig` into the bytes of an 8-bit RGB PNG file (what [`render_png`] writes).
+pub fn encode_png(fig: &Figure) -> Result<Vec<u8>> {
     let rendered = render(fig)?;
-    let file = std::fs::File::create(path)
-        .map_err(|e| CliError(format!("cannot write {}: {e}", path.display())))?;
-    let write_err = |e: png::EncodingError| CliError(format!("writing {}: {e}", path.display()));
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), fig.width, fig.height);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut writer = enc.write_header().map_err(write_err)?;
-    writer.write_image_data(&rendered.rgb).map_err(write_err)?;
-    writer.finish().map_err(write_err)
+    let mut bytes = Vec::new();
+    let encode_err = |e: png::EncodingError| PlotError::Draw(format!("encoding the PNG: {e}"));
+    {
+        let mut enc = png::Encoder::new(&mut bytes, fig.width, fig.height);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut writer = enc.write_header().map_err(encode_err)?;
+        writer.write_image_data(&rendered.rgb).map_err(encode_err)?;
+        writer.finish().map_err(encode_err)?;
+    }
+    Ok(bytes)
 }
 
 /// A rendered figure: the RGB pixels and where each panel's chart landed.
@@ -181,7 +197,7 @@ impl ChartBox {
 }
 
 /// A figure's problems, before anything is drawn.
-fn check(fig: &Figure) -> CliResult<()> {
+fn check(fig: &Figure) -> Result<()> {
     let n = fig.panels.len() as u32;
     if n == 0 {
         return fail(format!("figure '{}' has no panels to draw", fig.title));
@@ -237,7 +253,7 @@ fn panel_name(i: usize, p: &Panel) -> String {
 }
 
 /// Draws `fig` into a fresh RGB buffer.
-fn render(fig: &Figure) -> CliResult<Rendered> {
+fn render(fig: &Figure) -> Result<Rendered> {
     check(fig)?;
     let mut rgb = vec![255u8; fig.width as usize * fig.height as usize * 3];
     let mut charts = Vec::with_capacity(fig.panels.len());
@@ -262,9 +278,9 @@ fn render(fig: &Figure) -> CliResult<Rendered> {
     Ok(Rendered { rgb, charts })
 }
 
-/// A plotters error as a [`CliError`].
-fn draw_err(e: impl std::fmt::Display) -> CliError {
-    CliError(format!("drawing the figure: {e}"))
+/// A plotters error as a [`PlotError`].
+fn draw_err(e: impl std::fmt::Display) -> PlotError {
+    PlotError::Draw(e.to_string())
 }
 
 /// The drawing area type every panel is drawn on.
@@ -275,7 +291,7 @@ type Chart<'a, 'b> = ChartContext<'b, TextBackend<'a>, Coords>;
 type Coords = Cartesian2d<RangedCoordf64, RangedCoordf64>;
 
 /// Draws one (checked) panel into `area`.
-fn draw_panel(panel: &Panel, area: &Area<'_>) -> CliResult<ChartBox> {
+fn draw_panel(panel: &Panel, area: &Area<'_>) -> Result<ChartBox> {
     let (x, y) = match &panel.kind {
         PanelKind::Lines(series) => {
             let pts = || {
@@ -356,7 +372,7 @@ fn draw_vlines(
     vlines: &[(f64, String)],
     x: (f64, f64),
     y: (f64, f64),
-) -> CliResult<()> {
+) -> Result<()> {
     const ROWS: usize = 3;
     let mut row_end = [i32::MIN; ROWS];
     let mut visible: Vec<&(f64, String)> = vlines
@@ -401,7 +417,7 @@ fn draw_text_abs(
     text: &str,
     style: &TextStyle<'_>,
     pos: (i32, i32),
-) -> CliResult<()> {
+) -> Result<()> {
     let area = chart.plotting_area().strip_coord_spec();
     let (bx, by) = area.get_base_pixel();
     area.draw_text(text, style, (pos.0 - bx, pos.1 - by))
@@ -410,7 +426,7 @@ fn draw_text_abs(
 
 /// The line series (split at non-finite points) and, for 2 to [`MAX_LEGEND`] series, a legend
 /// in the top-right corner of the chart.
-fn draw_lines(chart: &mut Chart<'_, '_>, series: &[Series]) -> CliResult<()> {
+fn draw_lines(chart: &mut Chart<'_, '_>, series: &[Series]) -> Result<()> {
     let width = if series.len() <= 6 { 2 } else { 1 };
     for (i, s) in series.iter().enumerate() {
         let style = PALETTE[i % PALETTE.len()].stroke_width(width);
@@ -437,7 +453,7 @@ fn draw_lines(chart: &mut Chart<'_, '_>, series: &[Series]) -> CliResult<()> {
 }
 
 /// A boxed legend in the top-right corner of the chart: a colour swatch and the name per series.
-fn draw_legend(chart: &Chart<'_, '_>, series: &[Series]) -> CliResult<()> {
+fn draw_legend(chart: &Chart<'_, '_>, series: &[Series]) -> Result<()> {
     const SWATCH: i32 = 16;
     const PAD: i32 = 5;
     let (_, line_h) = font::text_size("X", 1);
@@ -486,7 +502,7 @@ fn draw_strip(
     categories: &[String],
     points: &[StripPoint],
     y: (f64, f64),
-) -> CliResult<()> {
+) -> Result<()> {
     let mut per_category: Vec<Vec<f64>> = vec![Vec::new(); categories.len()];
     for (i, pt) in points.iter().enumerate() {
         if !pt.value.is_finite() {
