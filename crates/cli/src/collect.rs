@@ -5,28 +5,25 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use nestdex_act::{InnerPolicy, OuterPolicy};
-use nestdex_clutch::{ClutchExecutor, ClutchMap, ExecutorConfig, ReplayPolicy, SkillSlot};
+use nestdex_clutch::{ReplayPolicy, SkillSlot};
 use nestdex_copilot::{
-    AutoSetup, Autonomous, AutonomousConfig, Copilot, CopilotConfig, DeadlineStats, EpisodeResult,
-    Outcome, PairSetup,
+    Attempt, AutonomousConfig, CollectDriver, CopilotConfig, Platform, RolloutDriver, RunSpec,
+    StepLimits, StopRule, Summary,
 };
-use nestdex_core::{ActionCodec, Blocking, ChunkPolicy, IdentityCodec, SelectionService, SkillId};
-use nestdex_data::{Dataset, DatasetDescription, Episode, META_TASK};
+use nestdex_core::{
+    ActionCodec, Blocking, BoxError, ChunkPolicy, IdentityCodec, SelectionService, SkillId,
+};
+use nestdex_data::{Dataset, DatasetDescription, Episode};
 use nestdex_ensemble::{AnyEnsembler, EnsembleMode};
-use nestdex_hardware::{CommandGuard, DexterousHand, ErrorKind, FollowerArm, GuardConfig};
+use nestdex_hardware::inject::{FaultSpec, FaultyFactory};
 use nestdex_hvae::Hvae;
-use nestdex_kinematics::robots;
 use nestdex_select::{ScriptedSelector, SkillsManifest};
 use nestdex_sim::Rng;
 use nestdex_sim::human::HumanSkill;
-use nestdex_sim::tasks::Diagnosis;
 use nestdex_sim::teleop::RetargetedOperator;
 use serde_json::json;
 
-use crate::platform::{
-    FaultSpec, Faulty, META_FAILURE, META_SCENE_SEED, Platform, PlatformKind, SimPlatform,
-    StubPlatform, check_platform,
-};
+use crate::platform::{self, PlatformKind, check_platform};
 use crate::{CliError, CliResult, Output, fail};
 
 fn err<E: std::fmt::Display>(context: String) -> impl FnOnce(E) -> CliError {
@@ -211,205 +208,6 @@ fn open_or_create(dir: &Path, description: DatasetDescription) -> CliResult<Data
     }
 }
 
-fn guards(
-    platform: &impl Platform,
-    k: usize,
-    hand_limits: &[(f64, f64)],
-    arm_start: &[f64],
-    hand_start: &[f64],
-    c: &RunCommon,
-) -> CliResult<(CommandGuard, CommandGuard)> {
-    let arm = CommandGuard::new(
-        GuardConfig::from_limits(&platform.arm_limits(k), c.arm_step_limit),
-        arm_start,
-    )
-    .map_err(err("arm guard".into()))?;
-    let hand = CommandGuard::new(
-        GuardConfig::from_limits(hand_limits, c.hand_step_limit),
-        hand_start,
-    )
-    .map_err(err("hand guard".into()))?;
-    Ok((arm, hand))
-}
-
-/// How one attempt went (the recording itself goes to the dataset, not into memory).
-#[derive(Clone, Debug)]
-pub(crate) struct Attempt {
-    /// How it ended.
-    pub outcome: Outcome,
-    /// Compute-time accounting.
-    pub timing: DeadlineStats,
-    /// Simulated (or wall) duration of the recording (s).
-    pub duration_s: f64,
-    /// Device faults the episode met (the `faults.<kind>` metadata, summed).
-    pub faults_met: usize,
-    /// Cycles it held after a timeout or an unusable reading.
-    pub held_cycles: usize,
-    /// What the episode's objects went through, where the platform can tell.
-    pub diagnosis: Option<Diagnosis>,
-}
-
-impl Attempt {
-    fn new(result: &EpisodeResult, rate_hz: f64) -> Self {
-        let meta = |k: &str| -> usize {
-            result
-                .episode
-                .metadata
-                .get(k)
-                .and_then(|v| v.parse().ok())
-                .unwrap_or(0)
-        };
-        let faults_met = nestdex_hardware::ErrorKind::ALL
-            .iter()
-            .map(|k| meta(&format!("faults.{}", k.name())))
-            .sum();
-        Attempt {
-            outcome: result.outcome.clone(),
-            timing: result.timing.clone(),
-            duration_s: result.episode.len() as f64 / rate_hz,
-            faults_met,
-            held_cycles: meta("faults.held_cycles"),
-            diagnosis: None,
-        }
-    }
-
-    /// Takes the platform's diagnosis of the episode just run and records it in `episode`'s
-    /// metadata (`failure`, `first_hold_s`, `max_lift_m`, `peak_force_n`).
-    fn diagnose<P: Platform + ?Sized>(&mut self, platform: &P, episode: &mut Episode) {
-        let Some(d) = platform.diagnosis(self.success()) else {
-            return;
-        };
-        let m = &mut episode.metadata;
-        m.insert(
-            META_FAILURE.into(),
-            d.failure.map_or("none", |f| f.name()).into(),
-        );
-        if let Some(t) = d.first_hold_s {
-            m.insert("first_hold_s".into(), format!("{t:.2}"));
-        }
-        m.insert("max_lift_m".into(), format!("{:.4}", d.max_lift_m));
-        m.insert("peak_force_n".into(), format!("{:.2}", d.peak_force_n));
-        self.diagnosis = Some(d);
-    }
-
-    /// The failure mode's name, if the platform diagnosed one.
-    pub fn failure(&self) -> Option<&'static str> {
-        self.diagnosis.as_ref()?.failure.map(|f| f.name())
-    }
-
-    /// True when the episode was labelled successful.
-    pub fn success(&self) -> bool {
-        self.outcome == Outcome::Labelled(true)
-    }
-}
-
-/// What a set of episodes came to.
-pub(crate) struct Summary {
-    /// Device faults met, and cycles held, over all attempts.
-    faults_met: usize,
-    held_cycles: usize,
-    episodes: usize,
-    successes: usize,
-    faults: usize,
-    /// Mean duration of the successful episodes (s).
-    mean_success_s: Option<f64>,
-    total_s: f64,
-    p99_step_ms: f64,
-    missed: usize,
-    /// (episode, reason) of each fault.
-    fault_reasons: Vec<(usize, String)>,
-    /// Episodes ended by a stop request.
-    interrupted: usize,
-    /// Failed episodes per diagnosed failure mode.
-    failures: std::collections::BTreeMap<&'static str, usize>,
-}
-
-impl Summary {
-    pub fn new(results: &[Attempt]) -> Self {
-        let ok: Vec<f64> = results
-            .iter()
-            .filter(|a| a.success())
-            .map(|a| a.duration_s)
-            .collect();
-        Summary {
-            faults_met: results.iter().map(|a| a.faults_met).sum(),
-            held_cycles: results.iter().map(|a| a.held_cycles).sum(),
-            episodes: results.len(),
-            successes: ok.len(),
-            faults: results
-                .iter()
-                .filter(|a| matches!(a.outcome, Outcome::Fault(_)))
-                .count(),
-            mean_success_s: (!ok.is_empty()).then(|| ok.iter().sum::<f64>() / ok.len() as f64),
-            total_s: results.iter().map(|a| a.duration_s).sum(),
-            p99_step_ms: results
-                .iter()
-                .map(|a| a.timing.p99_s * 1e3)
-                .fold(0.0, f64::max),
-            missed: results.iter().map(|a| a.timing.missed).sum(),
-            fault_reasons: results
-                .iter()
-                .enumerate()
-                .filter_map(|(e, a)| match &a.outcome {
-                    Outcome::Fault(f) => Some((e, f.message.clone())),
-                    _ => None,
-                })
-                .collect(),
-            interrupted: results
-                .iter()
-                .filter(|a| a.outcome == Outcome::Interrupted)
-                .count(),
-            failures: results.iter().filter_map(Attempt::failure).fold(
-                std::collections::BTreeMap::new(),
-                |mut m, f| {
-                    *m.entry(f).or_insert(0) += 1;
-                    m
-                },
-            ),
-        }
-    }
-
-    pub fn line(&self, what: &str) -> String {
-        let mean = self
-            .mean_success_s
-            .map_or("n/a".to_string(), |m| format!("{m:.2} s"));
-        let mut line = format!(
-            "{what}: {}/{} successful, {} faults, mean successful episode {mean}, {:.1} s simulated, worst step p99 {:.2} ms, {} missed deadlines",
-            self.successes, self.episodes, self.faults, self.total_s, self.p99_step_ms, self.missed
-        );
-        if self.faults_met > 0 {
-            line.push_str(&format!(
-                "; {} device faults met, {} cycles held",
-                self.faults_met, self.held_cycles
-            ));
-        }
-        if self.interrupted > 0 {
-            line.push_str(", interrupted");
-        }
-        if !self.failures.is_empty() {
-            let f: Vec<String> = self
-                .failures
-                .iter()
-                .map(|(k, n)| format!("{k} {n}"))
-                .collect();
-            line.push_str(&format!("; failures: {}", f.join(", ")));
-        }
-        for (e, reason) in &self.fault_reasons {
-            line.push_str(&format!("\n  episode {e} fault: {reason}"));
-        }
-        line
-    }
-
-    pub fn json(&self) -> serde_json::Value {
-        json!({ "episodes": self.episodes, "successes": self.successes, "faults": self.faults,
-                "mean_success_s": self.mean_success_s, "total_s": self.total_s,
-                "p99_step_ms": self.p99_step_ms, "missed_deadlines": self.missed,
-                "fault_reasons": self.fault_reasons.iter().map(|(e, r)| json!({"episode": e, "reason": r})).collect::<Vec<_>>(),
-                "interrupted": self.interrupted, "device_faults_met": self.faults_met,
-                "held_cycles": self.held_cycles, "failures": self.failures })
-    }
-}
-
 /// Runs `nestdex collect`.
 pub fn collect_cmd(a: CollectArgs) -> CliResult<Output> {
     a.common.validate()?;
@@ -419,20 +217,18 @@ pub fn collect_cmd(a: CollectArgs) -> CliResult<Output> {
     let faults = a
         .inject_faults
         .as_deref()
-        .map(FaultSpec::parse)
+        .map(|f| FaultSpec::parse(f).map_err(|e| CliError(format!("--inject-faults: {e}"))))
         .transpose()?;
-    let seed = a.common.seed;
+    let (task, seed) = (a.common.task.as_str(), a.common.seed);
     match (check_platform(&a.common.platform)?, faults) {
-        (PlatformKind::Stub, None) => collect_on(StubPlatform::new(&a.common.task, seed)?, a),
-        (PlatformKind::Sim, None) => collect_on(SimPlatform::new(&a.common.task, seed)?, a),
-        (PlatformKind::Stub, Some(f)) => collect_on(
-            Faulty::new(StubPlatform::new(&a.common.task, seed)?, f, seed),
-            a,
-        ),
-        (PlatformKind::Sim, Some(f)) => collect_on(
-            Faulty::new(SimPlatform::new(&a.common.task, seed)?, f, seed),
-            a,
-        ),
+        (PlatformKind::Stub, None) => collect_on(platform::stub(task, seed)?, a),
+        (PlatformKind::Sim, None) => collect_on(platform::sim(task, seed)?, a),
+        (PlatformKind::Stub, Some(f)) => {
+            collect_on(FaultyFactory::new(platform::stub(task, seed)?, f, seed), a)
+        }
+        (PlatformKind::Sim, Some(f)) => {
+            collect_on(FaultyFactory::new(platform::sim(task, seed)?, f, seed), a)
+        }
     }
 }
 
@@ -452,19 +248,6 @@ pub(crate) enum HandDrive<'a> {
         /// Finger wander (fraction of the closure range).
         noise: f64,
     },
-}
-
-/// When a collection stops.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct StopRule {
-    /// At most this many attempts.
-    pub attempts: usize,
-    /// Stop early once this many succeeded.
-    pub successes: Option<usize>,
-    /// Stop early once this many were adjudicated (labelled a success or a failure).
-    pub adjudicated: Option<usize>,
-    /// Stop after an attempt that ended on a fault.
-    pub on_fault: bool,
 }
 
 /// The manifest's inner policies, loaded from their checkpoints (once per pair and episode:
@@ -549,9 +332,61 @@ pub(crate) fn scripted_choices(order: &[SkillId], pairs: usize) -> Box<dyn Selec
 pub(crate) type MakeSelector<'a> =
     dyn FnMut(&[SkillId], usize) -> CliResult<Box<dyn SelectionService>> + 'a;
 
-/// Runs copilot-style episodes on `platform` until `stop`, handing each recording (labelled
-/// with the task) to `on_episode` as soon as it ends. `selector` makes each episode's skill
-/// selector from the stage order and the number of pairs.
+/// What a copilot run of the command line hands the library's loop: the hand drive's slots,
+/// the selector and where each recording goes.
+struct Driver<'a, 'b> {
+    skills: &'a Skills<'a>,
+    drive: &'a HandDrive<'a>,
+    selector: &'a mut MakeSelector<'b>,
+    on_episode: &'a mut dyn FnMut(usize, Episode, &Attempt) -> CliResult<()>,
+    bar: Bar,
+    successes: usize,
+}
+
+impl CollectDriver for Driver<'_, '_> {
+    fn slots(&mut self, _episode: usize, _pair: usize, seed: u64) -> Result<Vec<Slot>, BoxError> {
+        Ok(slots_for(self.drive, self.skills, seed)?)
+    }
+    fn selector(
+        &mut self,
+        order: &[SkillId],
+        pairs: usize,
+    ) -> Result<Box<dyn SelectionService>, BoxError> {
+        Ok((self.selector)(order, pairs)?)
+    }
+    fn episode(
+        &mut self,
+        e: usize,
+        recording: Option<Episode>,
+        attempt: &Attempt,
+    ) -> Result<(), BoxError> {
+        if let Some(ep) = recording {
+            (self.on_episode)(e, ep, attempt)?;
+        }
+        self.successes += usize::from(attempt.success());
+        self.bar.episode(self.successes);
+        Ok(())
+    }
+}
+
+/// The library's run settings from the command line's.
+fn run_spec(c: &RunCommon, stop: StopRule) -> RunSpec {
+    RunSpec {
+        seed: c.seed,
+        step_limits: StepLimits {
+            arm: c.arm_step_limit,
+            hand: c.hand_step_limit,
+        },
+        stop: Some(stop),
+        stop_flag: Some(crate::interrupt::stop_flag()),
+        max_steps: None,
+    }
+}
+
+/// Runs copilot-style episodes on `platform` until `stop`
+/// ([`nestdex_copilot::run_copilot`]), handing each recording (labelled with the task) to
+/// `on_episode` as soon as it ends. `selector` makes each episode's skill selector from the
+/// stage order and the number of pairs.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn run_copilot<P: Platform>(
     platform: &mut P,
@@ -564,100 +399,22 @@ pub(crate) fn run_copilot<P: Platform>(
     label: &str,
     on_episode: &mut dyn FnMut(usize, Episode, &Attempt) -> CliResult<()>,
 ) -> CliResult<Vec<Attempt>> {
-    let rate = platform.description().control_rate_hz;
-    let bar = Bar::new(label, stop.attempts, !c.quiet);
-    let mut results: Vec<Attempt> = Vec::new();
-    for e in 0..stop.attempts {
-        if crate::interrupt::requested() {
-            break;
-        }
-        let labelled = results
-            .iter()
-            .filter(|a| matches!(a.outcome, Outcome::Labelled(_)))
-            .count();
-        if stop
-            .successes
-            .is_some_and(|n| results.iter().filter(|a| a.success()).count() >= n)
-            || stop.adjudicated.is_some_and(|n| labelled >= n)
-        {
-            break;
-        }
-        let mut devices = platform.operator_episode(e as u64)?;
-        let mut setups = Vec::new();
-        for (k, d) in devices.iter_mut().enumerate() {
-            let seed = c
-                .seed
-                .wrapping_mul(7919)
-                .wrapping_add(e as u64 * 31 + k as u64);
-            let slots = slots_for(drive, skills, seed)?;
-            let executor = ClutchExecutor::new(
-                ExecutorConfig::new(ClutchMap::new(0.0, 1.0).map_err(err("clutch map".into()))?),
-                slots,
-                order[0],
-            )
-            .map_err(err(format!("pair {k} executor")))?;
-            if executor.dof() != d.hand.dof() {
-                return fail(format!(
-                    "the skills command {} hand joints, the platform's hand has {}",
-                    executor.dof(),
-                    d.hand.dof()
-                ));
-            }
-            let (arm_q, hand_q) = measured(&mut d.arm, &mut d.hand, k)?;
-            let hand_limits = d.hand.limits().to_vec();
-            let (arm_guard, hand_guard) = guards(platform, k, &hand_limits, &arm_q, &hand_q, c)?;
-            setups.push(PairSetup {
-                executor,
-                arm_map: if d.arm.dof() == 7 {
-                    robots::arm_map()
-                } else {
-                    robots::identity_map(&robots::arm())
-                },
-                arm_guard,
-                hand_guard,
-            });
-        }
-        let pairs = devices.len();
-        let mut pilot = Copilot::new(
-            devices,
-            setups,
-            selector(order, pairs)?,
-            CopilotConfig::default(),
-        )
-        .map_err(err("copilot".into()))?;
-        pilot.set_stop(crate::interrupt::stop_flag());
-        let max = platform.max_steps();
-        let result = pilot.run_episode(max, |step, p| {
-            let arms: Vec<_> = p.devices().iter().map(|d| &d.arm).collect();
-            let hands: Vec<_> = p.devices().iter().map(|d| &d.hand).collect();
-            platform.judge(step, &arms, &hands)
-        });
-        let mut attempt = Attempt::new(&result, rate);
-        let mut episode = result.episode;
-        attempt.diagnose(&*platform, &mut episode);
-        episode
-            .metadata
-            .insert(META_TASK.into(), platform.task().to_string());
-        episode.metadata.insert(
-            META_SCENE_SEED.into(),
-            platform.scene_seed(e as u64).to_string(),
-        );
-        if attempt.outcome == Outcome::Interrupted && episode.is_empty() {
-            // Stopped before its first step: nothing was recorded.
-            break;
-        }
-        // A fault before the first step leaves nothing to record; its reason is in the summary.
-        if !episode.is_empty() {
-            on_episode(e, episode, &attempt)?;
-        }
-        let faulted = matches!(attempt.outcome, Outcome::Fault(_));
-        results.push(attempt);
-        bar.episode(results.iter().filter(|a| a.success()).count());
-        if faulted && stop.on_fault {
-            break;
-        }
-    }
-    Ok(results)
+    let mut driver = Driver {
+        skills,
+        drive,
+        selector,
+        on_episode,
+        bar: Bar::new(label, stop.attempts, !c.quiet),
+        successes: 0,
+    };
+    nestdex_copilot::run_copilot(
+        platform,
+        &run_spec(c, stop),
+        order,
+        &CopilotConfig::default(),
+        &mut driver,
+    )
+    .map_err(|e| CliError(e.to_string()))
 }
 
 fn collect_on<P: Platform>(mut platform: P, a: CollectArgs) -> CliResult<Output> {
@@ -733,7 +490,7 @@ fn collect_on<P: Platform>(mut platform: P, a: CollectArgs) -> CliResult<Output>
     Ok(Output {
         text: format!("{}\nwrote {}", s.line("collect"), a.out.display()),
         json: json!({ "task": platform.task(), "out": a.out, "hand": a.hand,
-                      "summary": s.json(), "attempts": attempts }),
+                      "summary": s, "attempts": attempts }),
     })
 }
 
@@ -756,11 +513,11 @@ pub fn rollout_cmd(mut a: RolloutArgs) -> CliResult<Output> {
         a.common.episodes = a.scene_seeds.len();
     }
     a.common.validate()?;
+    let (task, seed) = (a.common.task.as_str(), a.common.seed);
     match check_platform(&a.common.platform)? {
-        PlatformKind::Stub => rollout_on(StubPlatform::new(&a.common.task, a.common.seed)?, a),
+        PlatformKind::Stub => rollout_on(platform::stub(task, seed)?, a),
         PlatformKind::Sim => {
-            let p = SimPlatform::new(&a.common.task, a.common.seed)?
-                .with_scene_seeds(a.scene_seeds.clone());
+            let p = platform::sim(task, seed)?.with_scene_seeds(a.scene_seeds.clone());
             rollout_on(p, a)
         }
     }
@@ -826,19 +583,112 @@ fn command_rows(ep: &Episode, i: usize) -> CliResult<Vec<Vec<f64>>> {
     Ok(rows)
 }
 
+/// What `nestdex rollout` hands the library's loop: the policy (loaded once and handed back
+/// after each rollout) or the replays, the codecs, and the dataset the rollouts go to.
+struct Roller<'a> {
+    a: &'a RolloutArgs,
+    task: String,
+    device: candle_core::Device,
+    mode: EnsembleMode,
+    slot: Option<OuterPolicy>,
+    replays: Vec<Vec<Vec<f64>>>,
+    ds: Option<Dataset>,
+    bar: Bar,
+    successes: usize,
+}
+
+impl RolloutDriver for Roller<'_> {
+    type Policy = RolloutPolicy;
+
+    fn policy(
+        &mut self,
+        e: usize,
+        pairs: &[(usize, usize)],
+    ) -> Result<(RolloutPolicy, EnsembleMode), BoxError> {
+        let (policy, latent, mode) = match self.slot.take() {
+            Some(p) => {
+                let ck = p.checkpoint();
+                if pairs.len() != ck.model.pairs {
+                    return Err(Box::new(CliError(format!(
+                        "the policy drives {} pair(s), task '{}' has {}",
+                        ck.model.pairs,
+                        self.task,
+                        pairs.len()
+                    ))));
+                }
+                let l = ck.hand_latent_dim;
+                (RolloutPolicy::Outer(Box::new(p)), l, self.mode)
+            }
+            None if !self.replays.is_empty() => {
+                let rows = &self.replays[e];
+                let want: usize = pairs.iter().map(|(a, h)| a + h).sum();
+                if rows[0].len() != want {
+                    return Err(Box::new(CliError(format!(
+                        "--replay: episodes hold {}-D commands, the task's pairs take {want}",
+                        rows[0].len()
+                    ))));
+                }
+                let p = ReplayPolicy::new(rows, 1).map_err(err(format!("replay {e}")))?;
+                (RolloutPolicy::Replay(p), None, EnsembleMode::FirstAction)
+            }
+            None => {
+                return Err(Box::new(CliError(
+                    "internal: the outer policy was not handed back after an episode".into(),
+                )));
+            }
+        };
+        if latent.is_some() != self.a.hvae.is_some() {
+            return Err(Box::new(CliError(match latent {
+                Some(l) => format!(
+                    "the policy predicts {l}-D hand latents: give the H-VAE it was trained with (--hvae DIR)"
+                ),
+                None => "the policy predicts hand commands, not latents: drop --hvae".into(),
+            })));
+        }
+        Ok((policy, mode))
+    }
+
+    fn codec(&mut self, _pair: usize, hand_dof: usize) -> Result<Box<dyn ActionCodec>, BoxError> {
+        Ok(match &self.a.hvae {
+            Some(dir) => Box::new(
+                Hvae::load(dir, &self.device).map_err(err(format!("H-VAE {}", dir.display())))?,
+            ),
+            None => Box::new(IdentityCodec::new(hand_dof)),
+        })
+    }
+
+    fn give_back(&mut self, policy: RolloutPolicy) {
+        if let RolloutPolicy::Outer(p) = policy {
+            self.slot = Some(*p);
+        }
+    }
+
+    fn episode(
+        &mut self,
+        _e: usize,
+        recording: Option<Episode>,
+        attempt: &Attempt,
+    ) -> Result<(), BoxError> {
+        if let (Some(ds), Some(ep)) = (self.ds.as_mut(), recording) {
+            ds.append(&ep).map_err(err("recording a rollout".into()))?;
+        }
+        self.successes += usize::from(attempt.success());
+        self.bar.episode(self.successes);
+        Ok(())
+    }
+}
+
 fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output> {
     let device = nestdex_nn::parse_device(&a.common.device).map_err(err("device".into()))?;
     let mode = parse_ensemble(&a.ensemble)?;
     let description = platform.description();
-    let mut ds = match &a.out {
+    let ds = match &a.out {
         Some(dir) => Some(open_or_create(dir, description.clone())?),
         None => None,
     };
-    let bar = Bar::new("rollout", a.common.episodes, !a.common.quiet);
-    let mut results = Vec::new();
     // Loaded once (with its encoder, if any) and handed from episode to episode: the runner
     // resets the policy and the ensembler at the start of each.
-    let mut slot = match (&a.policy, &a.replay) {
+    let slot = match (&a.policy, &a.replay) {
         (Some(policy), None) => Some(
             match &a.encoder {
                 None => OuterPolicy::load(policy, &device),
@@ -874,117 +724,29 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
         }
         None => Vec::new(),
     };
-    for e in 0..a.common.episodes {
-        if crate::interrupt::requested() {
-            break;
-        }
-        let mut devices = platform.robot_episode(e as u64)?;
-        let (policy, latent): (RolloutPolicy, Option<usize>) = match slot.take() {
-            Some(p) => {
-                let ck = p.checkpoint();
-                if devices.len() != ck.model.pairs {
-                    return fail(format!(
-                        "the policy drives {} pair(s), task '{}' has {}",
-                        ck.model.pairs,
-                        platform.task(),
-                        devices.len()
-                    ));
-                }
-                let l = ck.hand_latent_dim;
-                (RolloutPolicy::Outer(Box::new(p)), l)
-            }
-            None if !replays.is_empty() => {
-                let rows = &replays[e];
-                let want: usize = devices.iter().map(|d| d.arm.dof() + d.hand.dof()).sum();
-                if rows[0].len() != want {
-                    return fail(format!(
-                        "--replay: episodes hold {}-D commands, the task's pairs take {want}",
-                        rows[0].len()
-                    ));
-                }
-                let p = ReplayPolicy::new(rows, 1).map_err(err(format!("replay {e}")))?;
-                (RolloutPolicy::Replay(p), None)
-            }
-            None => {
-                return fail("internal: the outer policy was not handed back after an episode");
-            }
-        };
-        if latent.is_some() != a.hvae.is_some() {
-            return fail(match latent {
-                Some(l) => format!(
-                    "the policy predicts {l}-D hand latents: give the H-VAE it was trained with (--hvae DIR)"
-                ),
-                None => "the policy predicts hand commands, not latents: drop --hvae".into(),
-            });
-        }
-        let mut setups = Vec::new();
-        for (k, d) in devices.iter_mut().enumerate() {
-            let codec: Box<dyn ActionCodec> = match &a.hvae {
-                Some(dir) => Box::new(
-                    Hvae::load(dir, &device).map_err(err(format!("H-VAE {}", dir.display())))?,
-                ),
-                None => Box::new(IdentityCodec::new(d.hand.dof())),
-            };
-            let (arm_q, hand_q) = measured(&mut d.arm, &mut d.hand, k)?;
-            let hand_limits = d.hand.limits().to_vec();
-            let (arm_guard, hand_guard) =
-                guards(&platform, k, &hand_limits, &arm_q, &hand_q, &a.common)?;
-            setups.push(AutoSetup {
-                codec,
-                arm_guard,
-                hand_guard,
-            });
-        }
-        let mode = if a.replay.is_some() {
-            EnsembleMode::FirstAction
-        } else {
-            mode
-        };
-        let ensembler = mode
-            .build(policy.horizon(), policy.action_dim())
-            .map_err(err("ensembler".into()))?;
-        let mut auto = Autonomous::new(
-            devices,
-            setups,
-            policy,
-            ensembler,
-            AutonomousConfig::default(),
-        )
-        .map_err(err("autonomous runner".into()))?;
-        auto.set_stop(crate::interrupt::stop_flag());
-        let max = a
-            .max_steps
-            .map_or(platform.max_steps(), |m| m.min(platform.max_steps()));
-        let result = auto.run_episode(max, |step, r| {
-            let arms: Vec<_> = r.devices().iter().map(|d| &d.arm).collect();
-            let hands: Vec<_> = r.devices().iter().map(|d| &d.hand).collect();
-            platform.judge(step, &arms, &hands)
-        });
-        if let RolloutPolicy::Outer(p) = auto.into_policy() {
-            slot = Some(*p);
-        }
-        let mut attempt = Attempt::new(&result, description.control_rate_hz);
-        let mut episode = result.episode;
-        attempt.diagnose(&platform, &mut episode);
-        if attempt.outcome == Outcome::Interrupted && episode.is_empty() {
-            break;
-        }
-        // A fault before the first step leaves nothing to record; its reason is in the summary.
-        if let Some(ds) = ds.as_mut().filter(|_| !episode.is_empty()) {
-            episode
-                .metadata
-                .insert(META_TASK.into(), platform.task().to_string());
-            episode.metadata.insert(
-                META_SCENE_SEED.into(),
-                platform.scene_seed(e as u64).to_string(),
-            );
-            ds.append(&episode)
-                .map_err(err("recording a rollout".into()))?;
-        }
-        results.push(attempt);
-        bar.episode(results.iter().filter(|a| a.success()).count());
-    }
-    drop(bar);
+    let mut roller = Roller {
+        a: &a,
+        task: platform.task().to_string(),
+        device,
+        mode,
+        slot,
+        replays,
+        ds,
+        bar: Bar::new("rollout", a.common.episodes, !a.common.quiet),
+        successes: 0,
+    };
+    let spec = RunSpec {
+        max_steps: a.max_steps,
+        ..run_spec(&a.common, StopRule::attempts(a.common.episodes))
+    };
+    let results = nestdex_copilot::run_rollouts(
+        &mut platform,
+        &spec,
+        &AutonomousConfig::default(),
+        &mut roller,
+    )
+    .map_err(|e| CliError(e.to_string()))?;
+    drop(roller);
     let s = Summary::new(&results);
     let mut text = s.line("rollout");
     if let Some(dir) = &a.out {
@@ -993,41 +755,7 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
     Ok(Output {
         text,
         json: json!({ "task": platform.task(), "policy": a.policy, "hvae": a.hvae, "ensemble": a.ensemble,
-                      "summary": s.json(),
-                      "attempts": results.iter().enumerate().map(|(e, a)| json!({"scene_seed": platform.scene_seed(e as u64), "success": a.success(), "duration_s": a.duration_s, "diagnosis": a.diagnosis})).collect::<Vec<_>>() }),
+                      "summary": s,
+                      "attempts": results.iter().map(|a| json!({"scene_seed": a.scene_seed, "success": a.success(), "duration_s": a.duration_s, "diagnosis": a.diagnosis})).collect::<Vec<_>>() }),
     })
-}
-
-/// The measured arm and hand postures a pair starts from (the guards' first safe commands).
-fn measured(
-    arm: &mut impl FollowerArm,
-    hand: &mut impl DexterousHand,
-    k: usize,
-) -> CliResult<(Vec<f64>, Vec<f64>)> {
-    let mut a = nestdex_core::JointState::zeros(arm.dof());
-    let mut h = nestdex_core::JointState::zeros(hand.dof());
-    read_retrying(&format!("pair {k} arm"), &mut a, |s| arm.read_state(s))?;
-    read_retrying(&format!("pair {k} hand"), &mut h, |s| hand.read_state(s))?;
-    Ok((a.q, h.q))
-}
-
-/// One joint-state read that, as the loop's fault policy does, retries a timeout or a
-/// non-finite reading (up to 5 more times); any other error fails, naming `what`.
-fn read_retrying<E: nestdex_hardware::Error>(
-    what: &str,
-    state: &mut nestdex_core::JointState,
-    mut read: impl FnMut(&mut nestdex_core::JointState) -> Result<(), E>,
-) -> CliResult<()> {
-    let mut last = String::from("no finite reading");
-    for _ in 0..6 {
-        match read(state) {
-            Ok(()) if state.q.iter().chain(&state.effort).all(|v| v.is_finite()) => {
-                return Ok(());
-            }
-            Ok(()) => {}
-            Err(e) if e.kind() == ErrorKind::Timeout => last = e.to_string(),
-            Err(e) => return fail(format!("{what}: {e}")),
-        }
-    }
-    fail(format!("{what}: {last} (6 reads)"))
 }

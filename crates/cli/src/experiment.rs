@@ -29,10 +29,10 @@ use nestdex_sim::world::WorldConfig;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
-use crate::collect::{HandDrive, RunCommon, Skills, StopRule, run_copilot, scripted_choices};
+use crate::collect::{HandDrive, RunCommon, Skills, run_copilot, scripted_choices};
 use crate::pipeline::{Layout, Plan, Variant, path_str, peak_memory_mib, write_atomic, write_json};
-use crate::platform::SimPlatform;
 use crate::{CliError, CliResult, Output, fail};
+use nestdex_copilot::StopRule;
 use nestdex_plot::{Figure, Panel, PanelKind, Series, StripPoint, render_png};
 
 /// The experiments.
@@ -779,9 +779,9 @@ fn q4_run(
                 }
             },
         };
-        let mut platform = SimPlatform::new("bottle-grasp", seed)?;
+        let mut platform = crate::platform::sim("bottle-grasp", seed)?;
         let mut description = nestdex_data::DatasetDescription {
-            ..crate::platform::Platform::description(&platform)
+            ..nestdex_copilot::Platform::description(&platform)
         };
         description.skills = manifest.skills.iter().map(|s| s.name.clone()).collect();
         let out = dir.join(key);
@@ -1428,8 +1428,8 @@ fn q6(layout: &Layout, quiet: bool) -> CliResult<Output> {
             .map(|s| manifest.id(s))
             .collect::<Result<_, _>>()
             .map_err(|e| CliError(format!("skill order: {e}")))?;
-        let mut platform = SimPlatform::new(task, plan.seed.wrapping_add(6000))?;
-        let mut description = crate::platform::Platform::description(&platform);
+        let mut platform = crate::platform::sim(task, plan.seed.wrapping_add(6000))?;
+        let mut description = nestdex_copilot::Platform::description(&platform);
         description.skills = skill_names.clone();
         let out = dir.join(task);
         let mut ds = Dataset::create(&out, description)

@@ -17,19 +17,7 @@ use crate::record::{
     device_fault, fault_event, named_event, pair_stage_fault, record_guard,
 };
 
-/// The devices of one arm–hand pair.
-pub struct PairDevices<L, C, A, H, K> {
-    /// The operator's leader arm.
-    pub leader: L,
-    /// The leader's clutch.
-    pub clutch: C,
-    /// The follower arm.
-    pub arm: A,
-    /// The follower hand.
-    pub hand: H,
-    /// The wrist camera.
-    pub camera: K,
-}
+pub use nestdex_hardware::PairDevices;
 
 /// Settings of one pair.
 pub struct PairSetup<P, E> {

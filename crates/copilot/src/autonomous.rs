@@ -14,15 +14,7 @@ use crate::record::{
     fault_event, named_event, pair_stage_fault, record_guard, stage_fault,
 };
 
-/// The devices of one pair under autonomous control (no leader, no clutch).
-pub struct RobotPair<A, H, K> {
-    /// The follower arm.
-    pub arm: A,
-    /// The hand.
-    pub hand: H,
-    /// The wrist camera.
-    pub camera: K,
-}
+pub use nestdex_hardware::RobotPair;
 
 /// Per-pair settings of the autonomous runner.
 pub struct AutoSetup<D> {

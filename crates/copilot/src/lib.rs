@@ -80,11 +80,16 @@
 
 mod assisted;
 mod autonomous;
+pub mod collect;
 pub mod fault;
 mod record;
 
 pub use assisted::{ControlSession, Copilot, CopilotConfig, PairDevices, PairSetup, StepStatus};
 pub use autonomous::{AutoSetup, Autonomous, AutonomousConfig, RobotPair};
+pub use collect::{
+    Attempt, CollectDriver, Diagnosis, Platform, RolloutDriver, RunError, RunSpec, StepLimits,
+    StopRule, Summary, TaskJudge, run_copilot, run_rollouts,
+};
 pub use fault::{Fault, FaultCounts, FaultPolicy, FaultSource};
 pub use record::{
     Clock, ClockHandle, DeadlineStats, EpisodeResult, ExternalClock, META_OUTCOME, Outcome,

@@ -43,6 +43,7 @@
 pub mod error;
 pub mod mapping;
 pub mod names;
+pub mod rng;
 pub mod skill;
 pub mod state;
 pub mod stop;
@@ -52,6 +53,7 @@ pub mod types;
 pub use error::{BoxError, Error, Result, all_finite, check_finite, check_len};
 pub use mapping::{JointMap, LeaderFollowerMap};
 pub use names::{edit_distance, nearest, suggest_field};
+pub use rng::SplitMix64;
 pub use skill::SkillSpec;
 pub use state::{ActionChunk, JointState, ProprioHistory};
 pub use stop::StopFlag;

@@ -5,6 +5,7 @@
 use nestdex_core::{ClutchReading, JointState};
 use serde::{Deserialize, Serialize};
 
+use crate::factory::{DeviceFactory, OperatorPairs, PairDevices, RobotPair, RobotPairs};
 use crate::traits::{
     Camera, Clutch, DexterousHand, Error, ErrorKind, ErrorType, FollowerArm, Frame, LeaderArm,
 };
@@ -27,16 +28,18 @@ pub struct InjectionPlan {
 
 impl InjectionPlan {
     /// Checks the rates are probabilities.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), FaultSpecError> {
         for (name, p) in [
             ("timeout", self.timeout),
             ("nan", self.nan),
             ("stale", self.stale),
         ] {
             if !(0.0..=1.0).contains(&p) {
-                return Err(format!(
-                    "fault injection: the {name} rate must be in [0, 1], got {p}"
-                ));
+                return Err(FaultSpecError::BadValue {
+                    key: name.to_string(),
+                    value: p.to_string(),
+                    problem: "a rate must be in [0, 1]",
+                });
             }
         }
         Ok(())
@@ -116,7 +119,7 @@ impl<E: Error> Error for InjectedError<E> {
 pub struct Injected<D> {
     inner: D,
     plan: InjectionPlan,
-    rng: u64,
+    rng: nestdex_core::rng::SplitMix64,
     counts: InjectionCounts,
 }
 
@@ -134,7 +137,7 @@ impl<D> Injected<D> {
         Injected {
             inner,
             plan,
-            rng: seed ^ 0x9E37_79B9_7F4A_7C15,
+            rng: nestdex_core::rng::SplitMix64::new(seed ^ 0x9E37_79B9_7F4A_7C15),
             counts: InjectionCounts::default(),
         }
     }
@@ -154,17 +157,12 @@ impl<D> Injected<D> {
         self.counts
     }
 
-    /// splitmix64.
     fn next_u64(&mut self) -> u64 {
-        self.rng = self.rng.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.rng;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.rng.next_u64()
     }
 
     fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+        self.rng.uniform()
     }
 
     /// The draw for one exchange; `nan_ok` and `stale_ok` say what may be injected. Every
@@ -334,6 +332,181 @@ impl<D: Camera> Camera for Injected<D> {
             Draw::Stale => Ok(()),
             _ => self.inner.read_frame(frame).map_err(InjectedError::Device),
         }
+    }
+}
+
+/// What a fault specification asks for: rates on every device, and the hand of pair 0
+/// disconnecting at a control step (`nestdex collect --inject-faults`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FaultSpec {
+    /// Rates per device exchange (timeouts, non-finite readings, stale frames).
+    pub rates: InjectionPlan,
+    /// Pair 0's hand disconnects at this control step of every episode (its read of that
+    /// step).
+    pub disconnect_step: Option<u64>,
+}
+
+/// A fault specification that does not parse; the message names the item.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum FaultSpecError {
+    /// An item without `=`.
+    #[error("fault spec '{item}': expected KEY=VALUE (timeout, nan, stale, disconnect@step)")]
+    NotKeyValue {
+        /// The item.
+        item: String,
+    },
+    /// A value that is not what its key takes.
+    #[error("fault spec {key}={value}: {problem}")]
+    BadValue {
+        /// The key.
+        key: String,
+        /// The value as written.
+        value: String,
+        /// What is wrong with it.
+        problem: &'static str,
+    },
+    /// A key that names no fault.
+    #[error("fault spec: unknown fault '{name}'{}; known: timeout, nan, stale, disconnect@step", suggestion.as_ref().map(|k| format!(" (did you mean '{k}'?)")).unwrap_or_default())]
+    Unknown {
+        /// The key.
+        name: String,
+        /// The nearest known key, if one is close.
+        suggestion: Option<String>,
+    },
+}
+
+impl FaultSpec {
+    /// Parses `timeout=0.01,nan=0.001,stale=0.01,disconnect@step=900` (any subset; empty:
+    /// no faults).
+    ///
+    /// ```
+    /// use nestdex_hardware::inject::FaultSpec;
+    ///
+    /// let f = FaultSpec::parse("timeout=0.01, disconnect@step=900")?;
+    /// assert_eq!(f.rates.timeout, 0.01);
+    /// assert_eq!(f.disconnect_step, Some(900));
+    /// let e = FaultSpec::parse("timeuot=0.1").unwrap_err().to_string();
+    /// assert!(e.contains("did you mean 'timeout'"), "{e}");
+    /// # Ok::<(), nestdex_hardware::inject::FaultSpecError>(())
+    /// ```
+    pub fn parse(spec: &str) -> Result<Self, FaultSpecError> {
+        const KNOWN: [&str; 4] = ["timeout", "nan", "stale", "disconnect@step"];
+        let mut f = FaultSpec::default();
+        for item in spec.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+            let Some((key, value)) = item.split_once('=') else {
+                return Err(FaultSpecError::NotKeyValue { item: item.into() });
+            };
+            let (key, value) = (key.trim(), value.trim());
+            let bad = |problem| FaultSpecError::BadValue {
+                key: key.into(),
+                value: value.into(),
+                problem,
+            };
+            match key {
+                "timeout" | "nan" | "stale" => {
+                    let p: f64 = value.parse().map_err(|_| bad("not a number"))?;
+                    if !(0.0..=1.0).contains(&p) {
+                        return Err(bad("a rate must be in [0, 1]"));
+                    }
+                    match key {
+                        "timeout" => f.rates.timeout = p,
+                        "nan" => f.rates.nan = p,
+                        _ => f.rates.stale = p,
+                    }
+                }
+                "disconnect@step" => {
+                    f.disconnect_step = Some(value.parse().map_err(|_| bad("not a step number"))?);
+                }
+                other => {
+                    return Err(FaultSpecError::Unknown {
+                        name: other.into(),
+                        suggestion: nestdex_core::nearest(other, &KNOWN).map(str::to_string),
+                    });
+                }
+            }
+        }
+        Ok(f)
+    }
+}
+
+/// Any [`DeviceFactory`] with a [`FaultSpec`]'s faults injected into every device of every
+/// episode, each device drawing its own schedule from the seed, the episode and its place.
+pub struct FaultyFactory<F> {
+    inner: F,
+    spec: FaultSpec,
+    seed: u64,
+}
+
+impl<F> FaultyFactory<F> {
+    /// `inner` with `spec`'s faults; each episode's devices draw them from `seed`.
+    pub fn new(inner: F, spec: FaultSpec, seed: u64) -> Self {
+        FaultyFactory { inner, spec, seed }
+    }
+
+    /// The factory faults are injected into.
+    pub fn inner(&self) -> &F {
+        &self.inner
+    }
+
+    /// The factory faults are injected into, mutably.
+    pub fn inner_mut(&mut self) -> &mut F {
+        &mut self.inner
+    }
+
+    /// `d` with its faults: device `device` (0 leader … 4 camera) of pair `k` in `episode`.
+    fn wrap<D>(&self, d: D, episode: u64, k: usize, device: u64) -> Injected<D> {
+        let mut plan = self.spec.rates.clone();
+        if k == 0 && device == 3 {
+            // The copilot reads the hand once before the episode (the guards start from it),
+            // then reads and commands it once per step: exchange 2N + 1 is the read of step N.
+            plan.disconnect_at = self.spec.disconnect_step.map(|s| 2 * s + 1);
+        }
+        let seed = self
+            .seed
+            .wrapping_mul(0x9E37_79B9)
+            .wrapping_add(episode * 1000 + k as u64 * 10 + device);
+        Injected::new(d, plan, seed)
+    }
+}
+
+impl<F: DeviceFactory> DeviceFactory for FaultyFactory<F> {
+    type Leader = Injected<F::Leader>;
+    type Clutch = Injected<F::Clutch>;
+    type Arm = Injected<F::Arm>;
+    type Hand = Injected<F::Hand>;
+    type Camera = Injected<F::Camera>;
+    type Error = F::Error;
+
+    fn operator_episode(&mut self, episode: u64) -> Result<OperatorPairs<Self>, Self::Error> {
+        let pairs = self.inner.operator_episode(episode)?;
+        Ok(pairs
+            .into_iter()
+            .enumerate()
+            .map(|(k, d)| PairDevices {
+                leader: self.wrap(d.leader, episode, k, 0),
+                clutch: self.wrap(d.clutch, episode, k, 1),
+                arm: self.wrap(d.arm, episode, k, 2),
+                hand: self.wrap(d.hand, episode, k, 3),
+                camera: self.wrap(d.camera, episode, k, 4),
+            })
+            .collect())
+    }
+
+    fn robot_episode(&mut self, episode: u64) -> Result<RobotPairs<Self>, Self::Error> {
+        let pairs = self.inner.robot_episode(episode)?;
+        Ok(pairs
+            .into_iter()
+            .enumerate()
+            .map(|(k, d)| RobotPair {
+                arm: self.wrap(d.arm, episode, k, 2),
+                hand: self.wrap(d.hand, episode, k, 3),
+                camera: self.wrap(d.camera, episode, k, 4),
+            })
+            .collect())
+    }
+
+    fn arm_limits(&self, pair: usize) -> Vec<(f64, f64)> {
+        self.inner.arm_limits(pair)
     }
 }
 

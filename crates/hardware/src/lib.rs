@@ -34,11 +34,14 @@
 //! # Ok::<(), nestdex_core::Error>(())
 //! ```
 
+pub mod factory;
 mod guard;
 pub mod inject;
+pub mod reach;
 pub mod stub;
 mod traits;
 
+pub use factory::{DeviceFactory, OperatorPairs, PairDevices, RobotPair, RobotPairs};
 pub use guard::{CommandGuard, GuardConfig, GuardCounters, GuardReport, Watchdog};
 pub use traits::{
     Camera, Clutch, DexterousHand, Error, ErrorKind, ErrorType, FollowerArm, Frame, LeaderArm,

@@ -55,6 +55,7 @@ pub mod human;
 pub mod ik;
 pub mod objects;
 pub mod operator;
+pub mod platform;
 pub mod rng;
 pub mod scene;
 pub mod tasks;

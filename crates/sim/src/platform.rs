@@ -1,0 +1,240 @@
+//! The simulator as a [`Platform`]: each episode draws a task instance from the seed (or plays
+//! a given scene), the scripted operator's leader and clutch drive it for a copilot
+//! collection, the simulated arm, hand and wrist camera share one world, and the task's own
+//! success check ([`Judge`]) is the [`TaskJudge`], with its [`Diagnosis`] of every episode.
+//!
+//! ```
+//! use nestdex_copilot::{Platform, TaskJudge};
+//! use nestdex_hardware::DeviceFactory;
+//! use nestdex_sim::platform::SimPlatform;
+//!
+//! let mut sim = SimPlatform::named("bottle-grasp", 0)?;
+//! assert_eq!(sim.description().pairs.len(), 1);
+//! let devices = sim.robot_episode(0).unwrap();
+//! assert_eq!(devices.len(), 1);
+//! // Episode 0 plays its own scene, recorded in the episode's metadata.
+//! assert_eq!(sim.scene_seed(0), nestdex_sim::tasks::scene_seed(0, 0));
+//! // Nothing has happened yet: no verdict before the step limit.
+//! let arms: Vec<_> = devices.iter().map(|d| &d.arm).collect();
+//! let hands: Vec<_> = devices.iter().map(|d| &d.hand).collect();
+//! assert_eq!(sim.judge(0, &arms, &hands), None);
+//! # Ok::<(), nestdex_sim::platform::UnknownTask>(())
+//! ```
+
+use std::sync::{Arc, Mutex};
+
+use nestdex_copilot::collect::{Diagnosis as RunDiagnosis, Measure};
+use nestdex_copilot::{Platform, TaskJudge};
+use nestdex_data::{CameraDescription, DatasetDescription, PairDescription};
+use nestdex_hardware::stub::{ScriptedClutch, ScriptedLeader};
+use nestdex_hardware::{DeviceFactory, OperatorPairs, PairDevices, RobotPair, RobotPairs};
+use nestdex_kinematics::robots;
+
+use crate::camera::CameraConfig;
+use crate::devices::{SharedWorld, SimArm, SimCamera, SimHand};
+use crate::operator::{OperatorScript, OperatorStyle};
+use crate::tasks::{Diagnosis, Judge, TaskInstance, TaskKind};
+use crate::world::WorldConfig;
+
+/// A task name the simulator does not know.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown task '{name}' on platform sim (known: {})", known.join(", "))]
+pub struct UnknownTask {
+    /// The name asked for.
+    pub name: String,
+    /// The simulator's tasks.
+    pub known: Vec<&'static str>,
+}
+
+/// The simulator running one task.
+pub struct SimPlatform {
+    task: TaskKind,
+    seed: u64,
+    scene_seeds: Vec<u64>,
+    style: OperatorStyle,
+    world: Option<SharedWorld>,
+    judge: Option<Judge>,
+}
+
+impl SimPlatform {
+    /// The simulator running `task`, episodes drawn from `seed`.
+    pub fn new(task: TaskKind, seed: u64) -> Self {
+        SimPlatform {
+            task,
+            seed,
+            scene_seeds: Vec::new(),
+            style: OperatorStyle::default(),
+            world: None,
+            judge: None,
+        }
+    }
+
+    /// The simulator running the task named `task` (see [`TaskKind::named`]).
+    pub fn named(task: &str, seed: u64) -> Result<Self, UnknownTask> {
+        match TaskKind::named(task) {
+            Some(t) => Ok(SimPlatform::new(t, seed)),
+            None => Err(UnknownTask {
+                name: task.to_string(),
+                known: TaskKind::ALL.iter().map(|t| t.name()).collect(),
+            }),
+        }
+    }
+
+    /// Plays `seeds` (episode e: scene `seeds[e]`) instead of drawing scenes from the seed;
+    /// empty: draw from the seed.
+    pub fn with_scene_seeds(mut self, seeds: Vec<u64>) -> Self {
+        self.scene_seeds = seeds;
+        self
+    }
+
+    /// The task.
+    pub fn kind(&self) -> TaskKind {
+        self.task
+    }
+
+    /// The simulator's own diagnosis of the episode that ran last.
+    pub fn sim_diagnosis(&self, success: bool) -> Option<Diagnosis> {
+        let (world, judge) = (self.world.as_ref()?, self.judge.as_ref()?);
+        let w = world.lock().ok()?;
+        Some(judge.diagnose(&w, success))
+    }
+
+    fn draw(&mut self, episode: u64) -> (SharedWorld, Vec<OperatorScript>) {
+        let instance = TaskInstance::new(
+            self.task,
+            self.scene_seed(episode),
+            &self.style,
+            WorldConfig::default(),
+        );
+        self.judge = Some(Judge::new(&instance));
+        let world = Arc::new(Mutex::new(instance.world));
+        self.world = Some(world.clone());
+        (world, instance.scripts)
+    }
+}
+
+impl DeviceFactory for SimPlatform {
+    type Leader = ScriptedLeader;
+    type Clutch = ScriptedClutch;
+    type Arm = SimArm;
+    type Hand = SimHand;
+    type Camera = SimCamera;
+    type Error = std::convert::Infallible;
+
+    fn operator_episode(&mut self, episode: u64) -> Result<OperatorPairs<Self>, Self::Error> {
+        let (world, scripts) = self.draw(episode);
+        Ok(scripts
+            .into_iter()
+            .enumerate()
+            .map(|(k, s)| PairDevices {
+                leader: ScriptedLeader::new(s.leader),
+                clutch: ScriptedClutch::new(s.clutch),
+                arm: SimArm::new(world.clone(), k),
+                hand: SimHand::new(world.clone(), k),
+                camera: SimCamera::new(world.clone(), k, CameraConfig::default()),
+            })
+            .collect())
+    }
+
+    fn robot_episode(&mut self, episode: u64) -> Result<RobotPairs<Self>, Self::Error> {
+        let (world, scripts) = self.draw(episode);
+        Ok((0..scripts.len())
+            .map(|k| RobotPair {
+                arm: SimArm::new(world.clone(), k),
+                hand: SimHand::new(world.clone(), k),
+                camera: SimCamera::new(world.clone(), k, CameraConfig::default()),
+            })
+            .collect())
+    }
+
+    fn arm_limits(&self, _pair: usize) -> Vec<(f64, f64)> {
+        robots::arm().limits()
+    }
+}
+
+impl TaskJudge<SimArm, SimHand> for SimPlatform {
+    fn judge(&mut self, step: usize, _arms: &[&SimArm], _hands: &[&SimHand]) -> Option<bool> {
+        let (Some(world), Some(judge)) = (&self.world, &mut self.judge) else {
+            return Some(false);
+        };
+        let verdict = match world.lock() {
+            Ok(w) => judge.judge(&w),
+            Err(_) => Some(false),
+        };
+        verdict.or_else(|| (step + 1 >= self.task.max_steps()).then_some(false))
+    }
+
+    fn diagnosis(&self, success: bool) -> Option<RunDiagnosis> {
+        self.sim_diagnosis(success).map(|d| run_diagnosis(&d))
+    }
+}
+
+/// The simulator's diagnosis as the copilot's: the failure mode's name and the measures
+/// `first_hold_s` (2 decimals), `max_lift_m` (4) and `peak_force_n` (2).
+pub fn run_diagnosis(d: &Diagnosis) -> RunDiagnosis {
+    let measure = |name: &str, value: Option<f64>, decimals| Measure {
+        name: name.into(),
+        value,
+        decimals,
+    };
+    RunDiagnosis {
+        failure: d.failure.map(|f| f.name().to_string()),
+        measures: vec![
+            measure("first_hold_s", d.first_hold_s, 2),
+            measure("max_lift_m", Some(d.max_lift_m), 4),
+            measure("peak_force_n", Some(d.peak_force_n), 2),
+        ],
+    }
+}
+
+impl Platform for SimPlatform {
+    fn task(&self) -> &str {
+        self.task.name()
+    }
+
+    fn description(&self) -> DatasetDescription {
+        let arm = robots::arm();
+        let hand = robots::hand();
+        let cam = CameraConfig::default();
+        DatasetDescription {
+            name: format!("sim-{}", self.task.name()),
+            control_rate_hz: 100.0,
+            pairs: (0..self.task.pairs())
+                .map(|k| PairDescription {
+                    name: if k == 0 {
+                        "right".into()
+                    } else {
+                        format!("right{k}")
+                    },
+                    hand_joints: hand.dof_names().map(str::to_string).collect(),
+                    arm_joints: arm.dof_names().map(str::to_string).collect(),
+                })
+                .collect(),
+            skills: vec![],
+            cameras: (0..self.task.pairs())
+                .map(|k| CameraDescription {
+                    name: nestdex_copilot::camera_name(k),
+                    height: cam.height,
+                    width: cam.width,
+                    fps: cam.fps,
+                })
+                .collect(),
+            meta: Default::default(),
+        }
+    }
+
+    fn max_steps(&self) -> usize {
+        self.task.max_steps()
+    }
+
+    fn skill_order(&self) -> Option<Vec<String>> {
+        Some(self.task.skills().iter().map(|s| s.to_string()).collect())
+    }
+
+    fn scene_seed(&self, episode: u64) -> u64 {
+        match self.scene_seeds.get(episode as usize) {
+            Some(&s) => s,
+            None => crate::tasks::scene_seed(self.seed, episode),
+        }
+    }
+}
