@@ -24,10 +24,10 @@ use nestdex_sim::teleop::RetargetedOperator;
 use serde_json::json;
 
 use crate::platform::{self, PlatformKind, check_platform};
-use crate::{CliError, CliResult, Output, fail};
+use crate::{CliError, CliResult, Output, fail, usage};
 
 fn err<E: std::fmt::Display>(context: String) -> impl FnOnce(E) -> CliError {
-    move |e| CliError(format!("{context}: {e}"))
+    move |e| CliError::Failed(format!("{context}: {e}"))
 }
 
 /// Options shared by `collect` and `rollout`.
@@ -64,14 +64,14 @@ impl RunCommon {
     /// per-step limits (an infinite one would switch the guard off).
     pub(crate) fn validate(&self) -> CliResult<()> {
         if self.episodes == 0 {
-            return fail("--episodes 0: run at least one episode");
+            return usage("--episodes 0: run at least one episode");
         }
         for (flag, v) in [
             ("--arm-step-limit", self.arm_step_limit),
             ("--hand-step-limit", self.hand_step_limit),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return fail(format!(
+                return usage(format!(
                     "{flag} {v}: must be a finite positive angle (rad per step); the guard cannot be switched off"
                 ));
             }
@@ -212,12 +212,12 @@ fn open_or_create(dir: &Path, description: DatasetDescription) -> CliResult<Data
 pub fn collect_cmd(a: CollectArgs) -> CliResult<Output> {
     a.common.validate()?;
     if a.until == Some(0) {
-        return fail("--until 0: ask for at least one success");
+        return usage("--until 0: ask for at least one success");
     }
     let faults = a
         .inject_faults
         .as_deref()
-        .map(|f| FaultSpec::parse(f).map_err(|e| CliError(format!("--inject-faults: {e}"))))
+        .map(FaultSpec::parse)
         .transpose()?;
     let (task, seed) = (a.common.task.as_str(), a.common.seed);
     match (check_platform(&a.common.platform)?, faults) {
@@ -414,11 +414,24 @@ pub(crate) fn run_copilot<P: Platform>(
         &CopilotConfig::default(),
         &mut driver,
     )
-    .map_err(|e| CliError(e.to_string()))
+    .map_err(run_error)
+}
+
+/// A stopped run as a command-line error: the driver's own error keeps its kind (a refused
+/// argument stays one), anything else is the library's typed error.
+fn run_error(e: nestdex_copilot::RunError) -> CliError {
+    match e {
+        nestdex_copilot::RunError::Driver(inner) => match inner.downcast::<CliError>() {
+            Ok(cli) => *cli,
+            Err(other) => CliError::Failed(other.to_string()),
+        },
+        other => CliError::Run(other),
+    }
 }
 
 fn collect_on<P: Platform>(mut platform: P, a: CollectArgs) -> CliResult<Output> {
-    let device = nestdex_nn::parse_device(&a.common.device).map_err(err("device".into()))?;
+    let device = nestdex_nn::parse_device(&a.common.device)
+        .map_err(|e| CliError::Usage(format!("--device: {e}")))?;
     let manifest = SkillsManifest::load(&a.skills)
         .map_err(err(format!("skills manifest {}", a.skills.display())))?;
     let names: Vec<String> = if a.select.is_empty() {
@@ -437,18 +450,27 @@ fn collect_on<P: Platform>(mut platform: P, a: CollectArgs) -> CliResult<Output>
         .iter()
         .map(|s| manifest.id(s))
         .collect::<Result<_, _>>()
-        .map_err(err(format!(
-            "skill order ({chosen_by} {}; manifest {})",
-            names.join(", "),
-            a.skills.display()
-        )))?;
+        .map_err(|e| {
+            let msg = format!(
+                "skill order ({chosen_by} {}; manifest {}): {e}",
+                names.join(", "),
+                a.skills.display()
+            );
+            // Naming a skill the manifest lacks is a refused argument; a manifest that lacks
+            // the task's skill is a bad file.
+            if a.select.is_empty() {
+                CliError::Failed(msg)
+            } else {
+                CliError::Usage(msg)
+            }
+        })?;
     let drive = match a.hand.as_str() {
         "skills" => HandDrive::Skills(parse_ensemble(&a.ensemble)?),
         "operator" => HandDrive::Operator {
             noise: a.hand_noise,
         },
         other => {
-            return fail(format!(
+            return usage(format!(
                 "unknown --hand '{other}' (known: skills, operator)"
             ));
         }
@@ -501,7 +523,7 @@ pub(crate) fn parse_ensemble(name: &str) -> CliResult<EnsembleMode> {
             m: nestdex_ensemble::DEFAULT_M,
         }),
         "first" => Ok(EnsembleMode::FirstAction),
-        other => fail(format!(
+        other => usage(format!(
             "unknown --ensemble '{other}' (known: temporal, first)"
         )),
     }
@@ -609,7 +631,7 @@ impl RolloutDriver for Roller<'_> {
             Some(p) => {
                 let ck = p.checkpoint();
                 if pairs.len() != ck.model.pairs {
-                    return Err(Box::new(CliError(format!(
+                    return Err(Box::new(CliError::Failed(format!(
                         "the policy drives {} pair(s), task '{}' has {}",
                         ck.model.pairs,
                         self.task,
@@ -623,7 +645,7 @@ impl RolloutDriver for Roller<'_> {
                 let rows = &self.replays[e];
                 let want: usize = pairs.iter().map(|(a, h)| a + h).sum();
                 if rows[0].len() != want {
-                    return Err(Box::new(CliError(format!(
+                    return Err(Box::new(CliError::Failed(format!(
                         "--replay: episodes hold {}-D commands, the task's pairs take {want}",
                         rows[0].len()
                     ))));
@@ -632,13 +654,13 @@ impl RolloutDriver for Roller<'_> {
                 (RolloutPolicy::Replay(p), None, EnsembleMode::FirstAction)
             }
             None => {
-                return Err(Box::new(CliError(
+                return Err(Box::new(CliError::Failed(
                     "internal: the outer policy was not handed back after an episode".into(),
                 )));
             }
         };
         if latent.is_some() != self.a.hvae.is_some() {
-            return Err(Box::new(CliError(match latent {
+            return Err(Box::new(CliError::Usage(match latent {
                 Some(l) => format!(
                     "the policy predicts {l}-D hand latents: give the H-VAE it was trained with (--hvae DIR)"
                 ),
@@ -679,7 +701,8 @@ impl RolloutDriver for Roller<'_> {
 }
 
 fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output> {
-    let device = nestdex_nn::parse_device(&a.common.device).map_err(err("device".into()))?;
+    let device = nestdex_nn::parse_device(&a.common.device)
+        .map_err(|e| CliError::Usage(format!("--device: {e}")))?;
     let mode = parse_ensemble(&a.ensemble)?;
     let description = platform.description();
     let ds = match &a.out {
@@ -745,7 +768,7 @@ fn rollout_on<P: Platform>(mut platform: P, a: RolloutArgs) -> CliResult<Output>
         &AutonomousConfig::default(),
         &mut roller,
     )
-    .map_err(|e| CliError(e.to_string()))?;
+    .map_err(run_error)?;
     drop(roller);
     let s = Summary::new(&results);
     let mut text = s.line("rollout");

@@ -14,7 +14,7 @@ use nestdex_sim::human::HumanSkill;
 use nestdex_sim::objects::ObjectKind;
 use serde_json::json;
 
-use crate::{CliError, CliResult, Output, fail};
+use crate::{CliError, CliResult, Output, usage};
 
 /// Arguments of `nestdex skill-demos`.
 #[derive(Args, Debug)]
@@ -55,7 +55,7 @@ fn parse_skill(name: &str) -> CliResult<HumanSkill> {
         .find(|s| s.name() == name)
         .ok_or_else(|| {
             let known: Vec<&str> = HumanSkill::ALL.iter().map(|s| s.name()).collect();
-            CliError(format!(
+            CliError::Usage(format!(
                 "--skill: unknown skill '{name}' (known: {})",
                 known.join(", ")
             ))
@@ -64,14 +64,14 @@ fn parse_skill(name: &str) -> CliResult<HumanSkill> {
 
 fn parse_objects(names: &[String]) -> CliResult<Vec<ObjectKind>> {
     if names.is_empty() {
-        return fail("--objects: no objects given");
+        return usage("--objects: no objects given");
     }
     names
         .iter()
         .map(|n| {
             ObjectKind::named(n.trim()).ok_or_else(|| {
                 let known: Vec<&str> = ObjectKind::ALL.iter().map(|k| k.name()).collect();
-                CliError(format!(
+                CliError::Usage(format!(
                     "--objects: unknown object '{n}' (known: {})",
                     known.join(", ")
                 ))
@@ -87,7 +87,7 @@ fn episode(demo: &SkillDemo) -> CliResult<Episode> {
     for (row_q, row_e) in demo.q.iter().zip(&demo.effort) {
         q.push_row(row_q)
             .and_then(|()| effort.push_row(row_e))
-            .map_err(|e| CliError(format!("skill demo {}: {e}", demo.index)))?;
+            .map_err(|e| CliError::Failed(format!("skill demo {}: {e}", demo.index)))?;
     }
     let mut ep = Episode::skill_demo(demo.time.clone(), q, effort);
     let skill = demo.skill.name().to_string();
@@ -109,12 +109,14 @@ pub fn skill_demos_cmd(a: SkillDemosArgs) -> CliResult<Output> {
     let skill = parse_skill(&a.skill)?;
     let objects = parse_objects(&a.objects)?;
     if a.demos == 0 {
-        return fail("--demos must be at least 1");
+        return usage("--demos must be at least 1");
     }
     let mut config = SkillDemoConfig::new(skill, objects.clone());
     config.demos = a.demos;
     config.seed = a.seed;
-    config.validate().map_err(|e| CliError(e.to_string()))?;
+    config
+        .validate()
+        .map_err(|e| CliError::Failed(e.to_string()))?;
 
     let hand_joints: Vec<String> = robots::hand().dof_names().map(str::to_string).collect();
     let mut description = DatasetDescription::skill_demos(
@@ -140,7 +142,7 @@ pub fn skill_demos_cmd(a: SkillDemosArgs) -> CliResult<Output> {
     );
     let dir = a.out.display().to_string();
     let mut ds = Dataset::create(&a.out, description)
-        .map_err(|e| CliError(format!("creating dataset {dir}: {e}")))?;
+        .map_err(|e| CliError::Failed(format!("creating dataset {dir}: {e}")))?;
 
     let bar = ProgressBar::new(a.demos as u64);
     if a.quiet {
@@ -154,9 +156,9 @@ pub fn skill_demos_cmd(a: SkillDemosArgs) -> CliResult<Output> {
     let (mut steps, mut crushed, mut seconds) = (0usize, 0usize, 0.0);
     let mut per_object: Vec<(ObjectKind, usize)> = Vec::new();
     for i in 0..a.demos {
-        let demo = skill_demo(&config, i).map_err(|e| CliError(e.to_string()))?;
+        let demo = skill_demo(&config, i).map_err(|e| CliError::Failed(e.to_string()))?;
         ds.append(&episode(&demo)?)
-            .map_err(|e| CliError(format!("writing dataset {dir}: {e}")))?;
+            .map_err(|e| CliError::Failed(format!("writing dataset {dir}: {e}")))?;
         steps += demo.len();
         seconds += demo.duration_s;
         crushed += usize::from(demo.crushed);

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::Args;
 use nestdex_vision::{Dinov3Vit, Preprocess, parse_dtype, read_png};
 
-use crate::{CliError, CliResult, Output, fail};
+use crate::{CliError, CliResult, Output, usage};
 
 /// Arguments of `nestdex embed`.
 #[derive(Args, Debug)]
@@ -29,21 +29,22 @@ pub struct EmbedArgs {
 }
 
 fn err<E: std::fmt::Display>(context: String) -> impl FnOnce(E) -> CliError {
-    move |e| CliError(format!("{context}: {e}"))
+    move |e| CliError::Failed(format!("{context}: {e}"))
 }
 
 /// Runs `nestdex embed`: loads the checkpoint, embeds the image and summarises the tokens
 /// (`--json`: `{"tokens": [N, D], "cls": […], "registers_mean": […], "patch_mean": […]}`).
 pub fn run(args: EmbedArgs) -> CliResult<Output> {
-    let dtype = parse_dtype(&args.dtype).map_err(err("--dtype".into()))?;
-    let device = nestdex_nn::parse_device(&args.device).map_err(err("--device".into()))?;
+    let dtype = parse_dtype(&args.dtype).map_err(|e| CliError::Usage(format!("--dtype: {e}")))?;
+    let device = nestdex_nn::parse_device(&args.device)
+        .map_err(|e| CliError::Usage(format!("--device: {e}")))?;
     let src = args.weights.display().to_string();
-    let model =
-        Dinov3Vit::load(&args.weights, &device, dtype).map_err(|e| CliError(e.to_string()))?;
-    let image = read_png(&args.image).map_err(|e| CliError(e.to_string()))?;
+    let model = Dinov3Vit::load(&args.weights, &device, dtype)
+        .map_err(|e| CliError::Failed(e.to_string()))?;
+    let image = read_png(&args.image).map_err(|e| CliError::Failed(e.to_string()))?;
     let (ph, pw) = model.config().patch_hw();
     if args.size == 0 || !args.size.is_multiple_of(ph) || !args.size.is_multiple_of(pw) {
-        return fail(format!(
+        return usage(format!(
             "--size {}: must be a positive multiple of the {ph}×{pw} patch",
             args.size
         ));
@@ -52,7 +53,7 @@ pub fn run(args: EmbedArgs) -> CliResult<Output> {
     // head's score matrix); beyond that a single image would need gigabytes.
     const MAX_SIZE: usize = 1024;
     if args.size > MAX_SIZE {
-        return fail(format!(
+        return usage(format!(
             "--size {}: at most {MAX_SIZE} (attention over {} tokens would need {:.0} GiB per head)",
             args.size,
             (args.size / ph) * (args.size / pw),

@@ -16,22 +16,18 @@ use nestdex_core::{
 };
 use nestdex_data::{Dataset, Episode, EventKind};
 use nestdex_ensemble::EnsembleMode;
-use nestdex_eval::{
-    Attempt, ClosedPose, ClosingThresholds, ClosureAt, JerkConfig, PostClosureWindow,
-    closing_p95_jerk, closure_step, effort_rms_series, fisher_exact, mann_whitney_u, median,
-    summarize, trial_effort,
-};
+use nestdex_eval::online::{self, Comparison, Condition, JERK_WINDOWS, Trial, TrialSignals};
+use nestdex_eval::{Attempt, fisher_exact, summarize};
 use nestdex_select::{PrototypeSelector, SkillsManifest};
 use nestdex_sim::objects::ObjectKind;
 use nestdex_sim::scene::GraspScene;
 use nestdex_sim::tasks::TaskKind;
 use nestdex_sim::world::WorldConfig;
-use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
 use crate::collect::{HandDrive, RunCommon, Skills, run_copilot, scripted_choices};
 use crate::pipeline::{Layout, Plan, Variant, path_str, peak_memory_mib, write_atomic, write_json};
-use crate::{CliError, CliResult, Output, fail};
+use crate::{CliError, CliResult, Output, fail, usage};
 use nestdex_copilot::StopRule;
 use nestdex_plot::{Figure, Panel, PanelKind, Series, StripPoint, render_png};
 
@@ -138,10 +134,11 @@ pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
 // Shared helpers.
 
 fn open(dir: &Path) -> CliResult<(Dataset, Vec<Episode>)> {
-    let ds = Dataset::open(dir).map_err(|e| CliError(format!("dataset {}: {e}", dir.display())))?;
+    let ds = Dataset::open(dir)
+        .map_err(|e| CliError::Failed(format!("dataset {}: {e}", dir.display())))?;
     let eps = ds
         .load_all()
-        .map_err(|e| CliError(format!("dataset {}: {e}", dir.display())))?;
+        .map_err(|e| CliError::Failed(format!("dataset {}: {e}", dir.display())))?;
     Ok((ds, eps))
 }
 
@@ -169,11 +166,6 @@ fn fmt_p(p: Option<f64>) -> String {
 
 fn fmt_opt(v: Option<f64>, digits: usize) -> String {
     v.map_or("n/a".into(), |v| format!("{v:.digits$}"))
-}
-
-fn median_of(values: impl IntoIterator<Item = Option<f64>>) -> Option<f64> {
-    let v: Vec<f64> = values.into_iter().flatten().collect();
-    median(&v).ok()
 }
 
 /// Saves an experiment's result (JSON and its markdown section) under its directory.
@@ -239,7 +231,7 @@ fn q1(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
     let mut rows = Vec::new();
     for task in &plan.tasks {
         let kind = TaskKind::named(task)
-            .ok_or_else(|| CliError(format!("plan.json names an unknown task '{task}'")))?;
+            .ok_or_else(|| CliError::Failed(format!("plan.json names an unknown task '{task}'")))?;
         let mut demo_s = 0.0;
         let mut demo_n = 0;
         for skill in kind.skills() {
@@ -420,180 +412,40 @@ fn q2q3(layout: &Layout, plan: &Plan) -> CliResult<(Value, String)> {
 // ---------------------------------------------------------------------------------------------
 // Q4: online execution.
 
-/// The Savitzky–Golay windows of the jerk analysis (s).
-pub(crate) const JERK_WINDOWS: [f64; 3] = [0.11, 0.21, 0.31];
-
-/// What one Q4 trial measured.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Trial {
-    /// The adjudicated outcome.
-    pub success: bool,
-    /// Closing-phase P95 jerk of the executed commands, per window of [`JERK_WINDOWS`]
-    /// (`None`: the trial never reached full closure).
-    pub jerk_executed: Vec<Option<f64>>,
-    /// The same before the per-step command limit.
-    pub jerk_raw: Vec<Option<f64>>,
-    /// Duration of the closing phase (λ 5 → 95 %), s.
-    pub closing_s: Option<f64>,
-    /// Median whole-hand effort RMS 0.5–5.5 s after full closure.
-    pub effort: Option<f64>,
-    /// Effort RMS against time from full closure (s), −1 … 6 s.
-    pub effort_curve: Vec<(f64, f64)>,
-}
-
-/// Measures one recorded copilot trial of pair 0; `last` is the skill's last execution index
-/// (T_max − 1). Signals the analysis needs and the episode lacks are an error naming them.
+/// Measures one recorded copilot trial of pair 0 ([`nestdex_eval::online::measure_trial`]);
+/// `last` is the skill's last execution index (T_max − 1). Signals the analysis needs and the
+/// episode lacks are an error naming them.
 pub(crate) fn measure_trial(ep: &Episode, rate: f64, last: usize) -> CliResult<Trial> {
     let pair = ep
         .pairs
         .first()
-        .ok_or_else(|| CliError("episode has no arm–hand pair".into()))?;
+        .ok_or_else(|| CliError::Failed("episode has no arm–hand pair".into()))?;
     let exec: Vec<usize> = pair
         .exec
         .as_ref()
-        .ok_or_else(|| CliError("episode has no execution index (not a copilot trial)".into()))?
+        .ok_or_else(|| {
+            CliError::Failed("episode has no execution index (not a copilot trial)".into())
+        })?
         .iter()
         .map(|&i| i.max(0) as usize)
         .collect();
     let executed = columns(
         pair.hand_command
             .as_ref()
-            .ok_or_else(|| CliError("episode has no hand commands".into()))?,
+            .ok_or_else(|| CliError::Failed("episode has no hand commands".into()))?,
     );
     let raw = pair.hand_command_raw.as_ref().map(columns);
     let efforts = columns(&pair.hand_effort);
-    let reached = closure_step(&exec, last).is_ok();
-    let closed = ClosedPose::ExecIndex {
-        series: &exec,
+    Ok(online::measure_trial(&TrialSignals {
+        time: &ep.time,
+        exec: &exec,
+        executed: &executed,
+        raw: raw.as_deref(),
+        efforts: &efforts,
+        rate_hz: rate,
         last,
-    };
-    let thresholds = ClosingThresholds::default();
-    let mut closing_s = None;
-    let mut jerk = |cmds: &[Vec<f64>], w: f64, record: bool| -> Option<f64> {
-        if !reached {
-            return None;
-        }
-        let cfg = JerkConfig {
-            window_s: w,
-            ..JerkConfig::default()
-        };
-        let r = closing_p95_jerk(&ep.time, cmds, closed, &cfg, &thresholds).ok()?;
-        if record {
-            closing_s = Some((r.phase.end - r.phase.start) as f64 / cfg.rate_hz);
-        }
-        Some(r.p95)
-    };
-    let jerk_executed = JERK_WINDOWS
-        .iter()
-        .map(|&w| jerk(&executed, w, w == 0.21))
-        .collect();
-    let jerk_raw = JERK_WINDOWS
-        .iter()
-        .map(|&w| raw.as_ref().and_then(|r| jerk(r, w, false)))
-        .collect();
-    let at = ClosureAt::ExecIndex {
-        series: &exec,
-        last,
-    };
-    let effort = if reached {
-        trial_effort(&efforts, at, &PostClosureWindow::paper(rate)).ok()
-    } else {
-        None
-    };
-    let mut effort_curve = Vec::new();
-    if let (Ok(c), Ok(rms)) = (closure_step(&exec, last), effort_rms_series(&efforts)) {
-        for (i, v) in rms.iter().enumerate() {
-            let t = (i as f64 - c as f64) / rate;
-            if (-1.0..=6.0).contains(&t) {
-                effort_curve.push((t, *v));
-            }
-        }
-    }
-    Ok(Trial {
         success: ep.success == Some(true),
-        jerk_executed,
-        jerk_raw,
-        closing_s,
-        effort,
-        effort_curve,
-    })
-}
-
-/// The Q4 conditions: key, label.
-pub(crate) const CONDITIONS: [(&str, &str); 3] = [
-    ("replay", "Fixed-command replay"),
-    ("first", "Closed-loop, no ensemble"),
-    ("temporal", "Closed-loop, temporal ensemble"),
-];
-
-/// Compares the conditions' trials: successes, Fisher p, jerk medians, Mann–Whitney p and the
-/// no-ensemble / ensemble median ratio, closing durations, effort by outcome.
-pub(crate) fn compare(conditions: &[(&str, Vec<Trial>)]) -> Value {
-    let get = |key: &str| conditions.iter().find(|(k, _)| *k == key).map(|(_, t)| t);
-    let succ = |t: &[Trial]| t.iter().filter(|x| x.success).count() as u64;
-    let mut out = serde_json::Map::new();
-    let mut per = serde_json::Map::new();
-    for (key, trials) in conditions {
-        let ok: Vec<&Trial> = trials.iter().filter(|t| t.success).collect();
-        let bad: Vec<&Trial> = trials.iter().filter(|t| !t.success).collect();
-        per.insert(
-            key.to_string(),
-            json!({
-                "trials": trials.len(), "successes": succ(trials),
-                "median_jerk_executed": (0..JERK_WINDOWS.len()).map(|w| median_of(trials.iter().map(|t| t.jerk_executed[w]))).collect::<Vec<_>>(),
-                "median_jerk_raw": (0..JERK_WINDOWS.len()).map(|w| median_of(trials.iter().map(|t| t.jerk_raw[w]))).collect::<Vec<_>>(),
-                "median_closing_s": median_of(trials.iter().map(|t| t.closing_s)),
-                "median_effort_successful": median_of(ok.iter().map(|t| t.effort)),
-                "median_effort_failed": median_of(bad.iter().map(|t| t.effort)),
-            }),
-        );
-    }
-    out.insert("conditions".into(), Value::Object(per));
-    let mut fisher = serde_json::Map::new();
-    for (a, b) in [
-        ("replay", "temporal"),
-        ("replay", "first"),
-        ("first", "temporal"),
-    ] {
-        if let (Some(x), Some(y)) = (get(a), get(b)) {
-            let p = fisher_exact(succ(x), x.len() as u64, succ(y), y.len() as u64).ok();
-            fisher.insert(format!("{a}_vs_{b}"), json!(p));
-        }
-    }
-    out.insert("fisher_p".into(), Value::Object(fisher));
-    if let (Some(first), Some(temporal)) = (get("first"), get("temporal")) {
-        let mwu = |f: &dyn Fn(&Trial) -> Option<f64>| -> (Option<f64>, Option<f64>) {
-            let x: Vec<f64> = first.iter().filter_map(f).collect();
-            let y: Vec<f64> = temporal.iter().filter_map(f).collect();
-            let p = mann_whitney_u(&x, &y).ok().map(|r| r.p);
-            let ratio = match (median(&x), median(&y)) {
-                (Ok(a), Ok(b)) if b > 0.0 => Some(a / b),
-                _ => None,
-            };
-            (p, ratio)
-        };
-        let mut windows = Vec::new();
-        for (w, seconds) in JERK_WINDOWS.iter().enumerate() {
-            let (pe, re) = mwu(&|t: &Trial| t.jerk_executed[w]);
-            let (pr, rr) = mwu(&|t: &Trial| t.jerk_raw[w]);
-            windows.push(
-                json!({ "window_s": seconds, "executed": {"mann_whitney_p": pe, "median_ratio": re},
-                                 "raw": {"mann_whitney_p": pr, "median_ratio": rr} }),
-            );
-        }
-        out.insert("first_vs_temporal_jerk".into(), json!(windows));
-        let (p, r) = mwu(&|t: &Trial| t.closing_s);
-        out.insert(
-            "first_vs_temporal_closing".into(),
-            json!({"mann_whitney_p": p, "median_ratio": r}),
-        );
-        let (p, r) = mwu(&|t: &Trial| if t.success { t.effort } else { None });
-        out.insert(
-            "first_vs_temporal_effort_successful".into(),
-            json!({"mann_whitney_p": p, "median_ratio": r}),
-        );
-    }
-    Value::Object(out)
+    }))
 }
 
 /// The replay trajectory of a recorded trial: row k is the executed hand command the first
@@ -603,7 +455,7 @@ pub(crate) fn replay_rows(ep: &Episode, last: usize) -> CliResult<Vec<Vec<f64>>>
     let pair = ep
         .pairs
         .first()
-        .ok_or_else(|| CliError("episode has no arm–hand pair".into()))?;
+        .ok_or_else(|| CliError::Failed("episode has no arm–hand pair".into()))?;
     let (Some(exec), Some(cmd)) = (&pair.exec, &pair.hand_command) else {
         return fail("episode has no execution index or hand commands to replay");
     };
@@ -647,7 +499,7 @@ fn recorded_trials(dir: &Path, trials: usize, last: usize) -> CliResult<Option<V
         .enumerate()
         .map(|(i, e)| {
             measure_trial(e, rate, last)
-                .map_err(|err| CliError(format!("{} trial {i}: {err}", dir.display())))
+                .map_err(|err| CliError::Failed(format!("{} trial {i}: {err}", dir.display())))
         })
         .collect::<CliResult<Vec<_>>>()
         .map(Some)
@@ -656,14 +508,14 @@ fn recorded_trials(dir: &Path, trials: usize, last: usize) -> CliResult<Option<V
 fn q4(layout: &Layout, a: &Q4Args) -> CliResult<Output> {
     let (trials, quiet) = (a.trials, a.run.quiet);
     if trials == 0 {
-        return fail("--trials must be at least 1");
+        return usage("--trials must be at least 1");
     }
     let dir = layout.experiment("q4");
     let mut notes = Vec::new();
     let (last, seed) = if a.analyse_only {
         let last = match a.t_max {
             Some(t) if t >= 2 => t - 1,
-            Some(t) => return fail(format!("--t-max must be at least 2, got {t}")),
+            Some(t) => return usage(format!("--t-max must be at least 2, got {t}")),
             None => grasp_t_max(layout)? - 1,
         };
         notes.push(format!(
@@ -675,10 +527,10 @@ fn q4(layout: &Layout, a: &Q4Args) -> CliResult<Output> {
         let (last, seed) = q4_run(layout, trials, quiet, &mut notes)?;
         (last, Some(seed))
     };
-    let mut ordered: Vec<(&str, Vec<Trial>)> = Vec::new();
-    for (key, _) in CONDITIONS {
-        if let Some(t) = recorded_trials(&dir.join(key), trials, last)? {
-            ordered.push((key, t));
+    let mut ordered: Vec<(Condition, Vec<Trial>)> = Vec::new();
+    for c in Condition::ALL {
+        if let Some(t) = recorded_trials(&dir.join(c.key()), trials, last)? {
+            ordered.push((c, t));
         }
     }
     if ordered.is_empty() {
@@ -687,13 +539,13 @@ fn q4(layout: &Layout, a: &Q4Args) -> CliResult<Output> {
             dir.display()
         ));
     }
-    let cmp = compare(&ordered);
+    let cmp = online::compare(&ordered);
     let plots = q4_plots(&dir, &ordered)?;
     let md = q4_markdown(&cmp, &ordered, trials, &notes);
     let json = json!({
         "task": "bottle-grasp", "trials_per_condition": trials, "seed": seed, "t_max": last + 1,
         "jerk_windows_s": JERK_WINDOWS, "comparison": cmp,
-        "trials": ordered.iter().map(|(k, t)| (k.to_string(), json!(t.iter().map(|x| json!({
+        "trials": ordered.iter().map(|(k, t)| (k.key().to_string(), json!(t.iter().map(|x| json!({
             "success": x.success, "jerk_executed": x.jerk_executed, "jerk_raw": x.jerk_raw,
             "closing_s": x.closing_s, "effort": x.effort})).collect::<Vec<_>>()))).collect::<serde_json::Map<_, _>>(),
         "plots": plots, "notes": notes,
@@ -706,10 +558,10 @@ fn q4(layout: &Layout, a: &Q4Args) -> CliResult<Output> {
 fn grasp_skill(layout: &Layout, what: &str) -> CliResult<(SkillsManifest, SkillId)> {
     let path = layout.skills();
     let manifest = SkillsManifest::load(&path)
-        .map_err(|e| CliError(format!("skills manifest {}: {e}", path.display())))?;
+        .map_err(|e| CliError::Failed(format!("skills manifest {}: {e}", path.display())))?;
     let grasp = manifest
         .id("grasp")
-        .map_err(|e| CliError(format!("{what} needs the grasp skill: {e}")))?;
+        .map_err(|e| CliError::Failed(format!("{what} needs the grasp skill: {e}")))?;
     Ok((manifest, grasp))
 }
 
@@ -717,7 +569,7 @@ fn grasp_skill(layout: &Layout, what: &str) -> CliResult<(SkillsManifest, SkillI
 fn load_inner(manifest: &SkillsManifest, id: SkillId) -> CliResult<nestdex_act::InnerPolicy> {
     let s = &manifest.skills[id.0];
     nestdex_act::InnerPolicy::load(&s.checkpoint, &candle_core::Device::Cpu)
-        .map_err(|e| CliError(format!("skill '{}' policy: {e}", s.name)))
+        .map_err(|e| CliError::Failed(format!("skill '{}' policy: {e}", s.name)))
 }
 
 /// The grasp policy's T_max, from the run's skills manifest.
@@ -752,7 +604,7 @@ fn q4_run(
     let dir = layout.experiment("q4");
     if dir.exists() {
         std::fs::remove_dir_all(&dir)
-            .map_err(|e| CliError(format!("removing {}: {e}", dir.display())))?;
+            .map_err(|e| CliError::Failed(format!("removing {}: {e}", dir.display())))?;
     }
     let (manifest, grasp) = grasp_skill(layout, "Q4")?;
     let skills = Skills {
@@ -786,7 +638,7 @@ fn q4_run(
         description.skills = manifest.skills.iter().map(|s| s.name.clone()).collect();
         let out = dir.join(key);
         let mut ds = Dataset::create(&out, description)
-            .map_err(|e| CliError(format!("creating {}: {e}", out.display())))?;
+            .map_err(|e| CliError::Failed(format!("creating {}: {e}", out.display())))?;
         run_copilot(
             &mut platform,
             &common,
@@ -802,8 +654,9 @@ fn q4_run(
             },
             &format!("q4 {key}"),
             &mut |_, ep, attempt| {
-                ds.append(&ep)
-                    .map_err(|e| CliError(format!("recording into {}: {e}", out.display())))?;
+                ds.append(&ep).map_err(|e| {
+                    CliError::Failed(format!("recording into {}: {e}", out.display()))
+                })?;
                 if key == "temporal" && attempt.success() && replay_source.is_none() {
                     replay_source = Some(ep);
                 }
@@ -815,59 +668,65 @@ fn q4_run(
 }
 
 fn q4_markdown(
-    cmp: &Value,
-    ordered: &[(&str, Vec<Trial>)],
+    cmp: &Comparison,
+    ordered: &[(Condition, Vec<Trial>)],
     trials: usize,
     notes: &[String],
 ) -> String {
     let mut md = format!(
         "## Q4: online execution (bottle grasp, first {trials} adjudicated trials per condition)\n\n| condition | successes | P95 jerk executed, 0.21 s (rad/s³) | P95 jerk pre-limit, 0.21 s | closing duration (s) | effort RMS, successful | effort RMS, failed |\n|---|---:|---:|---:|---:|---:|---:|\n"
     );
-    for (key, label) in CONDITIONS {
-        let Some((_, t)) = ordered.iter().find(|(k, _)| *k == key) else {
+    for key in Condition::ALL {
+        let label = key.label();
+        let (Some(c), true) = (
+            cmp.conditions.get(&key),
+            ordered.iter().any(|(k, _)| *k == key),
+        ) else {
             md.push_str(&format!("| {label} | not run | | | | | |\n"));
             continue;
         };
-        let c = &cmp["conditions"][key];
-        let n = t.len() as u64;
         md.push_str(&format!(
             "| {label} | {} | {} | {} | {} | {} | {} |\n",
-            frac(c["successes"].as_u64().unwrap_or(0), n),
-            fmt_opt(c["median_jerk_executed"][1].as_f64(), 1),
-            fmt_opt(c["median_jerk_raw"][1].as_f64(), 1),
-            fmt_opt(c["median_closing_s"].as_f64(), 2),
-            fmt_opt(c["median_effort_successful"].as_f64(), 3),
-            fmt_opt(c["median_effort_failed"].as_f64(), 3),
+            frac(c.successes, c.trials as u64),
+            fmt_opt(c.median_jerk_executed[1], 1),
+            fmt_opt(c.median_jerk_raw[1], 1),
+            fmt_opt(c.median_closing_s, 2),
+            fmt_opt(c.median_effort_successful, 3),
+            fmt_opt(c.median_effort_failed, 3),
         ));
     }
     md.push_str("\nMedians over trials. Jerk: closing phase (λ 5–95 %), resampled at 100 Hz, Savitzky–Golay order 3. Effort: median whole-hand effort RMS 0.5–5.5 s after full closure (the simulated drive's units, N·m).\n\n");
-    let f = &cmp["fisher_p"];
+    let f = &cmp.fisher_p;
     md.push_str(&format!(
         "Fisher's exact p: replay vs temporal {}, replay vs no-ensemble {}, no-ensemble vs temporal {}.\n\n",
-        fmt_p(f["replay_vs_temporal"].as_f64()),
-        fmt_p(f["replay_vs_first"].as_f64()),
-        fmt_p(f["first_vs_temporal"].as_f64())
+        fmt_p(f.replay_vs_temporal),
+        fmt_p(f.replay_vs_first),
+        fmt_p(f.first_vs_temporal)
     ));
-    if let Some(w) = cmp["first_vs_temporal_jerk"].as_array() {
+    if let Some(w) = &cmp.first_vs_temporal_jerk {
         md.push_str("No ensemble vs temporal ensemble, closing-phase P95 jerk:\n\n| window (s) | executed: median ratio | executed: Mann–Whitney p | pre-limit: median ratio | pre-limit: Mann–Whitney p |\n|---:|---:|---:|---:|---:|\n");
         for x in w {
             md.push_str(&format!(
                 "| {:.2} | {} | {} | {} | {} |\n",
-                x["window_s"].as_f64().unwrap_or(0.0),
-                fmt_opt(x["executed"]["median_ratio"].as_f64(), 2),
-                fmt_p(x["executed"]["mann_whitney_p"].as_f64()),
-                fmt_opt(x["raw"]["median_ratio"].as_f64(), 2),
-                fmt_p(x["raw"]["mann_whitney_p"].as_f64()),
+                x.window_s,
+                fmt_opt(x.executed.median_ratio, 2),
+                fmt_p(x.executed.mann_whitney_p),
+                fmt_opt(x.raw.median_ratio, 2),
+                fmt_p(x.raw.mann_whitney_p),
             ));
         }
-        let c = &cmp["first_vs_temporal_closing"];
-        let e = &cmp["first_vs_temporal_effort_successful"];
+        let none = online::Contrast {
+            mann_whitney_p: None,
+            median_ratio: None,
+        };
+        let c = cmp.first_vs_temporal_closing.unwrap_or(none);
+        let e = cmp.first_vs_temporal_effort_successful.unwrap_or(none);
         md.push_str(&format!(
             "\nClosing duration, no ensemble / temporal: median ratio {} (p {}). Post-closure effort of successful trials, no ensemble / temporal: median ratio {} (p {}).\n",
-            fmt_opt(c["median_ratio"].as_f64(), 2),
-            fmt_p(c["mann_whitney_p"].as_f64()),
-            fmt_opt(e["median_ratio"].as_f64(), 2),
-            fmt_p(e["mann_whitney_p"].as_f64()),
+            fmt_opt(c.median_ratio, 2),
+            fmt_p(c.mann_whitney_p),
+            fmt_opt(e.median_ratio, 2),
+            fmt_p(e.mann_whitney_p),
         ));
     }
     md.push_str("\n*Paper (hardware):* replay 3/10, no ensemble 7/10, temporal ensemble 9/10 (replay vs temporal p = 0.0198); no-ensemble executed-command P95 jerk 2.30× the temporal ensemble's (p = 1.8 × 10⁻⁴), the same trend before the command limit and at every window, closing duration not increased; greater post-closure effort without ensembling.\n\n");
@@ -911,9 +770,9 @@ fn q1_notes(rows: &[Value], hand_noise: f64) -> String {
 }
 
 /// What the simulator's Q4 numbers do and do not show, in words.
-fn q4_verdict(cmp: &Value) -> String {
+fn q4_verdict(cmp: &Comparison) -> String {
     let mut out = String::from("*In the simulator:* ");
-    match cmp["fisher_p"]["replay_vs_temporal"].as_f64() {
+    match cmp.fisher_p.replay_vs_temporal {
         Some(p) if p < 0.05 => out.push_str(&format!(
             "closed-loop execution succeeds significantly more often than replay (p = {}). ",
             fmt_p(Some(p))
@@ -924,18 +783,14 @@ fn q4_verdict(cmp: &Value) -> String {
         )),
         None => out.push_str("there is no replay condition to compare. "),
     }
-    if let Some(w) = cmp["first_vs_temporal_jerk"].as_array() {
+    if let Some(w) = &cmp.first_vs_temporal_jerk {
         let shown: Vec<String> = w
             .iter()
             .filter(|x| {
-                x["executed"]["mann_whitney_p"]
-                    .as_f64()
-                    .is_some_and(|p| p < 0.05)
-                    && x["executed"]["median_ratio"]
-                        .as_f64()
-                        .is_some_and(|r| r > 1.0)
+                x.executed.mann_whitney_p.is_some_and(|p| p < 0.05)
+                    && x.executed.median_ratio.is_some_and(|r| r > 1.0)
             })
-            .map(|x| format!("{:.2} s", x["window_s"].as_f64().unwrap_or(0.0)))
+            .map(|x| format!("{:.2} s", x.window_s))
             .collect();
         if shown.is_empty() {
             out.push_str("Temporal ensembling does not measurably smooth the executed commands at any window.");
@@ -975,16 +830,8 @@ fn stacked(
     Ok(())
 }
 
-fn q4_plots(dir: &Path, ordered: &[(&str, Vec<Trial>)]) -> CliResult<Vec<String>> {
-    let categories: Vec<String> = ordered
-        .iter()
-        .map(|(k, _)| {
-            CONDITIONS
-                .iter()
-                .find(|(c, _)| c == k)
-                .map_or(k.to_string(), |(_, l)| l.to_string())
-        })
-        .collect();
+fn q4_plots(dir: &Path, ordered: &[(Condition, Vec<Trial>)]) -> CliResult<Vec<String>> {
+    let categories: Vec<String> = ordered.iter().map(|(k, _)| k.label().to_string()).collect();
     let strip = |f: &dyn Fn(&Trial) -> Option<f64>| -> Vec<StripPoint> {
         ordered
             .iter()
@@ -1111,9 +958,9 @@ fn grasp_object(
     let mut world = scene.world(WorldConfig::default(), seed);
     let ensembler = mode
         .build(spec.chunk_horizon, spec.dof())
-        .map_err(|e| CliError(format!("ensembler: {e}")))?;
+        .map_err(|e| CliError::Failed(format!("ensembler: {e}")))?;
     let mut ex = ClutchExecutor::new(
-        ExecutorConfig::new(ClutchMap::new(0.0, 1.0).map_err(|e| CliError(e.to_string()))?),
+        ExecutorConfig::new(ClutchMap::new(0.0, 1.0).map_err(|e| CliError::Failed(e.to_string()))?),
         vec![SkillSlot {
             spec: spec.clone(),
             policy,
@@ -1121,7 +968,7 @@ fn grasp_object(
         }],
         SkillId(0),
     )
-    .map_err(|e| CliError(format!("executor: {e}")))?;
+    .map_err(|e| CliError::Failed(format!("executor: {e}")))?;
     let dof = spec.dof();
     let lower = world.hand_tree().lower_limits();
     let upper = world.hand_tree().upper_limits();
@@ -1134,7 +981,7 @@ fn grasp_object(
         let clutch = (step as f64 / 300.0).min(1.0);
         let s = ex
             .step(ClutchReading(clutch), &q, &e)
-            .map_err(|err| CliError(format!("{} step {step}: {err}", object.name())))?;
+            .map_err(|err| CliError::Failed(format!("{} step {step}: {err}", object.name())))?;
         for (j, c) in command.iter_mut().enumerate() {
             *c = s.command[j].clamp(lower[j], upper[j]);
         }
@@ -1203,7 +1050,7 @@ fn q5(layout: &Layout) -> CliResult<Output> {
     let mut replayed = Vec::new();
     for o in objects {
         let replay = ReplayPolicy::new(&rows, spec.chunk_horizon)
-            .map_err(|e| CliError(format!("replay: {e}")))?;
+            .map_err(|e| CliError::Failed(format!("replay: {e}")))?;
         replayed.push(grasp_object(
             o,
             seed,
@@ -1261,7 +1108,7 @@ fn q5(layout: &Layout) -> CliResult<Output> {
         vlines: vec![],
     };
     std::fs::create_dir_all(&dir)
-        .map_err(|e| CliError(format!("creating {}: {e}", dir.display())))?;
+        .map_err(|e| CliError::Failed(format!("creating {}: {e}", dir.display())))?;
     let png = dir.join("postures.png");
     render_png(
         &Figure {
@@ -1371,7 +1218,7 @@ fn q6(layout: &Layout, quiet: bool) -> CliResult<Output> {
     let plan = layout.read_plan()?;
     let dir = layout.experiment("q6");
     let manifest = SkillsManifest::load(&layout.skills())
-        .map_err(|e| CliError(format!("skills manifest: {e}")))?;
+        .map_err(|e| CliError::Failed(format!("skills manifest: {e}")))?;
     let skill_names: Vec<String> = manifest.skills.iter().map(|s| s.name.clone()).collect();
     // Examples: the wrist frame each pair saw when the scripted selector chose a skill during
     // the copilot collections (the chosen skill is the true stage there).
@@ -1390,10 +1237,10 @@ fn q6(layout: &Layout, quiet: bool) -> CliResult<Output> {
                 };
                 let Some(rgb) = frames.frame(i) else { continue };
                 let img = ImageView::new(frames.width(), frames.height(), rgb)
-                    .map_err(|e| CliError(format!("frame: {e}")))?;
+                    .map_err(|e| CliError::Failed(format!("frame: {e}")))?;
                 selector
                     .add_example(SkillId(skill), &img)
-                    .map_err(|e| CliError(format!("prototype example: {e}")))?;
+                    .map_err(|e| CliError::Failed(format!("prototype example: {e}")))?;
                 if let Some(n) = examples.get_mut(skill) {
                     *n += 1;
                 }
@@ -1421,19 +1268,20 @@ fn q6(layout: &Layout, quiet: bool) -> CliResult<Output> {
         .iter()
         .filter(|t| *t == "two-stage" || *t == "bimanual-lift")
     {
-        let kind = TaskKind::named(task).ok_or_else(|| CliError(format!("unknown task {task}")))?;
+        let kind = TaskKind::named(task)
+            .ok_or_else(|| CliError::Failed(format!("unknown task {task}")))?;
         let order: Vec<SkillId> = kind
             .skills()
             .iter()
             .map(|s| manifest.id(s))
             .collect::<Result<_, _>>()
-            .map_err(|e| CliError(format!("skill order: {e}")))?;
+            .map_err(|e| CliError::Failed(format!("skill order: {e}")))?;
         let mut platform = crate::platform::sim(task, plan.seed.wrapping_add(6000))?;
         let mut description = nestdex_copilot::Platform::description(&platform);
         description.skills = skill_names.clone();
         let out = dir.join(task);
         let mut ds = Dataset::create(&out, description)
-            .map_err(|e| CliError(format!("creating {}: {e}", out.display())))?;
+            .map_err(|e| CliError::Failed(format!("creating {}: {e}", out.display())))?;
         let common = sim_common(task, episodes, plan.seed.wrapping_add(6000), quiet);
         let mut confusion = vec![vec![0u64; n]; n];
         let mut sequences = Vec::new();
@@ -1446,10 +1294,9 @@ fn q6(layout: &Layout, quiet: bool) -> CliResult<Output> {
             &HandDrive::Skills(EnsembleMode::default()),
             &order,
             &mut |_, _| {
-                let sel = holder
-                    .borrow_mut()
-                    .take()
-                    .ok_or_else(|| CliError("internal: prototype selector in use".into()))?;
+                let sel = holder.borrow_mut().take().ok_or_else(|| {
+                    CliError::Failed("internal: prototype selector in use".into())
+                })?;
                 Ok(Box::new(Returning {
                     inner: Some(Blocking::new(sel)),
                     home: holder.clone(),
@@ -1474,7 +1321,7 @@ fn q6(layout: &Layout, quiet: bool) -> CliResult<Output> {
                 sequences.push(json!({"success": attempt.success(), "selections": seq}));
                 ds.append(&ep)
                     .map(|_| ())
-                    .map_err(|e| CliError(format!("recording into {}: {e}", out.display())))
+                    .map_err(|e| CliError::Failed(format!("recording into {}: {e}", out.display())))
             },
         )?;
         let total: u64 = confusion.iter().flatten().sum();
@@ -1706,7 +1553,7 @@ fn autonomy_diagnostics(layout: &Layout, a: &DiagnosticsArgs) -> CliResult<Outpu
     let dir = layout.experiment("autonomy");
     if dir.exists() {
         std::fs::remove_dir_all(&dir)
-            .map_err(|e| CliError(format!("removing {}: {e}", dir.display())))?;
+            .map_err(|e| CliError::Failed(format!("removing {}: {e}", dir.display())))?;
     }
     let mut md = format!(
         "## Autonomy diagnostics\n\n{n} rollouts per row (rollout scenes: seed + {}, the first {n} of those the pipeline's rollouts played; training scenes: those of the first {n} training demonstrations).\n\n",
@@ -1914,9 +1761,9 @@ fn read_section(layout: &Layout, name: &str) -> CliResult<Option<(Value, String)
     if !j.exists() || !m.exists() {
         return Ok(None);
     }
-    let io = |p: &Path, e: std::io::Error| CliError(format!("{}: {e}", p.display()));
+    let io = |p: &Path, e: std::io::Error| CliError::Failed(format!("{}: {e}", p.display()));
     let json: Value = serde_json::from_str(&std::fs::read_to_string(&j).map_err(|e| io(&j, e))?)
-        .map_err(|e| CliError(format!("{}: {e}", j.display())))?;
+        .map_err(|e| CliError::Failed(format!("{}: {e}", j.display())))?;
     let md = std::fs::read_to_string(&m).map_err(|e| io(&m, e))?;
     Ok(Some((json, md)))
 }
@@ -1933,13 +1780,13 @@ fn report(layout: &Layout) -> CliResult<Output> {
     let mut results = serde_json::Map::new();
     results.insert(
         "plan".into(),
-        serde_json::to_value(&plan).map_err(|e| CliError(e.to_string()))?,
+        serde_json::to_value(&plan).map_err(|e| CliError::Failed(e.to_string()))?,
     );
     // Stage outputs: datasets and training curves.
     let mut stages = serde_json::Map::new();
     let stage_dir = layout.root.join("stages");
     let mut names: Vec<(std::time::SystemTime, PathBuf)> = std::fs::read_dir(&stage_dir)
-        .map_err(|e| CliError(format!("{}: {e}", stage_dir.display())))?
+        .map_err(|e| CliError::Failed(format!("{}: {e}", stage_dir.display())))?
         .filter_map(|e| e.ok())
         .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
         .map(|e| {
@@ -1955,10 +1802,10 @@ fn report(layout: &Layout) -> CliResult<Output> {
     let names: Vec<PathBuf> = names.into_iter().map(|(_, p)| p).collect();
     md.push_str("## Stages\n\n| stage | wall time (s) | result |\n|---|---:|---|\n");
     for p in &names {
-        let text =
-            std::fs::read_to_string(p).map_err(|e| CliError(format!("{}: {e}", p.display())))?;
-        let v: Value =
-            serde_json::from_str(&text).map_err(|e| CliError(format!("{}: {e}", p.display())))?;
+        let text = std::fs::read_to_string(p)
+            .map_err(|e| CliError::Failed(format!("{}: {e}", p.display())))?;
+        let v: Value = serde_json::from_str(&text)
+            .map_err(|e| CliError::Failed(format!("{}: {e}", p.display())))?;
         let name = p
             .file_stem()
             .map(|s| s.to_string_lossy().to_string())
@@ -2078,12 +1925,12 @@ fn headline(r: &Value) -> String {
     }
     let c = &r["q4"]["comparison"];
     if c.is_object() {
-        let cells: Vec<String> = CONDITIONS
+        let cells: Vec<String> = Condition::ALL
             .iter()
-            .filter(|(k, _)| c["conditions"][k].is_object())
-            .map(|(k, label)| {
-                let x = &c["conditions"][k];
-                format!("{label} {}/{}", x["successes"], x["trials"])
+            .filter(|k| c["conditions"][k.key()].is_object())
+            .map(|k| {
+                let x = &c["conditions"][k.key()];
+                format!("{} {}/{}", k.label(), x["successes"], x["trials"])
             })
             .collect();
         out.push_str(&format!(
@@ -2196,10 +2043,28 @@ mod tests {
         );
         assert!(!level.contains("less often"), "{level}");
         let cmp = |p: f64, jerk_p: f64| {
-            json!({ "fisher_p": { "replay_vs_temporal": p },
-                    "first_vs_temporal_jerk": [
-                        { "window_s": 0.11, "executed": { "mann_whitney_p": jerk_p, "median_ratio": 1.6 } },
-                        { "window_s": 0.31, "executed": { "mann_whitney_p": 0.4, "median_ratio": 1.1 } } ] })
+            let contrast = |p: f64, r: f64| online::Contrast {
+                mann_whitney_p: Some(p),
+                median_ratio: Some(r),
+            };
+            let window = |w: f64, p: f64, r: f64| online::WindowContrast {
+                window_s: w,
+                executed: contrast(p, r),
+                raw: contrast(p, r),
+            };
+            Comparison {
+                conditions: Default::default(),
+                fisher_p: online::FisherP {
+                    replay_vs_temporal: Some(p),
+                    ..Default::default()
+                },
+                first_vs_temporal_jerk: Some(vec![
+                    window(0.11, jerk_p, 1.6),
+                    window(0.31, 0.4, 1.1),
+                ]),
+                first_vs_temporal_closing: None,
+                first_vs_temporal_effort_successful: None,
+            }
         };
         let shown = q4_verdict(&cmp(0.01, 0.001));
         assert!(
@@ -2262,48 +2127,6 @@ mod tests {
         ep.pairs[0].exec = None;
         let e = measure_trial(&ep, 100.0, 299).unwrap_err();
         assert!(e.to_string().contains("execution index"), "{e}");
-    }
-
-    fn trial(success: bool, jerk: f64) -> Trial {
-        Trial {
-            success,
-            jerk_executed: vec![Some(jerk); 3],
-            jerk_raw: vec![Some(2.0 * jerk); 3],
-            closing_s: Some(1.0),
-            effort: Some(jerk / 10.0),
-            effort_curve: vec![],
-        }
-    }
-
-    #[test]
-    fn conditions_compare_with_known_p_values() {
-        // Successes 3/10, 7/10, 9/10 (the paper's Q4 counts); no-ensemble jerks 11…20 against
-        // temporal 1…10: every pair ordered; scipy.stats.mannwhitneyu (method 'auto', so the
-        // asymptotic p with continuity correction at n = 10) gives 1.8267179110955e-4 — the
-        // paper's p for its jerk comparison has this shape. Median ratio 15.5 / 5.5.
-        let replay: Vec<Trial> = (0..10).map(|i| trial(i < 3, 50.0)).collect();
-        let first: Vec<Trial> = (0..10).map(|i| trial(i < 7, 11.0 + i as f64)).collect();
-        let temporal: Vec<Trial> = (0..10).map(|i| trial(i < 9, 1.0 + i as f64)).collect();
-        let c = compare(&[("replay", replay), ("first", first), ("temporal", temporal)]);
-        let p = c["fisher_p"]["replay_vs_temporal"].as_f64().unwrap();
-        assert!((p - 0.019_766_611_097_880_443).abs() < 1e-12, "{p}");
-        let p = c["fisher_p"]["first_vs_temporal"].as_f64().unwrap();
-        assert!((p - 0.582_043_343_653_250_8).abs() < 1e-12, "{p}");
-        let w = &c["first_vs_temporal_jerk"][1];
-        let p = w["executed"]["mann_whitney_p"].as_f64().unwrap();
-        assert!((p - 1.826_717_911_095_500_2e-4).abs() < 1e-12, "{p}");
-        let r = w["executed"]["median_ratio"].as_f64().unwrap();
-        assert!((r - 15.5 / 5.5).abs() < 1e-12, "{r}");
-        assert_eq!(c["conditions"]["first"]["successes"], 7);
-        let m = c["conditions"]["temporal"]["median_jerk_raw"][1]
-            .as_f64()
-            .unwrap();
-        assert!((m - 11.0).abs() < 1e-12, "{m}");
-        // Effort of the successful trials only: temporal 1…9 → median 0.5.
-        let e = c["conditions"]["temporal"]["median_effort_successful"]
-            .as_f64()
-            .unwrap();
-        assert!((e - 0.5).abs() < 1e-12, "{e}");
     }
 
     #[test]

@@ -7,7 +7,7 @@ use nestdex_eval::{JerkConfig, p95_jerk};
 use serde_json::json;
 
 use crate::table::{Table, write_columns};
-use crate::{CliResult, Output, fail};
+use crate::{CliResult, Output, fail, usage};
 
 /// Arguments of `nestdex jerk`.
 #[derive(Args, Debug)]
@@ -30,6 +30,17 @@ pub struct JerkArgs {
 
 /// Runs `nestdex jerk`.
 pub fn run(args: JerkArgs) -> CliResult<Output> {
+    if args.order < 3 {
+        return usage(format!(
+            "--order {0}: invalid order = {0}: must be at least 3 (a lower polynomial has no third derivative)",
+            args.order
+        ));
+    }
+    for (flag, v) in [("--rate", args.rate), ("--window", args.window)] {
+        if !(v.is_finite() && v > 0.0) {
+            return usage(format!("{flag} {v}: must be a finite positive number"));
+        }
+    }
     let src = args.traj.display().to_string();
     let table = Table::read(&args.traj)?;
     if table.names[0] != "t" {
@@ -48,8 +59,8 @@ pub fn run(args: JerkArgs) -> CliResult<Output> {
         window_s: args.window,
         order: args.order,
     };
-    let report =
-        p95_jerk(times, joints, &cfg).map_err(|e| crate::CliError(format!("{src}: {e}")))?;
+    let report = p95_jerk(times, joints, &cfg)
+        .map_err(|e| crate::CliError::Failed(format!("{src}: {e}")))?;
     let samples = report.jerk.first().map_or(0, Vec::len);
     if let Some(out) = &args.series {
         let t: Vec<f64> = (0..samples)

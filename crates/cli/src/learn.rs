@@ -11,10 +11,10 @@ use nestdex_data::{Dataset, Episode};
 use nestdex_hvae::{Hvae, HvaeConfig};
 use serde_json::json;
 
-use crate::{CliError, CliResult, Output, fail};
+use crate::{CliError, CliResult, Output, fail, usage};
 
 fn err<E: std::fmt::Display>(context: String) -> impl FnOnce(E) -> CliError {
-    move |e| CliError(format!("{context}: {e}"))
+    move |e| CliError::Failed(format!("{context}: {e}"))
 }
 
 /// Options shared by the training commands.
@@ -255,8 +255,10 @@ fn demonstrations(path: &std::path::Path, eps: Vec<Episode>, all: bool) -> CliRe
 
 /// Runs `nestdex train-inner`.
 pub fn train_inner_cmd(a: TrainInnerArgs) -> CliResult<Output> {
-    let preset = Preset::named(&a.common.preset).map_err(err("preset".into()))?;
-    let device = nestdex_nn::parse_device(&a.common.device).map_err(err("device".into()))?;
+    let preset =
+        Preset::named(&a.common.preset).map_err(|e| CliError::Usage(format!("--preset: {e}")))?;
+    let device = nestdex_nn::parse_device(&a.common.device)
+        .map_err(|e| CliError::Usage(format!("--device: {e}")))?;
     let (ds, eps) = open(&a.dataset)?;
     let tagged = eps.iter().any(|e| e.metadata.contains_key("skill"));
     let chosen: Vec<Episode> = if tagged {
@@ -266,7 +268,7 @@ pub fn train_inner_cmd(a: TrainInnerArgs) -> CliResult<Output> {
     } else if ds.description().skills.is_empty() || ds.description().skills == [a.skill.clone()] {
         eps
     } else {
-        return fail(format!(
+        return usage(format!(
             "dataset {}: no episode of skill '{}' (it holds skills {:?} and its episodes carry no 'skill' metadata)",
             a.dataset.display(),
             a.skill,
@@ -274,7 +276,7 @@ pub fn train_inner_cmd(a: TrainInnerArgs) -> CliResult<Output> {
         ));
     };
     if chosen.is_empty() {
-        return fail(format!(
+        return usage(format!(
             "dataset {}: no episode of skill '{}'",
             a.dataset.display(),
             a.skill
@@ -284,7 +286,7 @@ pub fn train_inner_cmd(a: TrainInnerArgs) -> CliResult<Output> {
         .description()
         .pairs
         .get(a.pair)
-        .ok_or_else(|| CliError(format!("dataset has no pair {}", a.pair)))?;
+        .ok_or_else(|| CliError::Failed(format!("dataset has no pair {}", a.pair)))?;
     let skill = SkillInfo {
         name: a.skill.clone(),
         description: a.description.clone().unwrap_or_else(|| a.skill.clone()),
@@ -327,14 +329,15 @@ pub fn train_inner_cmd(a: TrainInnerArgs) -> CliResult<Output> {
 
 /// Runs `nestdex train-hvae`.
 pub fn train_hvae_cmd(a: TrainHvaeArgs) -> CliResult<Output> {
-    let device = nestdex_nn::parse_device(&a.device).map_err(err("device".into()))?;
+    let device = nestdex_nn::parse_device(&a.device)
+        .map_err(|e| CliError::Usage(format!("--device: {e}")))?;
     let (ds, eps) = open(&a.dataset)?;
     let eps = demonstrations(&a.dataset, eps, a.all_episodes)?;
     let pair = ds
         .description()
         .pairs
         .get(a.pair)
-        .ok_or_else(|| CliError(format!("dataset has no pair {}", a.pair)))?;
+        .ok_or_else(|| CliError::Failed(format!("dataset has no pair {}", a.pair)))?;
     let pairs: Vec<usize> = if a.all_pairs {
         let d = ds.description();
         if let Some(k) = d.pairs.iter().position(|p| p.hand_dof() != pair.hand_dof()) {
@@ -380,7 +383,7 @@ pub fn train_hvae_cmd(a: TrainHvaeArgs) -> CliResult<Output> {
     if !a.fresh
         && nestdex_nn::Checkpoint::open(&a.out).is_ok_and(|c| c.has(nestdex_hvae::CONFIG_FILE))
     {
-        return fail(format!(
+        return usage(format!(
             "{} already holds an H-VAE (train-hvae does not resume one): pass --fresh to replace it",
             a.out.display()
         ));
@@ -417,13 +420,15 @@ pub fn train_hvae_cmd(a: TrainHvaeArgs) -> CliResult<Output> {
 
 /// Runs `nestdex train-outer`.
 pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
-    let preset = Preset::named(&a.common.preset).map_err(err("preset".into()))?;
-    let device = nestdex_nn::parse_device(&a.common.device).map_err(err("device".into()))?;
+    let preset =
+        Preset::named(&a.common.preset).map_err(|e| CliError::Usage(format!("--preset: {e}")))?;
+    let device = nestdex_nn::parse_device(&a.common.device)
+        .map_err(|e| CliError::Usage(format!("--device: {e}")))?;
     let (ds, all) = open(&a.dataset)?;
     let total = all.len();
     let eps = demonstrations(&a.dataset, all, a.all_episodes)?;
     if a.encoder.is_some() && eps.len() != total {
-        return fail(format!(
+        return usage(format!(
             "dataset {}: with --encoder the outer policy reads the embedding cache of every episode; {} of {total} succeeded — pass --all-episodes, or collect the successful ones into their own dataset",
             a.dataset.display(),
             eps.len()
@@ -454,7 +459,7 @@ pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
         None => Vec::new(),
     };
     if a.until_converged.is_some() && held_out.is_empty() {
-        return fail("--until-converged needs --held-out DATASET");
+        return usage("--until-converged needs --held-out DATASET");
     }
     let options = OuterOptions {
         arm_actions: ArmActions::named(&a.arm_actions).map_err(err("--arm-actions".into()))?,
@@ -474,7 +479,7 @@ pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
     };
     if a.encoder.is_some() && (!held_out.is_empty() || options.arm_actions != ArmActions::Absolute)
     {
-        return fail("--encoder does not combine with --held-out or --arm-actions relative yet");
+        return usage("--encoder does not combine with --held-out or --arm-actions relative yet");
     }
     let r = match &a.encoder {
         None => nestdex_nn::with_threads(a.common.threads, || {

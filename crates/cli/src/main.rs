@@ -1,7 +1,9 @@
 //! The `nestdex` command. Orchestration only: the algorithms live in the library crates.
 //!
 //! Every subcommand prints human-readable text by default and one JSON object with `--json`.
-//! Bad input is a one-line `error: …` on standard error and exit status 2.
+//! An error is one line `error: …` on standard error (and `{"error": "…"}` on standard output
+//! under `--json`), with exit status 2 for a refused argument and 1 for a failure while
+//! running.
 
 mod collect;
 mod demos;
@@ -95,8 +97,9 @@ fn dispatch(command: Command) -> CliResult<Output> {
 /// Runs `nestdex ARGS…` in this process (the pipeline's stages), returning what it produced.
 pub fn run_args<S: AsRef<str>>(args: &[S]) -> CliResult<Output> {
     let argv = std::iter::once("nestdex").chain(args.iter().map(AsRef::as_ref));
-    let cli = Cli::try_parse_from(argv)
-        .map_err(|e| CliError(format!("internal command line: {}", e.to_string().trim())))?;
+    let cli = Cli::try_parse_from(argv).map_err(|e| {
+        CliError::Failed(format!("internal command line: {}", e.to_string().trim()))
+    })?;
     dispatch(cli.command)
 }
 
@@ -148,10 +151,13 @@ fn main() {
             }
         }
         Err(e) => {
-            // One line, naming the problem.
+            // One line, naming the problem; under --json also one JSON object on stdout.
             let msg = e.to_string().replace('\n', " ");
+            if cli.json {
+                print_line(&serde_json::json!({ "error": msg }).to_string());
+            }
             eprintln!("error: {msg}");
-            std::process::exit(interrupt::exit_code().unwrap_or(2));
+            std::process::exit(interrupt::exit_code().unwrap_or(e.exit_code()));
         }
     }
 }
@@ -170,34 +176,56 @@ fn print_line(text: &str) {
     }
 }
 
-/// Errors of the command line, each one line.
-#[derive(Debug)]
-pub struct CliError(String);
-
-impl std::fmt::Display for CliError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
+/// Errors of the command line, each one line. [`CliError::Usage`] (a refused argument) exits
+/// with status 2, everything else (a failure while running) with 1.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// An argument the command refuses (a value out of range, an unknown name, options that
+    /// do not go together): exit status 2.
+    #[error("{0}")]
+    Usage(String),
+    /// A failure while running (a missing or bad file, a device, training): exit status 1.
+    #[error("{0}")]
+    Failed(String),
+    /// A figure could not be drawn or written.
+    #[error(transparent)]
+    Plot(#[from] nestdex_plot::PlotError),
+    /// An evaluation measurement refused its input.
+    #[error(transparent)]
+    Eval(#[from] nestdex_eval::Error),
+    /// A collection or rollout stopped.
+    #[error(transparent)]
+    Run(#[from] nestdex_copilot::RunError),
+    /// The fault specification of `--inject-faults` does not parse.
+    #[error("--inject-faults: {0}")]
+    FaultSpec(#[from] nestdex_hardware::inject::FaultSpecError),
+    /// The simulator does not know the task.
+    #[error(transparent)]
+    UnknownTask(#[from] nestdex_sim::platform::UnknownTask),
 }
 
-impl std::error::Error for CliError {}
-
-impl From<nestdex_plot::PlotError> for CliError {
-    fn from(e: nestdex_plot::PlotError) -> Self {
-        CliError(e.to_string())
-    }
-}
-
-impl From<nestdex_eval::Error> for CliError {
-    fn from(e: nestdex_eval::Error) -> Self {
-        CliError(e.to_string())
+impl CliError {
+    /// The process exit status this error ends the command with.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            CliError::Usage(_)
+            | CliError::FaultSpec(_)
+            | CliError::UnknownTask(_)
+            | CliError::Plot(nestdex_plot::PlotError::NoRerun { .. }) => 2,
+            _ => 1,
+        }
     }
 }
 
 /// `Result` of a subcommand.
 pub type CliResult<T> = Result<T, CliError>;
 
-/// Builds a [`CliError`] from a message.
+/// A runtime failure ([`CliError::Failed`]) from a message.
 pub fn fail<T>(msg: impl Into<String>) -> CliResult<T> {
-    Err(CliError(msg.into()))
+    Err(CliError::Failed(msg.into()))
+}
+
+/// A refused argument ([`CliError::Usage`]) from a message.
+pub fn usage<T>(msg: impl Into<String>) -> CliResult<T> {
+    Err(CliError::Usage(msg.into()))
 }

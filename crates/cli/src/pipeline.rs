@@ -15,7 +15,7 @@ use nestdex_sim::tasks::TaskKind;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
-use crate::{CliError, CliResult, Output, fail, run_args};
+use crate::{CliError, CliResult, Output, fail, run_args, usage};
 
 /// Arguments of `nestdex pipeline`.
 #[derive(Args, Debug)]
@@ -248,7 +248,7 @@ impl Layout {
     /// The plan this run was started with.
     pub fn read_plan(&self) -> CliResult<Plan> {
         nestdex_nn::load_json(&self.plan()).map_err(|e| {
-            CliError(format!(
+            CliError::Failed(format!(
                 "{e} (is {} a pipeline run directory?)",
                 self.root.display()
             ))
@@ -263,7 +263,7 @@ impl Layout {
         }
         nestdex_nn::load_json(&path)
             .map(Some)
-            .map_err(|e| CliError(e.to_string()))
+            .map_err(|e| CliError::Failed(e.to_string()))
     }
 }
 
@@ -273,12 +273,12 @@ pub(crate) fn path_str(p: &Path) -> String {
 
 /// Writes `value` as pretty JSON to `path` atomically, creating its directory.
 pub(crate) fn write_json(path: &Path, value: &Value) -> CliResult<()> {
-    nestdex_nn::save_json(path, value).map_err(|e| CliError(format!("writing {e}")))
+    nestdex_nn::save_json(path, value).map_err(|e| CliError::Failed(format!("writing {e}")))
 }
 
 /// Writes `bytes` to `path` atomically, creating its directory.
 pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> CliResult<()> {
-    nestdex_nn::write_atomic(path, bytes).map_err(|e| CliError(format!("writing {e}")))
+    nestdex_nn::write_atomic(path, bytes).map_err(|e| CliError::Failed(format!("writing {e}")))
 }
 
 /// The process's peak resident memory (MiB), where the OS reports it.
@@ -313,10 +313,10 @@ impl Runner {
         for out in outputs {
             if out.is_dir() {
                 std::fs::remove_dir_all(out)
-                    .map_err(|e| CliError(format!("removing {}: {e}", out.display())))?;
+                    .map_err(|e| CliError::Failed(format!("removing {}: {e}", out.display())))?;
             } else if out.exists() {
                 std::fs::remove_file(out)
-                    .map_err(|e| CliError(format!("removing {}: {e}", out.display())))?;
+                    .map_err(|e| CliError::Failed(format!("removing {}: {e}", out.display())))?;
             }
         }
         let mut args = args;
@@ -324,11 +324,12 @@ impl Runner {
             args.push("--quiet".into());
         }
         let t0 = Instant::now();
-        let out: Output = run_args(&args).map_err(|e| CliError(format!("stage {name}: {e}")))?;
+        let out: Output =
+            run_args(&args).map_err(|e| CliError::Failed(format!("stage {name}: {e}")))?;
         if crate::interrupt::requested() {
             // What the stage saved is complete, but the stage is not: no record, so the next
             // run redoes it.
-            return Err(CliError(format!(
+            return Err(CliError::Failed(format!(
                 "interrupted during stage {name}; run the same command again to resume from it"
             )));
         }
@@ -378,12 +379,12 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
     };
     if a.fresh && a.out.exists() {
         std::fs::remove_dir_all(&a.out)
-            .map_err(|e| CliError(format!("removing {}: {e}", a.out.display())))?;
+            .map_err(|e| CliError::Failed(format!("removing {}: {e}", a.out.display())))?;
     }
     if layout.plan().exists() {
         let earlier = layout.read_plan()?;
         if earlier != plan {
-            return fail(format!(
+            return usage(format!(
                 "{} holds a {} run with seed {} (tasks {:?}); this is a {} run with seed {}: add --fresh to start over, or choose another --out",
                 a.out.display(),
                 earlier.mode,
@@ -396,10 +397,10 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
         eprintln!("resuming the run in {}", a.out.display());
     } else {
         std::fs::create_dir_all(&a.out)
-            .map_err(|e| CliError(format!("creating {}: {e}", a.out.display())))?;
+            .map_err(|e| CliError::Failed(format!("creating {}: {e}", a.out.display())))?;
         write_json(
             &layout.plan(),
-            &serde_json::to_value(&plan).map_err(|e| CliError(e.to_string()))?,
+            &serde_json::to_value(&plan).map_err(|e| CliError::Failed(e.to_string()))?,
         )?;
     }
     let t0 = Instant::now();

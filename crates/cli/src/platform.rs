@@ -8,7 +8,7 @@ use nestdex_sim::platform::SimPlatform;
 
 pub use nestdex_copilot::collect::{META_FAILURE, META_SCENE_SEED};
 
-use crate::{CliError, CliResult, fail};
+use crate::{CliResult, usage};
 
 /// The platforms.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -24,19 +24,19 @@ pub fn check_platform(name: &str) -> CliResult<PlatformKind> {
     match name {
         "stub" => Ok(PlatformKind::Stub),
         "sim" => Ok(PlatformKind::Sim),
-        other => fail(format!("unknown platform '{other}' (known: sim, stub)")),
+        other => usage(format!("unknown platform '{other}' (known: sim, stub)")),
     }
 }
 
 /// The simulator running the task named `task`, scenes drawn from `seed`.
 pub fn sim(task: &str, seed: u64) -> CliResult<SimPlatform> {
-    SimPlatform::named(task, seed).map_err(|e| CliError(e.to_string()))
+    Ok(SimPlatform::named(task, seed)?)
 }
 
 /// The kinematic stub's `reach` task with the built-in arm and hand, goals drawn from `seed`.
 pub fn stub(task: &str, seed: u64) -> CliResult<StubReach> {
     if task != "reach" {
-        return fail(format!(
+        return usage(format!(
             "unknown task '{task}' on platform stub (known: reach)"
         ));
     }

@@ -34,7 +34,7 @@ pub struct RetargetArgs {
 }
 
 fn err<E: std::fmt::Display>(context: &str) -> impl FnOnce(E) -> CliError + '_ {
-    move |e| CliError(format!("{context}: {e}"))
+    move |e| CliError::Failed(format!("{context}: {e}"))
 }
 
 /// Runs `nestdex retarget`.
@@ -62,7 +62,8 @@ pub fn run(args: RetargetArgs) -> CliResult<Output> {
         config.filter_alpha()
     };
     let src = args.keypoints.display().to_string();
-    let landmarks = LandmarkSequence::read(&args.keypoints).map_err(|e| CliError(e.to_string()))?;
+    let landmarks =
+        LandmarkSequence::read(&args.keypoints).map_err(|e| CliError::Failed(e.to_string()))?;
     let frame_col: Vec<f64> = landmarks.frames().iter().map(|&f| f as f64).collect();
     let names: Vec<String> = solver.tree().dof_names().map(str::to_string).collect();
     let dof = names.len();

@@ -4,7 +4,7 @@ use clap::Subcommand;
 use nestdex_eval::{fisher_exact, mann_whitney_u};
 use serde_json::json;
 
-use crate::{CliError, CliResult, Output, fail};
+use crate::{CliError, CliResult, Output, usage};
 
 /// The tests.
 #[derive(Subcommand, Debug)]
@@ -36,18 +36,18 @@ fn parse_sample(name: &str, s: &str) -> CliResult<Vec<f64>> {
     for (i, cell) in s.split(',').map(str::trim).enumerate() {
         if cell.is_empty() {
             if s.trim().is_empty() {
-                return fail(format!("sample {name} is empty"));
+                return usage(format!("sample {name} is empty"));
             }
-            return fail(format!("sample {name}: value {} is empty", i + 1));
+            return usage(format!("sample {name}: value {} is empty", i + 1));
         }
         let v: f64 = cell.parse().map_err(|_| {
-            CliError(format!(
+            CliError::Usage(format!(
                 "sample {name}: value {} ('{cell}') is not a number",
                 i + 1
             ))
         })?;
         if !v.is_finite() {
-            return fail(format!(
+            return usage(format!(
                 "sample {name}: value {} ({cell}) is not finite",
                 i + 1
             ));
@@ -66,7 +66,8 @@ pub fn run(cmd: StatsCommand) -> CliResult<Output> {
             b_successes,
             b_trials,
         } => {
-            let p = fisher_exact(a_successes, a_trials, b_successes, b_trials)?;
+            let p = fisher_exact(a_successes, a_trials, b_successes, b_trials)
+                .map_err(|e| CliError::Usage(e.to_string()))?;
             Ok(Output {
                 text: format!(
                     "Fisher's exact test, two-sided: A {a_successes}/{a_trials} vs B {b_successes}/{b_trials}\np = {p}"
@@ -77,7 +78,7 @@ pub fn run(cmd: StatsCommand) -> CliResult<Output> {
         StatsCommand::Mannwhitney { a, b } => {
             let a = parse_sample("A", &a)?;
             let b = parse_sample("B", &b)?;
-            let r = mann_whitney_u(&a, &b)?;
+            let r = mann_whitney_u(&a, &b).map_err(|e| CliError::Usage(e.to_string()))?;
             let method = format!("{:?}", r.method).to_lowercase();
             Ok(Output {
                 text: format!(

@@ -16,7 +16,7 @@ impl Table {
     /// Reads a CSV file with a header row; every cell must be a finite number.
     pub fn read(path: &Path) -> CliResult<Table> {
         let file = std::fs::File::open(path)
-            .map_err(|e| CliError(format!("{}: cannot open: {e}", path.display())))?;
+            .map_err(|e| CliError::Failed(format!("{}: cannot open: {e}", path.display())))?;
         Self::from_reader(file, &path.display().to_string())
     }
 
@@ -28,7 +28,7 @@ impl Table {
             .from_reader(reader);
         let names: Vec<String> = rdr
             .headers()
-            .map_err(|e| CliError(format!("{source}: cannot read the header: {e}")))?
+            .map_err(|e| CliError::Failed(format!("{source}: cannot read the header: {e}")))?
             .iter()
             .map(str::to_string)
             .collect();
@@ -50,7 +50,7 @@ impl Table {
         let mut columns = vec![Vec::new(); names.len()];
         for (i, rec) in rdr.records().enumerate() {
             let line = i + 2;
-            let rec = rec.map_err(|e| CliError(format!("{source}: line {line}: {e}")))?;
+            let rec = rec.map_err(|e| CliError::Failed(format!("{source}: line {line}: {e}")))?;
             if rec.len() != names.len() {
                 return fail(format!(
                     "{source}: line {line} has {} cells, the header {}",
@@ -60,7 +60,7 @@ impl Table {
             }
             for (c, cell) in rec.iter().enumerate() {
                 let v: f64 = cell.parse().map_err(|_| {
-                    CliError(format!(
+                    CliError::Failed(format!(
                         "{source}: line {line}, column '{}': '{cell}' is not a number",
                         names[c]
                     ))
@@ -89,8 +89,8 @@ impl Table {
 /// Writes columns with a header to `path`.
 pub fn write_columns(path: &Path, names: &[String], columns: &[&[f64]]) -> CliResult<()> {
     let mut w = csv::Writer::from_path(path)
-        .map_err(|e| CliError(format!("{}: cannot create: {e}", path.display())))?;
-    let io = |e: csv::Error| CliError(format!("{}: write failed: {e}", path.display()));
+        .map_err(|e| CliError::Failed(format!("{}: cannot create: {e}", path.display())))?;
+    let io = |e: csv::Error| CliError::Failed(format!("{}: write failed: {e}", path.display()));
     w.write_record(names).map_err(io)?;
     let rows = columns.first().map_or(0, |c| c.len());
     for r in 0..rows {
@@ -98,5 +98,5 @@ pub fn write_columns(path: &Path, names: &[String], columns: &[&[f64]]) -> CliRe
             .map_err(io)?;
     }
     w.flush()
-        .map_err(|e| CliError(format!("{}: write failed: {e}", path.display())))
+        .map_err(|e| CliError::Failed(format!("{}: write failed: {e}", path.display())))
 }

@@ -9,7 +9,7 @@ use nestdex_plot::episode::{EpisodeSummary, pair_figure};
 use nestdex_plot::render_png;
 use serde_json::json;
 
-use crate::{CliError, CliResult, Output, fail};
+use crate::{CliError, CliResult, Output, fail, usage};
 
 /// Arguments of `nestdex view`.
 #[derive(Args, Debug)]
@@ -33,8 +33,8 @@ pub struct ViewArgs {
 /// Runs `nestdex view`.
 pub fn run(args: ViewArgs) -> CliResult<Output> {
     let (dir, index) = locate(&args.source, args.index)?;
-    let ds =
-        Dataset::open(&dir).map_err(|e| CliError(format!("dataset {}: {e}", dir.display())))?;
+    let ds = Dataset::open(&dir)
+        .map_err(|e| CliError::Failed(format!("dataset {}: {e}", dir.display())))?;
     let n = ds.len();
     if n == 0 {
         return fail(format!("dataset {} has no episodes", dir.display()));
@@ -45,21 +45,21 @@ pub fn run(args: ViewArgs) -> CliResult<Output> {
         } else {
             format!("{n} episodes (0 to {})", n - 1)
         };
-        return fail(format!(
+        return usage(format!(
             "episode {index} is out of range: {} has {count}",
             dir.display()
         ));
     }
     let ep = ds
         .episode(index)
-        .map_err(|e| CliError(format!("dataset {}: {e}", dir.display())))?;
+        .map_err(|e| CliError::Failed(format!("dataset {}: {e}", dir.display())))?;
     let desc = ds.description();
     let summary = EpisodeSummary::of(&ep, desc);
 
     let mut files = Vec::new();
     if let Some(out) = &args.png {
         std::fs::create_dir_all(out).map_err(|e| {
-            CliError(format!(
+            CliError::Failed(format!(
                 "cannot create output directory {}: {e}",
                 out.display()
             ))
@@ -129,7 +129,7 @@ fn locate(source: &str, index: Option<usize>) -> CliResult<(PathBuf, usize)> {
     };
     let index = match (from_source, index) {
         (Some(a), Some(b)) if a != b => {
-            return fail(format!(
+            return usage(format!(
                 "{source} names episode {a} but --episode says {b}: give one of them"
             ));
         }

@@ -16,8 +16,19 @@ fn tmp(name: &str) -> PathBuf {
     dir.join(name)
 }
 
+/// A refused argument: exit status 2 and one line naming it.
 fn assert_one_line_error(code: i32, stderr: &str, needle: &str) {
     assert_eq!(code, 2, "stderr: {stderr}");
+    assert_one_line(stderr, needle);
+}
+
+/// A failure while running (a bad file): exit status 1 and one line naming it.
+fn assert_runtime_error(code: i32, stderr: &str, needle: &str) {
+    assert_eq!(code, 1, "stderr: {stderr}");
+    assert_one_line(stderr, needle);
+}
+
+fn assert_one_line(stderr: &str, needle: &str) {
     assert_eq!(
         stderr.trim_end().lines().count(),
         1,
@@ -125,42 +136,42 @@ fn jerk_rejects_bad_trajectories() {
     let p = tmp("bad_t.csv");
     std::fs::write(&p, "time,j0\n0,1\n0.01,2\n").unwrap();
     let (code, _, err) = nestdex(&["jerk", p.to_str().unwrap()]);
-    assert_one_line_error(code, &err, "'t'");
+    assert_runtime_error(code, &err, "'t'");
 
     std::fs::write(&p, "t,j0\n0,1\n0.02,2\n0.01,3\n").unwrap();
     let (code, _, err) = nestdex(&["jerk", p.to_str().unwrap()]);
-    assert_one_line_error(code, &err, "increasing");
+    assert_runtime_error(code, &err, "increasing");
 
     std::fs::write(&p, "t,j0\n0,1\n0.01,nan\n").unwrap();
     let (code, _, err) = nestdex(&["jerk", p.to_str().unwrap()]);
-    assert_one_line_error(code, &err, "line 3");
+    assert_runtime_error(code, &err, "line 3");
 
     let short = tmp("short.csv");
     write_cubic(&short, 10);
     let (code, _, err) = nestdex(&["jerk", short.to_str().unwrap()]);
-    assert_one_line_error(code, &err, "window");
+    assert_runtime_error(code, &err, "window");
 
     let (code, _, err) = nestdex(&["jerk", "/nonexistent/traj.csv"]);
-    assert_one_line_error(code, &err, "cannot open");
+    assert_runtime_error(code, &err, "cannot open");
 
     std::fs::write(&p, "t\n0\n0.01\n").unwrap();
     let (code, _, err) = nestdex(&["jerk", p.to_str().unwrap()]);
-    assert_one_line_error(code, &err, "no joint columns");
+    assert_runtime_error(code, &err, "no joint columns");
 
-    // Sizes that would allocate billions of samples, and an order with no third derivative,
-    // are refused by name before anything is computed.
+    // Sizes that would allocate billions of samples are refused by name before anything is
+    // computed; an order with no third derivative is a refused argument.
     let ok = tmp("ok.csv");
     write_cubic(&ok, 200);
     let o = ok.to_str().unwrap();
     let (code, _, err) = nestdex(&["jerk", o, "--rate", "1e9", "--window", "1e-5"]);
-    assert_one_line_error(code, &err, "10^8 samples");
+    assert_runtime_error(code, &err, "10^8 samples");
     let (code, _, err) = nestdex(&["jerk", o, "--window", "1e6"]);
-    assert_one_line_error(code, &err, "window seconds");
+    assert_runtime_error(code, &err, "window seconds");
     let (code, _, err) = nestdex(&["jerk", o, "--order", "2"]);
     assert_one_line_error(code, &err, "order = 2");
     std::fs::write(&p, "t,j0\n0,1\n0.01,2\n1000000000,3\n").unwrap();
     let (code, _, err) = nestdex(&["jerk", p.to_str().unwrap()]);
-    assert_one_line_error(code, &err, "check the time stamps");
+    assert_runtime_error(code, &err, "check the time stamps");
     // Fisher's exact test on counts of 10^9 answers at once.
     let (code, out, err) = nestdex(&[
         "stats",
@@ -188,4 +199,28 @@ fn a_closed_stdout_is_a_normal_end() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(0), "{err}");
     assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn errors_under_json_are_one_object_and_the_status_tells_usage_from_failure() {
+    // A refused argument: exit status 2, `{"error": …}` on stdout, the same line on stderr.
+    let (code, out, err) = nestdex(&["stats", "fisher", "11", "10", "1", "10", "--json"]);
+    assert_eq!(code, 2, "{err}");
+    let v = json(&out);
+    let msg = v["error"].as_str().expect("an error string");
+    assert!(msg.contains("11 successes out of 10 trials"), "{v}");
+    assert_eq!(v.as_object().unwrap().len(), 1, "{v}");
+    assert_eq!(err.trim_end(), format!("error: {msg}"));
+    // A failure while running (a file that is not there): exit status 1.
+    let (code, out, err) = nestdex(&["jerk", "/nonexistent/traj.csv", "--json"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        json(&out)["error"]
+            .as_str()
+            .unwrap()
+            .contains("cannot open")
+    );
+    // Without --json nothing but the result goes to stdout.
+    let (code, out, _) = nestdex(&["jerk", "/nonexistent/traj.csv"]);
+    assert_eq!((code, out.as_str()), (1, ""));
 }

@@ -405,7 +405,7 @@ fn collect_then_train_then_roll_out_on_the_stub() {
         "--out",
         root.join("w").to_str().unwrap(),
     ]);
-    assert_eq!(code, 2);
+    assert_eq!(code, 1, "the manifest file lacks a skill: {err}");
     assert!(
         err.contains("task bottle-grasp uses grasp") && err.contains("it lists: pinch"),
         "{err}"
@@ -413,7 +413,7 @@ fn collect_then_train_then_roll_out_on_the_stub() {
     let file = root.join("a-file");
     std::fs::write(&file, "").unwrap();
     let (code, _, err) = collect_reach(&manifest, &file, &[]);
-    assert_eq!(code, 2);
+    assert_eq!(code, 1, "{err}");
     assert!(err.contains("is a file, not a directory"), "{err}");
     let listed = root.join("list.json");
     std::fs::write(
@@ -432,7 +432,7 @@ fn collect_then_train_then_roll_out_on_the_stub() {
         "--out",
         root.join("l").to_str().unwrap(),
     ]);
-    assert_eq!(code, 2);
+    assert_eq!(code, 1, "{err}");
     assert!(err.contains("bare list of skills"), "{err}");
     let _ = std::fs::remove_dir_all(&root);
 }

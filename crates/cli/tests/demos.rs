@@ -107,7 +107,7 @@ fn skill_demos_writes_a_grasp_dataset_of_measured_positions_and_efforts() {
         o,
         "--quiet",
     ]);
-    assert_eq!(code, 2);
+    assert_eq!(code, 1, "a failure while running: {err}");
     assert!(
         err.starts_with("error:") && err.contains("already exists"),
         "{err}"

@@ -15,8 +15,10 @@ fn fixture(rel: &str) -> String {
 
 use common::run as nestdex;
 
-fn assert_one_line_error(code: i32, stderr: &str, needle: &str) {
-    assert_eq!(code, 2, "stderr: {stderr}");
+/// A refused argument (exit status 2) or a failure while running (exit status 1): one line
+/// naming the problem.
+fn assert_one_line_error_with(want: i32, code: i32, stderr: &str, needle: &str) {
+    assert_eq!(code, want, "stderr: {stderr}");
     assert_eq!(
         stderr.trim_end().lines().count(),
         1,
@@ -83,9 +85,9 @@ fn embed_errors_are_one_line_and_name_the_problem() {
     let weights = fixture("plain");
     let missing = fixture("no-such-dir");
     let (code, _, err) = nestdex(&["embed", "--weights", &missing, "--image", &image]);
-    assert_one_line_error(code, &err, "config.json");
+    assert_one_line_error_with(1, code, &err, "config.json");
     let (code, _, err) = nestdex(&["embed", "--weights", &weights, "--image", "nope.png"]);
-    assert_one_line_error(code, &err, "nope.png");
+    assert_one_line_error_with(1, code, &err, "nope.png");
     let (code, _, err) = nestdex(&[
         "embed",
         "--weights",
@@ -95,7 +97,7 @@ fn embed_errors_are_one_line_and_name_the_problem() {
         "--size",
         "100",
     ]);
-    assert_one_line_error(code, &err, "multiple of the 16×16 patch");
+    assert_one_line_error_with(2, code, &err, "multiple of the 16×16 patch");
     for size in ["4096", "100000"] {
         let (code, _, err) = nestdex(&[
             "embed",
@@ -106,7 +108,7 @@ fn embed_errors_are_one_line_and_name_the_problem() {
             "--size",
             size,
         ]);
-        assert_one_line_error(code, &err, "at most 1024");
+        assert_one_line_error_with(2, code, &err, "at most 1024");
     }
     let (code, _, err) = nestdex(&[
         "embed",
@@ -117,5 +119,5 @@ fn embed_errors_are_one_line_and_name_the_problem() {
         "--dtype",
         "f8",
     ]);
-    assert_one_line_error(code, &err, "unknown dtype 'f8'");
+    assert_one_line_error_with(2, code, &err, "unknown dtype 'f8'");
 }

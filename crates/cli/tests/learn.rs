@@ -123,7 +123,7 @@ fn train_everything_on_a_small_dataset() {
         "--policy",
         inner.to_str().unwrap(),
     ]);
-    assert_eq!(code, 2, "{err}");
+    assert_eq!(code, 1, "a checkpoint of the wrong kind: {err}");
     assert!(err.contains("kind 'inner' is not an outer policy"), "{err}");
 
     let hvae = root.join("hvae");
@@ -218,7 +218,7 @@ fn train_everything_on_a_small_dataset() {
     assert_eq!(code, 2);
     assert!(err.contains("unknown preset 'huge'"), "{err}");
     let (code, _, err) = nestdex(&["dataset", "info", "/nonexistent/ds"]);
-    assert_eq!(code, 2);
+    assert_eq!(code, 1, "a missing dataset: {err}");
     assert!(err.contains("/nonexistent/ds"), "{err}");
     let _ = std::fs::remove_dir_all(&root);
 }
@@ -284,7 +284,7 @@ fn train_outer_on_a_frozen_dinov3_encoder() {
     bad[4] = root.join("nowhere").to_str().unwrap().into();
     bad.push("--all-episodes".into());
     let (code, _, err) = nestdex(&bad.iter().map(String::as_str).collect::<Vec<_>>());
-    assert_eq!(code, 2);
+    assert_eq!(code, 1, "a missing encoder directory: {err}");
     assert!(err.contains("encoder") && err.contains("nowhere"), "{err}");
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -102,7 +102,7 @@ fn bad_configs_and_inputs_are_one_line_errors() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(code, 2);
+    assert_eq!(code, 1, "a bad input file: {err}");
     assert!(
         err.contains("'position' is not supported") && err.trim_end().lines().count() == 1,
         "{err}"
@@ -114,7 +114,7 @@ fn bad_configs_and_inputs_are_one_line_errors() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(code, 2);
+    assert_eq!(code, 1, "a bad input file: {err}");
     assert!(err.contains("missing column 'y0'"), "{err}");
     std::fs::write(&cfg, "retargeting:\n  type: vector\n  urdf_path: nowhere.urdf\n  target_origin_link_names: [a]\n  target_task_link_names: [b]\n  target_link_human_indices: [[0], [4]]\n").unwrap();
     let (code, _, err) = nestdex(&[
@@ -126,7 +126,7 @@ fn bad_configs_and_inputs_are_one_line_errors() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(code, 2);
+    assert_eq!(code, 1, "a bad input file: {err}");
     assert!(err.contains("nowhere.urdf"), "{err}");
 
     // Landmark files: frame numbers must be whole, non-negative and unique; a file written with
@@ -176,7 +176,7 @@ fn bad_configs_and_inputs_are_one_line_errors() {
             "--out",
             out.to_str().unwrap(),
         ]);
-        assert_eq!(code, 2, "{needle}");
+        assert_eq!(code, 1, "{needle}: {err}");
         assert!(err.contains(needle), "{needle}: {err}");
     }
     std::fs::write(
@@ -197,7 +197,7 @@ fn bad_configs_and_inputs_are_one_line_errors() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(code, 2);
+    assert_eq!(code, 1, "a bad input file: {err}");
     assert!(err.contains("separated by semicolons"), "{err}");
     std::fs::write(
         &frames,
@@ -257,7 +257,7 @@ fn bad_configs_and_inputs_are_one_line_errors() {
             "--out",
             out.to_str().unwrap(),
         ]);
-        assert_eq!(code, 2, "{needle}");
+        assert_eq!(code, 1, "{needle}: {err}");
         assert!(err.contains(needle), "{needle}: {err}");
     }
 }

@@ -238,7 +238,7 @@ fn bad_input_is_a_one_line_error() {
 
     let missing = root.join("nothing-here");
     let (code, _, err) = run(&["view", missing.to_str().unwrap()]);
-    assert_eq!(code, 2);
+    assert_eq!(code, 1, "a missing dataset: {err}");
     assert!(
         err.contains("no dataset directory") && err.contains("nothing-here"),
         "{err}"
@@ -248,7 +248,7 @@ fn bad_input_is_a_one_line_error() {
     let blocker = root.join("blocker");
     std::fs::write(&blocker, b"not a directory").unwrap();
     let (code, _, err) = run(&["view", d, "--png", blocker.to_str().unwrap()]);
-    assert_eq!(code, 2);
+    assert_eq!(code, 1, "{err}");
     assert!(
         err.contains("cannot create output directory") && err.contains("blocker"),
         "{err}"

@@ -40,6 +40,7 @@ pub mod closing;
 pub mod effort;
 pub mod error;
 pub mod jerk;
+pub mod online;
 pub mod quantile;
 pub mod resample;
 pub mod savgol;
