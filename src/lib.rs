@@ -8,6 +8,7 @@
 //! `retarget`, `hardware`, `copilot`, `eval`, `data`, and `select` without its HTTP client);
 //! `learn` adds `nn`, `vision`, `act` and `hvae` (candle); `sim` the embedded simulator; `vlm`
 //! the vision-language-model selector's HTTP client; `plots` the PNG figures and episode views;
+//! `paper` the experiments, training runs and pipeline (`nestdex-paper`);
 //! `full` all of them.
 //!
 //! ```
@@ -36,6 +37,8 @@ pub use nestdex_hvae as hvae;
 pub use nestdex_kinematics as kinematics;
 #[cfg(feature = "learn")]
 pub use nestdex_nn as nn;
+#[cfg(feature = "paper")]
+pub use nestdex_paper as paper;
 #[cfg(feature = "plots")]
 pub use nestdex_plot as plot;
 pub use nestdex_retarget as retarget;

@@ -1,4 +1,5 @@
-//! `nestdex skill-demos`: the hand-skill demonstrations D_in of one skill (paper Section 4.1.1),
+//! `nestdex skill-demos` ([`nestdex_paper::demos`]): the hand-skill demonstrations D_in of one
+//! skill (paper Section 4.1.1),
 //! synthesised in the simulator (`nestdex_sim::demos`: a contact-aware human demonstrator
 //! retargeted onto the simulated hand) and written as a `nestdex-data` dataset that
 //! `nestdex train-inner` reads.
@@ -6,15 +7,9 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use nestdex_data::{Dataset, DatasetDescription, Episode, META_TASK, Signal};
-use nestdex_kinematics::robots;
-use nestdex_sim::demos::{HAND_DOF, SkillDemo, SkillDemoConfig, skill_demo};
-use nestdex_sim::human::HumanSkill;
-use nestdex_sim::objects::ObjectKind;
-use serde_json::json;
+use nestdex_paper::demos::{SkillDemosSpec, skill_demos};
 
-use crate::{CliError, CliResult, Output, usage};
+use crate::{CliResult, Output};
 
 /// Arguments of `nestdex skill-demos`.
 #[derive(Args, Debug)]
@@ -44,162 +39,14 @@ pub struct SkillDemosArgs {
     quiet: bool,
 }
 
-/// Metadata key of an episode's skill (what `train-inner --skill` selects on).
-pub const META_SKILL: &str = "skill";
-/// Metadata key of an episode's object.
-pub const META_OBJECT: &str = "object";
-
-fn parse_skill(name: &str) -> CliResult<HumanSkill> {
-    HumanSkill::ALL
-        .into_iter()
-        .find(|s| s.name() == name)
-        .ok_or_else(|| {
-            let known: Vec<&str> = HumanSkill::ALL.iter().map(|s| s.name()).collect();
-            CliError::Usage(format!(
-                "--skill: unknown skill '{name}' (known: {})",
-                known.join(", ")
-            ))
-        })
-}
-
-fn parse_objects(names: &[String]) -> CliResult<Vec<ObjectKind>> {
-    if names.is_empty() {
-        return usage("--objects: no objects given");
-    }
-    names
-        .iter()
-        .map(|n| {
-            ObjectKind::named(n.trim()).ok_or_else(|| {
-                let known: Vec<&str> = ObjectKind::ALL.iter().map(|k| k.name()).collect();
-                CliError::Usage(format!(
-                    "--objects: unknown object '{n}' (known: {})",
-                    known.join(", ")
-                ))
-            })
-        })
-        .collect()
-}
-
-/// The demo as a dataset episode: time, measured q and effort, skill and object metadata.
-fn episode(demo: &SkillDemo) -> CliResult<Episode> {
-    let mut q = Signal::with_cols(HAND_DOF);
-    let mut effort = Signal::with_cols(HAND_DOF);
-    for (row_q, row_e) in demo.q.iter().zip(&demo.effort) {
-        q.push_row(row_q)
-            .and_then(|()| effort.push_row(row_e))
-            .map_err(|e| CliError::Failed(format!("skill demo {}: {e}", demo.index)))?;
-    }
-    let mut ep = Episode::skill_demo(demo.time.clone(), q, effort);
-    let skill = demo.skill.name().to_string();
-    ep.metadata.insert(META_TASK.into(), skill.clone());
-    ep.metadata.insert(META_SKILL.into(), skill);
-    ep.metadata
-        .insert(META_OBJECT.into(), demo.object.name().into());
-    ep.metadata.insert(
-        "demonstrator_size".into(),
-        format!("{:.4}", demo.human_size),
-    );
-    ep.metadata
-        .insert("crushed".into(), demo.crushed.to_string());
-    Ok(ep)
-}
-
 /// Runs `nestdex skill-demos`.
 pub fn skill_demos_cmd(a: SkillDemosArgs) -> CliResult<Output> {
-    let skill = parse_skill(&a.skill)?;
-    let objects = parse_objects(&a.objects)?;
-    if a.demos == 0 {
-        return usage("--demos must be at least 1");
-    }
-    let mut config = SkillDemoConfig::new(skill, objects.clone());
-    config.demos = a.demos;
-    config.seed = a.seed;
-    config
-        .validate()
-        .map_err(|e| CliError::Failed(e.to_string()))?;
-
-    let hand_joints: Vec<String> = robots::hand().dof_names().map(str::to_string).collect();
-    let mut description = DatasetDescription::skill_demos(
-        format!("skill-demos-{}", skill.name()),
-        config.world.rate_hz,
-        "right",
-        hand_joints,
-        vec![skill.name().to_string()],
-    );
-    description.meta.insert(
-        "generator".into(),
-        json!({
-            "command": "nestdex skill-demos",
-            "simulator": "nestdex-sim",
-            "seed": a.seed,
-            "objects": objects.iter().map(|k| k.name()).collect::<Vec<_>>(),
-            "jitter_m": config.jitter_m,
-            "size_variation": config.size_variation,
-            "hold_s": config.hold_s,
-            "squeeze": config.squeeze,
-            "contact_threshold_n": config.contact_threshold_n,
-        }),
-    );
-    let dir = a.out.display().to_string();
-    let mut ds = Dataset::create(&a.out, description)
-        .map_err(|e| CliError::Failed(format!("creating dataset {dir}: {e}")))?;
-
-    let bar = ProgressBar::new(a.demos as u64);
-    if a.quiet {
-        bar.set_draw_target(ProgressDrawTarget::hidden());
-    }
-    if let Ok(style) =
-        ProgressStyle::with_template("skill-demos [{bar:30}] {pos}/{len} {msg} ({elapsed_precise})")
-    {
-        bar.set_style(style.progress_chars("=> "));
-    }
-    let (mut steps, mut crushed, mut seconds) = (0usize, 0usize, 0.0);
-    let mut per_object: Vec<(ObjectKind, usize)> = Vec::new();
-    for i in 0..a.demos {
-        let demo = skill_demo(&config, i).map_err(|e| CliError::Failed(e.to_string()))?;
-        ds.append(&episode(&demo)?)
-            .map_err(|e| CliError::Failed(format!("writing dataset {dir}: {e}")))?;
-        steps += demo.len();
-        seconds += demo.duration_s;
-        crushed += usize::from(demo.crushed);
-        match per_object.iter_mut().find(|(k, _)| *k == demo.object) {
-            Some((_, n)) => *n += 1,
-            None => per_object.push((demo.object, 1)),
-        }
-        bar.set_message(demo.object.name());
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
-
-    let mean_len = steps as f64 / a.demos as f64;
-    let names: Vec<&str> = per_object.iter().map(|(k, _)| k.name()).collect();
-    let crushed_note = if crushed > 0 {
-        format!(", {crushed} crushed")
-    } else {
-        String::new()
-    };
-    Ok(Output {
-        text: format!(
-            "{} {} demos on {} ({}), mean length {mean_len:.0} steps ({:.2} s){crushed_note}; wrote {dir}",
-            a.demos,
-            skill.name(),
-            names.len(),
-            names.join(", "),
-            seconds / a.demos as f64,
-        ),
-        json: json!({
-            "demos": a.demos,
-            "skill": skill.name(),
-            "objects": per_object
-                .iter()
-                .map(|(k, n)| json!({"object": k.name(), "demos": n}))
-                .collect::<Vec<_>>(),
-            "mean_length": mean_len,
-            "mean_duration_s": seconds / a.demos as f64,
-            "steps": steps,
-            "crushed": crushed,
-            "seed": a.seed,
-            "out": dir,
-        }),
+    skill_demos(&SkillDemosSpec {
+        skill: a.skill,
+        objects: a.objects,
+        demos: a.demos,
+        seed: a.seed,
+        out: a.out,
+        quiet: a.quiet,
     })
 }

@@ -47,11 +47,6 @@ pub fn stop_flag() -> StopFlag {
     FLAGS.get().map(|f| f.stop.clone()).unwrap_or_default()
 }
 
-/// Whether a stop was requested.
-pub fn requested() -> bool {
-    FLAGS.get().is_some_and(|f| f.stop.is_requested())
-}
-
 /// The exit status the received signal asks for: 130 after SIGINT, 143 after SIGTERM.
 pub fn exit_code() -> Option<i32> {
     let f = FLAGS.get()?;

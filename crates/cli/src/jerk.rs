@@ -6,8 +6,8 @@ use clap::Args;
 use nestdex_eval::{JerkConfig, p95_jerk};
 use serde_json::json;
 
-use crate::table::{Table, write_columns};
 use crate::{CliResult, Output, fail, usage};
+use nestdex_paper::table::{Table, write_columns};
 
 /// Arguments of `nestdex jerk`.
 #[derive(Args, Debug)]

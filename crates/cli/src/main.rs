@@ -13,10 +13,8 @@ mod interrupt;
 mod jerk;
 mod learn;
 mod pipeline;
-mod platform;
 mod retarget;
 mod stats;
-mod table;
 mod view;
 
 use clap::{Parser, Subcommand};
@@ -68,10 +66,22 @@ enum Command {
     Experiment(experiment::ExperimentCommand),
 }
 
-/// What a subcommand produced: text for people and a JSON value for scripts.
-pub struct Output {
-    text: String,
-    json: serde_json::Value,
+pub use nestdex_paper::{Error as CliError, Output, fail, usage};
+
+/// `Result` of a subcommand.
+pub type CliResult<T> = Result<T, CliError>;
+
+/// Runs the pipeline's and the diagnostics' stages as subcommands in this process, and prints
+/// their progress lines on stderr.
+pub struct InProcess;
+
+impl nestdex_paper::CommandRunner for InProcess {
+    fn run(&mut self, args: &[String]) -> CliResult<Output> {
+        run_args(args)
+    }
+    fn note(&mut self, line: &str) {
+        eprintln!("{line}");
+    }
 }
 
 /// Runs one subcommand in this process.
@@ -105,31 +115,21 @@ pub fn run_args<S: AsRef<str>>(args: &[S]) -> CliResult<Output> {
 
 fn main() {
     let cli = Cli::parse();
-    if matches!(
-        cli.command,
-        Command::Collect(_)
-            | Command::Rollout(_)
-            | Command::TrainInner(_)
-            | Command::TrainHvae(_)
-            | Command::TrainOuter(_)
-            | Command::Pipeline(_)
-            | Command::Experiment(_)
-    ) && let Err(e) = interrupt::install()
-    {
-        eprintln!("warning: Ctrl-C cannot be handled cleanly here ({e})");
-    }
-    if matches!(
+    let trains = matches!(
         cli.command,
         Command::TrainInner(_)
             | Command::TrainHvae(_)
             | Command::TrainOuter(_)
             | Command::Pipeline(_)
             | Command::Experiment(_)
-    ) && std::env::var_os("CANDLE_NUM_THREADS").is_none()
-    {
-        // Training is data-parallel over the cores (nestdex_act::train::run_monitored): candle's
-        // own element-wise worker pool would compete with the shards for them (measured in
-        // docs/benchmarks.md), so its kernels run on the calling thread.
+    );
+    let runs = trains || matches!(cli.command, Command::Collect(_) | Command::Rollout(_));
+    if runs && let Err(e) = interrupt::install() {
+        eprintln!("warning: Ctrl-C cannot be handled cleanly here ({e})");
+    }
+    if trains && std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        // Training is data-parallel over the cores (nestdex_act::train::run_monitored); candle's
+        // own worker pool would compete with the shards (docs/benchmarks.md), so it is off.
         // SAFETY: no other thread exists yet, and candle reads the variable once, later.
         #[allow(unsafe_code)]
         unsafe {
@@ -174,58 +174,4 @@ fn print_line(text: &str) {
         eprintln!("error: writing the result: {e}");
         std::process::exit(2);
     }
-}
-
-/// Errors of the command line, each one line. [`CliError::Usage`] (a refused argument) exits
-/// with status 2, everything else (a failure while running) with 1.
-#[derive(Debug, thiserror::Error)]
-pub enum CliError {
-    /// An argument the command refuses (a value out of range, an unknown name, options that
-    /// do not go together): exit status 2.
-    #[error("{0}")]
-    Usage(String),
-    /// A failure while running (a missing or bad file, a device, training): exit status 1.
-    #[error("{0}")]
-    Failed(String),
-    /// A figure could not be drawn or written.
-    #[error(transparent)]
-    Plot(#[from] nestdex_plot::PlotError),
-    /// An evaluation measurement refused its input.
-    #[error(transparent)]
-    Eval(#[from] nestdex_eval::Error),
-    /// A collection or rollout stopped.
-    #[error(transparent)]
-    Run(#[from] nestdex_copilot::RunError),
-    /// The fault specification of `--inject-faults` does not parse.
-    #[error("--inject-faults: {0}")]
-    FaultSpec(#[from] nestdex_hardware::inject::FaultSpecError),
-    /// The simulator does not know the task.
-    #[error(transparent)]
-    UnknownTask(#[from] nestdex_sim::platform::UnknownTask),
-}
-
-impl CliError {
-    /// The process exit status this error ends the command with.
-    pub fn exit_code(&self) -> i32 {
-        match self {
-            CliError::Usage(_)
-            | CliError::FaultSpec(_)
-            | CliError::UnknownTask(_)
-            | CliError::Plot(nestdex_plot::PlotError::NoRerun { .. }) => 2,
-            _ => 1,
-        }
-    }
-}
-
-/// `Result` of a subcommand.
-pub type CliResult<T> = Result<T, CliError>;
-
-/// A runtime failure ([`CliError::Failed`]) from a message.
-pub fn fail<T>(msg: impl Into<String>) -> CliResult<T> {
-    Err(CliError::Failed(msg.into()))
-}
-
-/// A refused argument ([`CliError::Usage`]) from a message.
-pub fn usage<T>(msg: impl Into<String>) -> CliResult<T> {
-    Err(CliError::Usage(msg.into()))
 }

@@ -8,8 +8,8 @@ use nestdex_retarget::landmark_csv::LandmarkSequence;
 use nestdex_retarget::{RetargetConfig, SequenceRetargeter};
 use serde_json::json;
 
-use crate::table::write_columns;
 use crate::{CliError, CliResult, Output};
+use nestdex_paper::table::write_columns;
 
 /// Arguments of `nestdex retarget`.
 #[derive(Args, Debug)]
@@ -64,23 +64,13 @@ pub fn run(args: RetargetArgs) -> CliResult<Output> {
     let src = args.keypoints.display().to_string();
     let landmarks =
         LandmarkSequence::read(&args.keypoints).map_err(|e| CliError::Failed(e.to_string()))?;
-    let frame_col: Vec<f64> = landmarks.frames().iter().map(|&f| f as f64).collect();
     let names: Vec<String> = solver.tree().dof_names().map(str::to_string).collect();
     let dof = names.len();
     let mut seq = SequenceRetargeter::new(solver, alpha);
-    let mut out_cols: Vec<Vec<f64>> = vec![Vec::with_capacity(landmarks.len()); dof];
-    let mut solved_col: Vec<f64> = Vec::with_capacity(landmarks.len());
-    for (row, frame) in landmarks.frames().iter().enumerate() {
-        let lm = landmarks.landmarks(row);
-        let solved = seq
-            .step(lm.as_ref())
-            .map_err(err(&format!("{src}: frame {frame}")))?
-            .is_some();
-        solved_col.push(f64::from(u8::from(solved)));
-        for (col, v) in out_cols.iter_mut().zip(seq.output()) {
-            col.push(*v);
-        }
-    }
+    let out = seq.retarget_all(&landmarks).map_err(err(&src))?;
+    let frame_col: Vec<f64> = out.frames.iter().map(|&f| f as f64).collect();
+    let solved_col: Vec<f64> = out.solved.iter().map(|&s| f64::from(u8::from(s))).collect();
+    let out_cols = out.joints;
     let mut header = vec!["frame".to_string()];
     header.extend(names.iter().cloned());
     header.push("solved".into());

@@ -36,6 +36,14 @@ pub enum Error {
     /// An input was NaN or infinite.
     #[error("{0} is not finite")]
     NonFinite(&'static str),
+    /// Retargeting one frame of a sequence failed.
+    #[error("frame {frame}: {source}")]
+    Frame {
+        /// The frame number.
+        frame: u64,
+        /// What went wrong.
+        source: Box<Error>,
+    },
 }
 
 /// `Result` with the retargeting [`Error`].

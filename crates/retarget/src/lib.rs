@@ -58,7 +58,7 @@ pub use camera::{Camera, CameraSet, Intrinsics};
 pub use config::RetargetConfig;
 pub use error::{Error, Result};
 pub use landmarks::{Handedness, LANDMARK_COUNT, Landmark, Landmarks};
-pub use sequence::{SequenceRetargeter, SequenceStats};
+pub use sequence::{RetargetedSequence, SequenceRetargeter, SequenceStats};
 pub use triangulate::{
     Detection, TriangulatedLandmark, Triangulation, Triangulator, TriangulatorConfig,
 };

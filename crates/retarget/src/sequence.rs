@@ -5,6 +5,7 @@ use std::time::Instant;
 use nalgebra::Vector3;
 
 use crate::error::Result;
+use crate::landmark_csv::LandmarkSequence;
 use crate::landmarks::{Landmarks, key_vectors};
 use crate::vector::{SolveReport, VectorRetargeter, Workspace};
 
@@ -132,4 +133,42 @@ impl SequenceRetargeter {
         self.started = true;
         Ok(Some(report))
     }
+
+    /// Retargets every frame of a recorded landmark sequence in order
+    /// ([`LandmarkSequence`]): per joint, the output at each frame (held where a frame was
+    /// skipped), and per frame whether it was solved. An error names the frame.
+    pub fn retarget_all(&mut self, landmarks: &LandmarkSequence) -> Result<RetargetedSequence> {
+        let dof = self.output.len();
+        let mut joints = vec![Vec::with_capacity(landmarks.len()); dof];
+        let mut solved = Vec::with_capacity(landmarks.len());
+        for (row, frame) in landmarks.frames().iter().enumerate() {
+            let lm = landmarks.landmarks(row);
+            let report = self
+                .step(lm.as_ref())
+                .map_err(|e| crate::error::Error::Frame {
+                    frame: *frame,
+                    source: Box::new(e),
+                })?;
+            solved.push(report.is_some());
+            for (col, v) in joints.iter_mut().zip(&self.output) {
+                col.push(*v);
+            }
+        }
+        Ok(RetargetedSequence {
+            frames: landmarks.frames().to_vec(),
+            joints,
+            solved,
+        })
+    }
+}
+
+/// A retargeted landmark sequence ([`SequenceRetargeter::retarget_all`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RetargetedSequence {
+    /// The frame numbers, in order.
+    pub frames: Vec<u64>,
+    /// Per robot joint, its value at every frame.
+    pub joints: Vec<Vec<f64>>,
+    /// Per frame, whether it was solved (false: missing or non-finite landmarks, output held).
+    pub solved: Vec<bool>,
 }

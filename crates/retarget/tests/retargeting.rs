@@ -206,6 +206,51 @@ fn sequence_skips_missing_frames_and_keeps_the_last_solution() {
 }
 
 #[test]
+fn a_whole_landmark_file_is_retargeted_frame_by_frame() {
+    let solver = builtin().with_beta(0.0);
+    let q_true = random_q(solver.tree(), &mut Rng(9));
+    let human = human_for(&solver, &q_true, 1.0);
+    let mut lm: Landmarks = [Vector3::zeros(); 21];
+    for (v, &(_, task)) in human.iter().zip(solver.human_pairs()) {
+        lm[task] = *v;
+    }
+    // Frames 3, 4, 7: the middle one far outside any hand (1e308: not a solve, output held).
+    let mut csv = String::from("frame");
+    for i in 0..21 {
+        csv.push_str(&format!(",x{i},y{i},z{i}"));
+    }
+    for (frame, scale) in [(3, 1.0), (4, 1e308), (7, 1.0)] {
+        csv.push_str(&format!("\n{frame}"));
+        for p in &lm {
+            for v in p.iter() {
+                csv.push_str(&format!(",{:e}", v * scale));
+            }
+        }
+    }
+    let file =
+        nestdex_retarget::landmark_csv::LandmarkSequence::parse(csv.as_bytes(), "inline").unwrap();
+    let mut seq = SequenceRetargeter::new(solver.clone(), None);
+    let out = seq.retarget_all(&file).unwrap();
+    assert_eq!(out.frames, vec![3, 4, 7]);
+    assert_eq!(out.solved, vec![true, false, true]);
+    assert_eq!(out.joints.len(), 20);
+    for (j, col) in out.joints.iter().enumerate() {
+        assert_eq!(col.len(), 3);
+        assert_eq!(
+            col[1], col[0],
+            "joint {j}: a skipped frame holds the output"
+        );
+    }
+    // The same as stepping frame by frame.
+    let mut by_hand = SequenceRetargeter::new(solver, None);
+    by_hand.step(Some(&lm)).unwrap();
+    let want = by_hand.output().to_vec();
+    let got: Vec<f64> = out.joints.iter().map(|c| c[0]).collect();
+    assert_eq!(got, want);
+    assert_eq!(seq.stats().solved, 2);
+}
+
+#[test]
 fn recorded_sequence_on_the_project_hand() {
     let Some(shared) = nestdex_testkit::shared_dir("recorded_sequence_on_the_project_hand") else {
         return;

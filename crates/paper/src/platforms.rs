@@ -1,4 +1,4 @@
-//! Which platform `nestdex collect` and `nestdex rollout` run on: the simulator
+//! The platforms the experiments and `nestdex collect` / `rollout` run on: the simulator
 //! ([`nestdex_sim::platform::SimPlatform`]) or the kinematic stub
 //! ([`nestdex_hardware::reach::StubReach`], built here with the built-in arm and hand).
 
@@ -8,7 +8,7 @@ use nestdex_sim::platform::SimPlatform;
 
 pub use nestdex_copilot::collect::{META_FAILURE, META_SCENE_SEED};
 
-use crate::{CliResult, usage};
+use crate::{Result, usage};
 
 /// The platforms.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -20,7 +20,7 @@ pub enum PlatformKind {
 }
 
 /// Platforms by name.
-pub fn check_platform(name: &str) -> CliResult<PlatformKind> {
+pub fn check_platform(name: &str) -> Result<PlatformKind> {
     match name {
         "stub" => Ok(PlatformKind::Stub),
         "sim" => Ok(PlatformKind::Sim),
@@ -29,12 +29,12 @@ pub fn check_platform(name: &str) -> CliResult<PlatformKind> {
 }
 
 /// The simulator running the task named `task`, scenes drawn from `seed`.
-pub fn sim(task: &str, seed: u64) -> CliResult<SimPlatform> {
+pub fn sim(task: &str, seed: u64) -> Result<SimPlatform> {
     Ok(SimPlatform::named(task, seed)?)
 }
 
 /// The kinematic stub's `reach` task with the built-in arm and hand, goals drawn from `seed`.
-pub fn stub(task: &str, seed: u64) -> CliResult<StubReach> {
+pub fn stub(task: &str, seed: u64) -> Result<StubReach> {
     if task != "reach" {
         return usage(format!(
             "unknown task '{task}' on platform stub (known: reach)"

@@ -1,8 +1,9 @@
-//! Reading and writing numeric CSV tables (header + one row per sample).
+//! Reading and writing numeric CSV tables (header + one row per sample): the trajectories
+//! `nestdex jerk` reads and the series `nestdex jerk --series` and `nestdex retarget` write.
 
 use std::path::Path;
 
-use crate::{CliError, CliResult, fail};
+use crate::{Error, Result, fail};
 
 /// A numeric table: column names and columns of values.
 pub struct Table {
@@ -14,21 +15,21 @@ pub struct Table {
 
 impl Table {
     /// Reads a CSV file with a header row; every cell must be a finite number.
-    pub fn read(path: &Path) -> CliResult<Table> {
+    pub fn read(path: &Path) -> Result<Table> {
         let file = std::fs::File::open(path)
-            .map_err(|e| CliError::Failed(format!("{}: cannot open: {e}", path.display())))?;
+            .map_err(|e| Error::Failed(format!("{}: cannot open: {e}", path.display())))?;
         Self::from_reader(file, &path.display().to_string())
     }
 
     /// Reads CSV from any reader; `source` names it in errors.
-    pub fn from_reader<R: std::io::Read>(reader: R, source: &str) -> CliResult<Table> {
+    pub fn from_reader<R: std::io::Read>(reader: R, source: &str) -> Result<Table> {
         let mut rdr = csv::ReaderBuilder::new()
             .trim(csv::Trim::All)
             .flexible(true)
             .from_reader(reader);
         let names: Vec<String> = rdr
             .headers()
-            .map_err(|e| CliError::Failed(format!("{source}: cannot read the header: {e}")))?
+            .map_err(|e| Error::Failed(format!("{source}: cannot read the header: {e}")))?
             .iter()
             .map(str::to_string)
             .collect();
@@ -50,7 +51,7 @@ impl Table {
         let mut columns = vec![Vec::new(); names.len()];
         for (i, rec) in rdr.records().enumerate() {
             let line = i + 2;
-            let rec = rec.map_err(|e| CliError::Failed(format!("{source}: line {line}: {e}")))?;
+            let rec = rec.map_err(|e| Error::Failed(format!("{source}: line {line}: {e}")))?;
             if rec.len() != names.len() {
                 return fail(format!(
                     "{source}: line {line} has {} cells, the header {}",
@@ -60,7 +61,7 @@ impl Table {
             }
             for (c, cell) in rec.iter().enumerate() {
                 let v: f64 = cell.parse().map_err(|_| {
-                    CliError::Failed(format!(
+                    Error::Failed(format!(
                         "{source}: line {line}, column '{}': '{cell}' is not a number",
                         names[c]
                     ))
@@ -78,7 +79,7 @@ impl Table {
     }
 
     /// The column called `name`.
-    pub fn column(&self, name: &str, source: &str) -> CliResult<&[f64]> {
+    pub fn column(&self, name: &str, source: &str) -> Result<&[f64]> {
         match self.names.iter().position(|n| n == name) {
             Some(i) => Ok(&self.columns[i]),
             None => fail(format!("{source}: missing column '{name}'")),
@@ -86,17 +87,19 @@ impl Table {
     }
 }
 
-/// Writes columns with a header to `path`.
-pub fn write_columns(path: &Path, names: &[String], columns: &[&[f64]]) -> CliResult<()> {
-    let mut w = csv::Writer::from_path(path)
-        .map_err(|e| CliError::Failed(format!("{}: cannot create: {e}", path.display())))?;
-    let io = |e: csv::Error| CliError::Failed(format!("{}: write failed: {e}", path.display()));
+/// Writes columns with a header to `path`, atomically (the file is complete or not there).
+pub fn write_columns(path: &Path, names: &[String], columns: &[&[f64]]) -> Result<()> {
+    let io = |e: csv::Error| Error::Failed(format!("{}: write failed: {e}", path.display()));
+    let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record(names).map_err(io)?;
     let rows = columns.first().map_or(0, |c| c.len());
     for r in 0..rows {
         w.write_record(columns.iter().map(|c| format!("{}", c[r])))
             .map_err(io)?;
     }
-    w.flush()
-        .map_err(|e| CliError::Failed(format!("{}: write failed: {e}", path.display())))
+    let bytes = w
+        .into_inner()
+        .map_err(|e| Error::Failed(format!("{}: write failed: {e}", path.display())))?;
+    nestdex_data::atomic::write_atomic(path, &bytes)
+        .map_err(|e| Error::Failed(format!("{}: cannot create: {e}", path.display())))
 }

@@ -1,0 +1,464 @@
+//! Copilot-style runs on any [`Platform`]: what drives the hands (the manifest's inner
+//! policies, a fixed-command replay, or the retargeted operator of the baseline), the skill
+//! selector, the progress bar, and [`collect`] (`nestdex collect`) over
+//! [`nestdex_copilot::run_copilot`].
+
+use std::path::{Path, PathBuf};
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use nestdex_act::InnerPolicy;
+use nestdex_clutch::{ReplayPolicy, SkillSlot};
+use nestdex_copilot::{
+    Attempt, CollectDriver, CopilotConfig, Platform, RunSpec, StepLimits, StopRule, Summary,
+};
+use nestdex_core::{Blocking, BoxError, ChunkPolicy, SelectionService, SkillId};
+use nestdex_data::{Dataset, DatasetDescription, Episode};
+use nestdex_ensemble::{AnyEnsembler, EnsembleMode};
+use nestdex_select::{ScriptedSelector, SkillsManifest};
+use nestdex_sim::Rng;
+use nestdex_sim::human::HumanSkill;
+use nestdex_sim::teleop::RetargetedOperator;
+use serde_json::json;
+
+use crate::{Error, Output, Result, err, fail, usage};
+
+/// Settings shared by copilot-style runs and rollouts.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Task name (sim: bottle-grasp, pick-place, two-stage, bimanual-lift; stub: reach).
+    pub task: String,
+    /// Number of episodes.
+    pub episodes: usize,
+    /// Seed of the scenes.
+    pub seed: u64,
+    /// Largest arm command change per step (rad).
+    pub arm_step_limit: f64,
+    /// Largest hand command change per step (rad).
+    pub hand_step_limit: f64,
+    /// cpu, or cuda / cuda:N (built with the `cuda` feature).
+    pub device: String,
+    /// Hide the progress bar.
+    pub quiet: bool,
+    /// A stop request (Ctrl-C): checked before each attempt and at every step.
+    pub stop: Option<nestdex_core::StopFlag>,
+}
+
+impl RunOptions {
+    /// `episodes` episodes of `task` from `seed` with the default guard limits (0.05 rad per
+    /// step for the arm, 0.1 for the hand) on the CPU.
+    pub fn new(task: &str, episodes: usize, seed: u64) -> Self {
+        RunOptions {
+            task: task.into(),
+            episodes,
+            seed,
+            arm_step_limit: 0.05,
+            hand_step_limit: 0.1,
+            device: "cpu".into(),
+            quiet: true,
+            stop: None,
+        }
+    }
+
+    /// Checks the settings, naming the flag: at least one episode, finite positive per-step
+    /// limits (an infinite one would switch the guard off).
+    pub fn validate(&self) -> Result<()> {
+        if self.episodes == 0 {
+            return usage("--episodes 0: run at least one episode");
+        }
+        for (flag, v) in [
+            ("--arm-step-limit", self.arm_step_limit),
+            ("--hand-step-limit", self.hand_step_limit),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return usage(format!(
+                    "{flag} {v}: must be a finite positive angle (rad per step); the guard cannot be switched off"
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What a copilot collection (`nestdex collect`) is asked for.
+#[derive(Clone, Debug)]
+pub struct CollectSpec {
+    /// The shared settings.
+    pub common: RunOptions,
+    /// Skills manifest (JSON or YAML: name, description, checkpoint of each skill).
+    pub skills: PathBuf,
+    /// Skills the scripted selector picks, in order (empty: the task's or the manifest's).
+    pub select: Vec<String>,
+    /// Output dataset directory (created, or appended to when it exists).
+    pub out: PathBuf,
+    /// Stop once this many attempts succeeded (`episodes` stays the cap).
+    pub until: Option<usize>,
+    /// What drives the hand: `skills` (the copilot) or `operator` (the direct-retargeting
+    /// baseline).
+    pub hand: String,
+    /// With `operator`: the operator's finger wander (fraction of the closure range).
+    pub hand_noise: f64,
+    /// With `skills`: `temporal` (Eq. 2) or `first`.
+    pub ensemble: String,
+    /// Stop collecting after an attempt that ended on a fault.
+    pub stop_on_fault: bool,
+}
+
+/// Episode progress with a success count.
+pub struct Bar(ProgressBar);
+
+impl Bar {
+    /// A bar for `n` episodes headed `what`, drawn on stderr when `visible`.
+    pub fn new(what: &str, n: usize, visible: bool) -> Self {
+        let bar = ProgressBar::new(n as u64);
+        if !visible {
+            bar.set_draw_target(ProgressDrawTarget::hidden());
+        }
+        if let Ok(style) = ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed_precise})",
+        ) {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar.set_prefix(what.to_string());
+        Bar(bar)
+    }
+
+    /// One more episode done, `successes` of them successful so far.
+    pub fn episode(&self, successes: usize) {
+        self.0.set_message(format!("{successes} successful"));
+        self.0.inc(1);
+    }
+}
+
+impl Drop for Bar {
+    fn drop(&mut self) {
+        self.0.finish_and_clear();
+    }
+}
+
+/// Opens `dir` when it holds a dataset with the same pairs and cameras, or creates it.
+pub fn open_or_create(dir: &Path, description: DatasetDescription) -> Result<Dataset> {
+    if dir.join("dataset.json").exists() {
+        let ds = Dataset::open(dir).map_err(err(format!("dataset {}", dir.display())))?;
+        let d = ds.description();
+        if d.pairs != description.pairs
+            || d.cameras != description.cameras
+            || d.skills != description.skills
+        {
+            return fail(format!(
+                "dataset {} was recorded with other pairs, cameras or skills ({:?}); choose another --out",
+                dir.display(),
+                d.skills
+            ));
+        }
+        Ok(ds)
+    } else {
+        Dataset::create(dir, description)
+            .map_err(err(format!("creating dataset {}", dir.display())))
+    }
+}
+
+/// The hand-skill slots of one pair: what runs the hand under the clutch.
+pub type Slot = SkillSlot<Box<dyn ChunkPolicy>, AnyEnsembler>;
+
+/// What drives the hands of a copilot-style episode.
+pub enum HandDrive<'a> {
+    /// The manifest's inner policies, their chunks merged by `mode`.
+    Skills(EnsembleMode),
+    /// Fixed-command replay of one trajectory (row k: the command at execution index k) under
+    /// the manifest's first skill's spec, each chunk's first action executed.
+    Replay(&'a [Vec<f64>]),
+    /// The operator's own hand retargeted onto the robot hand (the direct-teleoperation
+    /// baseline), with finger wander `noise`; the manifest's skill specs set the closure pace.
+    Operator {
+        /// Finger wander (fraction of the closure range).
+        noise: f64,
+    },
+}
+
+/// The manifest's inner policies, loaded from their checkpoints (once per pair and episode:
+/// each pair's executor owns its policies).
+pub struct Skills<'a> {
+    /// The manifest.
+    pub manifest: &'a SkillsManifest,
+    /// Where the policies run.
+    pub device: candle_core::Device,
+}
+
+impl Skills<'_> {
+    fn load(&self, i: usize) -> Result<InnerPolicy> {
+        let s = &self.manifest.skills[i];
+        InnerPolicy::load(&s.checkpoint, &self.device).map_err(err(format!(
+            "skill '{}' checkpoint {}",
+            s.name,
+            s.checkpoint.display()
+        )))
+    }
+}
+
+/// The skill slots of one pair for `drive`: the manifest's policies (or a replay, or the
+/// retargeted operator) with their ensemblers; `seed` seeds the operator's hand.
+pub fn slots_for(drive: &HandDrive<'_>, skills: &Skills<'_>, seed: u64) -> Result<Vec<Slot>> {
+    let mut slots = Vec::new();
+    for (i, s) in skills.manifest.skills.iter().enumerate() {
+        let policy = skills.load(i)?;
+        let mut spec = policy.skill().clone();
+        spec.description = s.description.clone();
+        let (h, dof) = (spec.chunk_horizon, spec.dof());
+        let named = |what: &str| err(format!("skill '{}' {what}", s.name));
+        let (policy, ensembler): (Box<dyn ChunkPolicy>, AnyEnsembler) = match drive {
+            HandDrive::Skills(mode) => (
+                Box::new(policy),
+                mode.build(h, dof).map_err(named("ensembler"))?,
+            ),
+            HandDrive::Replay(rows) => (
+                Box::new(ReplayPolicy::new(rows, h).map_err(named("replay"))?),
+                EnsembleMode::FirstAction
+                    .build(h, dof)
+                    .map_err(named("ensembler"))?,
+            ),
+            HandDrive::Operator { noise } => {
+                let skill = HumanSkill::ALL
+                    .into_iter()
+                    .find(|k| k.name() == s.name)
+                    .unwrap_or(HumanSkill::Grasp);
+                let size = Rng::stream(seed, 0x512E + i as u64).range(0.9, 1.1);
+                let op = RetargetedOperator::new(skill, size, *noise, seed, spec.t_max, h)
+                    .map_err(named("operator hand"))?;
+                (
+                    Box::new(op),
+                    EnsembleMode::FirstAction
+                        .build(h, dof)
+                        .map_err(named("ensembler"))?,
+                )
+            }
+        };
+        slots.push(SkillSlot {
+            spec,
+            policy,
+            ensembler,
+        });
+    }
+    Ok(slots)
+}
+
+/// The scripted selector's choices for `pairs` pairs: the stage order for each pair in turn
+/// (every pair selects at start-up and after each full release), then the last skill again.
+pub fn scripted_choices(order: &[SkillId], pairs: usize) -> Box<dyn SelectionService> {
+    let mut choices: Vec<SkillId> = order
+        .iter()
+        .flat_map(|id| std::iter::repeat_n(*id, pairs))
+        .collect();
+    choices.extend(std::iter::repeat_n(
+        *order.last().unwrap_or(&SkillId(0)),
+        8 * pairs,
+    ));
+    Box::new(Blocking::new(ScriptedSelector::new(choices)))
+}
+
+/// Makes an episode's skill selector from the stage order and the number of pairs.
+pub type MakeSelector<'a> = dyn FnMut(&[SkillId], usize) -> Result<Box<dyn SelectionService>> + 'a;
+
+/// What a copilot run of the command line hands the library's loop: the hand drive's slots,
+/// the selector and where each recording goes.
+struct Driver<'a, 'b> {
+    skills: &'a Skills<'a>,
+    drive: &'a HandDrive<'a>,
+    selector: &'a mut MakeSelector<'b>,
+    on_episode: &'a mut dyn FnMut(usize, Episode, &Attempt) -> Result<()>,
+    bar: Bar,
+    successes: usize,
+}
+
+impl CollectDriver for Driver<'_, '_> {
+    fn slots(
+        &mut self,
+        _episode: usize,
+        _pair: usize,
+        seed: u64,
+    ) -> std::result::Result<Vec<Slot>, BoxError> {
+        Ok(slots_for(self.drive, self.skills, seed)?)
+    }
+    fn selector(
+        &mut self,
+        order: &[SkillId],
+        pairs: usize,
+    ) -> std::result::Result<Box<dyn SelectionService>, BoxError> {
+        Ok((self.selector)(order, pairs)?)
+    }
+    fn episode(
+        &mut self,
+        e: usize,
+        recording: Option<Episode>,
+        attempt: &Attempt,
+    ) -> std::result::Result<(), BoxError> {
+        if let Some(ep) = recording {
+            (self.on_episode)(e, ep, attempt)?;
+        }
+        self.successes += usize::from(attempt.success());
+        self.bar.episode(self.successes);
+        Ok(())
+    }
+}
+
+/// The library's run settings from the command line's.
+pub fn run_spec(c: &RunOptions, stop: StopRule) -> RunSpec {
+    RunSpec {
+        seed: c.seed,
+        step_limits: StepLimits {
+            arm: c.arm_step_limit,
+            hand: c.hand_step_limit,
+        },
+        stop: Some(stop),
+        stop_flag: c.stop.clone(),
+        max_steps: None,
+    }
+}
+
+/// Runs copilot-style episodes on `platform` until `stop`
+/// ([`nestdex_copilot::run_copilot`]), handing each recording (labelled with the task) to
+/// `on_episode` as soon as it ends. `selector` makes each episode's skill selector from the
+/// stage order and the number of pairs.
+#[allow(clippy::too_many_arguments)]
+pub fn run_copilot<P: Platform>(
+    platform: &mut P,
+    c: &RunOptions,
+    skills: &Skills<'_>,
+    drive: &HandDrive<'_>,
+    order: &[SkillId],
+    selector: &mut MakeSelector<'_>,
+    stop: StopRule,
+    label: &str,
+    on_episode: &mut dyn FnMut(usize, Episode, &Attempt) -> Result<()>,
+) -> Result<Vec<Attempt>> {
+    let mut driver = Driver {
+        skills,
+        drive,
+        selector,
+        on_episode,
+        bar: Bar::new(label, stop.attempts, !c.quiet),
+        successes: 0,
+    };
+    nestdex_copilot::run_copilot(
+        platform,
+        &run_spec(c, stop),
+        order,
+        &CopilotConfig::default(),
+        &mut driver,
+    )
+    .map_err(run_error)
+}
+
+/// A stopped run as this crate's error: the driver's own error keeps its kind (a refused
+/// argument stays one), anything else is the library's typed error.
+pub fn run_error(e: nestdex_copilot::RunError) -> Error {
+    match e {
+        nestdex_copilot::RunError::Driver(inner) => match inner.downcast::<Error>() {
+            Ok(cli) => *cli,
+            Err(other) => Error::Failed(other.to_string()),
+        },
+        other => Error::Run(other),
+    }
+}
+
+/// Runs a copilot collection (`nestdex collect`) on `platform`: the manifest's skills in the
+/// task's (or `select`'s) order drive the hands, the scripted selector picks them, and every
+/// attempt is appended to the dataset `out` as it ends.
+pub fn collect<P: Platform>(mut platform: P, a: CollectSpec) -> Result<Output> {
+    let device = nestdex_nn::parse_device(&a.common.device)
+        .map_err(|e| Error::Usage(format!("--device: {e}")))?;
+    let manifest = SkillsManifest::load(&a.skills)
+        .map_err(err(format!("skills manifest {}", a.skills.display())))?;
+    let names: Vec<String> = if a.select.is_empty() {
+        platform
+            .skill_order()
+            .unwrap_or_else(|| manifest.skills.iter().map(|s| s.name.clone()).collect())
+    } else {
+        a.select.clone()
+    };
+    let chosen_by = if a.select.is_empty() {
+        format!("task {} uses", platform.task())
+    } else {
+        "--select names".to_string()
+    };
+    let order: Vec<SkillId> = names
+        .iter()
+        .map(|s| manifest.id(s))
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|e| {
+            let msg = format!(
+                "skill order ({chosen_by} {}; manifest {}): {e}",
+                names.join(", "),
+                a.skills.display()
+            );
+            // Naming a skill the manifest lacks is a refused argument; a manifest that lacks
+            // the task's skill is a bad file.
+            if a.select.is_empty() {
+                Error::Failed(msg)
+            } else {
+                Error::Usage(msg)
+            }
+        })?;
+    let drive = match a.hand.as_str() {
+        "skills" => HandDrive::Skills(parse_ensemble(&a.ensemble)?),
+        "operator" => HandDrive::Operator {
+            noise: a.hand_noise,
+        },
+        other => {
+            return usage(format!(
+                "unknown --hand '{other}' (known: skills, operator)"
+            ));
+        }
+    };
+    let skills = Skills {
+        manifest: &manifest,
+        device,
+    };
+    let mut description = platform.description();
+    description.skills = manifest.skills.iter().map(|s| s.name.clone()).collect();
+    let mut ds = open_or_create(&a.out, description.clone())?;
+    let out = a.out.display().to_string();
+    let stop = StopRule {
+        attempts: a.common.episodes,
+        successes: a.until,
+        adjudicated: None,
+        on_fault: a.stop_on_fault,
+    };
+    let results = run_copilot(
+        &mut platform,
+        &a.common,
+        &skills,
+        &drive,
+        &order,
+        &mut |order, pairs| Ok(scripted_choices(order, pairs)),
+        stop,
+        "collect",
+        &mut |e, episode, _| {
+            ds.append(&episode)
+                .map(|_| ())
+                .map_err(err(format!("recording episode {e} into {out}")))
+        },
+    )?;
+    let s = Summary::new(&results);
+    let attempts: Vec<serde_json::Value> = results
+        .iter()
+        .map(|a| json!({"success": a.success(), "duration_s": a.duration_s}))
+        .collect();
+    Ok(Output {
+        text: format!("{}\nwrote {}", s.line("collect"), a.out.display()),
+        json: json!({ "task": platform.task(), "out": a.out, "hand": a.hand,
+                      "summary": s, "attempts": attempts }),
+    })
+}
+
+/// `--ensemble` by name.
+pub fn parse_ensemble(name: &str) -> Result<EnsembleMode> {
+    match name {
+        "temporal" => Ok(EnsembleMode::Temporal {
+            m: nestdex_ensemble::DEFAULT_M,
+        }),
+        "first" => Ok(EnsembleMode::FirstAction),
+        other => usage(format!(
+            "unknown --ensemble '{other}' (known: temporal, first)"
+        )),
+    }
+}

@@ -1,0 +1,2143 @@
+//! `nestdex experiment …`: the paper's evaluation (Section 5, Q1–Q6) on a pipeline run
+//! directory (see [`crate::layout::Layout`]), and the report that gathers them.
+//!
+//! Q1 and Q2/Q3 only read the run's datasets; Q4, Q5 and Q6 run trials of their own on the
+//! simulator and keep them as datasets under `experiments/NAME/`, so their analysis can be
+//! rerun and checked. Every number comes from the simulator, not from the paper's hardware.
+
+use std::collections::BTreeMap;
+
+use nestdex_core::StopFlag;
+use std::path::{Path, PathBuf};
+
+use nestdex_clutch::{ClutchExecutor, ClutchMap, ExecutorConfig, ReplayPolicy, SkillSlot};
+use nestdex_core::{
+    Blocking, ChunkPolicy, ClutchReading, ImageEncoder, ImageView, SelectionService, SkillId,
+    Tokens,
+};
+use nestdex_data::{Dataset, Episode, EventKind};
+use nestdex_ensemble::EnsembleMode;
+use nestdex_eval::online::{self, Comparison, Condition, JERK_WINDOWS, Trial, TrialSignals};
+use nestdex_eval::{Attempt, fisher_exact, summarize};
+use nestdex_select::{PrototypeSelector, SkillsManifest};
+use nestdex_sim::objects::ObjectKind;
+use nestdex_sim::scene::GraspScene;
+use nestdex_sim::tasks::TaskKind;
+use nestdex_sim::world::WorldConfig;
+use serde_json::{Value, json};
+
+use crate::drive::{HandDrive, RunOptions, Skills, run_copilot, scripted_choices};
+use crate::layout::{Layout, Plan, Variant, path_str, peak_memory_mib, write_atomic, write_json};
+use crate::{CommandRunner, Error, Output, Result, fail, usage};
+use nestdex_copilot::StopRule;
+use nestdex_plot::{Figure, Panel, PanelKind, Series, StripPoint, render_png};
+
+/// The experiments.
+/// What the Q4 experiment is asked for (`nestdex experiment q4`).
+#[derive(Clone, Debug)]
+pub struct Q4Spec {
+    /// Adjudicated trials per condition (paper: 10).
+    pub trials: usize,
+    /// Do not run trials: analyse the datasets already in DIR/experiments/q4/{temporal,first,
+    /// replay}.
+    pub analyse_only: bool,
+    /// The grasp skill's T_max (default: the grasp policy's, from DIR/skills.json).
+    pub t_max: Option<usize>,
+    /// Hide the progress bars.
+    pub quiet: bool,
+    /// A stop request (Ctrl-C): the trial in progress ends and is kept.
+    pub stop: Option<StopFlag>,
+}
+
+/// What the autonomy diagnostics are asked for (`nestdex experiment autonomy-diagnostics`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DiagnosticsSpec {
+    /// Rollouts per measurement.
+    pub rollouts: usize,
+    /// Cut each rollout after this many steps (quick checks only).
+    pub max_steps: Option<usize>,
+}
+
+// ---------------------------------------------------------------------------------------------
+// Shared helpers.
+
+fn open(dir: &Path) -> Result<(Dataset, Vec<Episode>)> {
+    let ds =
+        Dataset::open(dir).map_err(|e| Error::Failed(format!("dataset {}: {e}", dir.display())))?;
+    let eps = ds
+        .load_all()
+        .map_err(|e| Error::Failed(format!("dataset {}: {e}", dir.display())))?;
+    Ok((ds, eps))
+}
+
+/// Joint-major columns of a row-major signal.
+fn columns(s: &nestdex_data::Signal) -> Vec<Vec<f64>> {
+    (0..s.cols()).map(|j| s.column(j).collect()).collect()
+}
+
+/// `a/b` as "a/b (rate %)".
+fn frac(a: u64, b: u64) -> String {
+    if b == 0 {
+        "0/0".into()
+    } else {
+        format!("{a}/{b} ({:.0} %)", 100.0 * a as f64 / b as f64)
+    }
+}
+
+fn fmt_p(p: Option<f64>) -> String {
+    match p {
+        None => "n/a".into(),
+        Some(p) if p < 1e-3 => format!("{p:.1e}"),
+        Some(p) => format!("{p:.4}"),
+    }
+}
+
+fn fmt_opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("n/a".into(), |v| format!("{v:.digits$}"))
+}
+
+/// Saves an experiment's result (JSON and its markdown section) under its directory.
+fn save(layout: &Layout, name: &str, json: &Value, md: &str) -> Result<()> {
+    let dir = layout.experiment(name);
+    write_json(&dir.join("result.json"), json)?;
+    write_atomic(&dir.join("section.md"), md.as_bytes())
+}
+
+const SIM_NOTE: &str = "These numbers come from the embedded simulator (`nestdex-sim`), not from the paper's hardware; compare their shape, not their values.";
+
+// ---------------------------------------------------------------------------------------------
+// Q1: collection.
+
+/// Duration of a recorded episode (s): its steps over the dataset's control rate.
+fn duration(ep: &Episode, rate: f64) -> f64 {
+    ep.len() as f64 / rate
+}
+
+/// The first `n` attempts of a collection, as eval attempts.
+fn attempts(dir: &Path, n: usize) -> Result<Vec<Attempt>> {
+    let (ds, eps) = open(dir)?;
+    let rate = ds.description().control_rate_hz;
+    Ok(eps
+        .iter()
+        .take(n)
+        .map(|e| Attempt {
+            success: e.success == Some(true),
+            duration_s: duration(e, rate),
+        })
+        .collect())
+}
+
+/// The failed episodes' diagnosed failure modes, counted: `never_held 3, slipped 1` (episodes
+/// recorded before diagnoses were kept count as `undiagnosed`).
+fn failure_counts(eps: &[Episode]) -> String {
+    let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
+    for e in eps.iter().filter(|e| e.success != Some(true)) {
+        let mode = e
+            .metadata
+            .get(crate::platforms::META_FAILURE)
+            .map_or("undiagnosed", String::as_str);
+        *counts.entry(mode).or_insert(0) += 1;
+    }
+    let parts: Vec<String> = counts.iter().map(|(k, n)| format!("{k} {n}")).collect();
+    parts.join(", ")
+}
+
+/// The recorded time of a skill-demonstration dataset (s).
+fn demo_time(dir: &Path) -> Result<(usize, f64)> {
+    let (ds, eps) = open(dir)?;
+    let rate = ds.description().control_rate_hz;
+    Ok((eps.len(), eps.iter().map(|e| duration(e, rate)).sum()))
+}
+
+/// Q1 over the first 20 attempts of each collection.
+pub const Q1_ATTEMPTS: usize = 20;
+
+/// Q1: collection success and time per successful demonstration, copilot vs the
+/// direct-retargeting baseline: (results, markdown section).
+pub fn q1(layout: &Layout, plan: &Plan) -> Result<(Value, String)> {
+    let mut md = String::from(
+        "## Q1: collection (Table II)\n\nFirst 20 attempts of each collection. Time per successful demonstration = (sum of the attempts' durations + the recorded time of the skill demonstrations the task needs) / successes; the baseline needs no skill demonstrations.\n\n| task | method | attempts | successes | skill-demo time (s) | time per success (s) |\n|---|---|---:|---:|---:|---:|\n",
+    );
+    let mut rows = Vec::new();
+    for task in &plan.tasks {
+        let kind = TaskKind::named(task)
+            .ok_or_else(|| Error::Failed(format!("plan.json names an unknown task '{task}'")))?;
+        let mut demo_s = 0.0;
+        let mut demo_n = 0;
+        for skill in kind.skills() {
+            let (n, t) = demo_time(&layout.demos(skill))?;
+            demo_n += n;
+            demo_s += t;
+        }
+        let mut per = Vec::new();
+        for baseline in [false, true] {
+            let a = attempts(&layout.collection(task, baseline), Q1_ATTEMPTS)?;
+            if a.is_empty() {
+                return fail(format!(
+                    "{}: no attempts recorded",
+                    layout.collection(task, baseline).display()
+                ));
+            }
+            let one_time = if baseline { 0.0 } else { demo_s };
+            let s = summarize(&a, one_time)?;
+            let method = if baseline {
+                "Direct retargeting (baseline)"
+            } else {
+                "NestDex copilot"
+            };
+            md.push_str(&format!(
+                "| {task} | {method} | {} | {} | {} | {} |\n",
+                s.trials,
+                frac(s.successes, s.trials),
+                if baseline {
+                    "—".to_string()
+                } else {
+                    format!("{demo_s:.1} ({demo_n} demos)")
+                },
+                fmt_opt(s.time_per_success_s, 2)
+            ));
+            per.push(s);
+        }
+        let p = fisher_exact(
+            per[0].successes,
+            per[0].trials,
+            per[1].successes,
+            per[1].trials,
+        )
+        .ok();
+        rows.push(json!({
+            "task": task,
+            "copilot": per[0], "baseline": per[1],
+            "skill_demo_time_s": demo_s, "skill_demos": demo_n,
+            "fisher_p": p,
+        }));
+    }
+    md.push_str("\nFisher's exact p (copilot vs baseline success): ");
+    md.push_str(
+        &rows
+            .iter()
+            .map(|r| {
+                format!(
+                    "{} {}",
+                    r["task"].as_str().unwrap_or(""),
+                    fmt_p(r["fisher_p"].as_f64())
+                )
+            })
+            .collect::<Vec<_>>()
+            .join(", "),
+    );
+    md.push_str(".\n\n*Paper (hardware, Table II):* the copilot succeeded in 100 % of attempts on all six tasks; AnyTeleop in 0 %, 50 %, 30 %, 75 %, 0 % and 0 %, with 1.28–3.36× the copilot's time per success where it succeeded.\n\n");
+    md.push_str(&q1_notes(&rows, plan.hand_noise));
+    md.push('\n');
+    Ok((
+        json!({ "attempts_per_method": Q1_ATTEMPTS, "tasks": rows }),
+        md,
+    ))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Q2/Q3: autonomy.
+
+/// Q2/Q3: outer-policy success over the rollouts (Table III): (results, markdown section).
+pub fn q2q3(layout: &Layout, plan: &Plan) -> Result<(Value, String)> {
+    let mut md = String::from(
+        "## Q2/Q3: autonomous outer policies (Table III)\n\nSuccess over the rollouts of each outer policy, trained on the successful demonstrations of its collection, with the Wilson 95 % interval, and how the failed rollouts failed (the simulator's diagnosis of each, `nestdex_sim::tasks::FailureMode`).\n\n| task | policy | successes | Wilson 95 % | failures |\n|---|---|---:|---|---|\n",
+    );
+    let mut rows = Vec::new();
+    for task in &plan.tasks {
+        let mut counts = BTreeMap::new();
+        let mut per_rollout = BTreeMap::new();
+        for v in Variant::ALL {
+            let dir = layout.rollouts(task, v);
+            let (cell, ci, failures) = if dir.join("dataset.json").exists() {
+                let (_, eps) = open(&dir)?;
+                let ok = eps.iter().filter(|e| e.success == Some(true)).count() as u64;
+                let n = eps.len() as u64;
+                counts.insert(v.name(), (ok, n));
+                per_rollout.insert(
+                    v.name(),
+                    eps.iter()
+                        .map(|e| {
+                            json!({
+                                "scene_seed": e.metadata.get(crate::platforms::META_SCENE_SEED)
+                                    .and_then(|s| s.parse::<u64>().ok()),
+                                "success": e.success == Some(true),
+                                "steps": e.len(),
+                                "failure": e.metadata.get(crate::platforms::META_FAILURE),
+                                "first_hold_s": e.metadata.get("first_hold_s").and_then(|s| s.parse::<f64>().ok()),
+                                "max_lift_m": e.metadata.get("max_lift_m").and_then(|s| s.parse::<f64>().ok()),
+                            })
+                        })
+                        .collect::<Vec<_>>(),
+                );
+                let ci = nestdex_eval::success_interval(ok, n, 0.95).ok();
+                (
+                    frac(ok, n),
+                    ci.map_or("n/a".into(), |c| {
+                        format!("{:.0}–{:.0} %", 100.0 * c.lower, 100.0 * c.upper)
+                    }),
+                    failure_counts(&eps),
+                )
+            } else {
+                (
+                    "N/A (no successful demonstration to train on)".into(),
+                    String::new(),
+                    String::new(),
+                )
+            };
+            md.push_str(&format!(
+                "| {task} | {} | {cell} | {ci} | {failures} |\n",
+                v.label()
+            ));
+        }
+        let p = match (counts.get("copilot"), counts.get("copilot-hvae")) {
+            (Some(a), Some(b)) => fisher_exact(a.0, a.1, b.0, b.1).ok(),
+            _ => None,
+        };
+        rows.push(json!({
+            "task": task,
+            "rows": Variant::ALL.iter().map(|v| {
+                let c = counts.get(v.name());
+                json!({
+                    "policy": v.label(),
+                    "successes": c.map(|c| c.0),
+                    "rollouts": c.map(|c| c.1),
+                    "wilson95": c.and_then(|c| nestdex_eval::success_interval(c.0, c.1, 0.95).ok()),
+                    "per_rollout": per_rollout.get(v.name()),
+                })
+            }).collect::<Vec<_>>(),
+            "fisher_p_hvae": p,
+        }));
+        md.push_str(&format!(
+            "\n{task}: Fisher's exact p, with vs without the H-VAE: {}.\n",
+            fmt_p(p)
+        ));
+    }
+    md.push_str("\n*Paper (hardware, Table III):* copilot without H-VAE 60–85 %, with H-VAE 75–100 %, AnyTeleop without H-VAE N/A–75 % over four tasks.\n");
+    md.push_str(&format!(
+        "\n{} rollouts per policy on scenes neither the collection nor the held-out demonstrations saw (seed + {}; each rollout's scene seed and outcome are in `results.json`). Outer policies: preset `{}`, batch {}, H = {}, trained until the held-out loss converged (mean over the last 20 % of the steps within 2 % of its minimum, at least {} steps) or {} steps; each policy's step count and held-out curve are in `stages/train-outer-*.json`.\n",
+        plan.rollouts,
+        crate::layout::ROLLOUT_SEED_OFFSET,
+        plan.outer.0,
+        plan.outer.2,
+        plan.outer.3,
+        plan.outer_min_steps,
+        plan.outer.1
+    ));
+    // The image input, read from the first task's collection.
+    if let Some(task) = plan.tasks.first()
+        && let Ok(ds) = Dataset::open(layout.collection(task, false))
+        && let Some(cam) = ds.description().cameras.first()
+    {
+        md.push_str(&format!(
+            "\nImage input: each outer policy trains its own convolutional encoder (three stride-2 convolutions) on the {}×{} frames of camera `{}` at {} Hz; no pretrained encoder (DINOv3 needs `train-outer --encoder`).\n",
+            cam.width, cam.height, cam.name, cam.fps
+        ));
+    }
+    if plan.mode.starts_with("quick") {
+        md.push_str("\n**`--quick` budget:** these outer policies trained for a few dozen steps on a handful of demonstrations; their success rates say nothing about the method.\n");
+    }
+    Ok((json!({ "tasks": rows }), md))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Q4: online execution.
+
+/// Measures one recorded copilot trial of pair 0 ([`nestdex_eval::online::measure_trial`]);
+/// `last` is the skill's last execution index (T_max − 1). Signals the analysis needs and the
+/// episode lacks are an error naming them.
+pub fn measure_trial(ep: &Episode, rate: f64, last: usize) -> Result<Trial> {
+    let pair = ep
+        .pairs
+        .first()
+        .ok_or_else(|| Error::Failed("episode has no arm–hand pair".into()))?;
+    let exec: Vec<usize> = pair
+        .exec
+        .as_ref()
+        .ok_or_else(|| {
+            Error::Failed("episode has no execution index (not a copilot trial)".into())
+        })?
+        .iter()
+        .map(|&i| i.max(0) as usize)
+        .collect();
+    let executed = columns(
+        pair.hand_command
+            .as_ref()
+            .ok_or_else(|| Error::Failed("episode has no hand commands".into()))?,
+    );
+    let raw = pair.hand_command_raw.as_ref().map(columns);
+    let efforts = columns(&pair.hand_effort);
+    Ok(online::measure_trial(&TrialSignals {
+        time: &ep.time,
+        exec: &exec,
+        executed: &executed,
+        raw: raw.as_deref(),
+        efforts: &efforts,
+        rate_hz: rate,
+        last,
+        success: ep.success == Some(true),
+    }))
+}
+
+/// The replay trajectory of a recorded trial: row k is the executed hand command the first
+/// time the execution index reached k on the way to full closure (a reversal's revisits are
+/// ignored), up to `last`.
+pub fn replay_rows(ep: &Episode, last: usize) -> Result<Vec<Vec<f64>>> {
+    let pair = ep
+        .pairs
+        .first()
+        .ok_or_else(|| Error::Failed("episode has no arm–hand pair".into()))?;
+    let (Some(exec), Some(cmd)) = (&pair.exec, &pair.hand_command) else {
+        return fail("episode has no execution index or hand commands to replay");
+    };
+    let reached = exec.iter().copied().max().unwrap_or(0);
+    if reached < last as i64 {
+        return fail(format!(
+            "the trial never reached full closure (index {reached} of {last}): nothing to replay"
+        ));
+    }
+    let mut rows: Vec<Option<Vec<f64>>> = vec![None; last + 1];
+    for (t, &k) in exec.iter().enumerate() {
+        let k = k.max(0) as usize;
+        if k <= last && rows[k].is_none() {
+            rows[k] = Some(cmd.row(t).to_vec());
+        }
+        if k >= last {
+            break;
+        }
+    }
+    let mut out = Vec::with_capacity(last + 1);
+    for (k, r) in rows.into_iter().enumerate() {
+        match r.or_else(|| out.last().cloned()) {
+            Some(r) => out.push(r),
+            None => return fail(format!("the trial never executed index {k}")),
+        }
+    }
+    Ok(out)
+}
+
+/// The first `trials` adjudicated trials recorded in the dataset at `dir`, measured (`None`
+/// when there is no dataset there).
+fn recorded_trials(dir: &Path, trials: usize, last: usize) -> Result<Option<Vec<Trial>>> {
+    if !dir.join("dataset.json").exists() {
+        return Ok(None);
+    }
+    let (ds, eps) = open(dir)?;
+    let rate = ds.description().control_rate_hz;
+    eps.iter()
+        .filter(|e| e.success.is_some())
+        .take(trials)
+        .enumerate()
+        .map(|(i, e)| {
+            measure_trial(e, rate, last)
+                .map_err(|err| Error::Failed(format!("{} trial {i}: {err}", dir.display())))
+        })
+        .collect::<Result<Vec<_>>>()
+        .map(Some)
+}
+
+/// Q4: fixed-command replay vs closed loop without / with temporal ensembling on the bottle
+/// grasp ([`nestdex_eval::online`]), trials run on the simulator (or analysed as recorded).
+pub fn q4(layout: &Layout, a: &Q4Spec) -> Result<Output> {
+    let (trials, quiet) = (a.trials, a.quiet);
+    if trials == 0 {
+        return usage("--trials must be at least 1");
+    }
+    let dir = layout.experiment("q4");
+    let mut notes = Vec::new();
+    let (last, seed) = if a.analyse_only {
+        let last = match a.t_max {
+            Some(t) if t >= 2 => t - 1,
+            Some(t) => return usage(format!("--t-max must be at least 2, got {t}")),
+            None => grasp_t_max(layout)? - 1,
+        };
+        notes.push(format!(
+            "Analysed the recorded trials in {} (no new trials run).",
+            dir.display()
+        ));
+        (last, None)
+    } else {
+        let (last, seed) = q4_run(layout, trials, quiet, a.stop.clone(), &mut notes)?;
+        (last, Some(seed))
+    };
+    let mut ordered: Vec<(Condition, Vec<Trial>)> = Vec::new();
+    for c in Condition::ALL {
+        if let Some(t) = recorded_trials(&dir.join(c.key()), trials, last)? {
+            ordered.push((c, t));
+        }
+    }
+    if ordered.is_empty() {
+        return fail(format!(
+            "Q4: no trial datasets in {} (expected temporal/, first/, replay/)",
+            dir.display()
+        ));
+    }
+    let cmp = online::compare(&ordered);
+    let plots = q4_plots(&dir, &ordered)?;
+    let md = q4_markdown(&cmp, &ordered, trials, &notes);
+    let json = json!({
+        "task": "bottle-grasp", "trials_per_condition": trials, "seed": seed, "t_max": last + 1,
+        "jerk_windows_s": JERK_WINDOWS, "comparison": cmp,
+        "trials": ordered.iter().map(|(k, t)| (k.key().to_string(), json!(t.iter().map(|x| json!({
+            "success": x.success, "jerk_executed": x.jerk_executed, "jerk_raw": x.jerk_raw,
+            "closing_s": x.closing_s, "effort": x.effort})).collect::<Vec<_>>()))).collect::<serde_json::Map<_, _>>(),
+        "plots": plots, "notes": notes,
+    });
+    save(layout, "q4", &json, &md)?;
+    Ok(Output { text: md, json })
+}
+
+/// The run's skills manifest and its grasp skill (Q4 and Q5 run the grasp policy).
+fn grasp_skill(layout: &Layout, what: &str) -> Result<(SkillsManifest, SkillId)> {
+    let path = layout.skills();
+    let manifest = SkillsManifest::load(&path)
+        .map_err(|e| Error::Failed(format!("skills manifest {}: {e}", path.display())))?;
+    let grasp = manifest
+        .id("grasp")
+        .map_err(|e| Error::Failed(format!("{what} needs the grasp skill: {e}")))?;
+    Ok((manifest, grasp))
+}
+
+/// Loads skill `id` of `manifest` on the CPU.
+fn load_inner(manifest: &SkillsManifest, id: SkillId) -> Result<nestdex_act::InnerPolicy> {
+    let s = &manifest.skills[id.0];
+    nestdex_act::InnerPolicy::load(&s.checkpoint, &candle_core::Device::Cpu)
+        .map_err(|e| Error::Failed(format!("skill '{}' policy: {e}", s.name)))
+}
+
+/// The grasp policy's T_max, from the run's skills manifest.
+fn grasp_t_max(layout: &Layout) -> Result<usize> {
+    let (manifest, grasp) = grasp_skill(layout, "Q4 (without --t-max)")?;
+    Ok(load_inner(&manifest, grasp)?.skill().t_max)
+}
+
+/// Simulator run options for the experiments' own trials (the collection's guard limits).
+fn sim_common(
+    task: &str,
+    episodes: usize,
+    seed: u64,
+    quiet: bool,
+    stop: Option<StopFlag>,
+) -> RunOptions {
+    RunOptions {
+        quiet,
+        stop,
+        ..RunOptions::new(task, episodes, seed)
+    }
+}
+
+/// Runs the Q4 trials into DIR/experiments/q4/{temporal,first,replay}; returns (T_max − 1,
+/// the scenes' seed).
+fn q4_run(
+    layout: &Layout,
+    trials: usize,
+    quiet: bool,
+    stop: Option<StopFlag>,
+    notes: &mut Vec<String>,
+) -> Result<(usize, u64)> {
+    let plan = layout.read_plan()?;
+    let dir = layout.experiment("q4");
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir)
+            .map_err(|e| Error::Failed(format!("removing {}: {e}", dir.display())))?;
+    }
+    let (manifest, grasp) = grasp_skill(layout, "Q4")?;
+    let skills = Skills {
+        manifest: &manifest,
+        device: candle_core::Device::Cpu,
+    };
+    let last = load_inner(&manifest, grasp)?.skill().t_max - 1;
+    let seed = plan.seed.wrapping_add(4000);
+    let common = sim_common("bottle-grasp", 3 * trials, seed, quiet, stop);
+    let mut replay_source = None;
+    for key in ["temporal", "first", "replay"] {
+        let rows;
+        let drive = match key {
+            "temporal" => HandDrive::Skills(EnsembleMode::default()),
+            "first" => HandDrive::Skills(EnsembleMode::FirstAction),
+            _ => match &replay_source {
+                Some(ep) => {
+                    rows = replay_rows(ep, last)?;
+                    HandDrive::Replay(&rows)
+                }
+                None => {
+                    notes.push("No closed-loop temporal-ensemble trial succeeded, so there was no command trajectory to replay: the replay condition was not run.".to_string());
+                    continue;
+                }
+            },
+        };
+        let mut platform = crate::platforms::sim("bottle-grasp", seed)?;
+        let mut description = nestdex_data::DatasetDescription {
+            ..nestdex_copilot::Platform::description(&platform)
+        };
+        description.skills = manifest.skills.iter().map(|s| s.name.clone()).collect();
+        let out = dir.join(key);
+        let mut ds = Dataset::create(&out, description)
+            .map_err(|e| Error::Failed(format!("creating {}: {e}", out.display())))?;
+        run_copilot(
+            &mut platform,
+            &common,
+            &skills,
+            &drive,
+            &[grasp],
+            &mut |order, pairs| Ok(scripted_choices(order, pairs)),
+            StopRule {
+                attempts: 3 * trials,
+                successes: None,
+                adjudicated: Some(trials),
+                on_fault: false,
+            },
+            &format!("q4 {key}"),
+            &mut |_, ep, attempt| {
+                ds.append(&ep)
+                    .map_err(|e| Error::Failed(format!("recording into {}: {e}", out.display())))?;
+                if key == "temporal" && attempt.success() && replay_source.is_none() {
+                    replay_source = Some(ep);
+                }
+                Ok(())
+            },
+        )?;
+    }
+    Ok((last, seed))
+}
+
+fn q4_markdown(
+    cmp: &Comparison,
+    ordered: &[(Condition, Vec<Trial>)],
+    trials: usize,
+    notes: &[String],
+) -> String {
+    let mut md = format!(
+        "## Q4: online execution (bottle grasp, first {trials} adjudicated trials per condition)\n\n| condition | successes | P95 jerk executed, 0.21 s (rad/s³) | P95 jerk pre-limit, 0.21 s | closing duration (s) | effort RMS, successful | effort RMS, failed |\n|---|---:|---:|---:|---:|---:|---:|\n"
+    );
+    for key in Condition::ALL {
+        let label = key.label();
+        let (Some(c), true) = (
+            cmp.conditions.get(&key),
+            ordered.iter().any(|(k, _)| *k == key),
+        ) else {
+            md.push_str(&format!("| {label} | not run | | | | | |\n"));
+            continue;
+        };
+        md.push_str(&format!(
+            "| {label} | {} | {} | {} | {} | {} | {} |\n",
+            frac(c.successes, c.trials as u64),
+            fmt_opt(c.median_jerk_executed[1], 1),
+            fmt_opt(c.median_jerk_raw[1], 1),
+            fmt_opt(c.median_closing_s, 2),
+            fmt_opt(c.median_effort_successful, 3),
+            fmt_opt(c.median_effort_failed, 3),
+        ));
+    }
+    md.push_str("\nMedians over trials. Jerk: closing phase (λ 5–95 %), resampled at 100 Hz, Savitzky–Golay order 3. Effort: median whole-hand effort RMS 0.5–5.5 s after full closure (the simulated drive's units, N·m).\n\n");
+    let f = &cmp.fisher_p;
+    md.push_str(&format!(
+        "Fisher's exact p: replay vs temporal {}, replay vs no-ensemble {}, no-ensemble vs temporal {}.\n\n",
+        fmt_p(f.replay_vs_temporal),
+        fmt_p(f.replay_vs_first),
+        fmt_p(f.first_vs_temporal)
+    ));
+    if let Some(w) = &cmp.first_vs_temporal_jerk {
+        md.push_str("No ensemble vs temporal ensemble, closing-phase P95 jerk:\n\n| window (s) | executed: median ratio | executed: Mann–Whitney p | pre-limit: median ratio | pre-limit: Mann–Whitney p |\n|---:|---:|---:|---:|---:|\n");
+        for x in w {
+            md.push_str(&format!(
+                "| {:.2} | {} | {} | {} | {} |\n",
+                x.window_s,
+                fmt_opt(x.executed.median_ratio, 2),
+                fmt_p(x.executed.mann_whitney_p),
+                fmt_opt(x.raw.median_ratio, 2),
+                fmt_p(x.raw.mann_whitney_p),
+            ));
+        }
+        let none = online::Contrast {
+            mann_whitney_p: None,
+            median_ratio: None,
+        };
+        let c = cmp.first_vs_temporal_closing.unwrap_or(none);
+        let e = cmp.first_vs_temporal_effort_successful.unwrap_or(none);
+        md.push_str(&format!(
+            "\nClosing duration, no ensemble / temporal: median ratio {} (p {}). Post-closure effort of successful trials, no ensemble / temporal: median ratio {} (p {}).\n",
+            fmt_opt(c.median_ratio, 2),
+            fmt_p(c.mann_whitney_p),
+            fmt_opt(e.median_ratio, 2),
+            fmt_p(e.mann_whitney_p),
+        ));
+    }
+    md.push_str("\n*Paper (hardware):* replay 3/10, no ensemble 7/10, temporal ensemble 9/10 (replay vs temporal p = 0.0198); no-ensemble executed-command P95 jerk 2.30× the temporal ensemble's (p = 1.8 × 10⁻⁴), the same trend before the command limit and at every window, closing duration not increased; greater post-closure effort without ensembling.\n\n");
+    md.push_str(&q4_verdict(cmp));
+    md.push_str("\nPlots: `experiments/q4/jerk.png` (each dot a trial; filled: successful), `experiments/q4/effort.png` (effort RMS aligned at full closure), `experiments/q4/effort_trials.png`.\n");
+    for n in notes {
+        md.push_str(&format!("\n{n}\n"));
+    }
+    md
+}
+
+/// The measured outcome of Q1 in words: the simulated operator's setting, then on which tasks
+/// the baseline succeeded less often than the copilot and on which as often or more. States
+/// what was measured only.
+fn q1_notes(rows: &[Value], hand_noise: f64) -> String {
+    let rate = |r: &Value, who: &str| r[who]["rate"].as_f64().unwrap_or(0.0);
+    let named = |keep: &dyn Fn(&Value) -> bool| -> Vec<String> {
+        rows.iter()
+            .filter(|r| keep(r))
+            .map(|r| r["task"].as_str().unwrap_or("").to_string())
+            .collect()
+    };
+    let lower = named(&|r| rate(r, "baseline") < rate(r, "copilot"));
+    let equal = named(&|r| rate(r, "baseline") >= rate(r, "copilot"));
+    let mut md = format!(
+        "*In the simulator:* the simulated operator closes the hand as its clutch intent says and cannot feel contact; its finger wander is {hand_noise:.2} of the closure range. "
+    );
+    if !lower.is_empty() {
+        md.push_str(&format!(
+            "The baseline succeeded less often than the copilot on {}. ",
+            lower.join(", ")
+        ));
+    }
+    if !equal.is_empty() {
+        md.push_str(&format!(
+            "It succeeded as often as the copilot or more on {}; the paper's collection gap is not reproduced there.",
+            equal.join(", ")
+        ));
+    }
+    md
+}
+
+/// What the simulator's Q4 numbers do and do not show, in words.
+fn q4_verdict(cmp: &Comparison) -> String {
+    let mut out = String::from("*In the simulator:* ");
+    match cmp.fisher_p.replay_vs_temporal {
+        Some(p) if p < 0.05 => out.push_str(&format!(
+            "closed-loop execution succeeds significantly more often than replay (p = {}). ",
+            fmt_p(Some(p))
+        )),
+        Some(p) => out.push_str(&format!(
+            "the success gap between replay and closed-loop execution is not reproduced (p = {}). ",
+            fmt_p(Some(p))
+        )),
+        None => out.push_str("there is no replay condition to compare. "),
+    }
+    if let Some(w) = &cmp.first_vs_temporal_jerk {
+        let shown: Vec<String> = w
+            .iter()
+            .filter(|x| {
+                x.executed.mann_whitney_p.is_some_and(|p| p < 0.05)
+                    && x.executed.median_ratio.is_some_and(|r| r > 1.0)
+            })
+            .map(|x| format!("{:.2} s", x.window_s))
+            .collect();
+        if shown.is_empty() {
+            out.push_str("Temporal ensembling does not measurably smooth the executed commands at any window.");
+        } else if shown.len() == w.len() {
+            out.push_str("Temporal ensembling smooths the executed commands significantly at every window, as in the paper.");
+        } else {
+            out.push_str(&format!(
+                "Temporal ensembling smooths the executed commands significantly at the {} window(s) only.",
+                shown.join(", ")
+            ));
+        }
+    }
+    out.push('\n');
+    out
+}
+
+/// Renders `panels` (if any) stacked 300 px each into `path` and records it in `written`.
+fn stacked(path: &Path, title: &str, panels: Vec<Panel>, written: &mut Vec<String>) -> Result<()> {
+    if panels.is_empty() {
+        return Ok(());
+    }
+    render_png(
+        &Figure {
+            width: 900,
+            height: 300 * panels.len() as u32,
+            title: title.into(),
+            panels,
+        },
+        path,
+    )?;
+    written.push(path.display().to_string());
+    Ok(())
+}
+
+fn q4_plots(dir: &Path, ordered: &[(Condition, Vec<Trial>)]) -> Result<Vec<String>> {
+    let categories: Vec<String> = ordered.iter().map(|(k, _)| k.label().to_string()).collect();
+    let strip = |f: &dyn Fn(&Trial) -> Option<f64>| -> Vec<StripPoint> {
+        ordered
+            .iter()
+            .enumerate()
+            .flat_map(|(c, (_, trials))| {
+                trials.iter().filter_map(move |t| {
+                    f(t).map(|value| StripPoint {
+                        category: c,
+                        value,
+                        filled: t.success,
+                    })
+                })
+            })
+            .collect()
+    };
+    let mut panels = Vec::new();
+    for (w, seconds) in JERK_WINDOWS.iter().enumerate() {
+        panels.push(Panel {
+            title: format!(
+                "executed command, P95 |jerk| in the closing phase, SG window {seconds:.2} s"
+            ),
+            x_label: String::new(),
+            y_label: "rad/s^3".into(),
+            kind: PanelKind::Strip {
+                categories: categories.clone(),
+                points: strip(&|t: &Trial| t.jerk_executed[w]),
+            },
+            vlines: vec![],
+        });
+    }
+    panels.push(Panel {
+        title: "pre-limit command, P95 |jerk|, SG window 0.21 s".into(),
+        x_label: String::new(),
+        y_label: "rad/s^3".into(),
+        kind: PanelKind::Strip {
+            categories: categories.clone(),
+            points: strip(&|t: &Trial| t.jerk_raw[1]),
+        },
+        vlines: vec![],
+    });
+    let mut written = Vec::new();
+    let panels: Vec<Panel> = panels
+        .into_iter()
+        .filter(|p| matches!(&p.kind, PanelKind::Strip { points, .. } if !points.is_empty()))
+        .collect();
+    stacked(
+        &dir.join("jerk.png"),
+        "Q4: closing-phase jerk (filled: successful trial, hollow: failed)",
+        panels,
+        &mut written,
+    )?;
+    let mut panels = Vec::new();
+    for ((_, trials), label) in ordered.iter().zip(&categories) {
+        let series: Vec<Series> = trials
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| !t.effort_curve.is_empty())
+            .map(|(i, t)| Series {
+                name: format!("{} {}", if t.success { "ok" } else { "fail" }, i + 1),
+                points: t.effort_curve.clone(),
+            })
+            .collect();
+        if !series.is_empty() {
+            panels.push(Panel {
+                title: format!("{label}: whole-hand effort RMS aligned at full closure"),
+                x_label: "time from full closure (s)".into(),
+                y_label: "effort RMS".into(),
+                kind: PanelKind::Lines(series),
+                vlines: vec![(0.0, "closure".into())],
+            });
+        }
+    }
+    stacked(
+        &dir.join("effort.png"),
+        "Q4: contact effort",
+        panels,
+        &mut written,
+    )?;
+    let points = strip(&|t: &Trial| t.effort);
+    if !points.is_empty() {
+        let path = dir.join("effort_trials.png");
+        render_png(
+            &Figure {
+                width: 900,
+                height: 360,
+                title: "Q4: post-closure effort per trial (filled: successful)".into(),
+                panels: vec![Panel {
+                    title: "median effort RMS 0.5-5.5 s after closure".into(),
+                    x_label: String::new(),
+                    y_label: "effort RMS".into(),
+                    kind: PanelKind::Strip { categories, points },
+                    vlines: vec![],
+                }],
+            },
+            &path,
+        )?;
+        written.push(path.display().to_string());
+    }
+    Ok(written)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Q5: contact adaptation.
+
+/// Final postures of one grasp on one object.
+struct Grasped {
+    commanded: Vec<f64>,
+    measured: Vec<f64>,
+    force: f64,
+    /// Executed command at each execution index (for replay).
+    by_index: Vec<Vec<f64>>,
+}
+
+/// Closes `policy` around `object` through the clutch executor (clutch ramp 0 → 1 over 3 s,
+/// then held 1.5 s) in a [`GraspScene`].
+fn grasp_object(
+    object: ObjectKind,
+    seed: u64,
+    spec: &nestdex_core::SkillSpec,
+    policy: Box<dyn ChunkPolicy>,
+    mode: EnsembleMode,
+) -> Result<Grasped> {
+    let scene = GraspScene::new(object, seed, 0.0, 0.0);
+    let mut world = scene.world(WorldConfig::default(), seed);
+    let ensembler = mode
+        .build(spec.chunk_horizon, spec.dof())
+        .map_err(|e| Error::Failed(format!("ensembler: {e}")))?;
+    let mut ex = ClutchExecutor::new(
+        ExecutorConfig::new(ClutchMap::new(0.0, 1.0).map_err(|e| Error::Failed(e.to_string()))?),
+        vec![SkillSlot {
+            spec: spec.clone(),
+            policy,
+            ensembler,
+        }],
+        SkillId(0),
+    )
+    .map_err(|e| Error::Failed(format!("executor: {e}")))?;
+    let dof = spec.dof();
+    let lower = world.hand_tree().lower_limits();
+    let upper = world.hand_tree().upper_limits();
+    let (mut q, mut e) = (vec![0.0; dof], vec![0.0; dof]);
+    let mut command = vec![0.0; dof];
+    let mut by_index: Vec<Vec<f64>> = Vec::new();
+    let steps = 450;
+    for step in 0..steps {
+        world.read_hand(0, &mut q, &mut e);
+        let clutch = (step as f64 / 300.0).min(1.0);
+        let s = ex
+            .step(ClutchReading(clutch), &q, &e)
+            .map_err(|err| Error::Failed(format!("{} step {step}: {err}", object.name())))?;
+        for (j, c) in command.iter_mut().enumerate() {
+            *c = s.command[j].clamp(lower[j], upper[j]);
+        }
+        if command.iter().any(|c| !c.is_finite()) {
+            return fail(format!("{} step {step}: non-finite command", object.name()));
+        }
+        let k = s.index.0;
+        if k == by_index.len() {
+            by_index.push(command.clone());
+        }
+        world.pair_mut(0).hand.command.copy_from_slice(&command);
+        world.step();
+    }
+    world.read_hand(0, &mut q, &mut e);
+    Ok(Grasped {
+        commanded: command,
+        measured: q,
+        force: world.objects()[0].normal_force,
+        by_index,
+    })
+}
+
+fn distance(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+fn pairwise(names: &[&str], postures: &[Vec<f64>]) -> Vec<Value> {
+    let mut out = Vec::new();
+    for i in 0..postures.len() {
+        for j in i + 1..postures.len() {
+            out.push(json!({"a": names[i], "b": names[j], "distance_rad": distance(&postures[i], &postures[j])}));
+        }
+    }
+    out
+}
+
+/// Q5: one grasp policy on the four objects: distances between final commanded postures.
+pub fn q5(layout: &Layout) -> Result<Output> {
+    let plan = layout.read_plan()?;
+    let dir = layout.experiment("q5");
+    let (manifest, grasp) = grasp_skill(layout, "Q5")?;
+    let load = || load_inner(&manifest, grasp);
+    let spec = load()?.skill().clone();
+    let seed = plan.seed.wrapping_add(5000);
+    let objects = ObjectKind::ALL;
+    let names: Vec<&str> = objects.iter().map(|o| o.name()).collect();
+    let mut closed = Vec::new();
+    for o in objects {
+        closed.push(grasp_object(
+            o,
+            seed,
+            &spec,
+            Box::new(load()?),
+            EnsembleMode::default(),
+        )?);
+    }
+    // The replay: the bottle grasp's executed commands, replayed on every object.
+    let bottle = objects
+        .iter()
+        .position(|o| *o == ObjectKind::Bottle)
+        .unwrap_or(0);
+    let rows = closed[bottle].by_index.clone();
+    let mut replayed = Vec::new();
+    for o in objects {
+        let replay = ReplayPolicy::new(&rows, spec.chunk_horizon)
+            .map_err(|e| Error::Failed(format!("replay: {e}")))?;
+        replayed.push(grasp_object(
+            o,
+            seed,
+            &spec,
+            Box::new(replay),
+            EnsembleMode::FirstAction,
+        )?);
+    }
+    let cmd: Vec<Vec<f64>> = closed.iter().map(|g| g.commanded.clone()).collect();
+    let meas: Vec<Vec<f64>> = closed.iter().map(|g| g.measured.clone()).collect();
+    let rcmd: Vec<Vec<f64>> = replayed.iter().map(|g| g.commanded.clone()).collect();
+    let rmeas: Vec<Vec<f64>> = replayed.iter().map(|g| g.measured.clone()).collect();
+    let d_cmd = pairwise(&names, &cmd);
+    let d_rcmd = pairwise(&names, &rcmd);
+    let d_meas = pairwise(&names, &meas);
+    let mut md = String::from(
+        "## Q5: contact adaptation (one grasp policy, four objects)\n\nJoint-space distance (rad, Euclidean over the 20 joints) between the final *commanded* postures, after a 3 s clutch ramp and 1.5 s hold in a fixed grasp scene per object. The replay column replays the policy's bottle grasp command trajectory unchanged.\n\n| objects | closed-loop policy: commanded | fixed-command replay: commanded | closed-loop policy: measured |\n|---|---:|---:|---:|\n",
+    );
+    for ((a, b), c) in d_cmd.iter().zip(&d_rcmd).zip(&d_meas) {
+        md.push_str(&format!(
+            "| {} – {} | {:.3} | {:.3} | {:.3} |\n",
+            a["a"].as_str().unwrap_or(""),
+            a["b"].as_str().unwrap_or(""),
+            a["distance_rad"].as_f64().unwrap_or(f64::NAN),
+            b["distance_rad"].as_f64().unwrap_or(f64::NAN),
+            c["distance_rad"].as_f64().unwrap_or(f64::NAN),
+        ));
+    }
+    md.push_str("\nFinal normal force on the object (N): ");
+    md.push_str(
+        &names
+            .iter()
+            .zip(&closed)
+            .zip(&replayed)
+            .map(|((n, c), r)| format!("{n} {:.1} (replay {:.1})", c.force, r.force))
+            .collect::<Vec<_>>()
+            .join(", "),
+    );
+    md.push_str(".\n\nThe policy sees only joint positions and efforts: different commanded postures mean it reacted to contact. Replay commands the same posture for every object by construction. Picture: `experiments/q5/postures.png`.\n");
+    let joint_series = |post: &[Vec<f64>]| -> Vec<Series> {
+        names
+            .iter()
+            .zip(post)
+            .map(|(n, p)| Series {
+                name: n.to_string(),
+                points: p.iter().enumerate().map(|(j, v)| (j as f64, *v)).collect(),
+            })
+            .collect()
+    };
+    let panel = |title: &str, post: &[Vec<f64>]| Panel {
+        title: title.into(),
+        x_label: "hand joint".into(),
+        y_label: "rad".into(),
+        kind: PanelKind::Lines(joint_series(post)),
+        vlines: vec![],
+    };
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| Error::Failed(format!("creating {}: {e}", dir.display())))?;
+    let png = dir.join("postures.png");
+    render_png(
+        &Figure {
+            width: 900,
+            height: 1000,
+            title: "Q5: final hand postures per object".into(),
+            panels: vec![
+                panel("closed-loop policy: final commanded posture", &cmd),
+                panel("fixed-command replay: final commanded posture", &rcmd),
+                panel("closed-loop policy: final measured posture", &meas),
+                panel("fixed-command replay: final measured posture", &rmeas),
+            ],
+        },
+        &png,
+    )?;
+    let json = json!({
+        "objects": names, "seed": seed,
+        "commanded": {"policy": cmd, "replay": rcmd},
+        "measured": {"policy": meas, "replay": rmeas},
+        "distances": {"policy_commanded": d_cmd, "replay_commanded": d_rcmd, "policy_measured": d_meas},
+        "normal_force_n": {"policy": closed.iter().map(|g| g.force).collect::<Vec<_>>(),
+                            "replay": replayed.iter().map(|g| g.force).collect::<Vec<_>>()},
+        "plot": png.display().to_string(),
+    });
+    save(layout, "q5", &json, &md)?;
+    Ok(Output { text: md, json })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Q6: skill selection.
+
+/// A thumbnail image encoder for the prototype selector: the image average-pooled to 8 × 8
+/// RGB cells, centred and scaled to unit length, as one 192-D token.
+pub struct Thumbnail;
+
+/// Cells per side of [`Thumbnail`].
+const THUMB: usize = 8;
+
+impl ImageEncoder for Thumbnail {
+    fn token_count(&self) -> usize {
+        1
+    }
+    fn token_dim(&self) -> usize {
+        THUMB * THUMB * 3
+    }
+    fn encode(&mut self, image: &ImageView<'_>) -> nestdex_core::Result<Tokens> {
+        let mut sum = vec![0f64; THUMB * THUMB * 3];
+        let mut count = vec![0f64; THUMB * THUMB];
+        for y in 0..image.height {
+            let cy = y * THUMB / image.height;
+            for x in 0..image.width {
+                let cx = x * THUMB / image.width;
+                let c = cy * THUMB + cx;
+                let p = (y * image.width + x) * 3;
+                for ch in 0..3 {
+                    sum[c * 3 + ch] += f64::from(image.rgb[p + ch]);
+                }
+                count[c] += 1.0;
+            }
+        }
+        for (i, v) in sum.iter_mut().enumerate() {
+            *v /= count[i / 3].max(1.0);
+        }
+        let mean = sum.iter().sum::<f64>() / sum.len() as f64;
+        let norm = sum
+            .iter()
+            .map(|v| (v - mean).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            .max(1e-9);
+        Ok(Tokens {
+            count: 1,
+            dim: sum.len(),
+            data: sum.iter().map(|v| ((v - mean) / norm) as f32).collect(),
+        })
+    }
+}
+
+/// The selections of a recorded episode: (pair, step, chosen skill).
+fn selections(ep: &Episode) -> Vec<(usize, usize, usize)> {
+    ep.events
+        .iter()
+        .filter(|e| e.kind == EventKind::Reselect)
+        .map(|e| (e.pair.unwrap_or(0), e.step, e.value.max(0.0) as usize))
+        .collect()
+}
+
+/// Each selection (pair, step, chosen) with its true skill: a pair's n-th selection should
+/// pick the task's n-th stage (the last stage again after the order runs out).
+pub fn judge_selections(
+    selections: &[(usize, usize, usize)],
+    order: &[SkillId],
+) -> Vec<(usize, usize, usize, usize)> {
+    let mut seen = BTreeMap::<usize, usize>::new();
+    selections
+        .iter()
+        .map(|&(pair, step, chosen)| {
+            let nth = seen.entry(pair).or_insert(0);
+            let truth = order.get(*nth).or(order.last()).map_or(0, |s| s.0);
+            *nth += 1;
+            (pair, step, chosen, truth)
+        })
+        .collect()
+}
+
+/// Q6: the prototype selector choosing skills in the two-stage and bimanual tasks.
+pub fn q6(layout: &Layout, quiet: bool, stop: Option<StopFlag>) -> Result<Output> {
+    let plan = layout.read_plan()?;
+    let dir = layout.experiment("q6");
+    let manifest = SkillsManifest::load(&layout.skills())
+        .map_err(|e| Error::Failed(format!("skills manifest: {e}")))?;
+    let skill_names: Vec<String> = manifest.skills.iter().map(|s| s.name.clone()).collect();
+    // Examples: the wrist frame each pair saw when the scripted selector chose a skill during
+    // the copilot collections (the chosen skill is the true stage there).
+    let mut selector = PrototypeSelector::new(Thumbnail);
+    let mut examples = vec![0usize; skill_names.len()];
+    for task in &plan.tasks {
+        let (_, eps) = open(&layout.collection(task, false))?;
+        for ep in eps.iter().filter(|e| e.success == Some(true)).take(5) {
+            for (pair, step, skill) in selections(ep) {
+                let cam = nestdex_copilot::camera_name(pair);
+                let Some(frames) = ep.cameras.get(&cam) else {
+                    continue;
+                };
+                let Some(i) = frames.latest_at(step) else {
+                    continue;
+                };
+                let Some(rgb) = frames.frame(i) else { continue };
+                let img = ImageView::new(frames.width(), frames.height(), rgb)
+                    .map_err(|e| Error::Failed(format!("frame: {e}")))?;
+                selector
+                    .add_example(SkillId(skill), &img)
+                    .map_err(|e| Error::Failed(format!("prototype example: {e}")))?;
+                if let Some(n) = examples.get_mut(skill) {
+                    *n += 1;
+                }
+            }
+        }
+    }
+    if selector.examples() == 0 {
+        return fail(
+            "Q6: the copilot collections hold no selection frames to learn prototypes from",
+        );
+    }
+    let shared = std::rc::Rc::new(std::cell::RefCell::new(Some(selector)));
+    let skills = Skills {
+        manifest: &manifest,
+        device: candle_core::Device::Cpu,
+    };
+    let n = skill_names.len();
+    let mut md = String::from(
+        "## Q6: skill selection and reuse (prototype selector)\n\nA nearest-prototype selector (8×8 colour thumbnails of the wrist camera, cosine similarity) chooses the skill at start-up and after each full release; its prototypes are the frames at which the scripted selector chose during the copilot collections. The true skill of a selection is the task's stage order for that pair.\n\n",
+    );
+    let mut tasks_json = Vec::new();
+    let episodes = plan.rollouts.clamp(2, 5);
+    for task in plan
+        .tasks
+        .iter()
+        .filter(|t| *t == "two-stage" || *t == "bimanual-lift")
+    {
+        let kind =
+            TaskKind::named(task).ok_or_else(|| Error::Failed(format!("unknown task {task}")))?;
+        let order: Vec<SkillId> = kind
+            .skills()
+            .iter()
+            .map(|s| manifest.id(s))
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|e| Error::Failed(format!("skill order: {e}")))?;
+        let mut platform = crate::platforms::sim(task, plan.seed.wrapping_add(6000))?;
+        let mut description = nestdex_copilot::Platform::description(&platform);
+        description.skills = skill_names.clone();
+        let out = dir.join(task);
+        let mut ds = Dataset::create(&out, description)
+            .map_err(|e| Error::Failed(format!("creating {}: {e}", out.display())))?;
+        let common = sim_common(
+            task,
+            episodes,
+            plan.seed.wrapping_add(6000),
+            quiet,
+            stop.clone(),
+        );
+        let mut confusion = vec![vec![0u64; n]; n];
+        let mut sequences = Vec::new();
+        let mut successes = 0u64;
+        let holder = shared.clone();
+        run_copilot(
+            &mut platform,
+            &common,
+            &skills,
+            &HandDrive::Skills(EnsembleMode::default()),
+            &order,
+            &mut |_, _| {
+                let sel = holder
+                    .borrow_mut()
+                    .take()
+                    .ok_or_else(|| Error::Failed("internal: prototype selector in use".into()))?;
+                Ok(Box::new(Returning {
+                    inner: Some(Blocking::new(sel)),
+                    home: holder.clone(),
+                }) as Box<dyn SelectionService>)
+            },
+            StopRule {
+                attempts: episodes,
+                successes: None,
+                adjudicated: None,
+                on_fault: false,
+            },
+            &format!("q6 {task}"),
+            &mut |_, ep, attempt| {
+                successes += u64::from(attempt.success());
+                let mut seq = Vec::new();
+                for (pair, step, chosen, truth) in judge_selections(&selections(&ep), &order) {
+                    if truth < n && chosen < n {
+                        confusion[truth][chosen] += 1;
+                    }
+                    seq.push(json!({"pair": pair, "step": step, "chosen": skill_names.get(chosen), "true": skill_names.get(truth)}));
+                }
+                sequences.push(json!({"success": attempt.success(), "selections": seq}));
+                ds.append(&ep)
+                    .map(|_| ())
+                    .map_err(|e| Error::Failed(format!("recording into {}: {e}", out.display())))
+            },
+        )?;
+        let total: u64 = confusion.iter().flatten().sum();
+        let correct: u64 = (0..n).map(|i| confusion[i][i]).sum();
+        md.push_str(&format!(
+            "**{task}** ({episodes} episodes, {successes} successful): {} selections correct.\n\n| true \\ chosen | {} |\n|---|{}\n",
+            frac(correct, total),
+            skill_names.join(" | "),
+            "---:|".repeat(n)
+        ));
+        for (i, row) in confusion.iter().enumerate() {
+            md.push_str(&format!(
+                "| {} | {} |\n",
+                skill_names[i],
+                row.iter()
+                    .map(|c| c.to_string())
+                    .collect::<Vec<_>>()
+                    .join(" | ")
+            ));
+        }
+        if let Some(first) = sequences.first() {
+            let seq: Vec<String> = first["selections"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .map(|s| {
+                    format!(
+                        "pair {} → {} (true {})",
+                        s["pair"],
+                        s["chosen"].as_str().unwrap_or("?"),
+                        s["true"].as_str().unwrap_or("?")
+                    )
+                })
+                .collect();
+            md.push_str(&format!(
+                "\nFirst episode's sequence: {}.\n\n",
+                seq.join(", ")
+            ));
+        }
+        tasks_json.push(
+            json!({"task": task, "episodes": episodes, "successes": successes,
+            "confusion": confusion, "skills": skill_names, "sequences": sequences,
+            "correct": correct, "selections": total}),
+        );
+    }
+    let json = json!({ "examples_per_skill": examples, "tasks": tasks_json });
+    save(layout, "q6", &json, &md)?;
+    Ok(Output { text: md, json })
+}
+
+/// A selection service that hands its selector back to `home` when dropped (one prototype
+/// selector serves every episode).
+struct Returning<S: nestdex_core::SkillSelector> {
+    inner: Option<Blocking<S>>,
+    home: std::rc::Rc<std::cell::RefCell<Option<S>>>,
+}
+
+impl<S: nestdex_core::SkillSelector> SelectionService for Returning<S> {
+    fn begin(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> nestdex_core::Result<()> {
+        match &mut self.inner {
+            Some(b) => b.begin(image, descriptions),
+            None => Err(nestdex_core::Error::Config("selector gone".into())),
+        }
+    }
+    fn poll(&mut self) -> nestdex_core::Result<Option<SkillId>> {
+        match &mut self.inner {
+            Some(b) => b.poll(),
+            None => Err(nestdex_core::Error::Config("selector gone".into())),
+        }
+    }
+}
+
+impl<S: nestdex_core::SkillSelector> Drop for Returning<S> {
+    fn drop(&mut self) {
+        if let Some(b) = self.inner.take() {
+            *self.home.borrow_mut() = Some(b.selector);
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The report.
+
+// ---------------------------------------------------------------------------------------------
+// Autonomy diagnostics.
+
+/// One diagnostic rollout set: its label, successes and the scene seeds it played.
+fn diag_rollouts(
+    commands: &mut dyn CommandRunner,
+    args: Vec<String>,
+    label: &str,
+    rows: &mut Vec<Value>,
+    md: &mut String,
+) -> Result<(u64, u64)> {
+    let out = commands.run(&args)?;
+    let attempts = out.json["attempts"].as_array().cloned().unwrap_or_default();
+    let ok = attempts
+        .iter()
+        .filter(|a| a["success"].as_bool() == Some(true))
+        .count() as u64;
+    let n = attempts.len() as u64;
+    let ci = nestdex_eval::success_interval(ok, n.max(1), 0.95).ok();
+    let mut modes: BTreeMap<&str, usize> = BTreeMap::new();
+    for a in attempts
+        .iter()
+        .filter(|a| a["success"].as_bool() != Some(true))
+    {
+        let mode = a["diagnosis"]["failure"].as_str().unwrap_or("undiagnosed");
+        *modes.entry(mode).or_insert(0) += 1;
+    }
+    let modes: Vec<String> = modes.iter().map(|(k, n)| format!("{k} {n}")).collect();
+    md.push_str(&format!(
+        "| {label} | {} | {} | {} |\n",
+        frac(ok, n),
+        ci.map_or("n/a".into(), |c| format!(
+            "{:.0}–{:.0} %",
+            100.0 * c.lower,
+            100.0 * c.upper
+        )),
+        modes.join(", ")
+    ));
+    rows.push(
+        json!({ "what": label, "successes": ok, "rollouts": n, "wilson95": ci,
+                      "command": format!("nestdex {}", args.join(" ")), "attempts": attempts }),
+    );
+    Ok((ok, n))
+}
+
+/// The robot-state feature groups of pair 0, as the outer policy's state lays them out.
+const STATE_GROUPS: [&str; 4] = ["arm q", "arm effort", "hand q", "hand effort"];
+
+fn state_group(p: &nestdex_data::PairRecord, g: usize) -> Option<&nestdex_data::Signal> {
+    match g {
+        0 => p.arm_q.as_ref(),
+        1 => p.arm_effort.as_ref(),
+        2 => Some(&p.hand_q),
+        _ => Some(&p.hand_effort),
+    }
+}
+
+/// How far the robot states of `rollouts` stray from those of the training demonstrations
+/// `demos`: each feature standardised by its mean and spread over the demonstrations (spread
+/// floored at 1 % of the feature's largest magnitude, and at 1e-6), then per group of pair 0
+/// the 99th percentile over steps of the largest |z| of the group's features, for the
+/// demonstrations and for the rollouts. A rollout group far above the demonstrations' is a
+/// policy input the training never showed.
+fn state_shift(demos: &[Episode], rollouts: &[Episode]) -> Vec<Value> {
+    let mut out = Vec::new();
+    for (g, name) in STATE_GROUPS.iter().enumerate() {
+        let cols = demos
+            .iter()
+            .find_map(|e| e.pairs.first().and_then(|p| state_group(p, g)))
+            .map_or(0, |s| s.cols());
+        if cols == 0 {
+            continue;
+        }
+        let (mut n, mut sum, mut sq, mut big) =
+            (0f64, vec![0f64; cols], vec![0f64; cols], vec![0f64; cols]);
+        for s in demos
+            .iter()
+            .filter_map(|e| e.pairs.first().and_then(|p| state_group(p, g)))
+        {
+            for t in 0..s.rows() {
+                n += 1.0;
+                for (j, v) in s.row(t).iter().enumerate().take(cols) {
+                    sum[j] += v;
+                    sq[j] += v * v;
+                    big[j] = big[j].max(v.abs());
+                }
+            }
+        }
+        if n == 0.0 {
+            continue;
+        }
+        let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+        let std: Vec<f64> = (0..cols)
+            .map(|j| {
+                let var = (sq[j] / n - mean[j] * mean[j]).max(0.0);
+                var.sqrt().max(0.01 * big[j]).max(1e-6)
+            })
+            .collect();
+        let p99 = |eps: &[Episode]| -> Option<f64> {
+            let mut m: Vec<f64> = eps
+                .iter()
+                .filter_map(|e| e.pairs.first().and_then(|p| state_group(p, g)))
+                .flat_map(|s| {
+                    let (mean, std) = (&mean, &std);
+                    (0..s.rows()).map(move |t| {
+                        s.row(t)
+                            .iter()
+                            .zip(mean)
+                            .zip(std)
+                            .map(|((v, m), sd)| ((v - m) / sd).abs())
+                            .fold(0.0, f64::max)
+                    })
+                })
+                .collect();
+            if m.is_empty() {
+                return None;
+            }
+            m.sort_by(f64::total_cmp);
+            Some(m[((m.len() - 1) as f64 * 0.99).round() as usize])
+        };
+        out.push(json!({ "group": name, "demonstrations_p99_abs_z": p99(demos), "rollouts_p99_abs_z": p99(rollouts) }));
+    }
+    out
+}
+
+/// The scene seeds of a dataset's successful episodes (the `scene_seed` metadata; a
+/// collection recorded before it existed played `scene_seed(seed, index)`).
+fn success_scene_seeds(dir: &Path, seed: u64) -> Result<Vec<u64>> {
+    let (_, eps) = open(dir)?;
+    Ok(eps
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| e.success == Some(true))
+        .map(|(i, e)| {
+            e.metadata
+                .get(crate::platforms::META_SCENE_SEED)
+                .and_then(|s| s.parse().ok())
+                .unwrap_or_else(|| nestdex_sim::tasks::scene_seed(seed, i as u64))
+        })
+        .collect())
+}
+
+/// Why autonomy succeeds or fails: the outer policies on their own training scenes, at their
+/// step checkpoints, their loss curves, the rollouts' state shift, and an open-loop replay of
+/// the demonstrations on the rollout scenes; the rollouts run as `nestdex rollout` commands
+/// through `commands`.
+pub fn autonomy_diagnostics(
+    layout: &Layout,
+    a: &DiagnosticsSpec,
+    commands: &mut dyn CommandRunner,
+) -> Result<Output> {
+    let t0 = std::time::Instant::now();
+    let plan = layout.read_plan()?;
+    let n = a.rollouts.max(1);
+    let dir = layout.experiment("autonomy");
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir)
+            .map_err(|e| Error::Failed(format!("removing {}: {e}", dir.display())))?;
+    }
+    let mut md = format!(
+        "## Autonomy diagnostics\n\n{n} rollouts per row (rollout scenes: seed + {}, the first {n} of those the pipeline's rollouts played; training scenes: those of the first {n} training demonstrations).\n\n",
+        crate::layout::ROLLOUT_SEED_OFFSET
+    );
+    let mut tasks = Vec::new();
+    let s = |v: &str| v.to_string();
+    let quiet = |mut v: Vec<String>| {
+        v.push(s("--quiet"));
+        if let Some(m) = a.max_steps {
+            v.extend([s("--max-steps"), m.to_string()]);
+        }
+        v
+    };
+    for task in &plan.tasks {
+        let mut rows = Vec::new();
+        md.push_str(&format!(
+            "### {task}\n\n| measurement | successes | Wilson 95 % | failures |\n|---|---:|---|---|\n"
+        ));
+        let rollout_seed = plan
+            .seed
+            .wrapping_add(crate::layout::ROLLOUT_SEED_OFFSET)
+            .to_string();
+        let copilot = layout.collection(task, false);
+        let train_seeds = success_scene_seeds(&copilot, plan.seed)?;
+        let train_seeds: Vec<String> = train_seeds.iter().take(n).map(u64::to_string).collect();
+        // Open-loop replay of the training demonstrations on the rollout scenes.
+        diag_rollouts(
+            commands,
+            quiet(vec![
+                s("rollout"),
+                s("--task"),
+                s(task),
+                s("--replay"),
+                path_str(&copilot),
+                s("--episodes"),
+                n.to_string(),
+                s("--seed"),
+                rollout_seed.clone(),
+                s("--out"),
+                path_str(&dir.join(task).join("replay")),
+            ]),
+            "open-loop replay of training demonstration i on rollout scene i",
+            &mut rows,
+            &mut md,
+        )?;
+        let mut curves = Vec::new();
+        let mut shifts: Vec<(&str, Vec<Value>)> = Vec::new();
+        for v in [Variant::Copilot, Variant::CopilotHvae] {
+            let policy = layout.outer(task, v);
+            if !policy.join(nestdex_nn::MANIFEST_FILE).exists() {
+                continue;
+            }
+            let hvae: Vec<String> = if v == Variant::CopilotHvae {
+                vec![s("--hvae"), path_str(&layout.hvae(task))]
+            } else {
+                Vec::new()
+            };
+            let base = |pol: &Path, out: &str| {
+                let mut args = vec![
+                    s("rollout"),
+                    s("--task"),
+                    s(task),
+                    s("--policy"),
+                    path_str(pol),
+                    s("--out"),
+                    path_str(&dir.join(task).join(v.name()).join(out)),
+                ];
+                args.extend(hvae.iter().cloned());
+                args
+            };
+            // On the scenes the demonstrations were recorded on.
+            let mut args = base(&policy, "training-scenes");
+            args.extend([s("--scene-seeds"), train_seeds.join(",")]);
+            diag_rollouts(
+                commands,
+                quiet(args),
+                &format!("{} on its training scenes", v.label()),
+                &mut rows,
+                &mut md,
+            )?;
+            // Success against training steps: the step checkpoints, then the final policy.
+            let mut steps: Vec<(usize, PathBuf)> = std::fs::read_dir(policy.join("steps"))
+                .into_iter()
+                .flatten()
+                .filter_map(|e| e.ok())
+                .filter_map(|e| {
+                    let k: usize = e.file_name().to_string_lossy().parse().ok()?;
+                    Some((k, e.path()))
+                })
+                .collect();
+            steps.sort();
+            let stage = layout
+                .root
+                .join("stages")
+                .join(format!("train-outer-{task}-{}.json", v.name()));
+            let trained: Value = std::fs::read_to_string(&stage)
+                .ok()
+                .and_then(|t| serde_json::from_str(&t).ok())
+                .unwrap_or(Value::Null);
+            let out = &trained["output"];
+            let final_steps = out["steps"].as_u64().unwrap_or(0) as usize;
+            steps.retain(|(k, _)| *k < final_steps);
+            steps.push((final_steps, policy.clone()));
+            let mut by_steps = Vec::new();
+            for (k, pol) in &steps {
+                let mut args = base(pol, &format!("steps-{k}"));
+                args.extend([
+                    s("--episodes"),
+                    n.to_string(),
+                    s("--seed"),
+                    rollout_seed.clone(),
+                ]);
+                let (ok, m) = diag_rollouts(
+                    commands,
+                    quiet(args),
+                    &format!("{} after {k} steps, rollout scenes", v.label()),
+                    &mut rows,
+                    &mut md,
+                )?;
+                by_steps.push(json!({ "steps": k, "successes": ok, "rollouts": m }));
+            }
+            // Do the rollouts' robot states stay where the demonstrations' were?
+            let demos: Vec<Episode> = open(&copilot)?
+                .1
+                .into_iter()
+                .filter(|e| e.success == Some(true))
+                .collect();
+            let final_dir = dir
+                .join(task)
+                .join(v.name())
+                .join(format!("steps-{final_steps}"));
+            let shift = match open(&final_dir) {
+                Ok((_, rolled)) => state_shift(&demos, &rolled),
+                Err(_) => Vec::new(),
+            };
+            shifts.push((v.label(), shift.clone()));
+            curves.push(json!({
+                "state_shift": shift,
+                "policy": v.label(),
+                "steps": final_steps,
+                "converged_at": out["converged_at"],
+                "train_loss": out["losses"],
+                "held_out": out["held_out"],
+                "success_by_steps": by_steps,
+            }));
+        }
+        md.push_str("\n| policy | steps | final train loss | held-out loss: first → min → last | held-out arm / hand error (last) | held-out hand command error, rad (last) |\n|---|---:|---:|---|---|---:|\n");
+        for c in &curves {
+            let held: Vec<&Value> = c["held_out"].as_array().into_iter().flatten().collect();
+            let get = |h: &Value, k: &str| h[k].as_f64().unwrap_or(f64::NAN);
+            let min = held
+                .iter()
+                .map(|h| get(h, "loss"))
+                .fold(f64::INFINITY, f64::min);
+            let train_last = c["train_loss"]
+                .as_array()
+                .and_then(|l| l.last())
+                .and_then(|p| p[1].as_f64())
+                .unwrap_or(f64::NAN);
+            md.push_str(&format!(
+                "| {} | {}{} | {train_last:.4} | {} | {} | {} |\n",
+                c["policy"].as_str().unwrap_or("?"),
+                c["steps"],
+                c["converged_at"]
+                    .as_u64()
+                    .map_or(String::new(), |s| format!(" (converged at {s})")),
+                match (held.first(), held.last()) {
+                    (Some(f), Some(l)) =>
+                        format!("{:.4} → {min:.4} → {:.4}", get(f, "loss"), get(l, "loss")),
+                    _ => "n/a".into(),
+                },
+                held.last().map_or("n/a".into(), |l| format!(
+                    "{:.4} / {:.4}",
+                    get(l, "arm"),
+                    get(l, "hand")
+                )),
+                held.last()
+                    .map_or("n/a".into(), |l| format!("{:.4}", get(l, "hand_joint")))
+            ));
+        }
+        if !shifts.is_empty() {
+            md.push_str("\nRobot states met in the rollouts (the final policy, rollout scenes) against the training demonstrations: per feature group of pair 0, the 99th percentile over steps of the largest |z| (each feature standardised by the demonstrations' mean and spread).\n\n| policy | group | demonstrations | rollouts |\n|---|---|---:|---:|\n");
+            for (label, rows) in &shifts {
+                for r in rows {
+                    md.push_str(&format!(
+                        "| {label} | {} | {} | {} |\n",
+                        r["group"].as_str().unwrap_or("?"),
+                        fmt_opt(r["demonstrations_p99_abs_z"].as_f64(), 2),
+                        fmt_opt(r["rollouts_p99_abs_z"].as_f64(), 2)
+                    ));
+                }
+            }
+        }
+        md.push_str("\nLosses are masked L1 in the policy's normalised action units (per column, over valid chunk rows); the held-out set is the plan's held-out copilot demonstrations (their own scenes). The hand command error is the mean absolute error, in radians, of the hand commands the predicted chunks come to (an H-VAE policy's latents decoded) against the recorded commands, the same quantity for both variants. Every curve point is in `result.json`.\n\n");
+        tasks.push(json!({ "task": task, "rollouts": rows, "curves": curves }));
+    }
+    let seconds = t0.elapsed().as_secs_f64();
+    md.push_str(&format!("Wall time of the diagnostics: {seconds:.0} s.\n"));
+    let json = json!({ "tasks": tasks, "seconds": seconds, "rollouts_per_row": n });
+    save(layout, "autonomy", &json, &md)?;
+    Ok(Output { text: md, json })
+}
+
+fn read_section(layout: &Layout, name: &str) -> Result<Option<(Value, String)>> {
+    let dir = layout.experiment(name);
+    let (j, m) = (dir.join("result.json"), dir.join("section.md"));
+    if !j.exists() || !m.exists() {
+        return Ok(None);
+    }
+    let io = |p: &Path, e: std::io::Error| Error::Failed(format!("{}: {e}", p.display()));
+    let json: Value = serde_json::from_str(&std::fs::read_to_string(&j).map_err(|e| io(&j, e))?)
+        .map_err(|e| Error::Failed(format!("{}: {e}", j.display())))?;
+    let md = std::fs::read_to_string(&m).map_err(|e| io(&m, e))?;
+    Ok(Some((json, md)))
+}
+
+/// Gathers the experiments into DIR/report.md and DIR/results.json.
+pub fn report(layout: &Layout) -> Result<Output> {
+    let plan = layout.read_plan()?;
+    let mut md = format!(
+        "# NestDex pipeline report\n\nRun `{}` ({} mode, seed {}; tasks: {}). {SIM_NOTE}\n\n",
+        layout.root.display(),
+        plan.mode,
+        plan.seed,
+        plan.tasks.join(", ")
+    );
+    let mut results = serde_json::Map::new();
+    results.insert(
+        "plan".into(),
+        serde_json::to_value(&plan).map_err(|e| Error::Failed(e.to_string()))?,
+    );
+    // Stage outputs: datasets and training curves.
+    let mut stages = serde_json::Map::new();
+    let stage_dir = layout.root.join("stages");
+    let mut names: Vec<(std::time::SystemTime, PathBuf)> = std::fs::read_dir(&stage_dir)
+        .map_err(|e| Error::Failed(format!("{}: {e}", stage_dir.display())))?
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().extension().is_some_and(|x| x == "json"))
+        .map(|e| {
+            let t = e
+                .metadata()
+                .and_then(|m| m.modified())
+                .unwrap_or(std::time::UNIX_EPOCH);
+            (t, e.path())
+        })
+        .collect();
+    // In the order the stages finished.
+    names.sort();
+    let names: Vec<PathBuf> = names.into_iter().map(|(_, p)| p).collect();
+    md.push_str("## Stages\n\n| stage | wall time (s) | result |\n|---|---:|---|\n");
+    for p in &names {
+        let text = std::fs::read_to_string(p)
+            .map_err(|e| Error::Failed(format!("{}: {e}", p.display())))?;
+        let v: Value = serde_json::from_str(&text)
+            .map_err(|e| Error::Failed(format!("{}: {e}", p.display())))?;
+        let name = p
+            .file_stem()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_default();
+        if name == "timing" {
+            results.insert("timing".into(), v);
+            continue;
+        }
+        let o = &v["output"];
+        let what = if let Some(r) = v["skipped"].as_str() {
+            format!("skipped: {r}")
+        } else if let Some(f) = o["final_loss"].as_f64() {
+            format!(
+                "loss {:.4} → {f:.4} over {} steps",
+                o["initial_loss"].as_f64().unwrap_or(f64::NAN),
+                o["steps"]
+            )
+        } else if let Some(f) = o["final_recon"].as_f64() {
+            format!(
+                "reconstruction {:.4} → {f:.4}, KL {:.3}",
+                o["initial_recon"].as_f64().unwrap_or(f64::NAN),
+                o["final_kl"].as_f64().unwrap_or(f64::NAN)
+            )
+        } else if o["summary"].is_object() {
+            format!(
+                "{} of {} episodes successful",
+                o["summary"]["successes"], o["summary"]["episodes"]
+            )
+        } else if let Some(d) = o["demos"].as_u64() {
+            format!(
+                "{d} demos, mean {:.2} s",
+                o["mean_duration_s"].as_f64().unwrap_or(f64::NAN)
+            )
+        } else {
+            "see experiments/".into()
+        };
+        md.push_str(&format!(
+            "| {name} | {:.1} | {what} |\n",
+            v["seconds"].as_f64().unwrap_or(0.0)
+        ));
+        stages.insert(name, v);
+    }
+    md.push('\n');
+    results.insert("stages".into(), Value::Object(stages));
+    let (q1j, q1m) = q1(layout, &plan)?;
+    save(layout, "q1", &q1j, &q1m)?;
+    md.push_str(&q1m);
+    md.push('\n');
+    results.insert("q1".into(), q1j);
+    let (q23j, q23m) = q2q3(layout, &plan)?;
+    save(layout, "q2q3", &q23j, &q23m)?;
+    md.push_str(&q23m);
+    md.push('\n');
+    results.insert("q2q3".into(), q23j);
+    for name in ["autonomy", "q4", "q5", "q6"] {
+        match read_section(layout, name)? {
+            Some((j, m)) => {
+                md.push_str(&m);
+                md.push('\n');
+                results.insert(name.into(), j);
+            }
+            None if name == "q6" => md.push_str("## Q6: skill selection\n\nNot run: it needs the two-stage or bimanual task (`nestdex pipeline --full`).\n\n"),
+            None if name == "autonomy" => md.push_str("## Autonomy diagnostics\n\nNot run (outside the pipeline's budget): `nestdex experiment autonomy-diagnostics --run DIR`.\n\n"),
+            None => md.push_str(&format!("## {}\n\nNot run yet (`nestdex experiment {name} --run DIR`).\n\n", name.to_uppercase())),
+        }
+    }
+    results.insert("peak_memory_mib_report".into(), json!(peak_memory_mib()));
+    let report = layout.root.join("report.md");
+    write_atomic(&report, md.as_bytes())?;
+    let results = Value::Object(results);
+    write_json(&layout.root.join("results.json"), &results)?;
+    Ok(Output {
+        text: format!(
+            "{}wrote {} and {}",
+            headline(&results),
+            report.display(),
+            layout.root.join("results.json").display()
+        ),
+        json: json!({ "report": report, "results": layout.root.join("results.json") }),
+    })
+}
+
+/// The pipeline's summary lines: collection, autonomy and Q4 at a glance (simulator numbers).
+fn headline(r: &Value) -> String {
+    let mut out = String::new();
+    let count = |v: &Value| format!("{}/{}", v["successes"], v["trials"]);
+    for t in r["q1"]["tasks"].as_array().into_iter().flatten() {
+        out.push_str(&format!(
+            "{}: collection copilot {} (time per success {} s), baseline {}",
+            t["task"].as_str().unwrap_or("?"),
+            count(&t["copilot"]),
+            fmt_opt(t["copilot"]["time_per_success_s"].as_f64(), 1),
+            count(&t["baseline"]),
+        ));
+        let rows = r["q2q3"]["tasks"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .find(|q| q["task"] == t["task"]);
+        if let Some(rows) = rows {
+            let cells: Vec<String> = rows["rows"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .map(|row| match row["rollouts"].as_u64() {
+                    Some(n) => format!(
+                        "{} {}/{n}",
+                        row["policy"].as_str().unwrap_or("?"),
+                        row["successes"]
+                    ),
+                    None => format!("{} N/A", row["policy"].as_str().unwrap_or("?")),
+                })
+                .collect();
+            out.push_str(&format!("; autonomy: {}", cells.join(", ")));
+        }
+        out.push('\n');
+    }
+    let c = &r["q4"]["comparison"];
+    if c.is_object() {
+        let cells: Vec<String> = Condition::ALL
+            .iter()
+            .filter(|k| c["conditions"][k.key()].is_object())
+            .map(|k| {
+                let x = &c["conditions"][k.key()];
+                format!("{} {}/{}", k.label(), x["successes"], x["trials"])
+            })
+            .collect();
+        out.push_str(&format!(
+            "Q4: {}; no-ensemble / temporal P95 jerk at 0.21 s: {}\n",
+            cells.join(", "),
+            fmt_opt(
+                c["first_vs_temporal_jerk"][1]["executed"]["median_ratio"].as_f64(),
+                2
+            )
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nestdex_data::Signal;
+
+    /// A 10 s trial at 100 Hz whose 20 commands follow open + (t / 3)³ (full closure at 3 s,
+    /// where the execution index reaches 299), pre-limit commands twice as far, and a constant
+    /// effort of 0.3 on every joint.
+    fn cubic_trial(success: bool) -> Episode {
+        let rate = 100.0;
+        let n = 1000;
+        let time: Vec<f64> = (0..n).map(|i| i as f64 / rate).collect();
+        let cmd = Signal::from_fn(n, 20, |t, j| 0.1 * j as f64 + (time[t] / 3.0).powi(3));
+        let raw = Signal::from_fn(n, 20, |t, j| 0.1 * j as f64 + 2.0 * (time[t] / 3.0).powi(3));
+        let effort = Signal::from_fn(n, 20, |_, _| 0.3);
+        let mut ep = Episode::skill_demo(time, cmd.clone(), effort);
+        let p = &mut ep.pairs[0];
+        p.hand_command = Some(cmd);
+        p.hand_command_raw = Some(raw);
+        p.exec = Some((0..n as i64).map(|t| t.min(299)).collect());
+        ep.success = Some(success);
+        ep
+    }
+
+    /// An episode of `n` steps whose arm effort is `effort(t)` on every joint and whose other
+    /// state features follow t.
+    fn state_episode(n: usize, effort: impl Fn(usize) -> f64) -> Episode {
+        let time: Vec<f64> = (0..n).map(|i| i as f64 / 100.0).collect();
+        let mut ep = Episode::skill_demo(
+            time,
+            Signal::from_fn(n, 3, |t, _| t as f64 * 1e-3),
+            Signal::from_fn(n, 3, |t, _| (t % 7) as f64 * 0.1),
+        );
+        let p = &mut ep.pairs[0];
+        p.arm_q = Some(Signal::from_fn(n, 2, |t, j| (t + j) as f64 * 1e-3));
+        p.arm_effort = Some(Signal::from_fn(n, 2, |t, _| effort(t)));
+        ep
+    }
+
+    #[test]
+    fn state_shift_finds_the_feature_the_rollouts_drive_out_of_range() {
+        // Demonstrations: arm effort alternating ±0.1 (mean 0, spread 0.1). Rollouts: the same
+        // states but an arm effort of 3 — z = 30 — on the last 10 % of their steps.
+        let demos = vec![
+            state_episode(200, |t| if t % 2 == 0 { 0.1 } else { -0.1 }),
+            state_episode(100, |t| if t % 2 == 0 { 0.1 } else { -0.1 }),
+        ];
+        let rolled = vec![state_episode(100, |t| if t >= 90 { 3.0 } else { 0.1 })];
+        let shift = state_shift(&demos, &rolled);
+        assert_eq!(shift.len(), 4);
+        let get = |g: &str, k: &str| {
+            shift.iter().find(|r| r["group"] == g).unwrap()[k]
+                .as_f64()
+                .unwrap()
+        };
+        assert!((get("arm effort", "demonstrations_p99_abs_z") - 1.0).abs() < 1e-9);
+        assert!((get("arm effort", "rollouts_p99_abs_z") - 30.0).abs() < 1e-9);
+        // The hand states of the rollouts are those of the demonstrations' first 100 steps.
+        assert!(get("hand q", "rollouts_p99_abs_z") <= get("hand q", "demonstrations_p99_abs_z"));
+    }
+
+    /// Words that introduce a cause; none may appear in a section's prose unless a diagnostic
+    /// measured in the same run backs it.
+    const CAUSE_WORDS: [&str; 8] = [
+        "because",
+        "due to",
+        "since",
+        "forgive",
+        "vary little",
+        "filter away",
+        "budget limit",
+        "as a result",
+    ];
+
+    fn assert_neutral(text: &str) {
+        let lower = text.to_lowercase();
+        for w in CAUSE_WORDS {
+            assert!(!lower.contains(w), "cause wording '{w}' in: {text}");
+        }
+    }
+
+    #[test]
+    fn q1_and_q4_prose_states_outcomes_only_whichever_way_they_go() {
+        let row = |task: &str, copilot: f64, baseline: f64| json!({ "task": task, "copilot": { "rate": copilot }, "baseline": { "rate": baseline } });
+        // Opposite outcomes: the baseline behind, then level.
+        let behind = q1_notes(&[row("bottle-grasp", 1.0, 0.4)], 0.1);
+        assert!(
+            behind.contains("less often than the copilot on bottle-grasp"),
+            "{behind}"
+        );
+        assert!(!behind.contains("as often as"), "{behind}");
+        let level = q1_notes(&[row("bottle-grasp", 1.0, 1.0)], 0.1);
+        assert!(
+            level.contains("as often as the copilot or more on bottle-grasp"),
+            "{level}"
+        );
+        assert!(!level.contains("less often"), "{level}");
+        let cmp = |p: f64, jerk_p: f64| {
+            let contrast = |p: f64, r: f64| online::Contrast {
+                mann_whitney_p: Some(p),
+                median_ratio: Some(r),
+            };
+            let window = |w: f64, p: f64, r: f64| online::WindowContrast {
+                window_s: w,
+                executed: contrast(p, r),
+                raw: contrast(p, r),
+            };
+            Comparison {
+                conditions: Default::default(),
+                fisher_p: online::FisherP {
+                    replay_vs_temporal: Some(p),
+                    ..Default::default()
+                },
+                first_vs_temporal_jerk: Some(vec![
+                    window(0.11, jerk_p, 1.6),
+                    window(0.31, 0.4, 1.1),
+                ]),
+                first_vs_temporal_closing: None,
+                first_vs_temporal_effort_successful: None,
+            }
+        };
+        let shown = q4_verdict(&cmp(0.01, 0.001));
+        assert!(
+            shown.contains("significantly more often than replay (p = 0.0100)"),
+            "{shown}"
+        );
+        assert!(shown.contains("at the 0.11 s window(s) only"), "{shown}");
+        let not_shown = q4_verdict(&cmp(0.6, 0.3));
+        assert!(
+            not_shown.contains("not reproduced (p = 0.6000)"),
+            "{not_shown}"
+        );
+        assert!(
+            not_shown.contains("does not measurably smooth"),
+            "{not_shown}"
+        );
+        for text in [behind, level, shown, not_shown] {
+            assert_neutral(&text);
+        }
+    }
+
+    #[test]
+    fn a_cubic_closing_has_its_known_jerk_duration_and_effort() {
+        let t = measure_trial(&cubic_trial(true), 100.0, 299).unwrap();
+        // q = (t/3)³ has jerk 6/27 everywhere; the order-3 Savitzky–Golay filter is exact on a
+        // cubic, edges included.
+        for w in 0..3 {
+            let j = t.jerk_executed[w].unwrap();
+            assert!((j - 6.0 / 27.0).abs() < 1e-6, "window {w}: {j}");
+            let r = t.jerk_raw[w].unwrap();
+            assert!((r - 12.0 / 27.0).abs() < 1e-6, "window {w}: {r}");
+        }
+        // λ = (t / 2.99)³ (closure at step 299): 5 % at t = 2.99·0.05^⅓ → sample 111,
+        // 95 % at 2.99·0.95^⅓ → sample 294.
+        let start = (299.0 * 0.05f64.cbrt()).ceil();
+        let end = (299.0 * 0.95f64.cbrt()).ceil();
+        let want = (end - start) / 100.0;
+        assert!(
+            (t.closing_s.unwrap() - want).abs() < 1e-9,
+            "{:?} vs {want}",
+            t.closing_s
+        );
+        assert!((t.effort.unwrap() - 0.3).abs() < 1e-12);
+        // The curve spans −1 … 6 s around closure.
+        let (t0, t1) = (t.effort_curve[0].0, t.effort_curve.last().unwrap().0);
+        assert!(
+            (t0 + 1.0).abs() < 1e-9 && (t1 - 6.0).abs() < 1e-9,
+            "{t0} {t1}"
+        );
+    }
+
+    #[test]
+    fn a_trial_that_never_closes_has_no_closing_measures() {
+        let mut ep = cubic_trial(false);
+        ep.pairs[0].exec = Some(vec![10; 1000]);
+        let t = measure_trial(&ep, 100.0, 299).unwrap();
+        assert!(t.jerk_executed.iter().all(Option::is_none));
+        assert_eq!((t.closing_s, t.effort), (None, None));
+        assert!(t.effort_curve.is_empty());
+        ep.pairs[0].exec = None;
+        let e = measure_trial(&ep, 100.0, 299).unwrap_err();
+        assert!(e.to_string().contains("execution index"), "{e}");
+    }
+
+    #[test]
+    fn replay_rows_take_the_first_visit_of_each_index() {
+        let n = 8;
+        let cmd = Signal::from_fn(n, 2, |t, j| (10 * t + j) as f64);
+        let mut ep = Episode::skill_demo(
+            (0..n).map(|i| i as f64 / 100.0).collect(),
+            cmd.clone(),
+            Signal::zeros(n, 2),
+        );
+        ep.pairs[0].hand_command = Some(cmd);
+        ep.pairs[0].exec = Some(vec![0, 0, 1, 2, 1, 2, 3, 3]);
+        let rows = replay_rows(&ep, 3).unwrap();
+        let firsts: Vec<f64> = rows.iter().map(|r| r[0]).collect();
+        assert_eq!(firsts, vec![0.0, 20.0, 30.0, 60.0]);
+        assert_eq!(rows[3][1], 61.0);
+        assert!(replay_rows(&ep, 5).is_err());
+    }
+
+    #[test]
+    fn selections_are_judged_against_each_pairs_stage_order() {
+        let mut ep = cubic_trial(true);
+        let sel = |step, pair, skill: usize| nestdex_data::Event {
+            step,
+            pair: Some(pair),
+            kind: EventKind::Reselect,
+            value: skill as f64,
+        };
+        // Pair 0: grasp, then pinch (right), then pinch again; pair 1: pinch first (wrong).
+        ep.events = vec![sel(1, 0, 0), sel(2, 1, 1), sel(50, 0, 1), sel(90, 0, 1)];
+        let order = [SkillId(0), SkillId(1)];
+        let judged = judge_selections(&selections(&ep), &order);
+        let truths: Vec<(usize, usize)> = judged.iter().map(|j| (j.2, j.3)).collect();
+        assert_eq!(truths, vec![(0, 0), (1, 0), (1, 1), (1, 1)]);
+    }
+
+    #[test]
+    fn thumbnails_tell_left_from_right() {
+        let half = |left: bool| -> Vec<u8> {
+            let mut v = vec![0u8; 16 * 16 * 3];
+            for y in 0..16 {
+                for x in 0..16 {
+                    if (x < 8) == left {
+                        v[(y * 16 + x) * 3] = 255;
+                    }
+                }
+            }
+            v
+        };
+        let (a, b) = (half(true), half(false));
+        let mut enc = Thumbnail;
+        let ta = enc.encode(&ImageView::new(16, 16, &a).unwrap()).unwrap();
+        let tb = enc.encode(&ImageView::new(16, 16, &b).unwrap()).unwrap();
+        let dot = |x: &Tokens, y: &Tokens| -> f32 {
+            x.data.iter().zip(&y.data).map(|(p, q)| p * q).sum()
+        };
+        assert!((dot(&ta, &ta) - 1.0).abs() < 1e-5);
+        // Red on the left vs red on the right: after centring, the red cells are
+        // anti-correlated and outweigh the shared (dark) green and blue cells.
+        assert!(dot(&ta, &tb) < -0.1, "{}", dot(&ta, &tb));
+    }
+}

@@ -1,0 +1,260 @@
+//! Where a pipeline run keeps everything ([`Layout`]), the sizes it was started with
+//! ([`Plan`]), the policy variants of Table III ([`Variant`]) and the scene-seed offsets that
+//! keep collection, held-out and rollout scenes disjoint.
+
+use std::path::{Path, PathBuf};
+
+use nestdex_sim::tasks::TaskKind;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::{Error, Result};
+
+/// Sizes of one pipeline run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    /// quick, default or full.
+    pub mode: String,
+    /// Seed.
+    pub seed: u64,
+    /// Tasks, by name.
+    pub tasks: Vec<String>,
+    /// Skills the tasks need, in first-use order.
+    pub skills: Vec<String>,
+    /// Skill demonstrations per skill (paper: 10).
+    pub demos: usize,
+    /// Inner policy preset, steps, history h and horizon H_in.
+    pub inner: (String, usize, usize, usize),
+    /// Successful demonstrations wanted per task, and the attempt cap.
+    pub successes: usize,
+    /// Attempt cap of one collection.
+    pub attempts: usize,
+    /// H-VAE epochs.
+    pub hvae_epochs: usize,
+    /// Outer policy preset, step cap, batch and horizon H.
+    pub outer: (String, usize, usize, usize),
+    /// Successful held-out copilot demonstrations per task (collected on their own scenes,
+    /// never trained on): their loss is measured during outer training and decides when it
+    /// has converged.
+    pub held_out: usize,
+    /// Outer training stops once converged (mean held-out loss over the last 20 % of the
+    /// steps within 2 % of its minimum), never before this many steps; the cap is `outer.1`.
+    pub outer_min_steps: usize,
+    /// Held-out loss measured every this many outer steps.
+    pub eval_every: usize,
+    /// Rollouts per policy and task.
+    pub rollouts: usize,
+    /// Adjudicated trials per Q4 condition.
+    pub q4_trials: usize,
+    /// The baseline operator's finger wander.
+    pub hand_noise: f64,
+}
+
+impl Plan {
+    /// The plan of a `--quick` (tiny sizes), default or `--full` (every task) run with `seed`.
+    pub fn new(quick: bool, full: bool, seed: u64) -> Self {
+        let tasks: Vec<TaskKind> = if full {
+            TaskKind::ALL.to_vec()
+        } else {
+            vec![TaskKind::BottleGrasp]
+        };
+        let mut skills: Vec<String> = Vec::new();
+        for t in &tasks {
+            for s in t.skills() {
+                if !skills.iter().any(|k| k == s) {
+                    skills.push(s.to_string());
+                }
+            }
+        }
+        let tasks = tasks.iter().map(|t| t.name().to_string()).collect();
+        if quick {
+            Plan {
+                mode: if full { "quick-full" } else { "quick" }.into(),
+                seed,
+                tasks,
+                skills,
+                demos: 10,
+                inner: ("tiny".into(), 400, 10, 10),
+                successes: 3,
+                attempts: 6,
+                hvae_epochs: 10,
+                outer: ("tiny".into(), 40, 4, 8),
+                held_out: 1,
+                outer_min_steps: 40,
+                eval_every: 10,
+                rollouts: 2,
+                q4_trials: 3,
+                hand_noise: 0.1,
+            }
+        } else {
+            Plan {
+                mode: if full { "full" } else { "default" }.into(),
+                seed,
+                tasks,
+                skills,
+                demos: 10,
+                inner: ("tiny".into(), 1500, 10, 10),
+                successes: 20,
+                attempts: 100,
+                hvae_epochs: 100,
+                outer: ("tiny".into(), OUTER_STEP_CAP, 16, 100),
+                held_out: 5,
+                outer_min_steps: OUTER_MIN_STEPS,
+                eval_every: 50,
+                rollouts: 20,
+                q4_trials: 10,
+                hand_noise: 0.1,
+            }
+        }
+    }
+}
+
+/// The default plan's cap on outer-policy training steps (batch 16).
+const OUTER_STEP_CAP: usize = 1200;
+/// The default plan's least number of outer-policy training steps before convergence may stop
+/// it.
+const OUTER_MIN_STEPS: usize = 600;
+
+/// Seed offsets of the scene sets a pipeline run draws: the collection on `seed`, the held-out
+/// demonstrations on `seed + 250`, the rollouts on `seed + 500` (each episode `e` of a set
+/// seeded `s` plays scene `nestdex_sim::tasks::scene_seed(s, e)`, so the sets are disjoint).
+pub const HELD_OUT_SEED_OFFSET: u64 = 250;
+/// See [`HELD_OUT_SEED_OFFSET`].
+pub const ROLLOUT_SEED_OFFSET: u64 = 500;
+
+/// What a policy variant of Table III is trained on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Variant {
+    /// Copilot demonstrations, hand commands.
+    Copilot,
+    /// Copilot demonstrations, H-VAE latents.
+    CopilotHvae,
+    /// Baseline (direct-retargeting) demonstrations, hand commands.
+    Baseline,
+}
+
+impl Variant {
+    /// The three rows of Table III, in order.
+    pub const ALL: [Variant; 3] = [Variant::Copilot, Variant::CopilotHvae, Variant::Baseline];
+
+    /// Directory and stage name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::Copilot => "copilot",
+            Variant::CopilotHvae => "copilot-hvae",
+            Variant::Baseline => "baseline",
+        }
+    }
+
+    /// The row label of Table III.
+    pub fn label(self) -> &'static str {
+        match self {
+            Variant::Copilot => "Copilot, w/o H-VAE",
+            Variant::CopilotHvae => "Copilot, w/ H-VAE",
+            Variant::Baseline => "Baseline, w/o H-VAE",
+        }
+    }
+}
+
+/// Where a pipeline run keeps everything (the experiments read the same layout).
+#[derive(Clone, Debug)]
+pub struct Layout {
+    /// The run directory.
+    pub root: PathBuf,
+}
+
+impl Layout {
+    /// Skill demonstrations of `skill`.
+    pub fn demos(&self, skill: &str) -> PathBuf {
+        self.root.join("datasets").join("skill-demos").join(skill)
+    }
+    /// The inner policy of `skill`.
+    pub fn inner(&self, skill: &str) -> PathBuf {
+        self.root.join("policies").join("inner").join(skill)
+    }
+    /// The skills manifest.
+    pub fn skills(&self) -> PathBuf {
+        self.root.join("skills.json")
+    }
+    /// Copilot (`baseline` false) or baseline collection of `task`.
+    pub fn collection(&self, task: &str, baseline: bool) -> PathBuf {
+        let who = if baseline { "baseline" } else { "copilot" };
+        self.root.join("datasets").join(task).join(who)
+    }
+    /// Held-out copilot demonstrations of `task` (outer-policy validation).
+    pub fn held_out(&self, task: &str) -> PathBuf {
+        self.root.join("datasets").join(task).join("held-out")
+    }
+    /// The H-VAE of `task`.
+    pub fn hvae(&self, task: &str) -> PathBuf {
+        self.root.join("policies").join("hvae").join(task)
+    }
+    /// Outer policy `variant` of `task`.
+    pub fn outer(&self, task: &str, variant: Variant) -> PathBuf {
+        self.root
+            .join("policies")
+            .join("outer")
+            .join(task)
+            .join(variant.name())
+    }
+    /// Rollouts of outer policy `variant` on `task`.
+    pub fn rollouts(&self, task: &str, variant: Variant) -> PathBuf {
+        self.root.join("rollouts").join(task).join(variant.name())
+    }
+    /// The record of stage `name`.
+    pub fn stage(&self, name: &str) -> PathBuf {
+        self.root.join("stages").join(format!("{name}.json"))
+    }
+    /// The directory of experiment `name`.
+    pub fn experiment(&self, name: &str) -> PathBuf {
+        self.root.join("experiments").join(name)
+    }
+    /// The plan.
+    pub fn plan(&self) -> PathBuf {
+        self.root.join("plan.json")
+    }
+
+    /// The plan this run was started with.
+    pub fn read_plan(&self) -> Result<Plan> {
+        nestdex_nn::load_json(&self.plan()).map_err(|e| {
+            Error::Failed(format!(
+                "{e} (is {} a pipeline run directory?)",
+                self.root.display()
+            ))
+        })
+    }
+
+    /// The record of a finished stage, if there is one.
+    pub fn stage_record(&self, name: &str) -> Result<Option<Value>> {
+        let path = self.stage(name);
+        if !path.exists() {
+            return Ok(None);
+        }
+        nestdex_nn::load_json(&path)
+            .map(Some)
+            .map_err(|e| Error::Failed(e.to_string()))
+    }
+}
+
+/// A path as text (for command lines and reports).
+pub fn path_str(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// Writes `value` as pretty JSON to `path` atomically, creating its directory.
+pub fn write_json(path: &Path, value: &Value) -> Result<()> {
+    nestdex_nn::save_json(path, value).map_err(|e| Error::Failed(format!("writing {e}")))
+}
+
+/// Writes `bytes` to `path` atomically, creating its directory.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    nestdex_nn::write_atomic(path, bytes).map_err(|e| Error::Failed(format!("writing {e}")))
+}
+
+/// The process's peak resident memory (MiB), where the OS reports it.
+pub fn peak_memory_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}

@@ -1,0 +1,113 @@
+//! The NestDex paper's experiments on any platform, as functions: the copilot-style runs that
+//! collect demonstrations and run the Q4/Q6 trials ([`drive`]), autonomous rollouts of outer
+//! policies or open-loop replays ([`rollout`]), the layout and plan of a pipeline run
+//! ([`layout`]), the whole pipeline as a sequence of `nestdex` commands ([`pipeline`]), and the
+//! experiments Q1–Q6, the autonomy diagnostics and the report on a run directory
+//! ([`experiment`]).
+//!
+//! The pipeline and the diagnostics run their stages as `nestdex` command lines through a
+//! [`CommandRunner`] (the `nestdex` binary provides one that dispatches its subcommands in
+//! process), so every stage is printed as the command that reruns it alone. Everything else is
+//! a direct call: [`drive::collect`] and [`rollout::roll_out`] run on any
+//! [`nestdex_copilot::Platform`] — the simulator, the kinematic stub, or a robot cell.
+//!
+//! Errors are one [`Error`]: [`Error::Usage`] for a refused setting (the command line exits
+//! with status 2), everything else a failure while running (status 1).
+//!
+//! ```
+//! use nestdex_paper::layout::{Layout, Plan, Variant};
+//!
+//! let plan = Plan::new(true, false, 7);
+//! assert_eq!((plan.mode.as_str(), plan.seed), ("quick", 7));
+//! assert_eq!(plan.tasks, ["bottle-grasp"]);
+//! let run = Layout { root: "runs/a".into() };
+//! assert!(run.outer("bottle-grasp", Variant::CopilotHvae).ends_with("outer/bottle-grasp/copilot-hvae"));
+//! let e = nestdex_paper::usage::<()>("--trials must be at least 1").unwrap_err();
+//! assert_eq!(e.exit_code(), 2);
+//! ```
+
+pub mod demos;
+pub mod drive;
+pub mod experiment;
+pub mod layout;
+pub mod pipeline;
+pub mod platforms;
+pub mod rollout;
+pub mod table;
+pub mod train;
+
+/// What a command produced: text for people and a JSON value for scripts.
+#[derive(Clone, Debug)]
+pub struct Output {
+    /// Text for people.
+    pub text: String,
+    /// One JSON object for scripts (`--json`).
+    pub json: serde_json::Value,
+}
+
+/// Runs `nestdex` command lines (the pipeline's stages, the diagnostics' rollouts).
+pub trait CommandRunner {
+    /// Runs `nestdex ARGS…` and returns what it produced.
+    fn run(&mut self, args: &[String]) -> Result<Output>;
+    /// A progress line for people (the stage being run, a stage done earlier).
+    fn note(&mut self, line: &str);
+}
+
+/// Errors of the experiments and of the `nestdex` command line, each one line.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A setting refused (a value out of range, an unknown name, options that do not go
+    /// together): the command line exits with status 2.
+    #[error("{0}")]
+    Usage(String),
+    /// A failure while running (a missing or bad file, a device, training): status 1.
+    #[error("{0}")]
+    Failed(String),
+    /// A figure could not be drawn or written.
+    #[error(transparent)]
+    Plot(#[from] nestdex_plot::PlotError),
+    /// An evaluation measurement refused its input.
+    #[error(transparent)]
+    Eval(#[from] nestdex_eval::Error),
+    /// A collection or rollout stopped.
+    #[error(transparent)]
+    Run(#[from] nestdex_copilot::RunError),
+    /// A fault specification does not parse.
+    #[error("--inject-faults: {0}")]
+    FaultSpec(#[from] nestdex_hardware::inject::FaultSpecError),
+    /// The simulator does not know the task.
+    #[error(transparent)]
+    UnknownTask(#[from] nestdex_sim::platform::UnknownTask),
+}
+
+impl Error {
+    /// The process exit status this error ends a command with: 2 for a refused setting, 1
+    /// for a failure while running.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            Error::Usage(_)
+            | Error::FaultSpec(_)
+            | Error::UnknownTask(_)
+            | Error::Plot(nestdex_plot::PlotError::NoRerun { .. }) => 2,
+            _ => 1,
+        }
+    }
+}
+
+/// `Result` of this crate.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// A failure while running ([`Error::Failed`]) from a message.
+pub fn fail<T>(msg: impl Into<String>) -> Result<T> {
+    Err(Error::Failed(msg.into()))
+}
+
+/// A refused setting ([`Error::Usage`]) from a message.
+pub fn usage<T>(msg: impl Into<String>) -> Result<T> {
+    Err(Error::Usage(msg.into()))
+}
+
+/// Wraps a displayable error as a failure with `context`.
+pub(crate) fn err<E: std::fmt::Display>(context: String) -> impl FnOnce(E) -> Error {
+    move |e| Error::Failed(format!("{context}: {e}"))
+}

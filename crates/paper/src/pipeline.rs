@@ -1,0 +1,450 @@
+//! The whole pipeline on the simulator as a sequence of `nestdex` commands (`nestdex
+//! pipeline`).
+//!
+//! Each stage is one of the other subcommands, run through a [`CommandRunner`] with the
+//! arguments it prints (so any stage can be rerun alone by copying its line). A finished stage
+//! writes `DIR/stages/NAME.json` (its command, wall time and output); a rerun skips finished
+//! stages and reruns an interrupted one from scratch (its outputs are removed first), so an
+//! interrupted pipeline resumes from the last finished stage. `DIR/plan.json` pins the sizes:
+//! resuming with other settings is refused.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use nestdex_core::StopFlag;
+use serde_json::{Value, json};
+
+use crate::layout::{
+    HELD_OUT_SEED_OFFSET, Layout, Plan, ROLLOUT_SEED_OFFSET, Variant, path_str, peak_memory_mib,
+    write_json,
+};
+use crate::{CommandRunner, Error, Output, Result, fail, usage};
+
+/// What `nestdex pipeline` was asked for.
+#[derive(Clone, Debug, Default)]
+pub struct PipelineSpec {
+    /// Output directory: datasets, checkpoints, plots, report.md, results.json. A run there
+    /// with the same settings is resumed.
+    pub out: PathBuf,
+    /// Tiny sizes: a few minutes, for a first look and the tests.
+    pub quick: bool,
+    /// Every task and Q6.
+    pub full: bool,
+    /// Seed of the demonstrations, the scenes and the training.
+    pub seed: u64,
+    /// Delete an earlier run in `out` first instead of resuming it.
+    pub fresh: bool,
+    /// Pass `--quiet` to every stage.
+    pub quiet: bool,
+    /// A stop request (Ctrl-C): the stage in progress is not recorded as finished.
+    pub stop: Option<StopFlag>,
+}
+
+/// Runs the stages in order, skipping finished ones.
+struct Runner<'a> {
+    commands: &'a mut dyn CommandRunner,
+    stop: Option<StopFlag>,
+    layout: Layout,
+    quiet: bool,
+    done: usize,
+    ran: Vec<(String, f64, bool)>,
+}
+
+impl Runner<'_> {
+    /// Runs stage `name` (`nestdex ARGS`) unless it finished earlier; `outputs` are removed
+    /// before a (re)run. Returns the stage's output JSON.
+    fn stage(&mut self, name: &str, args: Vec<String>, outputs: &[PathBuf]) -> Result<Value> {
+        self.done += 1;
+        let line = format!("nestdex {}", args.join(" "));
+        if let Some(rec) = self.layout.stage_record(name)? {
+            self.commands
+                .note(&format!("[{:>2}] {name}: done earlier", self.done));
+            let seconds = rec["seconds"].as_f64().unwrap_or(0.0);
+            self.ran.push((name.to_string(), seconds, false));
+            return Ok(rec["output"].clone());
+        }
+        self.commands
+            .note(&format!("[{:>2}] {name}: {line}", self.done));
+        for out in outputs {
+            if out.is_dir() {
+                std::fs::remove_dir_all(out)
+                    .map_err(|e| Error::Failed(format!("removing {}: {e}", out.display())))?;
+            } else if out.exists() {
+                std::fs::remove_file(out)
+                    .map_err(|e| Error::Failed(format!("removing {}: {e}", out.display())))?;
+            }
+        }
+        let mut args = args;
+        if self.quiet {
+            args.push("--quiet".into());
+        }
+        let t0 = Instant::now();
+        let out: Output = self
+            .commands
+            .run(&args)
+            .map_err(|e| Error::Failed(format!("stage {name}: {e}")))?;
+        if self.stop.as_ref().is_some_and(StopFlag::is_requested) {
+            // What the stage saved is complete, but the stage is not: no record, so the next
+            // run redoes it.
+            return Err(Error::Failed(format!(
+                "interrupted during stage {name}; run the same command again to resume from it"
+            )));
+        }
+        let seconds = t0.elapsed().as_secs_f64();
+        let lines: Vec<&str> = out.text.lines().collect();
+        if lines.len() <= 4 {
+            for l in lines {
+                self.commands.note(&format!("     {l}"));
+            }
+        } else {
+            // An experiment's section: its heading, the rest is in the report.
+            self.commands.note(&format!(
+                "     {} (in the report)",
+                lines[0].trim_start_matches('#').trim()
+            ));
+        }
+        write_json(
+            &self.layout.stage(name),
+            &json!({ "name": name, "command": line, "seconds": seconds, "output": out.json }),
+        )?;
+        self.ran.push((name.to_string(), seconds, true));
+        Ok(out.json)
+    }
+
+    /// Records a stage that does not apply, with the reason.
+    fn skip(&mut self, name: &str, reason: &str) -> Result<()> {
+        self.done += 1;
+        self.commands
+            .note(&format!("[{:>2}] {name}: skipped ({reason})", self.done));
+        write_json(
+            &self.layout.stage(name),
+            &json!({ "name": name, "skipped": reason, "seconds": 0.0, "output": Value::Null }),
+        )?;
+        self.ran.push((name.to_string(), 0.0, false));
+        Ok(())
+    }
+}
+
+fn s<T: ToString>(v: T) -> String {
+    v.to_string()
+}
+
+/// Runs the pipeline `a` asks for, each stage through `commands`.
+pub fn run(a: &PipelineSpec, commands: &mut dyn CommandRunner) -> Result<Output> {
+    let plan = Plan::new(a.quick, a.full, a.seed);
+    let layout = Layout {
+        root: a.out.clone(),
+    };
+    if a.fresh && a.out.exists() {
+        std::fs::remove_dir_all(&a.out)
+            .map_err(|e| Error::Failed(format!("removing {}: {e}", a.out.display())))?;
+    }
+    if layout.plan().exists() {
+        let earlier = layout.read_plan()?;
+        if earlier != plan {
+            return usage(format!(
+                "{} holds a {} run with seed {} (tasks {:?}); this is a {} run with seed {}: add --fresh to start over, or choose another --out",
+                a.out.display(),
+                earlier.mode,
+                earlier.seed,
+                earlier.tasks,
+                plan.mode,
+                plan.seed
+            ));
+        }
+        commands.note(&format!("resuming the run in {}", a.out.display()));
+    } else {
+        std::fs::create_dir_all(&a.out)
+            .map_err(|e| Error::Failed(format!("creating {}: {e}", a.out.display())))?;
+        write_json(
+            &layout.plan(),
+            &serde_json::to_value(&plan).map_err(|e| Error::Failed(e.to_string()))?,
+        )?;
+    }
+    let t0 = Instant::now();
+    let mut r = Runner {
+        commands,
+        stop: a.stop.clone(),
+        layout: layout.clone(),
+        quiet: a.quiet,
+        done: 0,
+        ran: Vec::new(),
+    };
+    let seed = s(plan.seed);
+
+    // 1–2. Skill demonstrations and one inner policy per skill.
+    let mut manifest = Vec::new();
+    for skill in &plan.skills {
+        let demos = layout.demos(skill);
+        r.stage(
+            &format!("skill-demos-{skill}"),
+            vec![
+                s("skill-demos"),
+                s("--skill"),
+                s(skill),
+                s("--demos"),
+                s(plan.demos),
+                s("--seed"),
+                seed.clone(),
+                s("--out"),
+                path_str(&demos),
+            ],
+            std::slice::from_ref(&demos),
+        )?;
+        let inner = layout.inner(skill);
+        let (preset, steps, h, hh) = &plan.inner;
+        r.stage(
+            &format!("train-inner-{skill}"),
+            vec![
+                s("train-inner"),
+                s("--dataset"),
+                path_str(&demos),
+                s("--skill"),
+                s(skill),
+                s("--out"),
+                path_str(&inner),
+                s("--preset"),
+                s(preset),
+                s("--steps"),
+                s(steps),
+                s("--history"),
+                s(h),
+                s("--horizon"),
+                s(hh),
+                s("--seed"),
+                seed.clone(),
+            ],
+            std::slice::from_ref(&inner),
+        )?;
+        manifest.push(json!({
+            "name": skill,
+            "description": skill_description(skill),
+            // Relative to the manifest (the run directory can be moved).
+            "checkpoint": format!("policies/inner/{skill}"),
+        }));
+    }
+    write_json(&layout.skills(), &json!({ "skills": manifest }))?;
+
+    // 3–6 per task: collection (copilot and baseline), H-VAE, outer policies, rollouts.
+    for task in &plan.tasks {
+        let mut successes = [0u64; 2];
+        for (i, baseline) in [false, true].into_iter().enumerate() {
+            let out = layout.collection(task, baseline);
+            let mut args = vec![
+                s("collect"),
+                s("--task"),
+                s(task),
+                s("--skills"),
+                path_str(&layout.skills()),
+                s("--until"),
+                s(plan.successes),
+                s("--episodes"),
+                s(plan.attempts),
+                s("--seed"),
+                seed.clone(),
+                s("--out"),
+                path_str(&out),
+            ];
+            if baseline {
+                args.extend([
+                    s("--hand"),
+                    s("operator"),
+                    s("--hand-noise"),
+                    s(plan.hand_noise),
+                ]);
+            }
+            let name = if baseline { "baseline" } else { "collect" };
+            let v = r.stage(&format!("{name}-{task}"), args, std::slice::from_ref(&out))?;
+            successes[i] = v["summary"]["successes"].as_u64().unwrap_or(0);
+        }
+        let held_out = layout.held_out(task);
+        r.stage(
+            &format!("held-out-{task}"),
+            vec![
+                s("collect"),
+                s("--task"),
+                s(task),
+                s("--skills"),
+                path_str(&layout.skills()),
+                s("--until"),
+                s(plan.held_out),
+                s("--episodes"),
+                s(plan.held_out * 5),
+                s("--seed"),
+                s(plan.seed.wrapping_add(HELD_OUT_SEED_OFFSET)),
+                s("--out"),
+                path_str(&held_out),
+            ],
+            std::slice::from_ref(&held_out),
+        )?;
+        if successes[0] == 0 {
+            return fail(format!(
+                "task {task}: the copilot collected no successful demonstration in {} attempts; nothing to train the outer policy on (see {})",
+                plan.attempts,
+                layout.collection(task, false).display()
+            ));
+        }
+        let hvae = layout.hvae(task);
+        r.stage(
+            &format!("train-hvae-{task}"),
+            vec![
+                s("train-hvae"),
+                s("--dataset"),
+                path_str(&layout.collection(task, false)),
+                s("--out"),
+                path_str(&hvae),
+                s("--epochs"),
+                s(plan.hvae_epochs),
+                s("--all-pairs"),
+                s("--seed"),
+                seed.clone(),
+            ],
+            std::slice::from_ref(&hvae),
+        )?;
+        for variant in Variant::ALL {
+            let name = format!("train-outer-{task}-{}", variant.name());
+            if variant == Variant::Baseline && successes[1] == 0 {
+                r.skip(&name, "the baseline collected no successful demonstration")?;
+                r.skip(
+                    &format!("rollout-{task}-{}", variant.name()),
+                    "no baseline outer policy",
+                )?;
+                continue;
+            }
+            let policy = layout.outer(task, variant);
+            let (preset, steps, batch, horizon) = &plan.outer;
+            let mut args = vec![
+                s("train-outer"),
+                s("--dataset"),
+                path_str(&layout.collection(task, variant == Variant::Baseline)),
+                s("--out"),
+                path_str(&policy),
+                s("--preset"),
+                s(preset),
+                s("--steps"),
+                s(steps),
+                s("--batch"),
+                s(batch),
+                s("--horizon"),
+                s(horizon),
+                s("--held-out"),
+                path_str(&held_out),
+                s("--until-converged"),
+                s(plan.outer_min_steps),
+                s("--eval-every"),
+                s(plan.eval_every),
+                // Data-parallel over every core (docs/benchmarks.md).
+                s("--threads"),
+                s(0),
+                // Arm and hand positions (docs/benchmarks.md: arm efforts leave the training
+                // range in closed loop).
+                s("--state-features"),
+                s("positions"),
+                // Step checkpoints for the diagnostics' success-vs-steps curve.
+                s("--snapshots"),
+                [1, 2, 3]
+                    .map(|q| (plan.outer.1 * q / 4).to_string())
+                    .join(","),
+                s("--seed"),
+                seed.clone(),
+            ];
+            if variant == Variant::CopilotHvae {
+                args.extend([s("--hvae"), path_str(&hvae)]);
+            }
+            r.stage(&name, args, std::slice::from_ref(&policy))?;
+            let rollouts = layout.rollouts(task, variant);
+            let mut args = vec![
+                s("rollout"),
+                s("--task"),
+                s(task),
+                s("--policy"),
+                path_str(&policy),
+                s("--episodes"),
+                s(plan.rollouts),
+                s("--seed"),
+                s(plan.seed.wrapping_add(ROLLOUT_SEED_OFFSET)),
+                s("--out"),
+                path_str(&rollouts),
+            ];
+            if variant == Variant::CopilotHvae {
+                args.extend([s("--hvae"), path_str(&hvae)]);
+            }
+            r.stage(
+                &format!("rollout-{task}-{}", variant.name()),
+                args,
+                std::slice::from_ref(&rollouts),
+            )?;
+        }
+    }
+
+    // 7. The experiments that run trials of their own, then the report.
+    let run_dir = path_str(&a.out);
+    r.stage(
+        "experiment-q4",
+        vec![
+            s("experiment"),
+            s("q4"),
+            s("--run"),
+            run_dir.clone(),
+            s("--trials"),
+            s(plan.q4_trials),
+        ],
+        &[layout.experiment("q4")],
+    )?;
+    r.stage(
+        "experiment-q5",
+        vec![s("experiment"), s("q5"), s("--run"), run_dir.clone()],
+        &[layout.experiment("q5")],
+    )?;
+    if plan
+        .tasks
+        .iter()
+        .any(|t| t == "two-stage" || t == "bimanual-lift")
+    {
+        r.stage(
+            "experiment-q6",
+            vec![s("experiment"), s("q6"), s("--run"), run_dir.clone()],
+            &[layout.experiment("q6")],
+        )?;
+    }
+    let total = t0.elapsed().as_secs_f64();
+    let peak = peak_memory_mib();
+    let stages: Vec<Value> = r
+        .ran
+        .iter()
+        .map(|(n, sec, now)| json!({"stage": n, "seconds": sec, "ran_now": now}))
+        .collect();
+    write_json(
+        &a.out.join("stages").join("timing.json"),
+        &json!({ "total_s": total, "peak_memory_mib": peak, "stages": stages }),
+    )?;
+    let report = r.commands.run(&[
+        "experiment".to_string(),
+        "report".into(),
+        "--run".into(),
+        run_dir.clone(),
+    ])?;
+    let mut text = String::new();
+    text.push_str(&format!(
+        "pipeline ({} mode, seed {}): {} stages in {:.0} s (this invocation), peak memory {}\n",
+        plan.mode,
+        plan.seed,
+        r.done,
+        total,
+        peak.map_or("n/a".into(), |m| format!("{m:.0} MiB"))
+    ));
+    text.push_str(&report.text);
+    Ok(Output {
+        text,
+        json: json!({ "plan": plan, "total_s": total, "peak_memory_mib": peak, "stages": stages, "report": report.json }),
+    })
+}
+
+/// The text a skill selector sees for each built-in skill.
+fn skill_description(skill: &str) -> &'static str {
+    match skill {
+        "grasp" => "close the whole hand around the object (power grasp)",
+        "pinch" => "pinch the small object between thumb and index finger",
+        _ => "a hand skill",
+    }
+}

@@ -1,0 +1,509 @@
+//! Training from datasets: one inner policy per skill ([`train_inner`]), the H-VAE
+//! ([`train_hvae`]) and the outer policy ([`train_outer`], on hand commands or H-VAE latents,
+//! its own small encoder or a frozen DINOv3 one), as `nestdex train-*` runs them, with the
+//! dataset checks those commands make (a skill the dataset lacks, no successful episode, a
+//! held-out set recorded differently) as named errors.
+
+use std::path::{Path, PathBuf};
+
+use nestdex_act::{
+    ArmActions, Convergence, InnerOptions, OuterOptions, Preset, SkillInfo, StateFeatures,
+    TrainConfig, train_inner_with, train_outer_with,
+};
+use nestdex_data::{Dataset, Episode};
+use nestdex_hvae::{Hvae, HvaeConfig};
+use serde_json::json;
+
+use crate::{Error, Output, Result, err, fail, usage};
+
+/// Options shared by the training commands.
+#[derive(Clone, Debug)]
+pub struct TrainCommon {
+    /// Model preset: paper, small or tiny.
+    pub preset: String,
+    /// Optimiser steps (default: the preset's).
+    pub steps: Option<usize>,
+    /// Batch size (default: the preset's).
+    pub batch: Option<usize>,
+    /// Learning rate (default: the preset's).
+    pub lr: Option<f64>,
+    /// Seed.
+    pub seed: u64,
+    /// cpu, or cuda / cuda:N (built with --features cuda).
+    pub device: String,
+    /// CPU threads for training (0: one per core); each batch is split over them (data-parallel).
+    pub threads: usize,
+    /// Hide the progress bar.
+    pub quiet: bool,
+    /// Also save a checkpoint every this many steps (0: only at the end); each save is
+    /// complete on its own, so a crash loses at most this many steps.
+    pub save_every: usize,
+    /// Start from step 0 even if the output directory holds a checkpoint (it is replaced at
+    /// the first save). Without it, a checkpoint there is resumed, or training refuses.
+    pub fresh: bool,
+    /// A stop request (Ctrl-C): training saves what it has and stops.
+    pub stop: Option<nestdex_core::StopFlag>,
+}
+
+/// What `nestdex train-inner` is asked for.
+#[derive(Clone, Debug)]
+pub struct TrainInnerSpec {
+    /// Skill-demonstration dataset.
+    pub dataset: PathBuf,
+    /// The skill to train (episodes whose `skill` metadata names it, or every episode of a
+    /// single-skill dataset).
+    pub skill: String,
+    /// Output policy directory (an existing checkpoint there is resumed).
+    pub out: PathBuf,
+    /// The text a skill selector sees (default: the skill name).
+    pub description: Option<String>,
+    /// History length h.
+    pub history: usize,
+    /// Chunk horizon H_in.
+    pub horizon: usize,
+    /// Which arm–hand pair's hand to learn.
+    pub pair: usize,
+    /// The shared training settings.
+    pub common: TrainCommon,
+}
+
+/// What `nestdex train-hvae` is asked for.
+#[derive(Clone, Debug)]
+pub struct TrainHvaeSpec {
+    /// Complete-task dataset (hand commands after the guards are the training data).
+    pub dataset: PathBuf,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Which arm–hand pair's hand.
+    pub pair: usize,
+    /// Train on every episode, not only those labelled successful.
+    pub all_episodes: bool,
+    /// Pool the hand commands of every pair (same hand model on each arm, as in the bimanual
+    /// task) instead of `--pair`'s alone.
+    pub all_pairs: bool,
+    /// Epochs (paper: 100).
+    pub epochs: usize,
+    /// β, the weight of the KL term in the negative ELBO (½·summed squared reconstruction
+    /// error of the standardised command + β·KL); default 1, the original VAE's objective
+    /// (`HvaeConfig::default`).
+    pub kl_weight: Option<f64>,
+    /// Batch size (paper: 512).
+    pub batch: usize,
+    /// Seed.
+    pub seed: u64,
+    /// cpu, or cuda / cuda:N.
+    pub device: String,
+    /// Hide the progress bar.
+    pub quiet: bool,
+    /// Replace an H-VAE already in the output directory (without it, that is an error).
+    pub fresh: bool,
+    /// A stop request (Ctrl-C): training saves what it has and stops.
+    pub stop: Option<nestdex_core::StopFlag>,
+}
+
+/// What `nestdex train-outer` is asked for.
+#[derive(Clone, Debug)]
+pub struct TrainOuterSpec {
+    /// Complete-task dataset.
+    pub dataset: PathBuf,
+    /// An H-VAE directory: train on its hand latents instead of hand commands.
+    pub hvae: Option<PathBuf>,
+    /// Output policy directory (an existing checkpoint there is resumed).
+    pub out: PathBuf,
+    /// Chunk horizon H (paper: 100).
+    pub horizon: usize,
+    /// A DINOv3 checkpoint directory: the policy sees this frozen encoder's tokens, embedded
+    /// once into the dataset's embedding cache (built or refreshed as needed), instead of
+    /// training its own small encoder.
+    pub encoder: Option<PathBuf>,
+    /// The encoder's input size (pixels, square; a multiple of its patch size).
+    pub encoder_size: usize,
+    /// Train on every episode, not only those labelled successful.
+    pub all_episodes: bool,
+    /// Arm actions: `absolute` (the command sent, the paper's) or `relative` (the command minus
+    /// the measured arm position when the chunk is predicted).
+    pub arm_actions: String,
+    /// Held-out demonstrations (a dataset recorded like `--dataset`, its successful episodes):
+    /// their loss is measured during training and reported.
+    pub held_out: Option<PathBuf>,
+    /// Measure the held-out loss every this many steps.
+    pub eval_every: usize,
+    /// Held-out samples per measurement (evenly spaced over the held-out demonstrations).
+    pub eval_samples: usize,
+    /// Stop once the mean held-out loss over the last 20 % of the steps is within 2 % of its
+    /// minimum (needs --held-out; --steps stays the cap; never before this many steps).
+    pub until_converged: Option<usize>,
+    /// Keep the checkpoints at these step counts as OUT/steps/N/ (comma-separated).
+    pub snapshots: Vec<usize>,
+    /// Random-shift augmentation: shift each training frame by up to this many pixels along
+    /// each axis, edges repeated (0: off; at most 16).
+    pub image_shift: usize,
+    /// Robot-state features the policy reads: `positions` (arm and hand q), `no-arm-effort`
+    /// or `all` (arm q, arm effort, hand q, hand effort).
+    pub state_features: String,
+    /// The shared training settings.
+    pub common: TrainCommon,
+}
+
+impl TrainCommon {
+    fn train_config(&self, base: &TrainConfig) -> TrainConfig {
+        TrainConfig {
+            steps: self.steps.unwrap_or(base.steps),
+            batch: self.batch.unwrap_or(base.batch),
+            lr: self.lr.unwrap_or(base.lr),
+            seed: self.seed,
+            warmup: if self.steps.is_some_and(|s| s < base.warmup * 4) {
+                0
+            } else {
+                base.warmup
+            },
+            checkpoint_every: self.save_every,
+            ..base.clone()
+        }
+    }
+}
+
+fn open(path: &Path) -> Result<(Dataset, Vec<Episode>)> {
+    let ds = Dataset::open(path).map_err(err(format!("dataset {}", path.display())))?;
+    let eps = ds
+        .load_all()
+        .map_err(err(format!("dataset {}", path.display())))?;
+    Ok((ds, eps))
+}
+
+/// The demonstrations a task-level model learns from: the successful episodes when any episode
+/// carries a success label (failed and unlabelled attempts stay in the dataset but are not
+/// imitated), or every episode with `all`.
+fn demonstrations(path: &std::path::Path, eps: Vec<Episode>, all: bool) -> Result<Vec<Episode>> {
+    if all || eps.iter().all(|e| e.success.is_none()) {
+        return Ok(eps);
+    }
+    let n = eps.len();
+    let ok: Vec<Episode> = eps
+        .into_iter()
+        .filter(|e| e.success == Some(true))
+        .collect();
+    if ok.is_empty() {
+        return fail(format!(
+            "dataset {}: none of its {n} episodes succeeded (nothing to imitate; --all-episodes trains on them anyway)",
+            path.display()
+        ));
+    }
+    Ok(ok)
+}
+
+/// Trains one inner policy on a skill's demonstrations (`nestdex train-inner`).
+pub fn train_inner(a: &TrainInnerSpec) -> Result<Output> {
+    let preset =
+        Preset::named(&a.common.preset).map_err(|e| Error::Usage(format!("--preset: {e}")))?;
+    let device = nestdex_nn::parse_device(&a.common.device)
+        .map_err(|e| Error::Usage(format!("--device: {e}")))?;
+    let (ds, eps) = open(&a.dataset)?;
+    let tagged = eps.iter().any(|e| e.metadata.contains_key("skill"));
+    let chosen: Vec<Episode> = if tagged {
+        eps.into_iter()
+            .filter(|e| e.metadata.get("skill").map(String::as_str) == Some(a.skill.as_str()))
+            .collect()
+    } else if ds.description().skills.is_empty() || ds.description().skills == [a.skill.clone()] {
+        eps
+    } else {
+        return usage(format!(
+            "dataset {}: no episode of skill '{}' (it holds skills {:?} and its episodes carry no 'skill' metadata)",
+            a.dataset.display(),
+            a.skill,
+            ds.description().skills
+        ));
+    };
+    if chosen.is_empty() {
+        return usage(format!(
+            "dataset {}: no episode of skill '{}'",
+            a.dataset.display(),
+            a.skill
+        ));
+    }
+    let pair = ds
+        .description()
+        .pairs
+        .get(a.pair)
+        .ok_or_else(|| Error::Failed(format!("dataset has no pair {}", a.pair)))?;
+    let skill = SkillInfo {
+        name: a.skill.clone(),
+        description: a.description.clone().unwrap_or_else(|| a.skill.clone()),
+        joint_names: pair.hand_joints.clone(),
+    };
+    let cfg = a.common.train_config(&preset.inner_train);
+    let r = train_inner_with(
+        &chosen,
+        a.pair,
+        &skill,
+        &preset.transformer,
+        a.history,
+        a.horizon,
+        &cfg,
+        &InnerOptions {
+            fresh: a.common.fresh,
+            stop: a.common.stop.clone(),
+        },
+        &device,
+        &a.out,
+        !a.common.quiet,
+    )
+    .map_err(err(format!("training inner policy '{}'", a.skill)))?;
+    Ok(Output {
+        text: format!(
+            "inner policy '{}' ({} demos, preset {}): loss {:.4} → {:.4} over {} steps, {:.0} samples/s\nwrote {}",
+            a.skill,
+            chosen.len(),
+            preset.name,
+            r.initial_loss,
+            r.final_loss,
+            r.steps,
+            r.samples_per_second,
+            a.out.display()
+        ),
+        json: json!({ "skill": a.skill, "demos": chosen.len(), "steps": r.steps, "initial_loss": r.initial_loss,
+                      "final_loss": r.final_loss, "samples_per_second": r.samples_per_second, "out": a.out }),
+    })
+}
+
+/// Trains the H-VAE on a dataset's hand commands (`nestdex train-hvae`).
+pub fn train_hvae(a: &TrainHvaeSpec) -> Result<Output> {
+    let device =
+        nestdex_nn::parse_device(&a.device).map_err(|e| Error::Usage(format!("--device: {e}")))?;
+    let (ds, eps) = open(&a.dataset)?;
+    let eps = demonstrations(&a.dataset, eps, a.all_episodes)?;
+    let pair = ds
+        .description()
+        .pairs
+        .get(a.pair)
+        .ok_or_else(|| Error::Failed(format!("dataset has no pair {}", a.pair)))?;
+    let pairs: Vec<usize> = if a.all_pairs {
+        let d = ds.description();
+        if let Some(k) = d.pairs.iter().position(|p| p.hand_dof() != pair.hand_dof()) {
+            return fail(format!(
+                "--all-pairs: pair {k} has {} hand joints, pair {} has {}",
+                d.pairs[k].hand_dof(),
+                a.pair,
+                pair.hand_dof()
+            ));
+        }
+        (0..d.pairs.len()).collect()
+    } else {
+        vec![a.pair]
+    };
+    let mut commands = Vec::new();
+    for (i, e) in eps.iter().enumerate() {
+        for &k in &pairs {
+            match &e.pairs[k].hand_command {
+                Some(c) => commands.extend_from_slice(c.as_slice()),
+                None => {
+                    return fail(format!(
+                        "dataset {}: episode {i} has no hand commands for pair {k}",
+                        a.dataset.display()
+                    ));
+                }
+            }
+        }
+    }
+    if commands.is_empty() {
+        return fail(format!(
+            "dataset {} has no hand commands",
+            a.dataset.display()
+        ));
+    }
+    let cfg = HvaeConfig {
+        command_dim: pair.hand_dof(),
+        epochs: a.epochs,
+        batch: a.batch,
+        seed: a.seed,
+        kl_weight: a.kl_weight.unwrap_or(HvaeConfig::default().kl_weight),
+        ..HvaeConfig::default()
+    };
+    if !a.fresh
+        && nestdex_nn::Checkpoint::open(&a.out).is_ok_and(|c| c.has(nestdex_hvae::CONFIG_FILE))
+    {
+        return usage(format!(
+            "{} already holds an H-VAE (train-hvae does not resume one): pass --fresh to replace it",
+            a.out.display()
+        ));
+    }
+    let (vae, r) = Hvae::train_with(&commands, &cfg, &device, !a.quiet, a.stop.as_ref())
+        .map_err(err("training the H-VAE".into()))?;
+    if r.epochs == 0 {
+        return fail("interrupted before the first epoch: nothing was trained or saved");
+    }
+    vae.save(&a.out).map_err(err("saving the H-VAE".into()))?;
+    let n = commands.len() / pair.hand_dof();
+    Ok(Output {
+        text: format!(
+            "H-VAE ({n} hand commands of {} episodes, {} → {}): reconstruction {:.4} → {:.4}, KL {:.3}, {:.1} s{}\nwrote {}",
+            eps.len(),
+            cfg.command_dim,
+            cfg.latent_dim,
+            r.initial_recon,
+            r.final_recon,
+            r.final_kl,
+            r.seconds,
+            if r.interrupted {
+                format!(", interrupted after {} of {} epochs", r.epochs, cfg.epochs)
+            } else {
+                String::new()
+            },
+            a.out.display()
+        ),
+        json: json!({ "commands": n, "episodes": eps.len(), "initial_recon": r.initial_recon, "final_recon": r.final_recon,
+                      "final_kl": r.final_kl, "seconds": r.seconds, "epochs": r.epochs, "interrupted": r.interrupted, "out": a.out }),
+    })
+}
+
+/// Trains an outer policy on hand commands or H-VAE latents (`nestdex train-outer`).
+pub fn train_outer(a: &TrainOuterSpec) -> Result<Output> {
+    let preset =
+        Preset::named(&a.common.preset).map_err(|e| Error::Usage(format!("--preset: {e}")))?;
+    let device = nestdex_nn::parse_device(&a.common.device)
+        .map_err(|e| Error::Usage(format!("--device: {e}")))?;
+    let (ds, all) = open(&a.dataset)?;
+    let total = all.len();
+    let eps = demonstrations(&a.dataset, all, a.all_episodes)?;
+    if a.encoder.is_some() && eps.len() != total {
+        return usage(format!(
+            "dataset {}: with --encoder the outer policy reads the embedding cache of every episode; {} of {total} succeeded — pass --all-episodes, or collect the successful ones into their own dataset",
+            a.dataset.display(),
+            eps.len()
+        ));
+    }
+    let vae = match &a.hvae {
+        Some(dir) => {
+            Some(Hvae::load(dir, &device).map_err(err(format!("H-VAE {}", dir.display())))?)
+        }
+        None => None,
+    };
+    let cfg = a.common.train_config(&preset.outer_train);
+    let codec = vae.as_ref().map(|v| v as &dyn nestdex_core::ActionCodec);
+    let held_out = match &a.held_out {
+        Some(dir) => {
+            let (hds, heps) = open(dir)?;
+            if hds.description().pairs != ds.description().pairs
+                || hds.description().cameras != ds.description().cameras
+            {
+                return fail(format!(
+                    "held-out dataset {} was recorded with other pairs or cameras than {}",
+                    dir.display(),
+                    a.dataset.display()
+                ));
+            }
+            demonstrations(dir, heps, a.all_episodes)?
+        }
+        None => Vec::new(),
+    };
+    if a.until_converged.is_some() && held_out.is_empty() {
+        return usage("--until-converged needs --held-out DATASET");
+    }
+    let options = OuterOptions {
+        arm_actions: ArmActions::named(&a.arm_actions).map_err(err("--arm-actions".into()))?,
+        held_out: &held_out,
+        eval_every: a.eval_every,
+        eval_samples: a.eval_samples,
+        converge: a.until_converged.map(|min_steps| Convergence {
+            min_steps,
+            ..Convergence::default()
+        }),
+        snapshots: a.snapshots.clone(),
+        fresh: a.common.fresh,
+        stop: a.common.stop.clone(),
+        image_shift: a.image_shift,
+        state_features: StateFeatures::named(&a.state_features)
+            .map_err(err("--state-features".into()))?,
+    };
+    if a.encoder.is_some() && (!held_out.is_empty() || options.arm_actions != ArmActions::Absolute)
+    {
+        return usage("--encoder does not combine with --held-out or --arm-actions relative yet");
+    }
+    let r = match &a.encoder {
+        None => nestdex_nn::with_threads(a.common.threads, || {
+            let codec = vae.as_ref().map(|v| v as &dyn nestdex_core::ActionCodec);
+            train_outer_with(
+                &eps,
+                ds.description(),
+                codec,
+                &preset.transformer,
+                a.horizon,
+                &cfg,
+                &options,
+                &device,
+                &a.out,
+                !a.common.quiet,
+            )
+        })
+        .map_err(err("--threads".into()))?,
+        Some(dir) => {
+            let mut enc = crate::rollout::load_encoder(dir, a.encoder_size)?;
+            let mut caches = Vec::new();
+            for cam in &ds.description().cameras {
+                let (cache, _) =
+                    nestdex_vision::EmbeddingCache::build_or_load(&a.dataset, &cam.name, &mut enc)
+                        .map_err(err(format!("embedding camera '{}'", cam.name)))?;
+                caches.push(cache);
+            }
+            nestdex_act::train_outer_frozen(
+                &eps,
+                ds.description(),
+                &caches,
+                codec,
+                &preset.transformer,
+                a.horizon,
+                &cfg,
+                &device,
+                &a.out,
+                !a.common.quiet,
+            )
+        }
+    }
+    .map_err(err("training the outer policy".into()))?;
+    let held_text = match (r.held_out.first(), r.held_out.last()) {
+        (Some(f), Some(l)) => format!(
+            "; held-out loss {:.4} → {:.4} (arm {:.4}, hand {:.4}){}",
+            f.loss,
+            l.loss,
+            l.arm,
+            l.hand,
+            r.converged_at
+                .map_or(String::new(), |s| format!(", converged at step {s}"))
+        ),
+        _ => String::new(),
+    };
+    Ok(Output {
+        text: format!(
+            "outer policy ({} episodes, {}, preset {}): loss {:.4} → {:.4} over {} steps, {:.0} samples/s{held_text}\nwrote {}",
+            eps.len(),
+            if vae.is_some() {
+                "H-VAE latents"
+            } else {
+                "hand commands"
+            },
+            preset.name,
+            r.initial_loss,
+            r.final_loss,
+            r.steps,
+            r.samples_per_second,
+            a.out.display()
+        ),
+        json: json!({ "episodes": eps.len(), "hvae": a.hvae, "encoder": a.encoder, "steps": r.steps, "initial_loss": r.initial_loss,
+                      "final_loss": r.final_loss, "samples_per_second": r.samples_per_second, "out": a.out,
+                      "arm_actions": a.arm_actions, "held_out_episodes": held_out.len(),
+                      "losses": r.losses, "held_out": r.held_out, "converged_at": r.converged_at }),
+    })
+}
+
+/// What `nestdex dataset info` says about the dataset in `dir`.
+pub fn dataset_info(dir: &Path) -> Result<Output> {
+    let ds = Dataset::open(dir).map_err(err(format!("dataset {}", dir.display())))?;
+    let info = ds
+        .info()
+        .map_err(err(format!("dataset {}", dir.display())))?;
+    let json = serde_json::to_value(&info).map_err(err("dataset info".into()))?;
+    Ok(Output {
+        text: format!("{}: {info}", dir.display()),
+        json,
+    })
+}
