@@ -5,6 +5,8 @@
 use std::path::PathBuf;
 
 use clap::Args;
+
+use crate::choices::{EnsembleChoice, HandChoice, PlatformChoice, name};
 use nestdex_hardware::inject::{FaultSpec, FaultyFactory};
 use nestdex_paper::drive::{CollectSpec, RunOptions, collect};
 use nestdex_paper::platforms::{self as platform, PlatformKind, check_platform};
@@ -16,8 +18,8 @@ use crate::{CliResult, Output, usage};
 #[derive(Args, Debug, Clone)]
 pub struct RunCommon {
     /// Platform: `sim` (the simulator) or `stub` (the kinematic stub).
-    #[arg(long, default_value = "sim")]
-    pub(crate) platform: String,
+    #[arg(long, value_enum, default_value = "sim")]
+    pub(crate) platform: PlatformChoice,
     /// Task name (sim: bottle-grasp, pick-place, two-stage, bimanual-lift; stub: reach).
     #[arg(long)]
     pub(crate) task: String,
@@ -76,15 +78,15 @@ pub struct CollectArgs {
     until: Option<usize>,
     /// What drives the hand: `skills` (the copilot: the manifest's inner policies) or
     /// `operator` (the direct-retargeting baseline: the operator's own noisy hand, retargeted).
-    #[arg(long, default_value = "skills")]
-    hand: String,
+    #[arg(long, value_enum, default_value = "skills")]
+    hand: HandChoice,
     /// With `--hand operator`: the operator's finger wander (standard deviation, as a
     /// fraction of the closure range).
     #[arg(long, default_value_t = 0.1)]
     hand_noise: f64,
     /// With `--hand skills`: `temporal` (Eq. 2) or `first` (the first action of each chunk).
-    #[arg(long, default_value = "temporal")]
-    ensemble: String,
+    #[arg(long, value_enum, default_value = "temporal")]
+    ensemble: EnsembleChoice,
     /// Inject device faults, e.g. `timeout=0.01,nan=0.001,stale=0.01,disconnect@step=900`:
     /// rates per device exchange on every device, and pair 0's hand disconnecting at a step.
     /// Drawn from `--seed`.
@@ -107,8 +109,8 @@ pub struct RolloutArgs {
     #[arg(long)]
     hvae: Option<PathBuf>,
     /// `temporal` (Eq. 2) or `first` (the first action of the latest chunk).
-    #[arg(long, default_value = "temporal")]
-    ensemble: String,
+    #[arg(long, value_enum, default_value = "temporal")]
+    ensemble: EnsembleChoice,
     /// The DINOv3 checkpoint directory a policy trained with `train-outer --encoder` needs.
     #[arg(long)]
     encoder: Option<PathBuf>,
@@ -131,6 +133,9 @@ pub struct RolloutArgs {
     /// step limit); for quick checks, not for reported results.
     #[arg(long)]
     max_steps: Option<usize>,
+    /// Inject device faults as `collect --inject-faults` does (the arm, hand and camera).
+    #[arg(long)]
+    inject_faults: Option<String>,
 }
 
 /// Runs `nestdex collect`.
@@ -145,7 +150,7 @@ pub fn collect_cmd(a: CollectArgs) -> CliResult<Output> {
         .map(FaultSpec::parse)
         .transpose()?;
     let (task, seed) = (a.common.task.as_str(), a.common.seed);
-    match (check_platform(&a.common.platform)?, faults) {
+    match (check_platform(&name(&a.common.platform))?, faults) {
         (PlatformKind::Stub, None) => collect(platform::stub(task, seed)?, a.spec()),
         (PlatformKind::Sim, None) => collect(platform::sim(task, seed)?, a.spec()),
         (PlatformKind::Stub, Some(f)) => collect(
@@ -166,12 +171,22 @@ pub fn rollout_cmd(mut a: RolloutArgs) -> CliResult<Output> {
     }
     a.common.options().validate()?;
     let (task, seed) = (a.common.task.as_str(), a.common.seed);
-    match check_platform(&a.common.platform)? {
-        PlatformKind::Stub => roll_out(platform::stub(task, seed)?, a.spec()),
-        PlatformKind::Sim => {
-            let p = platform::sim(task, seed)?.with_scene_seeds(a.scene_seeds.clone());
-            roll_out(p, a.spec())
-        }
+    let faults = a
+        .inject_faults
+        .as_deref()
+        .map(FaultSpec::parse)
+        .transpose()?;
+    let sim = |a: &RolloutArgs| -> CliResult<_> {
+        Ok(platform::sim(task, seed)?.with_scene_seeds(a.scene_seeds.clone()))
+    };
+    match (check_platform(&name(&a.common.platform))?, faults) {
+        (PlatformKind::Stub, None) => roll_out(platform::stub(task, seed)?, a.spec()),
+        (PlatformKind::Sim, None) => roll_out(sim(&a)?, a.spec()),
+        (PlatformKind::Stub, Some(f)) => roll_out(
+            FaultyFactory::new(platform::stub(task, seed)?, f, seed),
+            a.spec(),
+        ),
+        (PlatformKind::Sim, Some(f)) => roll_out(FaultyFactory::new(sim(&a)?, f, seed), a.spec()),
     }
 }
 
@@ -184,9 +199,9 @@ impl CollectArgs {
             select: self.select.clone(),
             out: self.out.clone(),
             until: self.until,
-            hand: self.hand.clone(),
+            hand: name(&self.hand),
             hand_noise: self.hand_noise,
-            ensemble: self.ensemble.clone(),
+            ensemble: name(&self.ensemble),
             stop_on_fault: self.stop_on_fault,
         }
     }
@@ -199,7 +214,7 @@ impl RolloutArgs {
             common: self.common.options(),
             policy: self.policy.clone(),
             hvae: self.hvae.clone(),
-            ensemble: self.ensemble.clone(),
+            ensemble: name(&self.ensemble),
             encoder: self.encoder.clone(),
             encoder_size: self.encoder_size,
             out: self.out.clone(),

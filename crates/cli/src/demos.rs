@@ -7,6 +7,8 @@
 use std::path::PathBuf;
 
 use clap::Args;
+
+use crate::choices::{SkillChoice, name};
 use nestdex_paper::demos::{SkillDemosSpec, skill_demos};
 
 use crate::{CliResult, Output};
@@ -15,8 +17,8 @@ use crate::{CliResult, Output};
 #[derive(Args, Debug)]
 pub struct SkillDemosArgs {
     /// The skill the human demonstrates: grasp or pinch.
-    #[arg(long)]
-    skill: String,
+    #[arg(long, value_enum)]
+    skill: SkillChoice,
     /// Objects, comma-separated, used in turn (demo i uses object i mod count): any of
     /// scallion, bottle, radish, cup.
     #[arg(
@@ -42,7 +44,7 @@ pub struct SkillDemosArgs {
 /// Runs `nestdex skill-demos`.
 pub fn skill_demos_cmd(a: SkillDemosArgs) -> CliResult<Output> {
     skill_demos(&SkillDemosSpec {
-        skill: a.skill,
+        skill: name(&a.skill),
         objects: a.objects,
         demos: a.demos,
         seed: a.seed,

@@ -3,6 +3,8 @@
 use std::path::PathBuf;
 
 use clap::Args;
+
+use crate::choices::{DtypeChoice, name};
 use nestdex_vision::{Dinov3Vit, Preprocess, parse_dtype, read_png};
 
 use crate::{CliError, CliResult, Output, usage};
@@ -24,8 +26,8 @@ pub struct EmbedArgs {
     #[arg(long, default_value = "cpu")]
     device: String,
     /// Compute dtype: f32, f16 or bf16 (f16/bf16 are meant for CUDA).
-    #[arg(long, default_value = "f32")]
-    dtype: String,
+    #[arg(long, value_enum, default_value = "f32")]
+    dtype: DtypeChoice,
 }
 
 fn err<E: std::fmt::Display>(context: String) -> impl FnOnce(E) -> CliError {
@@ -35,7 +37,8 @@ fn err<E: std::fmt::Display>(context: String) -> impl FnOnce(E) -> CliError {
 /// Runs `nestdex embed`: loads the checkpoint, embeds the image and summarises the tokens
 /// (`--json`: `{"tokens": [N, D], "cls": […], "registers_mean": […], "patch_mean": […]}`).
 pub fn run(args: EmbedArgs) -> CliResult<Output> {
-    let dtype = parse_dtype(&args.dtype).map_err(|e| CliError::Usage(format!("--dtype: {e}")))?;
+    let dtype =
+        parse_dtype(&name(&args.dtype)).map_err(|e| CliError::Usage(format!("--dtype: {e}")))?;
     let device = nestdex_nn::parse_device(&args.device)
         .map_err(|e| CliError::Usage(format!("--device: {e}")))?;
     let src = args.weights.display().to_string();

@@ -4,6 +4,8 @@
 use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
+
+use crate::choices::{ArmActionsChoice, PresetChoice, StateFeaturesChoice, name};
 use nestdex_paper::train::{self, TrainCommon, TrainHvaeSpec, TrainInnerSpec, TrainOuterSpec};
 
 use crate::{CliResult, Output};
@@ -12,8 +14,8 @@ use crate::{CliResult, Output};
 #[derive(Args, Debug)]
 pub struct CommonTrain {
     /// Model preset: paper, small or tiny.
-    #[arg(long, default_value = "small")]
-    preset: String,
+    #[arg(long, value_enum, default_value = "small")]
+    preset: PresetChoice,
     /// Optimiser steps (default: the preset's).
     #[arg(long)]
     steps: Option<usize>,
@@ -146,8 +148,8 @@ pub struct TrainOuterArgs {
     all_episodes: bool,
     /// Arm actions: `absolute` (the command sent, the paper's) or `relative` (the command minus
     /// the measured arm position when the chunk is predicted).
-    #[arg(long, default_value = "absolute")]
-    arm_actions: String,
+    #[arg(long, value_enum, default_value = "absolute")]
+    arm_actions: ArmActionsChoice,
     /// Held-out demonstrations (a dataset recorded like `--dataset`, its successful episodes):
     /// their loss is measured during training and reported.
     #[arg(long)]
@@ -171,8 +173,8 @@ pub struct TrainOuterArgs {
     image_shift: usize,
     /// Robot-state features the policy reads: `positions` (arm and hand q), `no-arm-effort`
     /// or `all` (arm q, arm effort, hand q, hand effort).
-    #[arg(long, default_value = "positions")]
-    state_features: String,
+    #[arg(long, value_enum, default_value = "positions")]
+    state_features: StateFeaturesChoice,
     #[command(flatten)]
     common: CommonTrain,
 }
@@ -191,7 +193,7 @@ impl CommonTrain {
     /// The library's spec.
     pub(crate) fn spec(&self) -> TrainCommon {
         TrainCommon {
-            preset: self.preset.clone(),
+            preset: name(&self.preset),
             steps: self.steps,
             batch: self.batch,
             lr: self.lr,
@@ -254,14 +256,14 @@ impl TrainOuterArgs {
             encoder: self.encoder.clone(),
             encoder_size: self.encoder_size,
             all_episodes: self.all_episodes,
-            arm_actions: self.arm_actions.clone(),
+            arm_actions: name(&self.arm_actions),
             held_out: self.held_out.clone(),
             eval_every: self.eval_every,
             eval_samples: self.eval_samples,
             until_converged: self.until_converged,
             snapshots: self.snapshots.clone(),
             image_shift: self.image_shift,
-            state_features: self.state_features.clone(),
+            state_features: name(&self.state_features),
             common: self.common.spec(),
         }
     }

@@ -5,6 +5,7 @@
 //! under `--json`), with exit status 2 for a refused argument and 1 for a failure while
 //! running.
 
+mod choices;
 mod collect;
 mod demos;
 mod embed;

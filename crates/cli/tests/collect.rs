@@ -347,6 +347,37 @@ fn collect_then_train_then_roll_out_on_the_stub() {
         }
     }
 
+    // Injected faults reach rollouts too: pair 0's hand disconnects at step 20 of each one.
+    let faulty = root.join("faulty-rollouts");
+    let (code, v, err) = nestdex(&[
+        "rollout",
+        "--platform",
+        "stub",
+        "--task",
+        "reach",
+        "--policy",
+        outer.to_str().unwrap(),
+        "--episodes",
+        "2",
+        "--inject-faults",
+        "disconnect@step=20",
+        "--out",
+        faulty.to_str().unwrap(),
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(v["summary"]["faults"], 2, "{v}");
+    let ds = Dataset::open(&faulty).unwrap();
+    assert_eq!(ds.len(), 2);
+    for i in 0..2 {
+        assert_eq!(
+            ds.episode(i).unwrap().len(),
+            20,
+            "ended at the disconnect, kept"
+        );
+    }
+
     // Bad input is named.
     let (code, _, err) = nestdex(&[
         "rollout",

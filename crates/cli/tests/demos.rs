@@ -138,7 +138,10 @@ fn unknown_objects_and_skills_are_one_line_errors() {
 
     let (code, _, err) = nestdex(&["skill-demos", "--skill", "pour", "--out", o]);
     assert_eq!(code, 2);
-    assert!(err.contains("unknown skill 'pour'"), "{err}");
+    assert!(
+        err.contains("invalid value 'pour'") && err.contains("possible values: grasp, pinch"),
+        "{err}"
+    );
     let (code, _, err) = nestdex(&[
         "skill-demos",
         "--skill",

@@ -119,5 +119,10 @@ fn embed_errors_are_one_line_and_name_the_problem() {
         "--dtype",
         "f8",
     ]);
-    assert_one_line_error_with(2, code, &err, "unknown dtype 'f8'");
+    // A fixed set of choices: clap refuses the value and lists the possible ones.
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("invalid value 'f8'") && err.contains("possible values: f32, f16, bf16"),
+        "{err}"
+    );
 }

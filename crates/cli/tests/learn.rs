@@ -103,6 +103,35 @@ fn train_everything_on_a_small_dataset() {
     let ck = nestdex_nn::Checkpoint::open(&inner).unwrap();
     assert_eq!((ck.kind(), ck.step()), (Some("inner"), Some(30)));
     ck.verify().unwrap();
+    // Another horizon into the same directory cannot resume it: a refused setting (exit 2),
+    // the checkpoint untouched.
+    let (code, _, err) = nestdex(&[
+        "train-inner",
+        "--dataset",
+        d,
+        "--skill",
+        "grasp",
+        "--out",
+        inner.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--steps",
+        "40",
+        "--history",
+        "4",
+        "--horizon",
+        "7",
+        "--quiet",
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("cannot resume") && err.contains("--fresh"),
+        "{err}"
+    );
+    assert_eq!(
+        nestdex_nn::Checkpoint::open(&inner).unwrap().step(),
+        Some(30)
+    );
     for f in [
         "model.safetensors",
         "config.json",
@@ -216,7 +245,10 @@ fn train_everything_on_a_small_dataset() {
         "huge",
     ]);
     assert_eq!(code, 2);
-    assert!(err.contains("unknown preset 'huge'"), "{err}");
+    assert!(
+        err.contains("invalid value 'huge'") && err.contains("possible values: paper, small, tiny"),
+        "{err}"
+    );
     let (code, _, err) = nestdex(&["dataset", "info", "/nonexistent/ds"]);
     assert_eq!(code, 1, "a missing dataset: {err}");
     assert!(err.contains("/nonexistent/ds"), "{err}");

@@ -143,6 +143,24 @@ impl<E: Ensembler + ?Sized> Ensembler for Box<E> {
     }
 }
 
+impl<E: Ensembler + ?Sized> Ensembler for &mut E {
+    fn dim(&self) -> usize {
+        (**self).dim()
+    }
+    fn add(&mut self, chunk: &ActionChunk) -> Result<()> {
+        (**self).add(chunk)
+    }
+    fn next(&mut self, out: &mut [f64]) -> Result<()> {
+        (**self).next(out)
+    }
+    fn clear(&mut self) {
+        (**self).clear()
+    }
+    fn is_empty(&self) -> bool {
+        (**self).is_empty()
+    }
+}
+
 /// Maps a hand command to a (usually lower-dimensional) action the outer policy predicts, and
 /// back. The H-VAE implements it (encode = posterior mean); [`IdentityCodec`] is the "no H-VAE"
 /// ablation.
@@ -158,6 +176,36 @@ pub trait ActionCodec {
 }
 
 impl<C: ActionCodec + ?Sized> ActionCodec for Box<C> {
+    fn command_dim(&self) -> usize {
+        (**self).command_dim()
+    }
+    fn latent_dim(&self) -> usize {
+        (**self).latent_dim()
+    }
+    fn encode(&self, command: &[f64], latent: &mut [f64]) -> Result<()> {
+        (**self).encode(command, latent)
+    }
+    fn decode(&self, latent: &[f64], command: &mut [f64]) -> Result<()> {
+        (**self).decode(latent, command)
+    }
+}
+
+impl<C: ActionCodec + ?Sized> ActionCodec for &C {
+    fn command_dim(&self) -> usize {
+        (**self).command_dim()
+    }
+    fn latent_dim(&self) -> usize {
+        (**self).latent_dim()
+    }
+    fn encode(&self, command: &[f64], latent: &mut [f64]) -> Result<()> {
+        (**self).encode(command, latent)
+    }
+    fn decode(&self, latent: &[f64], command: &mut [f64]) -> Result<()> {
+        (**self).decode(latent, command)
+    }
+}
+
+impl<C: ActionCodec + ?Sized> ActionCodec for &mut C {
     fn command_dim(&self) -> usize {
         (**self).command_dim()
     }
@@ -215,6 +263,18 @@ pub trait SkillSelector {
     fn select(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> Result<SkillId>;
 }
 
+impl<S: SkillSelector + ?Sized> SkillSelector for &mut S {
+    fn select(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> Result<SkillId> {
+        (**self).select(image, descriptions)
+    }
+}
+
+impl<S: SkillSelector + ?Sized> SkillSelector for Box<S> {
+    fn select(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> Result<SkillId> {
+        (**self).select(image, descriptions)
+    }
+}
+
 /// Non-blocking skill selection, as the control loop uses it: [`begin`](Self::begin) a request
 /// with the current wrist image, then [`poll`](Self::poll) once per control cycle until it
 /// answers. A selector that talks to a slow server (a vision-language model) runs the request
@@ -230,6 +290,15 @@ pub trait SelectionService {
 }
 
 impl<S: SelectionService + ?Sized> SelectionService for Box<S> {
+    fn begin(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> Result<()> {
+        (**self).begin(image, descriptions)
+    }
+    fn poll(&mut self) -> Result<Option<SkillId>> {
+        (**self).poll()
+    }
+}
+
+impl<S: SelectionService + ?Sized> SelectionService for &mut S {
     fn begin(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> Result<()> {
         (**self).begin(image, descriptions)
     }
@@ -294,9 +363,116 @@ pub trait ImageEncoder {
     fn encode(&mut self, image: &ImageView<'_>) -> Result<Tokens>;
 }
 
+impl<E: ImageEncoder + ?Sized> ImageEncoder for &mut E {
+    fn token_count(&self) -> usize {
+        (**self).token_count()
+    }
+    fn token_dim(&self) -> usize {
+        (**self).token_dim()
+    }
+    fn encode(&mut self, image: &ImageView<'_>) -> Result<Tokens> {
+        (**self).encode(image)
+    }
+}
+
+impl<E: ImageEncoder + ?Sized> ImageEncoder for Box<E> {
+    fn token_count(&self) -> usize {
+        (**self).token_count()
+    }
+    fn token_dim(&self) -> usize {
+        (**self).token_dim()
+    }
+    fn encode(&mut self, image: &ImageView<'_>) -> Result<Tokens> {
+        (**self).encode(image)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Answers the last description's index and counts its calls.
+    struct Last(usize);
+
+    impl SkillSelector for Last {
+        fn select(&mut self, _image: &ImageView<'_>, d: &[&str]) -> Result<SkillId> {
+            self.0 += 1;
+            Ok(SkillId(d.len() - 1))
+        }
+    }
+
+    /// One token per image: its mean pixel value.
+    struct Mean;
+
+    impl ImageEncoder for Mean {
+        fn token_count(&self) -> usize {
+            1
+        }
+        fn token_dim(&self) -> usize {
+            1
+        }
+        fn encode(&mut self, image: &ImageView<'_>) -> Result<Tokens> {
+            let sum: f32 = image.rgb.iter().map(|&v| f32::from(v)).sum();
+            Ok(Tokens {
+                count: 1,
+                dim: 1,
+                data: vec![sum / image.rgb.len() as f32],
+            })
+        }
+    }
+
+    fn pick(s: &mut impl SkillSelector) -> SkillId {
+        let img = ImageView {
+            width: 1,
+            height: 1,
+            rgb: &[10, 20, 30],
+        };
+        s.select(&img, &["a", "b", "c"]).unwrap()
+    }
+
+    fn embed(e: &mut impl ImageEncoder) -> f32 {
+        let img = ImageView {
+            width: 1,
+            height: 1,
+            rgb: &[10, 20, 30],
+        };
+        e.encode(&img).unwrap().data[0]
+    }
+
+    fn decode(c: &impl ActionCodec) -> Vec<f64> {
+        let mut out = vec![0.0; c.command_dim()];
+        c.decode(&[1.0, 2.0], &mut out).unwrap();
+        out
+    }
+
+    #[test]
+    fn lent_and_boxed_seams_forward_to_the_value() {
+        let mut s = Last(0);
+        assert_eq!(pick(&mut &mut s), SkillId(2));
+        let mut boxed: Box<dyn SkillSelector> = Box::new(Last(0));
+        assert_eq!(pick(&mut boxed), SkillId(2));
+        assert_eq!(s.0, 1, "the lent selector was the one called");
+        let mut e = Mean;
+        assert_eq!(embed(&mut &mut e), 20.0);
+        let mut b: Box<dyn ImageEncoder> = Box::new(Mean);
+        assert_eq!(
+            (embed(&mut b), b.token_count(), b.token_dim()),
+            (20.0, 1, 1)
+        );
+        let c = IdentityCodec::new(2);
+        assert_eq!(decode(&&c), vec![1.0, 2.0]);
+        assert_eq!(decode(&&mut IdentityCodec::new(2)), vec![1.0, 2.0]);
+        let mut svc = Blocking::new(Last(0));
+        let img = ImageView {
+            width: 1,
+            height: 1,
+            rgb: &[0, 0, 0],
+        };
+        let lent: &mut dyn SelectionService = &mut svc;
+        let mut lent = lent;
+        (&mut lent).begin(&img, &["x", "y"]).unwrap();
+        assert_eq!((&mut lent).poll().unwrap(), Some(SkillId(1)));
+    }
 
     #[test]
     fn identity_codec_round_trips_and_checks_lengths() {

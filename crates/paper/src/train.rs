@@ -163,6 +163,15 @@ impl TrainCommon {
     }
 }
 
+/// A training error with `context`: a checkpoint that cannot be resumed is a refused setting
+/// (the way out is `--fresh` or another output directory), anything else a failure.
+fn train_err(context: String) -> impl FnOnce(nestdex_act::Error) -> Error {
+    move |e| match e {
+        nestdex_act::Error::Resume { .. } => Error::Usage(format!("{context}: {e}")),
+        other => Error::Failed(format!("{context}: {other}")),
+    }
+}
+
 fn open(path: &Path) -> Result<(Dataset, Vec<Episode>)> {
     let ds = Dataset::open(path).map_err(err(format!("dataset {}", path.display())))?;
     let eps = ds
@@ -248,7 +257,7 @@ pub fn train_inner(a: &TrainInnerSpec) -> Result<Output> {
         &a.out,
         !a.common.quiet,
     )
-    .map_err(err(format!("training inner policy '{}'", a.skill)))?;
+    .map_err(train_err(format!("training inner policy '{}'", a.skill)))?;
     Ok(Output {
         text: format!(
             "inner policy '{}' ({} demos, preset {}): loss {:.4} → {:.4} over {} steps, {:.0} samples/s\nwrote {}",
@@ -459,7 +468,7 @@ pub fn train_outer(a: &TrainOuterSpec) -> Result<Output> {
             )
         }
     }
-    .map_err(err("training the outer policy".into()))?;
+    .map_err(train_err("training the outer policy".into()))?;
     let held_text = match (r.held_out.first(), r.held_out.last()) {
         (Some(f), Some(l)) => format!(
             "; held-out loss {:.4} → {:.4} (arm {:.4}, hand {:.4}){}",

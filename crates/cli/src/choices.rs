@@ -1,0 +1,119 @@
+//! The fixed sets of choices the command line takes, as clap `ValueEnum`s: clap refuses
+//! anything else before a command runs (exit status 2, listing the possible values), and each
+//! choice passes on to the library by its name.
+
+use clap::ValueEnum;
+
+/// The name a choice is written with on the command line (what the library takes).
+pub fn name<T: ValueEnum>(v: &T) -> String {
+    v.to_possible_value()
+        .map(|p| p.get_name().to_string())
+        .unwrap_or_default()
+}
+
+/// `--platform`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PlatformChoice {
+    /// The simulator.
+    Sim,
+    /// The kinematic stub.
+    Stub,
+}
+
+/// `--hand`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum HandChoice {
+    /// The copilot: the manifest's inner policies.
+    Skills,
+    /// The direct-retargeting baseline: the operator's own hand.
+    Operator,
+}
+
+/// `--ensemble`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum EnsembleChoice {
+    /// Temporal ensembling (Eq. 2).
+    Temporal,
+    /// The first action of each chunk.
+    First,
+}
+
+/// `skill-demos --skill`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SkillChoice {
+    /// The power grasp.
+    Grasp,
+    /// The pinch.
+    Pinch,
+}
+
+/// `--preset`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum PresetChoice {
+    /// The paper's sizes.
+    Paper,
+    /// A small preset for CPUs.
+    Small,
+    /// The tiny preset of the pipeline and the tests.
+    Tiny,
+}
+
+/// `embed --dtype`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum DtypeChoice {
+    /// 32-bit floats.
+    F32,
+    /// 16-bit floats (CUDA).
+    F16,
+    /// bfloat16 (CUDA).
+    Bf16,
+}
+
+/// `train-outer --arm-actions`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ArmActionsChoice {
+    /// The command sent (the paper's).
+    Absolute,
+    /// The command minus the measured arm position.
+    Relative,
+}
+
+/// `train-outer --state-features`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum StateFeaturesChoice {
+    /// Arm and hand joint positions.
+    Positions,
+    /// Everything but the arm efforts.
+    NoArmEffort,
+    /// Arm q, arm effort, hand q, hand effort.
+    All,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_choice_is_named_as_the_libraries_parse_it() {
+        for c in PresetChoice::value_variants() {
+            assert!(nestdex_act::Preset::named(&name(c)).is_ok(), "{c:?}");
+        }
+        for c in ArmActionsChoice::value_variants() {
+            assert!(nestdex_act::ArmActions::named(&name(c)).is_ok(), "{c:?}");
+        }
+        for c in StateFeaturesChoice::value_variants() {
+            assert!(nestdex_act::StateFeatures::named(&name(c)).is_ok(), "{c:?}");
+        }
+        for c in DtypeChoice::value_variants() {
+            assert!(nestdex_vision::parse_dtype(&name(c)).is_ok(), "{c:?}");
+        }
+        for c in PlatformChoice::value_variants() {
+            let p = nestdex_paper::platforms::check_platform(&name(c));
+            assert!(p.is_ok(), "{c:?}");
+        }
+        assert_eq!(name(&StateFeaturesChoice::NoArmEffort), "no-arm-effort");
+        assert_eq!(name(&EnsembleChoice::Temporal), "temporal");
+        assert_eq!(name(&HandChoice::Operator), "operator");
+        assert_eq!(name(&SkillChoice::Pinch), "pinch");
+    }
+}
