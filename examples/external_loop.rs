@@ -259,9 +259,11 @@ impl Robot {
     fn readings(&mut self, stamp: u64, verdict: Option<bool>) -> Readings {
         let d = &mut self.devices;
         let mut frame = Frame {
-            width: 0,
-            height: 0,
-            rgb: Vec::new(),
+            image: nestdex_core::RgbImage {
+                width: 0,
+                height: 0,
+                rgb: Vec::new(),
+            },
             timestamp: 0.0,
         };
         d.camera.read_frame(&mut frame).expect("simulated camera");

@@ -329,9 +329,11 @@ where
                     gate_since: None,
                     needs_selection: false,
                     frame: Frame {
-                        width: 0,
-                        height: 0,
-                        rgb: Vec::with_capacity(w * h * 3),
+                        image: nestdex_core::RgbImage {
+                            width: 0,
+                            height: 0,
+                            rgb: Vec::with_capacity(w * h * 3),
+                        },
                         timestamp: 0.0,
                     },
                     has_frame: false,
@@ -619,7 +621,7 @@ where
             let setup = &self.setups[k];
             let r = &mut st.rec[k];
             if need_frame && ps.frame_this_cycle {
-                let _ = r.frames.push(step, &ps.frame.rgb);
+                let _ = r.frames.push(step, &ps.frame.image.rgb);
             }
             ps.frame_this_cycle = false;
             r.push(
@@ -736,11 +738,13 @@ where
             st.pairs[k].frame_this_cycle = true;
             let ps = &st.pairs[k];
             let descs: Vec<&str> = st.descriptions.iter().map(String::as_str).collect();
-            ImageView::new(ps.frame.width, ps.frame.height, &ps.frame.rgb)
-                .and_then(|img| self.selector.begin(&img, &descs))
-                .map_err(|e| {
-                    pair_stage_fault(at, k, FaultSource::Selector, "skill selection", &e)
-                })?;
+            ImageView::new(
+                ps.frame.image.width,
+                ps.frame.image.height,
+                &ps.frame.image.rgb,
+            )
+            .and_then(|img| self.selector.begin(&img, &descs))
+            .map_err(|e| pair_stage_fault(at, k, FaultSource::Selector, "skill selection", &e))?;
             st.serving = Some(k);
         }
         let setup = &mut self.setups[k];

@@ -218,9 +218,11 @@ where
             .collect();
         let mut frames: Vec<Frame> = (0..n)
             .map(|_| Frame {
-                width: 0,
-                height: 0,
-                rgb: Vec::new(),
+                image: nestdex_core::RgbImage {
+                    width: 0,
+                    height: 0,
+                    rgb: Vec::new(),
+                },
                 timestamp: 0.0,
             })
             .collect();
@@ -348,7 +350,7 @@ where
                 if step.is_multiple_of(self.config.query_every) || self.ensembler.is_empty() {
                     let images: Result<Vec<ImageView<'_>>, _> = frames
                         .iter()
-                        .map(|f| ImageView::new(f.width, f.height, &f.rgb))
+                        .map(|f| ImageView::new(f.image.width, f.image.height, &f.image.rgb))
                         .collect();
                     let predicted = images.and_then(|images| {
                         let obs = Observation {
@@ -451,7 +453,7 @@ where
                     }
                     let r = &mut rec[k];
                     if step.is_multiple_of(self.config.camera_every.max(1)) {
-                        let _ = r.frames.push(step, &frames[k].rgb);
+                        let _ = r.frames.push(step, &frames[k].image.rgb);
                     }
                     r.push(
                         (&hand[k].q, &hand[k].effort, &hand_raw[k], &hand_safe[k]),

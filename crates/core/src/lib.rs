@@ -59,6 +59,6 @@ pub use state::{ActionChunk, JointState, ProprioHistory};
 pub use stop::StopFlag;
 pub use traits::{
     ActionCodec, Blocking, ChunkPolicy, Ensembler, IdentityCodec, ImageEncoder, ImageView,
-    Observation, SelectionService, SkillSelector, Tokens,
+    Observation, RgbImage, SelectionService, SkillSelector, Tokens,
 };
 pub use types::{ClutchReading, ExecIndex, Progress, SkillId};

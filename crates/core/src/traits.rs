@@ -27,6 +27,60 @@ impl<'a> ImageView<'a> {
         }
         Ok(ImageView { width, height, rgb })
     }
+
+    /// An owned copy.
+    pub fn to_owned_image(&self) -> RgbImage {
+        RgbImage {
+            width: self.width,
+            height: self.height,
+            rgb: self.rgb.to_vec(),
+        }
+    }
+}
+
+/// An owned RGB image, 8 bits per channel, row-major `height × width × 3`: what a camera
+/// fills ([`view`](Self::view) lends it to encoders and selectors as an [`ImageView`]).
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct RgbImage {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `height · width · 3` bytes.
+    pub rgb: Vec<u8>,
+}
+
+impl RgbImage {
+    /// An image of `rgb`, checking its length.
+    pub fn new(width: usize, height: usize, rgb: Vec<u8>) -> Result<Self> {
+        ImageView::new(width, height, &rgb)?;
+        Ok(RgbImage { width, height, rgb })
+    }
+
+    /// A black `width × height` image.
+    pub fn black(width: usize, height: usize) -> Self {
+        RgbImage {
+            width,
+            height,
+            rgb: vec![0; width * height * 3],
+        }
+    }
+
+    /// A borrowed view (for [`ImageEncoder::encode`], [`SkillSelector::select`], a policy's
+    /// [`Observation`]).
+    pub fn view(&self) -> ImageView<'_> {
+        ImageView {
+            width: self.width,
+            height: self.height,
+            rgb: &self.rgb,
+        }
+    }
+
+    /// The pixel at column `x`, row `y`.
+    pub fn pixel(&self, x: usize, y: usize) -> [u8; 3] {
+        let i = (y * self.width + x) * 3;
+        [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
+    }
 }
 
 /// What a chunk policy sees at one control step.

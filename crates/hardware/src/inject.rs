@@ -326,7 +326,7 @@ impl<D: Camera> Camera for Injected<D> {
         self.inner.size()
     }
     fn read_frame(&mut self, frame: &mut Frame) -> Result<(), Self::Error> {
-        match self.draw(false, frame.width > 0) {
+        match self.draw(false, frame.image.width > 0) {
             Draw::Fail(k) => Err(self.injected(k)),
             // A stale frame: the previous one stays, its timestamp unchanged.
             Draw::Stale => Ok(()),
@@ -571,13 +571,15 @@ mod tests {
         };
         let mut cam = Injected::new(StubCamera::new(4, 4), plan, 0);
         let mut f = Frame {
-            width: 0,
-            height: 0,
-            rgb: Vec::new(),
+            image: nestdex_core::RgbImage {
+                width: 0,
+                height: 0,
+                rgb: Vec::new(),
+            },
             timestamp: -1.0,
         };
         cam.read_frame(&mut f).unwrap();
-        assert_eq!(f.rgb.len(), 48, "the first read fills the frame");
+        assert_eq!(f.image.rgb.len(), 48, "the first read fills the frame");
         let before = f.clone();
         cam.read_frame(&mut f).unwrap();
         assert_eq!(f, before);

@@ -291,9 +291,9 @@ impl Camera for StubCamera {
     }
     fn read_frame(&mut self, frame: &mut Frame) -> Result<(), StubError> {
         check_fault("camera", &self.fault, &mut self.calls)?;
-        frame.width = self.width;
-        frame.height = self.height;
-        frame.rgb.clear();
+        frame.image.width = self.width;
+        frame.image.height = self.height;
+        frame.image.rgb.clear();
         let col = (self.bar.clamp(0.0, 1.0) * (self.width - 1) as f64).round() as usize;
         for _y in 0..self.height {
             for x in 0..self.width {
@@ -302,7 +302,7 @@ impl Camera for StubCamera {
                 } else {
                     self.background
                 };
-                frame.rgb.extend_from_slice(&px);
+                frame.image.rgb.extend_from_slice(&px);
             }
         }
         frame.timestamp = self.time;
@@ -349,15 +349,17 @@ mod tests {
         let mut cam = StubCamera::new(8, 2);
         cam.bar = 1.0;
         let mut f = Frame {
-            width: 0,
-            height: 0,
-            rgb: vec![],
+            image: nestdex_core::RgbImage {
+                width: 0,
+                height: 0,
+                rgb: vec![],
+            },
             timestamp: 0.0,
         };
         cam.read_frame(&mut f).unwrap();
-        assert_eq!(f.rgb.len(), 8 * 2 * 3);
-        assert_eq!(&f.rgb[7 * 3..7 * 3 + 3], &[250, 250, 250]);
-        assert_eq!(&f.rgb[0..3], &[40, 40, 40]);
+        assert_eq!(f.image.rgb.len(), 8 * 2 * 3);
+        assert_eq!(&f.image.rgb[7 * 3..7 * 3 + 3], &[250, 250, 250]);
+        assert_eq!(&f.image.rgb[0..3], &[40, 40, 40]);
         let mut l = ScriptedLeader::new(vec![vec![0.1], vec![0.2]]);
         let mut q = [0.0];
         l.read_positions(&mut q).unwrap();

@@ -1,6 +1,6 @@
 //! One small trait per device class, each with an error that maps onto [`ErrorKind`].
 
-use nestdex_core::{ClutchReading, JointState};
+use nestdex_core::{ClutchReading, ImageView, JointState, RgbImage};
 use serde::{Deserialize, Serialize};
 
 /// What generic code needs to know about a device error, whatever the driver.
@@ -135,17 +135,29 @@ pub trait DexterousHand: ErrorType {
     fn read_state(&mut self, state: &mut JointState) -> Result<(), Self::Error>;
 }
 
-/// One RGB frame with the time it was taken.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// One RGB frame (the workspace's one owned image type, [`RgbImage`]) with the time it was
+/// taken.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Frame {
-    /// Width in pixels.
-    pub width: usize,
-    /// Height in pixels.
-    pub height: usize,
-    /// `height · width · 3` bytes, row-major RGB.
-    pub rgb: Vec<u8>,
+    /// The image.
+    pub image: RgbImage,
     /// Capture time in seconds (the device's clock).
     pub timestamp: f64,
+}
+
+impl Frame {
+    /// A black `width × height` frame at time 0 (a buffer for [`Camera::read_frame`]).
+    pub fn black(width: usize, height: usize) -> Self {
+        Frame {
+            image: RgbImage::black(width, height),
+            timestamp: 0.0,
+        }
+    }
+
+    /// The image, borrowed.
+    pub fn view(&self) -> ImageView<'_> {
+        self.image.view()
+    }
 }
 
 /// A camera (the wrist camera of a follower).

@@ -258,6 +258,24 @@ pub fn scripted_choices(order: &[SkillId], pairs: usize) -> Box<dyn SelectionSer
 /// Makes an episode's skill selector from the stage order and the number of pairs.
 pub type MakeSelector<'a> = dyn FnMut(&[SkillId], usize) -> Result<Box<dyn SelectionService>> + 'a;
 
+/// One copilot-style run: its settings, what drives the hands, the stage order, when it stops
+/// and the progress bar's label.
+#[derive(Clone, Copy)]
+pub struct CopilotRun<'a> {
+    /// Seed, guard limits, device, progress, stop request.
+    pub options: &'a RunOptions,
+    /// The manifest's inner policies.
+    pub skills: &'a Skills<'a>,
+    /// What drives the hands.
+    pub drive: &'a HandDrive<'a>,
+    /// The skills' stage order (the first is active at the start).
+    pub order: &'a [SkillId],
+    /// When the run stops.
+    pub stop: StopRule,
+    /// The progress bar's label.
+    pub label: &'a str,
+}
+
 /// What a copilot run of the command line hands the library's loop: the hand drive's slots,
 /// the selector and where each recording goes.
 struct Driver<'a, 'b> {
@@ -318,18 +336,20 @@ pub fn run_spec(c: &RunOptions, stop: StopRule) -> RunSpec {
 /// ([`nestdex_copilot::run_copilot`]), handing each recording (labelled with the task) to
 /// `on_episode` as soon as it ends. `selector` makes each episode's skill selector from the
 /// stage order and the number of pairs.
-#[allow(clippy::too_many_arguments)]
 pub fn run_copilot<P: Platform>(
     platform: &mut P,
-    c: &RunOptions,
-    skills: &Skills<'_>,
-    drive: &HandDrive<'_>,
-    order: &[SkillId],
+    run: &CopilotRun<'_>,
     selector: &mut MakeSelector<'_>,
-    stop: StopRule,
-    label: &str,
     on_episode: &mut dyn FnMut(usize, Episode, &Attempt) -> Result<()>,
 ) -> Result<Vec<Attempt>> {
+    let CopilotRun {
+        options: c,
+        skills,
+        drive,
+        order,
+        stop,
+        label,
+    } = *run;
     let mut driver = Driver {
         skills,
         drive,
@@ -423,15 +443,18 @@ pub fn collect<P: Platform>(mut platform: P, a: CollectSpec) -> Result<Output> {
         adjudicated: None,
         on_fault: a.stop_on_fault,
     };
+    let run = CopilotRun {
+        options: &a.common,
+        skills: &skills,
+        drive: &drive,
+        order: &order,
+        stop,
+        label: "collect",
+    };
     let results = run_copilot(
         &mut platform,
-        &a.common,
-        &skills,
-        &drive,
-        &order,
+        &run,
         &mut |order, pairs| Ok(scripted_choices(order, pairs)),
-        stop,
-        "collect",
         &mut |e, episode, _| {
             ds.append(&episode)
                 .map(|_| ())

@@ -26,7 +26,7 @@ use nestdex_sim::tasks::TaskKind;
 use nestdex_sim::world::WorldConfig;
 use serde_json::{Value, json};
 
-use crate::drive::{HandDrive, RunOptions, Skills, run_copilot, scripted_choices};
+use crate::drive::{CopilotRun, HandDrive, RunOptions, Skills, run_copilot, scripted_choices};
 use crate::layout::{Layout, Plan, Variant, path_str, peak_memory_mib, write_atomic, write_json};
 use crate::{CommandRunner, Error, Output, Result, fail, usage};
 use nestdex_copilot::StopRule;
@@ -574,20 +574,24 @@ fn q4_run(
         let out = dir.join(key);
         let mut ds = Dataset::create(&out, description)
             .map_err(|e| Error::Failed(format!("creating {}: {e}", out.display())))?;
-        run_copilot(
-            &mut platform,
-            &common,
-            &skills,
-            &drive,
-            &[grasp],
-            &mut |order, pairs| Ok(scripted_choices(order, pairs)),
-            StopRule {
+        let label = format!("q4 {key}");
+        let run = CopilotRun {
+            options: &common,
+            skills: &skills,
+            drive: &drive,
+            order: &[grasp],
+            stop: StopRule {
                 attempts: 3 * trials,
                 successes: None,
                 adjudicated: Some(trials),
                 on_fault: false,
             },
-            &format!("q4 {key}"),
+            label: &label,
+        };
+        run_copilot(
+            &mut platform,
+            &run,
+            &mut |order, pairs| Ok(scripted_choices(order, pairs)),
             &mut |_, ep, attempt| {
                 ds.append(&ep)
                     .map_err(|e| Error::Failed(format!("recording into {}: {e}", out.display())))?;
@@ -1224,12 +1228,19 @@ pub fn q6(layout: &Layout, quiet: bool, stop: Option<StopFlag>) -> Result<Output
         let mut sequences = Vec::new();
         let mut successes = 0u64;
         let holder = shared.clone();
+        let label = format!("q6 {task}");
+        let drive = HandDrive::Skills(EnsembleMode::default());
+        let run = CopilotRun {
+            options: &common,
+            skills: &skills,
+            drive: &drive,
+            order: &order,
+            stop: StopRule::attempts(episodes),
+            label: &label,
+        };
         run_copilot(
             &mut platform,
-            &common,
-            &skills,
-            &HandDrive::Skills(EnsembleMode::default()),
-            &order,
+            &run,
             &mut |_, _| {
                 let sel = holder
                     .borrow_mut()
@@ -1240,13 +1251,6 @@ pub fn q6(layout: &Layout, quiet: bool, stop: Option<StopFlag>) -> Result<Output
                     home: holder.clone(),
                 }) as Box<dyn SelectionService>)
             },
-            StopRule {
-                attempts: episodes,
-                successes: None,
-                adjudicated: None,
-                on_fault: false,
-            },
-            &format!("q6 {task}"),
             &mut |_, ep, attempt| {
                 successes += u64::from(attempt.success());
                 let mut seq = Vec::new();

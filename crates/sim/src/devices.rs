@@ -274,10 +274,10 @@ impl Camera for SimCamera {
         let pair = self.h.pair;
         let config = self.config.clone();
         let w = self.h.lock("camera")?;
-        frame.width = config.width;
-        frame.height = config.height;
+        frame.image.width = config.width;
+        frame.image.height = config.height;
         frame.timestamp = w.time();
-        render(&w, pair, &config, &mut frame.rgb);
+        render(&w, pair, &config, &mut frame.image.rgb);
         Ok(())
     }
 }

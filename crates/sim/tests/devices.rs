@@ -50,13 +50,18 @@ fn commanding_the_hand_advances_one_period_and_reads_follow() {
     assert!(h.effort.iter().map(|e| e.abs()).sum::<f64>() > 0.5);
     assert!(h.q.iter().all(|v| v.is_finite()));
     let mut f = Frame {
-        width: 0,
-        height: 0,
-        rgb: vec![],
+        image: nestdex_core::RgbImage {
+            width: 0,
+            height: 0,
+            rgb: vec![],
+        },
         timestamp: 0.0,
     };
     cam.read_frame(&mut f).unwrap();
-    assert_eq!((f.width, f.height, f.rgb.len()), (64, 64, 64 * 64 * 3));
+    assert_eq!(
+        (f.image.width, f.image.height, f.image.rgb.len()),
+        (64, 64, 64 * 64 * 3)
+    );
     assert!((f.timestamp - 1.5).abs() < 1e-9);
 }
 
@@ -81,9 +86,11 @@ fn bad_commands_are_refused_and_faults_are_reported() {
         kind: Some(ErrorKind::Disconnected),
     });
     let mut f = Frame {
-        width: 0,
-        height: 0,
-        rgb: vec![],
+        image: nestdex_core::RgbImage {
+            width: 0,
+            height: 0,
+            rgb: vec![],
+        },
         timestamp: 0.0,
     };
     let e = cam.read_frame(&mut f).unwrap_err();

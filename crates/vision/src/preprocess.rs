@@ -231,27 +231,7 @@ pub fn resize_bilinear_antialias(
     dst
 }
 
-/// An owned RGB u8 image, row-major `height × width × 3`.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct RgbImage {
-    /// Width in pixels.
-    pub width: usize,
-    /// Height in pixels.
-    pub height: usize,
-    /// `height · width · 3` bytes.
-    pub rgb: Vec<u8>,
-}
-
-impl RgbImage {
-    /// A borrowed view for [`nestdex_core::ImageEncoder::encode`].
-    pub fn view(&self) -> ImageView<'_> {
-        ImageView {
-            width: self.width,
-            height: self.height,
-            rgb: &self.rgb,
-        }
-    }
-}
+pub use nestdex_core::RgbImage;
 
 /// The most pixels [`read_png`] decodes (64 Mpx: 192 MiB of RGB); larger headers are refused
 /// before anything is allocated.
