@@ -542,13 +542,40 @@ fn q4_run(
             .map_err(|e| Error::Failed(format!("removing {}: {e}", dir.display())))?;
     }
     let (manifest, grasp) = grasp_skill(layout, "Q4")?;
-    let skills = Skills {
-        manifest: &manifest,
-        device: candle_core::Device::Cpu,
-    };
-    let last = load_inner(&manifest, grasp)?.skill().t_max - 1;
     let seed = plan.seed.wrapping_add(4000);
     let common = sim_common("bottle-grasp", 3 * trials, seed, quiet, stop);
+    let last = q4_trials(
+        &mut || crate::platforms::sim("bottle-grasp", seed),
+        &manifest,
+        grasp,
+        &dir,
+        trials,
+        &common,
+        notes,
+    )?;
+    Ok((last, seed))
+}
+
+/// Runs the Q4 trials on any platform: per condition (closed loop with temporal ensembling,
+/// without, then fixed-command replay of the first successful temporal trial's hand commands),
+/// fresh episodes from `platform` until `trials` were adjudicated (at most 3 × `trials`
+/// attempts), recorded into `dir/{temporal,first,replay}`, the datasets
+/// [`q4`]`(…, analyse_only)` measures. The grasp skill `grasp` of `manifest` drives the hand.
+/// Returns the skill's last execution index (T_max − 1).
+pub fn q4_trials<P: nestdex_copilot::Platform>(
+    platform: &mut dyn FnMut() -> Result<P>,
+    manifest: &SkillsManifest,
+    grasp: SkillId,
+    dir: &Path,
+    trials: usize,
+    options: &RunOptions,
+    notes: &mut Vec<String>,
+) -> Result<usize> {
+    let skills = Skills {
+        manifest,
+        device: candle_core::Device::Cpu,
+    };
+    let last = load_inner(manifest, grasp)?.skill().t_max - 1;
     let mut replay_source = None;
     for key in ["temporal", "first", "replay"] {
         let rows;
@@ -566,17 +593,15 @@ fn q4_run(
                 }
             },
         };
-        let mut platform = crate::platforms::sim("bottle-grasp", seed)?;
-        let mut description = nestdex_data::DatasetDescription {
-            ..nestdex_copilot::Platform::description(&platform)
-        };
+        let mut platform = platform()?;
+        let mut description = nestdex_copilot::Platform::description(&platform);
         description.skills = manifest.skills.iter().map(|s| s.name.clone()).collect();
         let out = dir.join(key);
         let mut ds = Dataset::create(&out, description)
             .map_err(|e| Error::Failed(format!("creating {}: {e}", out.display())))?;
         let label = format!("q4 {key}");
         let run = CopilotRun {
-            options: &common,
+            options,
             skills: &skills,
             drive: &drive,
             order: &[grasp],
@@ -602,7 +627,7 @@ fn q4_run(
             },
         )?;
     }
-    Ok((last, seed))
+    Ok(last)
 }
 
 fn q4_markdown(
