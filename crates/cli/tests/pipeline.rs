@@ -127,6 +127,19 @@ fn quick_pipeline_runs_end_to_end_and_resumes() {
         6
     );
     assert!(root.join("experiments/q5/postures.png").exists());
+    // Q5's noise floor: every object in five scenes, a finite spread, no larger than its
+    // largest pairwise distance.
+    let floor = &r["q5"]["noise_floor"];
+    let objects = floor["objects"].as_array().unwrap();
+    assert_eq!(objects.len(), 4, "{floor}");
+    for f in objects {
+        assert_eq!(f["scenes"], 5, "{f}");
+        let (mean, max) = (num(&f["mean_within_rad"]), num(&f["max_within_rad"]));
+        assert!(
+            mean.is_finite() && mean >= 0.0 && mean <= max + 1e-12,
+            "{f}"
+        );
+    }
 
     // Held-out demonstrations, measured during outer training; rollouts on scenes neither the
     // collection nor the held-out demonstrations played (recorded seeds, asserted disjoint).

@@ -912,7 +912,25 @@ fn grasp_object(
     policy: Box<dyn ChunkPolicy>,
     mode: EnsembleMode,
 ) -> Result<Grasped> {
-    let scene = GraspScene::new(object, seed, 0.0, 0.0);
+    grasp_object_in(
+        object,
+        GraspScene::new(object, seed, 0.0, 0.0),
+        seed,
+        spec,
+        policy,
+        mode,
+    )
+}
+
+/// [`grasp_object`] in a given scene.
+fn grasp_object_in(
+    object: ObjectKind,
+    scene: GraspScene,
+    seed: u64,
+    spec: &nestdex_core::SkillSpec,
+    policy: Box<dyn ChunkPolicy>,
+    mode: EnsembleMode,
+) -> Result<Grasped> {
     let mut world = scene.world(WorldConfig::default(), seed);
     let ensembler = mode
         .build(spec.chunk_horizon, spec.dof())
@@ -970,6 +988,21 @@ fn distance(a: &[f64], b: &[f64]) -> f64 {
         .sqrt()
 }
 
+/// Mean and largest distance over every pair of `postures` (None for fewer than two).
+fn spread(postures: &[Vec<f64>]) -> Option<(f64, f64)> {
+    let mut d = Vec::new();
+    for i in 0..postures.len() {
+        for j in i + 1..postures.len() {
+            d.push(distance(&postures[i], &postures[j]));
+        }
+    }
+    let max = d.iter().copied().fold(f64::NAN, f64::max);
+    (!d.is_empty()).then(|| (d.iter().sum::<f64>() / d.len() as f64, max))
+}
+
+/// Scenes per object of Q5's noise floor.
+const Q5_SCENES: u64 = 5;
+
 fn pairwise(names: &[&str], postures: &[Vec<f64>]) -> Vec<Value> {
     let mut out = Vec::new();
     for i in 0..postures.len() {
@@ -1025,6 +1058,39 @@ pub fn q5(layout: &Layout) -> Result<Output> {
     let d_cmd = pairwise(&names, &cmd);
     let d_rcmd = pairwise(&names, &rcmd);
     let d_meas = pairwise(&names, &meas);
+    // Noise floor: each object again in Q5_SCENES scenes drawn with the skill demonstrations'
+    // placement and size ranges; the spread of its final commanded postures.
+    let demo_ranges = nestdex_sim::demos::SkillDemoConfig::new(
+        nestdex_sim::human::HumanSkill::Grasp,
+        objects.to_vec(),
+    );
+    let mut floor = Vec::new();
+    for o in objects {
+        let mut posts = Vec::new();
+        for k in 0..Q5_SCENES {
+            let s = seed.wrapping_add(100 + k);
+            let scene = GraspScene::new(o, s, demo_ranges.jitter_m, demo_ranges.size_variation);
+            let g = grasp_object_in(
+                o,
+                scene,
+                s,
+                &spec,
+                Box::new(load()?),
+                EnsembleMode::default(),
+            )?;
+            posts.push(g.commanded);
+        }
+        let (mean, max) = spread(&posts).unwrap_or((f64::NAN, f64::NAN));
+        floor.push(json!({"object": o.name(), "scenes": Q5_SCENES, "mean_within_rad": mean, "max_within_rad": max}));
+    }
+    let between_min = d_cmd
+        .iter()
+        .filter_map(|d| d["distance_rad"].as_f64())
+        .fold(f64::INFINITY, f64::min);
+    let within_max = floor
+        .iter()
+        .filter_map(|f| f["max_within_rad"].as_f64())
+        .fold(f64::NAN, f64::max);
     let mut md = String::from(
         "## Q5: contact adaptation (one grasp policy, four objects)\n\nJoint-space distance (rad, Euclidean over the 20 joints) between the final *commanded* postures, after a 3 s clutch ramp and 1.5 s hold in a fixed grasp scene per object. The replay column replays the policy's bottle grasp command trajectory unchanged.\n\n| objects | closed-loop policy: commanded | fixed-command replay: commanded | closed-loop policy: measured |\n|---|---:|---:|---:|\n",
     );
@@ -1038,6 +1104,22 @@ pub fn q5(layout: &Layout) -> Result<Output> {
             c["distance_rad"].as_f64().unwrap_or(f64::NAN),
         ));
     }
+    md.push_str(&format!(
+        "\nNoise floor: each object in {Q5_SCENES} scenes drawn with the skill demonstrations' ranges (placement ±{:.0} mm, size ±{:.0} %), closed-loop policy, final commanded posture:\n\n| object | mean distance within the object (rad) | largest (rad) |\n|---|---:|---:|\n",
+        demo_ranges.jitter_m * 1e3,
+        demo_ranges.size_variation * 100.0
+    ));
+    for f in &floor {
+        md.push_str(&format!(
+            "| {} | {:.3} | {:.3} |\n",
+            f["object"].as_str().unwrap_or(""),
+            f["mean_within_rad"].as_f64().unwrap_or(f64::NAN),
+            f["max_within_rad"].as_f64().unwrap_or(f64::NAN)
+        ));
+    }
+    md.push_str(&format!(
+        "\nSmallest distance between objects (closed loop, commanded, fixed scenes): {between_min:.3} rad; largest within one object: {within_max:.3} rad.\n"
+    ));
     md.push_str("\nFinal normal force on the object (N): ");
     md.push_str(
         &names
@@ -1088,6 +1170,9 @@ pub fn q5(layout: &Layout) -> Result<Output> {
         "commanded": {"policy": cmd, "replay": rcmd},
         "measured": {"policy": meas, "replay": rmeas},
         "distances": {"policy_commanded": d_cmd, "replay_commanded": d_rcmd, "policy_measured": d_meas},
+        "noise_floor": {"scenes_per_object": Q5_SCENES, "jitter_m": demo_ranges.jitter_m,
+                        "size_variation": demo_ranges.size_variation, "objects": floor,
+                        "between_min_rad": between_min, "within_max_rad": within_max},
         "normal_force_n": {"policy": closed.iter().map(|g| g.force).collect::<Vec<_>>(),
                             "replay": replayed.iter().map(|g| g.force).collect::<Vec<_>>()},
         "plot": png.display().to_string(),
@@ -2107,6 +2192,14 @@ mod tests {
         ep.pairs[0].exec = None;
         let e = measure_trial(&ep, 100.0, 299).unwrap_err();
         assert!(e.to_string().contains("execution index"), "{e}");
+    }
+
+    #[test]
+    fn the_noise_floor_is_the_mean_and_largest_pairwise_distance() {
+        let posts = vec![vec![0.0, 0.0], vec![3.0, 4.0], vec![0.0, 0.0]];
+        let (mean, max) = spread(&posts).unwrap();
+        assert!((mean - 10.0 / 3.0).abs() < 1e-12 && (max - 5.0).abs() < 1e-12);
+        assert_eq!(spread(&posts[..1]), None);
     }
 
     #[test]
