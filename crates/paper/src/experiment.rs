@@ -1130,7 +1130,7 @@ pub fn q5(layout: &Layout) -> Result<Output> {
             .collect::<Vec<_>>()
             .join(", "),
     );
-    md.push_str(".\n\nThe policy sees only joint positions and efforts: different commanded postures mean it reacted to contact. Replay commands the same posture for every object by construction. Picture: `experiments/q5/postures.png`.\n");
+    md.push_str(".\n\nThe policy's inputs are the hand's joint positions and efforts only; replay commands the same posture for every object by construction. Picture: `experiments/q5/postures.png`.\n");
     let joint_series = |post: &[Vec<f64>]| -> Vec<Series> {
         names
             .iter()
