@@ -11,6 +11,7 @@ use nestdex::data::{
     CameraDescription, CameraFrames, DatasetDescription, Episode, PairDescription, PairRecord,
     Signal,
 };
+use nestdex_act::OuterTraining;
 
 const S: usize = 32;
 
@@ -83,14 +84,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     let r = train_outer(
         &episodes,
-        &desc,
-        None,
-        &preset.transformer,
-        10,
-        &train,
-        &Device::Cpu,
-        &out,
-        true,
+        &OuterTraining {
+            description: &desc,
+            codec: None,
+            transformer: &preset.transformer,
+            horizon: 10,
+            train: &train,
+            device: &Device::Cpu,
+            out: &out,
+            progress: true,
+            options: &Default::default(),
+        },
     )?;
     println!(
         "L1 loss {:.3} → {:.3}, {:.0} samples/s",

@@ -15,6 +15,7 @@ use nestdex::clutch::{ClutchExecutor, ClutchMap, Event, ExecutorConfig, SkillSlo
 use nestdex::core::{ClutchReading, SkillId};
 use nestdex::data::{Episode, Signal};
 use nestdex::ensemble::TemporalEnsembler;
+use nestdex_act::InnerTraining;
 
 const DOF: usize = 20;
 
@@ -54,15 +55,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     let report = train_inner(
         &demos,
-        0,
-        &skill,
-        &preset.transformer,
-        h,
-        horizon,
-        &train,
-        &Device::Cpu,
-        &out,
-        true,
+        &InnerTraining {
+            pair: 0,
+            skill: &skill,
+            transformer: &preset.transformer,
+            history: h,
+            horizon,
+            train: &train,
+            device: &Device::Cpu,
+            out: &out,
+            progress: true,
+            options: &Default::default(),
+        },
     )?;
     println!(
         "L1 loss (normalised) {:.3} → {:.3} in {} steps, {:.0} samples/s",

@@ -14,7 +14,8 @@ use std::time::Instant;
 
 use candle_core::Device;
 use nestdex_act::{
-    OuterOptions, Preset, SkillInfo, StateFeatures, TrainConfig, train_inner, train_outer_with,
+    InnerTraining, OuterOptions, OuterTraining, Preset, SkillInfo, StateFeatures, TrainConfig,
+    train_inner, train_outer,
 };
 use nestdex_data::{
     CameraDescription, CameraFrames, DatasetDescription, Episode, PairDescription, PairRecord,
@@ -151,33 +152,40 @@ fn main() {
             };
             train_inner(
                 &inner,
-                0,
-                &skill,
-                &preset.transformer,
-                horizon,
-                horizon,
-                &cfg(n),
-                &dev,
-                &out,
-                false,
+                &InnerTraining {
+                    pair: 0,
+                    skill: &skill,
+                    transformer: &preset.transformer,
+                    history: horizon,
+                    horizon,
+                    train: &cfg(n),
+                    device: &dev,
+                    out: &out,
+                    progress: false,
+                    options: &Default::default(),
+                },
             )
             .expect("inner training");
         } else {
-            train_outer_with(
+            // Every state feature, as the PyTorch replica reads them (equal parameter counts).
+            let options = OuterOptions {
+                state_features: StateFeatures::All,
+                ..OuterOptions::default()
+            };
+            let train = cfg(n);
+            train_outer(
                 &outer.1,
-                &outer.0,
-                None,
-                &preset.transformer,
-                horizon,
-                &cfg(n),
-                // Every state feature, as the PyTorch replica reads them (equal parameter counts).
-                &OuterOptions {
-                    state_features: StateFeatures::All,
-                    ..OuterOptions::default()
+                &OuterTraining {
+                    description: &outer.0,
+                    codec: None,
+                    transformer: &preset.transformer,
+                    horizon,
+                    train: &train,
+                    options: &options,
+                    device: &dev,
+                    out: &out,
+                    progress: false,
                 },
-                &dev,
-                &out,
-                false,
             )
             .expect("outer training");
         }

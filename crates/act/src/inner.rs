@@ -63,7 +63,7 @@ fn fit_stats(windows: &InnerWindows<'_>) -> Result<(NormStats, NormStats)> {
     Ok((acc_obs.finish(1e-2)?, acc_act.finish(1e-2)?))
 }
 
-/// Options of [`train_inner_with`].
+/// Options of an inner-policy training run ([`InnerTraining::options`]).
 #[derive(Clone, Debug, Default)]
 pub struct InnerOptions {
     /// Start from step 0 even when `out` holds a checkpoint (it is replaced at the first save);
@@ -73,56 +73,51 @@ pub struct InnerOptions {
     pub stop: Option<nestdex_core::StopFlag>,
 }
 
-/// Trains an inner policy for one skill on its demonstrations (`pair` selects the hand) and
+/// What an inner-policy training run is given besides its demonstrations.
+#[derive(Clone, Copy)]
+pub struct InnerTraining<'a> {
+    /// Which arm–hand pair's hand to learn.
+    pub pair: usize,
+    /// The skill's name, description and joint names.
+    pub skill: &'a SkillInfo,
+    /// The transformer's shape.
+    pub transformer: &'a TransformerConfig,
+    /// History length h.
+    pub history: usize,
+    /// Chunk horizon H_in.
+    pub horizon: usize,
+    /// Optimiser settings.
+    pub train: &'a TrainConfig,
+    /// Fresh start, stop request.
+    pub options: &'a InnerOptions,
+    /// Where the model trains.
+    pub device: &'a Device,
+    /// The checkpoint directory.
+    pub out: &'a Path,
+    /// Draw the progress bar.
+    pub progress: bool,
+}
+
+/// Trains an inner policy for one skill on its demonstrations (`t.pair` selects the hand) and
 /// writes the checkpoint directory `out` (created at the first save; every
 /// `checkpoint_every` steps and at the end, each save complete — see
 /// [`nestdex_nn::CheckpointWriter`]). An existing checkpoint in `out` is resumed (weights,
 /// optimiser state, step count) when it is a complete inner checkpoint of the same shape and
 /// skill with fewer steps done; anything else is an [`Error::Resume`](crate::Error::Resume)
-/// (see [`train_inner_with`] to start afresh).
-#[allow(clippy::too_many_arguments)]
-pub fn train_inner(
-    episodes: &[Episode],
-    pair: usize,
-    skill: &SkillInfo,
-    transformer: &TransformerConfig,
-    history: usize,
-    horizon: usize,
-    train_cfg: &TrainConfig,
-    device: &Device,
-    out: &Path,
-    progress: bool,
-) -> Result<TrainReport> {
-    train_inner_with(
-        episodes,
+/// (set [`InnerOptions::fresh`] to start afresh).
+pub fn train_inner(episodes: &[Episode], t: &InnerTraining<'_>) -> Result<TrainReport> {
+    let InnerTraining {
         pair,
         skill,
         transformer,
         history,
         horizon,
-        train_cfg,
-        &InnerOptions::default(),
+        train: train_cfg,
+        options,
         device,
         out,
         progress,
-    )
-}
-
-/// [`train_inner`] with [`InnerOptions`].
-#[allow(clippy::too_many_arguments)]
-pub fn train_inner_with(
-    episodes: &[Episode],
-    pair: usize,
-    skill: &SkillInfo,
-    transformer: &TransformerConfig,
-    history: usize,
-    horizon: usize,
-    train_cfg: &TrainConfig,
-    options: &InnerOptions,
-    device: &Device,
-    out: &Path,
-    progress: bool,
-) -> Result<TrainReport> {
+    } = *t;
     transformer.validate()?;
     train_cfg.validate()?;
     let windows = InnerWindows::from_episodes(episodes, pair, history, horizon)?;

@@ -43,12 +43,12 @@ pub use config::{
 pub use error::{Error, Result};
 pub use fast::FastInner;
 pub use inner::{
-    ACTION_STATS_FILE, CONFIG_FILE, InnerCheckpoint, InnerOptions, InnerPolicy, MODEL_FILE,
-    OBS_STATS_FILE, SkillInfo, train_inner, train_inner_with,
+    ACTION_STATS_FILE, CONFIG_FILE, InnerCheckpoint, InnerOptions, InnerPolicy, InnerTraining,
+    MODEL_FILE, OBS_STATS_FILE, SkillInfo, train_inner,
 };
 pub use model::{DTYPE, ImageInput, InnerModel, OuterModel};
 pub use outer::{
-    MAX_IMAGE_SHIFT, OuterCheckpoint, OuterOptions, OuterPolicy, train_outer, train_outer_frozen,
-    train_outer_with,
+    MAX_IMAGE_SHIFT, OuterCheckpoint, OuterOptions, OuterPolicy, OuterTraining, train_outer,
+    train_outer_frozen,
 };
 pub use train::{Convergence, HeldOutLoss, OPTIMIZER_FILE, TrainReport};

@@ -47,66 +47,47 @@ impl OuterCheckpoint {
     }
 }
 
-/// Trains an outer policy on complete-task demonstrations. With `codec`, hand commands become
-/// the codec's latents (the H-VAE variant); without, the policy predicts hand commands directly.
-/// The policy trains its own small conv encoder on the camera frames.
-#[allow(clippy::too_many_arguments)]
-pub fn train_outer(
-    episodes: &[Episode],
-    description: &DatasetDescription,
-    codec: Option<&dyn ActionCodec>,
-    transformer: &TransformerConfig,
-    horizon: usize,
-    train_cfg: &TrainConfig,
-    device: &Device,
-    out: &Path,
-    progress: bool,
-) -> Result<TrainReport> {
-    train_outer_impl(
-        episodes,
-        description,
-        codec,
-        None,
-        transformer,
-        horizon,
-        train_cfg,
-        &OuterOptions::default(),
-        device,
-        out,
-        progress,
-    )
+/// What an outer-policy training run is given besides its demonstrations.
+#[derive(Clone, Copy)]
+pub struct OuterTraining<'a> {
+    /// The dataset description of the demonstrations (pairs, cameras).
+    pub description: &'a DatasetDescription,
+    /// With a codec, hand commands become its latents (the H-VAE variant); without, the policy
+    /// predicts hand commands directly.
+    pub codec: Option<&'a dyn ActionCodec>,
+    /// The transformer's shape.
+    pub transformer: &'a TransformerConfig,
+    /// Chunk horizon H.
+    pub horizon: usize,
+    /// Optimiser settings.
+    pub train: &'a TrainConfig,
+    /// Arm action representation, held-out curves, convergence, snapshots, augmentation,
+    /// state features, fresh start, stop request.
+    pub options: &'a OuterOptions<'a>,
+    /// Where the model trains.
+    pub device: &'a Device,
+    /// The checkpoint directory.
+    pub out: &'a Path,
+    /// Draw the progress bar.
+    pub progress: bool,
+}
+
+/// Trains an outer policy on complete-task demonstrations; the policy trains its own small
+/// conv encoder on the camera frames.
+pub fn train_outer(episodes: &[Episode], t: &OuterTraining<'_>) -> Result<TrainReport> {
+    train_outer_impl(episodes, None, t)
 }
 
 /// Like [`train_outer`], but the policy sees a frozen pretrained encoder's tokens (DINOv3),
 /// read from `caches`: one [`EmbeddingCache`] per dataset camera, in the description's camera
 /// order, built over `episodes` (all of the dataset's episodes, in order) by one encoder. Run
 /// the result with [`OuterPolicy::load_with_encoder`] and the same encoder.
-#[allow(clippy::too_many_arguments)]
 pub fn train_outer_frozen(
     episodes: &[Episode],
-    description: &DatasetDescription,
     caches: &[EmbeddingCache],
-    codec: Option<&dyn ActionCodec>,
-    transformer: &TransformerConfig,
-    horizon: usize,
-    train_cfg: &TrainConfig,
-    device: &Device,
-    out: &Path,
-    progress: bool,
+    t: &OuterTraining<'_>,
 ) -> Result<TrainReport> {
-    train_outer_impl(
-        episodes,
-        description,
-        codec,
-        Some(caches),
-        transformer,
-        horizon,
-        train_cfg,
-        &OuterOptions::default(),
-        device,
-        out,
-        progress,
-    )
+    train_outer_impl(episodes, Some(caches), t)
 }
 
 /// Checks that `caches` hold one camera each, in the dataset's order, from one encoder, over
@@ -165,7 +146,7 @@ fn check_caches(
     })
 }
 
-/// Options of [`train_outer_with`] beyond the network shape and the optimiser.
+/// Options of [`train_outer`] beyond the network shape and the optimiser.
 #[derive(Clone, Debug, Default)]
 pub struct OuterOptions<'a> {
     /// How the arm actions are expressed ([`ArmActions::Absolute`], the paper's, by default).
@@ -201,36 +182,6 @@ pub struct OuterOptions<'a> {
 
 /// The largest [`OuterOptions::image_shift`] (pixels).
 pub const MAX_IMAGE_SHIFT: usize = 16;
-
-/// [`train_outer`] with [`OuterOptions`]: relative arm actions, held-out loss curves, early
-/// stopping on convergence and step snapshots.
-#[allow(clippy::too_many_arguments)]
-pub fn train_outer_with(
-    episodes: &[Episode],
-    description: &DatasetDescription,
-    codec: Option<&dyn ActionCodec>,
-    transformer: &TransformerConfig,
-    horizon: usize,
-    train_cfg: &TrainConfig,
-    options: &OuterOptions<'_>,
-    device: &Device,
-    out: &Path,
-    progress: bool,
-) -> Result<TrainReport> {
-    train_outer_impl(
-        episodes,
-        description,
-        codec,
-        None,
-        transformer,
-        horizon,
-        train_cfg,
-        options,
-        device,
-        out,
-        progress,
-    )
-}
 
 /// Outer samples with, for an H-VAE policy, every step's hand latent encoded once
 /// (`latents[episode][pair]`: T × latent dim), so a batch never runs the codec.
@@ -606,20 +557,22 @@ fn push_shifted(px: &mut Vec<f32>, frame: &[u8], (h, w): (usize, usize), (dy, dx
     }
 }
 
-#[allow(clippy::too_many_arguments)]
 fn train_outer_impl(
     episodes: &[Episode],
-    description: &DatasetDescription,
-    codec: Option<&dyn ActionCodec>,
     caches: Option<&[EmbeddingCache]>,
-    transformer: &TransformerConfig,
-    horizon: usize,
-    train_cfg: &TrainConfig,
-    options: &OuterOptions<'_>,
-    device: &Device,
-    out: &Path,
-    progress: bool,
+    t: &OuterTraining<'_>,
 ) -> Result<TrainReport> {
+    let OuterTraining {
+        description,
+        codec,
+        transformer,
+        horizon,
+        train: train_cfg,
+        options,
+        device,
+        out,
+        progress,
+    } = *t;
     transformer.validate()?;
     train_cfg.validate()?;
     if options.image_shift > MAX_IMAGE_SHIFT {

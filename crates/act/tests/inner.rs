@@ -4,7 +4,8 @@
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
 use nestdex_act::{
-    InnerConfig, InnerModel, InnerPolicy, Preset, SkillInfo, TrainConfig, train_inner,
+    InnerConfig, InnerModel, InnerPolicy, InnerTraining, Preset, SkillInfo, TrainConfig,
+    train_inner,
 };
 use nestdex_core::{ActionChunk, ChunkPolicy, Observation, ProprioHistory};
 use nestdex_data::{Episode, Signal};
@@ -104,15 +105,18 @@ fn overfits_closing_demos_and_replays_them_closed_loop() {
     };
     let report = train_inner(
         &episodes,
-        0,
-        &skill,
-        &preset.transformer,
-        4,
-        8,
-        &train,
-        &dev,
-        &out,
-        false,
+        &InnerTraining {
+            pair: 0,
+            skill: &skill,
+            transformer: &preset.transformer,
+            history: 4,
+            horizon: 8,
+            train: &train,
+            device: &dev,
+            out: &out,
+            progress: false,
+            options: &Default::default(),
+        },
     )
     .unwrap();
     // Stated bound: normalised L1 below 0.15 (it starts near 0.8).
@@ -181,15 +185,18 @@ fn overfits_closing_demos_and_replays_them_closed_loop() {
     };
     let r2 = train_inner(
         &episodes,
-        0,
-        &skill,
-        &preset.transformer,
-        4,
-        8,
-        &more,
-        &dev,
-        &out,
-        false,
+        &InnerTraining {
+            pair: 0,
+            skill: &skill,
+            transformer: &preset.transformer,
+            history: 4,
+            horizon: 8,
+            train: &more,
+            device: &dev,
+            out: &out,
+            progress: false,
+            options: &Default::default(),
+        },
     )
     .unwrap();
     assert_eq!(r2.steps, 420);
@@ -214,15 +221,18 @@ fn broken_checkpoints_are_errors_naming_the_tensor() {
     };
     train_inner(
         &demos(),
-        0,
-        &skill,
-        &preset.transformer,
-        4,
-        8,
-        &train,
-        &dev,
-        &out,
-        false,
+        &InnerTraining {
+            pair: 0,
+            skill: &skill,
+            transformer: &preset.transformer,
+            history: 4,
+            horizon: 8,
+            train: &train,
+            device: &dev,
+            out: &out,
+            progress: false,
+            options: &Default::default(),
+        },
     )
     .unwrap();
     // Drop one tensor and change another's shape (rewriting the checkpoint through its
@@ -284,18 +294,20 @@ fn train_tiny(
         checkpoint_every: 3,
         ..preset.inner_train.clone()
     };
-    nestdex_act::train_inner_with(
+    nestdex_act::train_inner(
         &demos(),
-        0,
-        &info,
-        &preset.transformer,
-        history,
-        6,
-        &cfg,
-        &nestdex_act::InnerOptions { fresh, stop: None },
-        &Device::Cpu,
-        out,
-        false,
+        &nestdex_act::InnerTraining {
+            pair: 0,
+            skill: &info,
+            transformer: &preset.transformer,
+            history,
+            horizon: 6,
+            train: &cfg,
+            options: &nestdex_act::InnerOptions { fresh, stop: None },
+            device: &Device::Cpu,
+            out,
+            progress: false,
+        },
     )
 }
 
@@ -325,19 +337,22 @@ fn resume_continues_compatible_checkpoints_and_refuses_everything_else() {
     };
     let e = train_inner(
         &demos(),
-        0,
-        &SkillInfo {
-            name: "close".into(),
-            description: "close".into(),
-            joint_names: vec![],
+        &InnerTraining {
+            pair: 0,
+            skill: &SkillInfo {
+                name: "close".into(),
+                description: "close".into(),
+                joint_names: vec![],
+            },
+            transformer: &Preset::tiny().transformer,
+            history: 4,
+            horizon: 6,
+            train: &bad,
+            device: &Device::Cpu,
+            out: &out,
+            progress: false,
+            options: &Default::default(),
         },
-        &Preset::tiny().transformer,
-        4,
-        6,
-        &bad,
-        &Device::Cpu,
-        &out,
-        false,
     )
     .unwrap_err()
     .to_string();
@@ -409,29 +424,31 @@ fn resume_continues_compatible_checkpoints_and_refuses_everything_else() {
     let stopped = tmp("resume-stop");
     let stop = nestdex_core::StopFlag::new();
     stop.request();
-    let r = nestdex_act::train_inner_with(
+    let r = nestdex_act::train_inner(
         &demos(),
-        0,
-        &SkillInfo {
-            name: "close".into(),
-            description: "close".into(),
-            joint_names: vec![],
+        &nestdex_act::InnerTraining {
+            pair: 0,
+            skill: &SkillInfo {
+                name: "close".into(),
+                description: "close".into(),
+                joint_names: vec![],
+            },
+            transformer: &Preset::tiny().transformer,
+            history: 4,
+            horizon: 6,
+            train: &TrainConfig {
+                steps: 50,
+                batch: 4,
+                ..Preset::tiny().inner_train
+            },
+            options: &nestdex_act::InnerOptions {
+                fresh: false,
+                stop: Some(stop),
+            },
+            device: &Device::Cpu,
+            out: &stopped,
+            progress: false,
         },
-        &Preset::tiny().transformer,
-        4,
-        6,
-        &TrainConfig {
-            steps: 50,
-            batch: 4,
-            ..Preset::tiny().inner_train
-        },
-        &nestdex_act::InnerOptions {
-            fresh: false,
-            stop: Some(stop),
-        },
-        &Device::Cpu,
-        &stopped,
-        false,
     )
     .unwrap();
     assert!(r.interrupted && r.converged_at.is_none());

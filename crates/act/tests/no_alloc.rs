@@ -1,7 +1,7 @@
 //! An inner-policy query on the fast CPU path allocates nothing once the policy is loaded.
 
 use candle_core::Device;
-use nestdex_act::{InnerPolicy, Preset, SkillInfo, TrainConfig, train_inner};
+use nestdex_act::{InnerPolicy, InnerTraining, Preset, SkillInfo, TrainConfig, train_inner};
 use nestdex_core::{ActionChunk, ChunkPolicy, ExecIndex, Observation, ProprioHistory};
 use nestdex_data::{Episode, Signal};
 use nestdex_testkit::CountingAllocator;
@@ -35,15 +35,18 @@ fn a_loaded_inner_policy_queries_without_allocating() {
     };
     train_inner(
         &episodes,
-        0,
-        &skill,
-        &preset.transformer,
-        3,
-        5,
-        &train,
-        &Device::Cpu,
-        &out,
-        false,
+        &InnerTraining {
+            pair: 0,
+            skill: &skill,
+            transformer: &preset.transformer,
+            history: 3,
+            horizon: 5,
+            train: &train,
+            device: &Device::Cpu,
+            out: &out,
+            progress: false,
+            options: &Default::default(),
+        },
     )
     .unwrap();
     let mut policy = InnerPolicy::load(&out, &Device::Cpu).unwrap();

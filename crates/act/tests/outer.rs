@@ -3,7 +3,8 @@
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarMap;
 use nestdex_act::{
-    ImageInput, OuterConfig, OuterModel, OuterPolicy, Preset, TrainConfig, train_outer,
+    ImageInput, OuterConfig, OuterModel, OuterPolicy, OuterTraining, Preset, TrainConfig,
+    train_outer,
 };
 use nestdex_core::{
     ActionChunk, ChunkPolicy, IdentityCodec, ImageView, Observation, ProprioHistory,
@@ -148,14 +149,17 @@ fn learns_where_to_go_from_the_image() {
     let codec = IdentityCodec::new(20);
     let report = train_outer(
         &episodes,
-        &desc,
-        Some(&codec),
-        &preset.transformer,
-        6,
-        &train,
-        &dev,
-        &out,
-        false,
+        &OuterTraining {
+            description: &desc,
+            codec: Some(&codec),
+            transformer: &preset.transformer,
+            horizon: 6,
+            train: &train,
+            device: &dev,
+            out: &out,
+            progress: false,
+            options: &Default::default(),
+        },
     )
     .unwrap();
     assert!(report.final_loss < 0.5 * report.initial_loss, "{report:?}");
@@ -221,7 +225,7 @@ fn learns_where_to_go_from_the_image() {
 /// the policy still returns absolute commands.
 #[test]
 fn relative_arm_actions_with_held_out_curve_and_snapshots() {
-    use nestdex_act::{ArmActions, Convergence, OuterOptions, train_outer_with};
+    use nestdex_act::{ArmActions, Convergence, OuterOptions, OuterTraining};
     let dev = Device::Cpu;
     let desc = description();
     let q0 = |j: usize| 0.6 + 0.01 * j as f64;
@@ -257,17 +261,19 @@ fn relative_arm_actions_with_held_out_curve_and_snapshots() {
         image_shift: 2,
         state_features: nestdex_act::StateFeatures::NoArmEffort,
     };
-    let report = train_outer_with(
+    let report = train_outer(
         &episodes,
-        &desc,
-        None,
-        &preset.transformer,
-        6,
-        &train,
-        &options,
-        &dev,
-        &out,
-        false,
+        &OuterTraining {
+            description: &desc,
+            codec: None,
+            transformer: &preset.transformer,
+            horizon: 6,
+            train: &train,
+            options: &options,
+            device: &dev,
+            out: &out,
+            progress: false,
+        },
     )
     .unwrap();
     let h = &report.held_out;

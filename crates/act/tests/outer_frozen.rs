@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use candle_core::{DType, Device};
-use nestdex_act::{OuterPolicy, Preset, TrainConfig, train_outer_frozen};
+use nestdex_act::{OuterPolicy, OuterTraining, Preset, TrainConfig, train_outer_frozen};
 use nestdex_core::ImageView;
 use nestdex_data::{
     CameraDescription, CameraFrames, Dataset, DatasetDescription, Episode, PairDescription,
@@ -96,15 +96,18 @@ fn an_outer_policy_trains_on_cached_tokens_and_runs_with_its_encoder() {
     let caches = [cache];
     let r = train_outer_frozen(
         &eps,
-        &desc,
         &caches,
-        None,
-        &Preset::tiny().transformer,
-        4,
-        &train,
-        &Device::Cpu,
-        &out,
-        false,
+        &OuterTraining {
+            description: &desc,
+            codec: None,
+            transformer: &Preset::tiny().transformer,
+            horizon: 4,
+            train: &train,
+            device: &Device::Cpu,
+            out: &out,
+            progress: false,
+            options: &Default::default(),
+        },
     )
     .unwrap();
     assert_eq!(r.steps, 8);
@@ -141,15 +144,18 @@ fn an_outer_policy_trains_on_cached_tokens_and_runs_with_its_encoder() {
     // A cache over other episodes than the training set is refused.
     let err = train_outer_frozen(
         &eps[..2],
-        &desc,
         &caches,
-        None,
-        &Preset::tiny().transformer,
-        4,
-        &train,
-        &Device::Cpu,
-        &root.join("x"),
-        false,
+        &OuterTraining {
+            description: &desc,
+            codec: None,
+            transformer: &Preset::tiny().transformer,
+            horizon: 4,
+            train: &train,
+            device: &Device::Cpu,
+            out: &root.join("x"),
+            progress: false,
+            options: &Default::default(),
+        },
     )
     .unwrap_err()
     .to_string();

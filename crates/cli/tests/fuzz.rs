@@ -188,7 +188,7 @@ fn dataset(dir: &Path) {
 
 /// A tiny inner-policy checkpoint, 2 training steps.
 fn checkpoint(dir: &Path) {
-    use nestdex_act::{Preset, SkillInfo, TrainConfig, train_inner};
+    use nestdex_act::{InnerTraining, Preset, SkillInfo, TrainConfig, train_inner};
     use nestdex_data::{Episode, Signal};
     let demo = |len: usize| {
         Episode::skill_demo(
@@ -200,24 +200,27 @@ fn checkpoint(dir: &Path) {
     let preset = Preset::tiny();
     train_inner(
         &[demo(20), demo(22)],
-        0,
-        &SkillInfo {
-            name: "grasp".into(),
-            description: "grasp".into(),
-            joint_names: vec![],
+        &InnerTraining {
+            pair: 0,
+            skill: &SkillInfo {
+                name: "grasp".into(),
+                description: "grasp".into(),
+                joint_names: vec![],
+            },
+            transformer: &preset.transformer,
+            history: 3,
+            horizon: 4,
+            train: &TrainConfig {
+                steps: 2,
+                batch: 2,
+                warmup: 0,
+                ..preset.inner_train.clone()
+            },
+            device: &candle_core::Device::Cpu,
+            out: dir,
+            progress: false,
+            options: &Default::default(),
         },
-        &preset.transformer,
-        3,
-        4,
-        &TrainConfig {
-            steps: 2,
-            batch: 2,
-            warmup: 0,
-            ..preset.inner_train.clone()
-        },
-        &candle_core::Device::Cpu,
-        dir,
-        false,
     )
     .unwrap();
 }

@@ -6,7 +6,7 @@ use std::hint::black_box;
 
 use candle_core::Device;
 use criterion::{Criterion, criterion_group, criterion_main};
-use nestdex_act::{InnerPolicy, Preset, SkillInfo, TrainConfig, train_inner};
+use nestdex_act::{InnerPolicy, InnerTraining, Preset, SkillInfo, TrainConfig, train_inner};
 use nestdex_clutch::{ClutchExecutor, ClutchMap, ExecutorConfig, SkillSlot};
 use nestdex_copilot::{Copilot, CopilotConfig, PairDevices, PairSetup};
 use nestdex_core::{ChunkPolicy, ImageView, JointState, SelectionService, SkillId};
@@ -60,15 +60,18 @@ fn policy(dir: &std::path::Path) -> InnerPolicy {
     };
     train_inner(
         &demos,
-        0,
-        &info,
-        &preset.transformer,
-        30,
-        30,
-        &train,
-        &Device::Cpu,
-        dir,
-        false,
+        &InnerTraining {
+            pair: 0,
+            skill: &info,
+            transformer: &preset.transformer,
+            history: 30,
+            horizon: 30,
+            train: &train,
+            device: &Device::Cpu,
+            out: dir,
+            progress: false,
+            options: &Default::default(),
+        },
     )
     .unwrap();
     InnerPolicy::load(dir, &Device::Cpu).unwrap()

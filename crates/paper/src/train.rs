@@ -7,8 +7,8 @@
 use std::path::{Path, PathBuf};
 
 use nestdex_act::{
-    ArmActions, Convergence, InnerOptions, OuterOptions, Preset, SkillInfo, StateFeatures,
-    TrainConfig, train_inner_with, train_outer_with,
+    ArmActions, Convergence, InnerOptions, InnerTraining, OuterOptions, OuterTraining, Preset,
+    SkillInfo, StateFeatures, TrainConfig,
 };
 use nestdex_data::{Dataset, Episode};
 use nestdex_hvae::{Hvae, HvaeConfig};
@@ -241,21 +241,23 @@ pub fn train_inner(a: &TrainInnerSpec) -> Result<Output> {
         joint_names: pair.hand_joints.clone(),
     };
     let cfg = a.common.train_config(&preset.inner_train);
-    let r = train_inner_with(
+    let r = nestdex_act::train_inner(
         &chosen,
-        a.pair,
-        &skill,
-        &preset.transformer,
-        a.history,
-        a.horizon,
-        &cfg,
-        &InnerOptions {
-            fresh: a.common.fresh,
-            stop: a.common.stop.clone(),
+        &InnerTraining {
+            pair: a.pair,
+            skill: &skill,
+            transformer: &preset.transformer,
+            history: a.history,
+            horizon: a.horizon,
+            train: &cfg,
+            options: &InnerOptions {
+                fresh: a.common.fresh,
+                stop: a.common.stop.clone(),
+            },
+            device: &device,
+            out: &a.out,
+            progress: !a.common.quiet,
         },
-        &device,
-        &a.out,
-        !a.common.quiet,
     )
     .map_err(train_err(format!("training inner policy '{}'", a.skill)))?;
     Ok(Output {
@@ -431,17 +433,19 @@ pub fn train_outer(a: &TrainOuterSpec) -> Result<Output> {
     let r = match &a.encoder {
         None => nestdex_nn::with_threads(a.common.threads, || {
             let codec = vae.as_ref().map(|v| v as &dyn nestdex_core::ActionCodec);
-            train_outer_with(
+            nestdex_act::train_outer(
                 &eps,
-                ds.description(),
-                codec,
-                &preset.transformer,
-                a.horizon,
-                &cfg,
-                &options,
-                &device,
-                &a.out,
-                !a.common.quiet,
+                &OuterTraining {
+                    description: ds.description(),
+                    codec,
+                    transformer: &preset.transformer,
+                    horizon: a.horizon,
+                    train: &cfg,
+                    options: &options,
+                    device: &device,
+                    out: &a.out,
+                    progress: !a.common.quiet,
+                },
             )
         })
         .map_err(err("--threads".into()))?,
@@ -456,15 +460,18 @@ pub fn train_outer(a: &TrainOuterSpec) -> Result<Output> {
             }
             nestdex_act::train_outer_frozen(
                 &eps,
-                ds.description(),
                 &caches,
-                codec,
-                &preset.transformer,
-                a.horizon,
-                &cfg,
-                &device,
-                &a.out,
-                !a.common.quiet,
+                &nestdex_act::OuterTraining {
+                    description: ds.description(),
+                    codec,
+                    transformer: &preset.transformer,
+                    horizon: a.horizon,
+                    train: &cfg,
+                    device: &device,
+                    out: &a.out,
+                    progress: !a.common.quiet,
+                    options: &Default::default(),
+                },
             )
         }
     }
