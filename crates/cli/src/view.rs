@@ -79,7 +79,13 @@ pub fn run(args: ViewArgs) -> CliResult<Output> {
     }
 
     if let Some(path) = &args.rrd {
-        let steps = nestdex_plot::rerun_export::export(desc, &ep, path)?;
+        // The hand on the flange as the simulator mounts it.
+        let p = nestdex_sim::world::palm_mount();
+        let mount = nestdex_plot::rerun_export::HandMount {
+            rot: std::array::from_fn(|i| std::array::from_fn(|j| p.rot[(i, j)])),
+            pos: [p.pos.x, p.pos.y, p.pos.z],
+        };
+        let steps = nestdex_plot::rerun_export::export(desc, &ep, path, &mount)?;
         files.push(json!({ "path": path.display().to_string(), "rerun_steps": steps }));
     }
 

@@ -578,10 +578,7 @@ pub fn run_copilot<P: Platform>(
         }
         let mut devices = platform
             .operator_episode(e as u64)
-            .map_err(|err| RunError::Devices {
-                episode: e,
-                source: Box::new(err),
-            })?;
+            .map_err(devices_error(e))?;
         let mut setups = Vec::new();
         for (k, d) in devices.iter_mut().enumerate() {
             let seed = spec
@@ -680,12 +677,7 @@ pub fn run_rollouts<P: Platform, D: RolloutDriver>(
         if spec.stop_requested() || stop.reached(&results) {
             break;
         }
-        let mut devices = platform
-            .robot_episode(e as u64)
-            .map_err(|err| RunError::Devices {
-                episode: e,
-                source: Box::new(err),
-            })?;
+        let mut devices = platform.robot_episode(e as u64).map_err(devices_error(e))?;
         let dofs: Vec<(usize, usize)> = devices
             .iter()
             .map(|d| (d.arm.dof(), d.hand.dof()))
@@ -762,6 +754,16 @@ fn finish<P: Platform>(
     on_episode(e, recording, &attempt).map_err(RunError::Driver)?;
     results.push(attempt);
     Ok(true)
+}
+
+/// A platform's failure to make episode `episode`'s devices.
+fn devices_error<E: std::error::Error + Send + Sync + 'static>(
+    episode: usize,
+) -> impl FnOnce(E) -> RunError {
+    move |err| RunError::Devices {
+        episode,
+        source: Box::new(err),
+    }
 }
 
 fn setup<E: std::fmt::Display>(what: &str) -> impl FnOnce(E) -> RunError + '_ {

@@ -5,7 +5,7 @@
 //! Timelines: `step` (the control step) and `time` (the episode's timestamps). Per pair k:
 //! * `pair{k}/arm/links` and `pair{k}/hand/links`: link origins (points and the kinematic
 //!   chain as line strips) from forward kinematics of the recorded joint positions with the
-//!   built-in arm and hand, the hand mounted on the arm's flange as in the simulator, in the
+//!   built-in arm and hand, the hand mounted on the arm's flange at a [`HandMount`], in the
 //!   arm's base frame — at 20 Hz;
 //! * `pair{k}/camera`: the wrist frames, when recorded;
 //! * `pair{k}/hand/{q,command,command_raw,effort}/{joint}` and `pair{k}/{clutch,exec}`:
@@ -18,10 +18,25 @@ use nestdex_data::{DatasetDescription, Episode};
 
 use crate::Result;
 
-/// Writes `ep` (described by `desc`) to `path` as a rerun recording; returns the number of
-/// steps written.
+/// Where the hand's base sits in the arm's flange frame (the platform's mounting; the
+/// simulator's is `nestdex_sim::world::palm_mount`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HandMount {
+    /// Rotation, row-major (hand frame → flange frame).
+    pub rot: [[f64; 3]; 3],
+    /// Offset of the hand's base in the flange frame (m).
+    pub pos: [f64; 3],
+}
+
+/// Writes `ep` (described by `desc`) to `path` as a rerun recording, the hand drawn at `mount`
+/// on the arm's flange; returns the number of steps written.
 #[cfg(feature = "rerun")]
-pub fn export(desc: &DatasetDescription, ep: &Episode, path: &Path) -> Result<usize> {
+pub fn export(
+    desc: &DatasetDescription,
+    ep: &Episode,
+    path: &Path,
+    mount: &HandMount,
+) -> Result<usize> {
     use crate::PlotError;
     use nestdex_kinematics::{FkState, robots};
 
@@ -40,7 +55,8 @@ pub fn export(desc: &DatasetDescription, ep: &Episode, path: &Path) -> Result<us
     let flange = arm
         .link("flange")
         .unwrap_or(arm.link_count().saturating_sub(1));
-    let mount = nestdex_sim::world::palm_mount();
+    let mount_rot = nalgebra::Matrix3::from_fn(|i, j| mount.rot[i][j]);
+    let mount_pos = nalgebra::Vector3::new(mount.pos[0], mount.pos[1], mount.pos[2]);
     let chains = |tree: &nestdex_kinematics::KinematicTree| -> Vec<Vec<usize>> {
         // Each leaf's path to the root, as a strip of link indices.
         let n = tree.link_count();
@@ -133,7 +149,7 @@ pub fn export(desc: &DatasetDescription, ep: &Episode, path: &Path) -> Result<us
                 if hand_q.len() == hand.dof() && hand.forward(hand_q, &mut hand_fk).is_ok() {
                     let pts: Vec<[f32; 3]> = (0..hand.link_count())
                         .map(|l| {
-                            let local = mount.rot * hand_fk.position(l) + mount.pos;
+                            let local = mount_rot * hand_fk.position(l) + mount_pos;
                             let p = match &flange_pose {
                                 Some((r, o)) => r * local + o,
                                 None => local,
@@ -184,7 +200,12 @@ pub fn export(desc: &DatasetDescription, ep: &Episode, path: &Path) -> Result<us
 
 /// Without the `rerun` feature: an error that says how to build with it.
 #[cfg(not(feature = "rerun"))]
-pub fn export(_desc: &DatasetDescription, _ep: &Episode, path: &Path) -> Result<usize> {
+pub fn export(
+    _desc: &DatasetDescription,
+    _ep: &Episode,
+    path: &Path,
+    _mount: &HandMount,
+) -> Result<usize> {
     Err(crate::PlotError::NoRerun {
         path: path.to_path_buf(),
     })
