@@ -150,7 +150,7 @@ pub fn collect_cmd(a: CollectArgs) -> CliResult<Output> {
         .map(FaultSpec::parse)
         .transpose()?;
     let (task, seed) = (a.common.task.as_str(), a.common.seed);
-    match (check_platform(&name(&a.common.platform))?, faults) {
+    let r = match (check_platform(&name(&a.common.platform))?, faults) {
         (PlatformKind::Stub, None) => collect(platform::stub(task, seed)?, a.spec()),
         (PlatformKind::Sim, None) => collect(platform::sim(task, seed)?, a.spec()),
         (PlatformKind::Stub, Some(f)) => collect(
@@ -161,7 +161,8 @@ pub fn collect_cmd(a: CollectArgs) -> CliResult<Output> {
             FaultyFactory::new(platform::sim(task, seed)?, f, seed),
             a.spec(),
         ),
-    }
+    }?;
+    Ok(Output::of(&r))
 }
 
 /// Runs `nestdex rollout`.
@@ -179,7 +180,7 @@ pub fn rollout_cmd(mut a: RolloutArgs) -> CliResult<Output> {
     let sim = |a: &RolloutArgs| -> CliResult<_> {
         Ok(platform::sim(task, seed)?.with_scene_seeds(a.scene_seeds.clone()))
     };
-    match (check_platform(&name(&a.common.platform))?, faults) {
+    let r = match (check_platform(&name(&a.common.platform))?, faults) {
         (PlatformKind::Stub, None) => roll_out(platform::stub(task, seed)?, a.spec()),
         (PlatformKind::Sim, None) => roll_out(sim(&a)?, a.spec()),
         (PlatformKind::Stub, Some(f)) => roll_out(
@@ -187,7 +188,8 @@ pub fn rollout_cmd(mut a: RolloutArgs) -> CliResult<Output> {
             a.spec(),
         ),
         (PlatformKind::Sim, Some(f)) => roll_out(FaultyFactory::new(sim(&a)?, f, seed), a.spec()),
-    }
+    }?;
+    Ok(Output::of(&r))
 }
 
 impl CollectArgs {

@@ -43,12 +43,13 @@ pub struct SkillDemosArgs {
 
 /// Runs `nestdex skill-demos`.
 pub fn skill_demos_cmd(a: SkillDemosArgs) -> CliResult<Output> {
-    skill_demos(&SkillDemosSpec {
+    let r = skill_demos(&SkillDemosSpec {
         skill: name(&a.skill),
         objects: a.objects,
         demos: a.demos,
         seed: a.seed,
         out: a.out,
         quiet: a.quiet,
-    })
+    })?;
+    Ok(Output::of(&r))
 }

@@ -76,43 +76,38 @@ pub struct Q4Args {
 
 /// Runs `nestdex experiment …`.
 pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
-    match cmd {
+    let stop = || Some(crate::interrupt::stop_flag());
+    Ok(match cmd {
         ExperimentCommand::Q1(a) => {
             let layout = Layout { root: a.run };
-            let plan = layout.read_plan()?;
-            let (json, md) = experiment::q1(&layout, &plan)?;
-            Ok(Output { text: md, json })
+            Output::of(&experiment::q1(&layout, &layout.read_plan()?)?)
         }
         ExperimentCommand::Q2q3(a) => {
             let layout = Layout { root: a.run };
-            let plan = layout.read_plan()?;
-            let (json, md) = experiment::q2q3(&layout, &plan)?;
-            Ok(Output { text: md, json })
+            Output::of(&experiment::q2q3(&layout, &layout.read_plan()?)?)
         }
-        ExperimentCommand::Q4(a) => experiment::q4(
+        ExperimentCommand::Q4(a) => Output::of(&experiment::q4(
             &Layout { root: a.run.run },
             &Q4Spec {
                 trials: a.trials,
                 analyse_only: a.analyse_only,
                 t_max: a.t_max,
                 quiet: a.run.quiet,
-                stop: Some(crate::interrupt::stop_flag()),
+                stop: stop(),
             },
-        ),
-        ExperimentCommand::Q5(a) => experiment::q5(&Layout { root: a.run }),
-        ExperimentCommand::Q6(a) => experiment::q6(
-            &Layout { root: a.run },
-            a.quiet,
-            Some(crate::interrupt::stop_flag()),
-        ),
-        ExperimentCommand::AutonomyDiagnostics(a) => experiment::autonomy_diagnostics(
+        )?),
+        ExperimentCommand::Q5(a) => Output::of(&experiment::q5(&Layout { root: a.run })?),
+        ExperimentCommand::Q6(a) => {
+            Output::of(&experiment::q6(&Layout { root: a.run }, a.quiet, stop())?)
+        }
+        ExperimentCommand::AutonomyDiagnostics(a) => Output::of(&experiment::autonomy_diagnostics(
             &Layout { root: a.run.run },
             &DiagnosticsSpec {
                 rollouts: a.rollouts,
                 max_steps: a.max_steps,
             },
             &mut InProcess,
-        ),
-        ExperimentCommand::Report(a) => experiment::report(&Layout { root: a.run }),
-    }
+        )?),
+        ExperimentCommand::Report(a) => Output::of(&experiment::report(&Layout { root: a.run })?),
+    })
 }

@@ -271,22 +271,22 @@ impl TrainOuterArgs {
 
 /// Runs `nestdex train-inner`.
 pub fn train_inner_cmd(a: TrainInnerArgs) -> CliResult<Output> {
-    train::train_inner(&a.spec())
+    Ok(Output::of(&train::train_inner(&a.spec())?))
 }
 
 /// Runs `nestdex train-hvae`.
 pub fn train_hvae_cmd(a: TrainHvaeArgs) -> CliResult<Output> {
-    train::train_hvae(&a.spec())
+    Ok(Output::of(&train::train_hvae(&a.spec())?))
 }
 
 /// Runs `nestdex train-outer`.
 pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
-    train::train_outer(&a.spec())
+    Ok(Output::of(&train::train_outer(&a.spec())?))
 }
 
 /// Runs `nestdex dataset …`.
 pub fn dataset_cmd(c: DatasetCommand) -> CliResult<Output> {
     match c {
-        DatasetCommand::Info { dir } => train::dataset_info(&dir),
+        DatasetCommand::Info { dir } => Ok(Output::of(&train::dataset_info(&dir)?)),
     }
 }

@@ -44,5 +44,5 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
         quiet: a.quiet,
         stop: Some(crate::interrupt::stop_flag()),
     };
-    pipeline::run(&spec, &mut InProcess)
+    Ok(Output::of(&pipeline::run(&spec, &mut InProcess)?))
 }

@@ -1,10 +1,9 @@
 //! `nestdex stats …`: the paper's two-sided tests.
 
 use clap::Subcommand;
-use nestdex_eval::{fisher_exact, mann_whitney_u};
-use serde_json::json;
+use nestdex_paper::tools::{fisher, mann_whitney};
 
-use crate::{CliError, CliResult, Output, usage};
+use crate::{CliResult, Output};
 
 /// The tests.
 #[derive(Subcommand, Debug)]
@@ -31,66 +30,15 @@ pub enum StatsCommand {
     },
 }
 
-fn parse_sample(name: &str, s: &str) -> CliResult<Vec<f64>> {
-    let mut out = Vec::new();
-    for (i, cell) in s.split(',').map(str::trim).enumerate() {
-        if cell.is_empty() {
-            if s.trim().is_empty() {
-                return usage(format!("sample {name} is empty"));
-            }
-            return usage(format!("sample {name}: value {} is empty", i + 1));
-        }
-        let v: f64 = cell.parse().map_err(|_| {
-            CliError::Usage(format!(
-                "sample {name}: value {} ('{cell}') is not a number",
-                i + 1
-            ))
-        })?;
-        if !v.is_finite() {
-            return usage(format!(
-                "sample {name}: value {} ({cell}) is not finite",
-                i + 1
-            ));
-        }
-        out.push(v);
-    }
-    Ok(out)
-}
-
-/// Runs a `stats` subcommand.
+/// Runs `nestdex stats …`.
 pub fn run(cmd: StatsCommand) -> CliResult<Output> {
-    match cmd {
+    Ok(match cmd {
         StatsCommand::Fisher {
             a_successes,
             a_trials,
             b_successes,
             b_trials,
-        } => {
-            let p = fisher_exact(a_successes, a_trials, b_successes, b_trials)
-                .map_err(|e| CliError::Usage(e.to_string()))?;
-            Ok(Output {
-                text: format!(
-                    "Fisher's exact test, two-sided: A {a_successes}/{a_trials} vs B {b_successes}/{b_trials}\np = {p}"
-                ),
-                json: json!({ "p": p }),
-            })
-        }
-        StatsCommand::Mannwhitney { a, b } => {
-            let a = parse_sample("A", &a)?;
-            let b = parse_sample("B", &b)?;
-            let r = mann_whitney_u(&a, &b).map_err(|e| CliError::Usage(e.to_string()))?;
-            let method = format!("{:?}", r.method).to_lowercase();
-            Ok(Output {
-                text: format!(
-                    "Mann–Whitney U test, two-sided ({method}{}): n_A = {}, n_B = {}\nU = {}\np = {}",
-                    if r.ties { ", ties corrected" } else { "" },
-                    a.len(),
-                    b.len(),
-                    r.u1,
-                    r.p
-                ),
-                json: json!({ "u": r.u1, "p": r.p, "method": method }),
-            })
-        }
-    }
+        } => Output::of(&fisher((a_successes, a_trials), (b_successes, b_trials))?),
+        StatsCommand::Mannwhitney { a, b } => Output::of(&mann_whitney(&a, &b)?),
+    })
 }

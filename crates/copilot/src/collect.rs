@@ -29,8 +29,9 @@ use nestdex_hardware::stub::LagServo;
 use nestdex_hardware::{
     CommandGuard, DeviceFactory, DexterousHand, ErrorKind, FollowerArm, GuardConfig,
 };
+use serde::de::{MapAccess, Visitor};
 use serde::ser::SerializeMap;
-use serde::{Serialize, Serializer};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::{
     AutoSetup, Autonomous, AutonomousConfig, Copilot, CopilotConfig, DeadlineStats, EpisodeResult,
@@ -120,6 +121,39 @@ impl Serialize for Diagnosis {
             map.serialize_entry(&m.name, &m.value)?;
         }
         map.end()
+    }
+}
+
+impl<'de> Deserialize<'de> for Diagnosis {
+    /// Reads the map [`Diagnosis`] serialises as (measures in the map's order, written with
+    /// three decimals in metadata).
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visit;
+        impl<'de> Visitor<'de> for Visit {
+            type Value = Diagnosis;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a map of `failure` and named measures")
+            }
+            fn visit_map<M: MapAccess<'de>>(self, mut map: M) -> Result<Diagnosis, M::Error> {
+                let mut out = Diagnosis {
+                    failure: None,
+                    measures: Vec::new(),
+                };
+                while let Some(key) = map.next_key::<String>()? {
+                    if key == "failure" {
+                        out.failure = map.next_value()?;
+                    } else {
+                        out.measures.push(Measure {
+                            name: key,
+                            value: map.next_value()?,
+                            decimals: 3,
+                        });
+                    }
+                }
+                Ok(out)
+            }
+        }
+        d.deserialize_map(Visit)
     }
 }
 
@@ -815,4 +849,38 @@ fn read_retrying<E: nestdex_hardware::Error>(
         }
     }
     Err(fail(format!("{last} (6 reads)")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn diagnosis_reads_back_what_it_writes() {
+        let d = Diagnosis {
+            failure: Some("slipped".into()),
+            measures: vec![
+                Measure {
+                    name: "max_lift_m".into(),
+                    value: Some(0.0425),
+                    decimals: 3,
+                },
+                Measure {
+                    name: "first_hold_s".into(),
+                    value: None,
+                    decimals: 3,
+                },
+            ],
+        };
+        let text = serde_json::to_string(&d).unwrap();
+        assert_eq!(
+            text,
+            r#"{"failure":"slipped","max_lift_m":0.0425,"first_hold_s":null}"#
+        );
+        let back: Diagnosis = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, d);
+        let ok: Diagnosis = serde_json::from_str(r#"{"failure":null}"#).unwrap();
+        assert_eq!((ok.failure, ok.measures.len()), (None, 0));
+        assert!(serde_json::from_str::<Diagnosis>(r#"{"failure":3}"#).is_err());
+    }
 }

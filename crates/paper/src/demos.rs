@@ -11,9 +11,9 @@ use nestdex_kinematics::robots;
 use nestdex_sim::demos::{HAND_DOF, SkillDemo, SkillDemoConfig, skill_demo};
 use nestdex_sim::human::HumanSkill;
 use nestdex_sim::objects::ObjectKind;
-use serde_json::json;
+use serde::Serialize;
 
-use crate::{Error, Output, Result, usage};
+use crate::{Error, Result, usage};
 
 /// What `nestdex skill-demos` is asked for.
 #[derive(Clone, Debug)]
@@ -94,7 +94,7 @@ fn episode(demo: &SkillDemo) -> Result<Episode> {
 
 /// Synthesises `a.demos` demonstrations of one skill and writes them as a new dataset
 /// (`nestdex skill-demos`).
-pub fn skill_demos(a: &SkillDemosSpec) -> Result<Output> {
+pub fn skill_demos(a: &SkillDemosSpec) -> Result<SkillDemosMade> {
     let skill = parse_skill(&a.skill)?;
     let objects = parse_objects(&a.objects)?;
     if a.demos == 0 {
@@ -117,7 +117,7 @@ pub fn skill_demos(a: &SkillDemosSpec) -> Result<Output> {
     );
     description.meta.insert(
         "generator".into(),
-        json!({
+        serde_json::json!({
             "command": "nestdex skill-demos",
             "simulator": "nestdex-sim",
             "seed": a.seed,
@@ -160,35 +160,73 @@ pub fn skill_demos(a: &SkillDemosSpec) -> Result<Output> {
     }
     bar.finish_and_clear();
 
-    let mean_len = steps as f64 / a.demos as f64;
-    let names: Vec<&str> = per_object.iter().map(|(k, _)| k.name()).collect();
-    let crushed_note = if crushed > 0 {
-        format!(", {crushed} crushed")
-    } else {
-        String::new()
-    };
-    Ok(Output {
-        text: format!(
-            "{} {} demos on {} ({}), mean length {mean_len:.0} steps ({:.2} s){crushed_note}; wrote {dir}",
-            a.demos,
-            skill.name(),
+    Ok(SkillDemosMade {
+        demos: a.demos,
+        skill: skill.name().to_string(),
+        objects: per_object
+            .iter()
+            .map(|(k, n)| ObjectDemos {
+                object: k.name().to_string(),
+                demos: *n,
+            })
+            .collect(),
+        mean_length: steps as f64 / a.demos as f64,
+        mean_duration_s: seconds / a.demos as f64,
+        steps,
+        crushed,
+        seed: a.seed,
+        out: dir,
+    })
+}
+
+/// Demonstrations of one object.
+#[derive(Clone, Debug, Serialize)]
+pub struct ObjectDemos {
+    /// The object.
+    pub object: String,
+    /// Its demonstrations.
+    pub demos: usize,
+}
+
+/// A skill-demonstration dataset written ([`skill_demos`]).
+#[derive(Clone, Debug, Serialize)]
+pub struct SkillDemosMade {
+    /// Demonstrations.
+    pub demos: usize,
+    /// The skill.
+    pub skill: String,
+    /// Demonstrations per object.
+    pub objects: Vec<ObjectDemos>,
+    /// Mean length (steps).
+    pub mean_length: f64,
+    /// Mean duration (s).
+    pub mean_duration_s: f64,
+    /// Steps over every demonstration.
+    pub steps: usize,
+    /// Demonstrations whose object the hand crushed (kept, counted).
+    pub crushed: usize,
+    /// Seed.
+    pub seed: u64,
+    /// The dataset directory.
+    pub out: String,
+}
+
+impl std::fmt::Display for SkillDemosMade {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let names: Vec<&str> = self.objects.iter().map(|o| o.object.as_str()).collect();
+        write!(
+            f,
+            "{} {} demos on {} ({}), mean length {:.0} steps ({:.2} s)",
+            self.demos,
+            self.skill,
             names.len(),
             names.join(", "),
-            seconds / a.demos as f64,
-        ),
-        json: json!({
-            "demos": a.demos,
-            "skill": skill.name(),
-            "objects": per_object
-                .iter()
-                .map(|(k, n)| json!({"object": k.name(), "demos": n}))
-                .collect::<Vec<_>>(),
-            "mean_length": mean_len,
-            "mean_duration_s": seconds / a.demos as f64,
-            "steps": steps,
-            "crushed": crushed,
-            "seed": a.seed,
-            "out": dir,
-        }),
-    })
+            self.mean_length,
+            self.mean_duration_s
+        )?;
+        if self.crushed > 0 {
+            write!(f, ", {} crushed", self.crushed)?;
+        }
+        write!(f, "; wrote {}", self.out)
+    }
 }

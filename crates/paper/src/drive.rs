@@ -18,9 +18,9 @@ use nestdex_select::{ScriptedSelector, SkillsManifest};
 use nestdex_sim::Rng;
 use nestdex_sim::human::HumanSkill;
 use nestdex_sim::teleop::RetargetedOperator;
-use serde_json::json;
+use serde::Serialize;
 
-use crate::{Error, Output, Result, err, fail, usage};
+use crate::{Error, Result, err, fail, usage};
 
 /// Settings shared by copilot-style runs and rollouts.
 #[derive(Clone, Debug)]
@@ -383,7 +383,7 @@ pub fn run_error(e: nestdex_copilot::RunError) -> Error {
 /// Runs a copilot collection (`nestdex collect`) on `platform`: the manifest's skills in the
 /// task's (or `select`'s) order drive the hands, the scripted selector picks them, and every
 /// attempt is appended to the dataset `out` as it ends.
-pub fn collect<P: Platform>(mut platform: P, a: CollectSpec) -> Result<Output> {
+pub fn collect<P: Platform>(mut platform: P, a: CollectSpec) -> Result<Collected> {
     let device = nestdex_nn::parse_device(&a.common.device)
         .map_err(|e| Error::Usage(format!("--device: {e}")))?;
     let manifest = SkillsManifest::load(&a.skills)
@@ -461,16 +461,54 @@ pub fn collect<P: Platform>(mut platform: P, a: CollectSpec) -> Result<Output> {
                 .map_err(err(format!("recording episode {e} into {out}")))
         },
     )?;
-    let s = Summary::new(&results);
-    let attempts: Vec<serde_json::Value> = results
-        .iter()
-        .map(|a| json!({"success": a.success(), "duration_s": a.duration_s}))
-        .collect();
-    Ok(Output {
-        text: format!("{}\nwrote {}", s.line("collect"), a.out.display()),
-        json: json!({ "task": platform.task(), "out": a.out, "hand": a.hand,
-                      "summary": s, "attempts": attempts }),
+    Ok(Collected {
+        task: platform.task().to_string(),
+        out: a.out.clone(),
+        hand: a.hand.clone(),
+        summary: Summary::new(&results),
+        attempts: results
+            .iter()
+            .map(|a| AttemptOutcome {
+                success: a.success(),
+                duration_s: a.duration_s,
+            })
+            .collect(),
     })
+}
+
+/// One attempt of a collection: whether it succeeded and how long it ran.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct AttemptOutcome {
+    /// Whether the platform judged it successful.
+    pub success: bool,
+    /// Its recorded duration (s).
+    pub duration_s: f64,
+}
+
+/// A copilot collection ([`collect`]).
+#[derive(Clone, Debug, Serialize)]
+pub struct Collected {
+    /// The platform's task.
+    pub task: String,
+    /// The dataset the attempts were appended to.
+    pub out: PathBuf,
+    /// What drove the hands (`skills` or `operator`).
+    pub hand: String,
+    /// Successes, failures and faults over the attempts.
+    pub summary: Summary,
+    /// Each attempt, in order.
+    pub attempts: Vec<AttemptOutcome>,
+}
+
+impl std::fmt::Display for Collected {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{}\nwrote {}",
+            self.summary.line("collect"),
+            self.out.display()
+        )
+    }
 }
 
 /// `--ensemble` by name.

@@ -6,10 +6,13 @@
 //! rerun and checked. Every number comes from the simulator, not from the paper's hardware.
 
 use std::collections::BTreeMap;
+use std::fmt;
 
 use nestdex_core::StopFlag;
 use std::path::{Path, PathBuf};
 
+use crate::rollout::RolloutOutcome;
+use nestdex_act::HeldOutLoss;
 use nestdex_clutch::{ClutchExecutor, ClutchMap, ExecutorConfig, ReplayPolicy, SkillSlot};
 use nestdex_core::{
     Blocking, ChunkPolicy, ClutchReading, ImageEncoder, ImageView, SelectionService, SkillId,
@@ -18,17 +21,18 @@ use nestdex_core::{
 use nestdex_data::{Dataset, Episode, EventKind};
 use nestdex_ensemble::EnsembleMode;
 use nestdex_eval::online::{self, Comparison, Condition, JERK_WINDOWS, Trial, TrialSignals};
-use nestdex_eval::{Attempt, fisher_exact, summarize};
+use nestdex_eval::{Attempt, SuccessInterval, SuccessSummary, fisher_exact, summarize};
 use nestdex_select::{PrototypeSelector, SkillsManifest};
 use nestdex_sim::objects::ObjectKind;
 use nestdex_sim::scene::GraspScene;
 use nestdex_sim::tasks::TaskKind;
 use nestdex_sim::world::WorldConfig;
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
 use crate::drive::{CopilotRun, HandDrive, RunOptions, Skills, run_copilot, scripted_choices};
 use crate::layout::{Layout, Plan, Variant, path_str, peak_memory_mib, write_atomic, write_json};
-use crate::{CommandRunner, Error, Output, Result, fail, usage};
+use crate::{CommandRunner, Error, Result, fail, usage};
 use nestdex_copilot::StopRule;
 use nestdex_plot::{Figure, Panel, PanelKind, Series, StripPoint, render_png};
 
@@ -96,11 +100,32 @@ fn fmt_opt(v: Option<f64>, digits: usize) -> String {
     v.map_or("n/a".into(), |v| format!("{v:.digits$}"))
 }
 
-/// Saves an experiment's result (JSON and its markdown section) under its directory.
-fn save(layout: &Layout, name: &str, json: &Value, md: &str) -> Result<()> {
-    let dir = layout.experiment(name);
-    write_json(&dir.join("result.json"), json)?;
-    write_atomic(&dir.join("section.md"), md.as_bytes())
+/// One experiment's result: its typed figures (serialised flat: the section's
+/// `result.json` and its `--json` object) and its markdown section of the report (the text).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Section<F> {
+    /// What was measured.
+    #[serde(flatten)]
+    pub figures: F,
+    /// The report's section, in markdown.
+    #[serde(skip)]
+    pub markdown: String,
+}
+
+impl<F> fmt::Display for Section<F> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.markdown)
+    }
+}
+
+impl<F: Serialize> Section<F> {
+    /// Saves the section (`result.json` and `section.md`) under the experiment's directory.
+    fn save(self, layout: &Layout, name: &str) -> Result<Self> {
+        let dir = layout.experiment(name);
+        write_json(&dir.join("result.json"), &value(name, &self.figures)?)?;
+        write_atomic(&dir.join("section.md"), self.markdown.as_bytes())?;
+        Ok(self)
+    }
 }
 
 const SIM_NOTE: &str = "These numbers come from the embedded simulator (`nestdex-sim`), not from the paper's hardware; compare their shape, not their values.";
@@ -152,9 +177,35 @@ fn demo_time(dir: &Path) -> Result<(usize, f64)> {
 /// Q1 over the first 20 attempts of each collection.
 pub const Q1_ATTEMPTS: usize = 20;
 
+/// Q1's figures: per task, the copilot's and the baseline's collection.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q1 {
+    /// Attempts counted per method ([`Q1_ATTEMPTS`]).
+    pub attempts_per_method: usize,
+    /// One row per task.
+    pub tasks: Vec<Q1Task>,
+}
+
+/// Q1 on one task.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q1Task {
+    /// The task.
+    pub task: String,
+    /// The copilot's collection (time per success includes the skill demonstrations).
+    pub copilot: SuccessSummary,
+    /// The direct-retargeting baseline's.
+    pub baseline: SuccessSummary,
+    /// Recorded time of the skill demonstrations the task needs (s).
+    pub skill_demo_time_s: f64,
+    /// Their number.
+    pub skill_demos: usize,
+    /// Fisher's exact p, copilot vs baseline success.
+    pub fisher_p: Option<f64>,
+}
+
 /// Q1: collection success and time per successful demonstration, copilot vs the
-/// direct-retargeting baseline: (results, markdown section).
-pub fn q1(layout: &Layout, plan: &Plan) -> Result<(Value, String)> {
+/// direct-retargeting baseline.
+pub fn q1(layout: &Layout, plan: &Plan) -> Result<Section<Q1>> {
     let mut md = String::from(
         "## Q1: collection (Table II)\n\nFirst 20 attempts of each collection. Time per successful demonstration = (sum of the attempts' durations + the recorded time of the skill demonstrations the task needs) / successes; the baseline needs no skill demonstrations.\n\n| task | method | attempts | successes | skill-demo time (s) | time per success (s) |\n|---|---|---:|---:|---:|---:|\n",
     );
@@ -205,41 +256,108 @@ pub fn q1(layout: &Layout, plan: &Plan) -> Result<(Value, String)> {
             per[1].trials,
         )
         .ok();
-        rows.push(json!({
-            "task": task,
-            "copilot": per[0], "baseline": per[1],
-            "skill_demo_time_s": demo_s, "skill_demos": demo_n,
-            "fisher_p": p,
-        }));
+        rows.push(Q1Task {
+            task: task.clone(),
+            copilot: per[0],
+            baseline: per[1],
+            skill_demo_time_s: demo_s,
+            skill_demos: demo_n,
+            fisher_p: p,
+        });
     }
     md.push_str("\nFisher's exact p (copilot vs baseline success): ");
     md.push_str(
         &rows
             .iter()
-            .map(|r| {
-                format!(
-                    "{} {}",
-                    r["task"].as_str().unwrap_or(""),
-                    fmt_p(r["fisher_p"].as_f64())
-                )
-            })
+            .map(|r| format!("{} {}", r.task, fmt_p(r.fisher_p)))
             .collect::<Vec<_>>()
             .join(", "),
     );
     md.push_str(".\n\n*Paper (hardware, Table II):* the copilot succeeded in 100 % of attempts on all six tasks; AnyTeleop in 0 %, 50 %, 30 %, 75 %, 0 % and 0 %, with 1.28–3.36× the copilot's time per success where it succeeded.\n\n");
     md.push_str(&q1_notes(&rows, plan.hand_noise));
     md.push('\n');
-    Ok((
-        json!({ "attempts_per_method": Q1_ATTEMPTS, "tasks": rows }),
-        md,
-    ))
+    Ok(Section {
+        figures: Q1 {
+            attempts_per_method: Q1_ATTEMPTS,
+            tasks: rows,
+        },
+        markdown: md,
+    })
 }
 
 // ---------------------------------------------------------------------------------------------
 // Q2/Q3: autonomy.
 
-/// Q2/Q3: outer-policy success over the rollouts (Table III): (results, markdown section).
-pub fn q2q3(layout: &Layout, plan: &Plan) -> Result<(Value, String)> {
+/// Q2/Q3's figures: per task, each outer policy's rollouts.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q2Q3 {
+    /// One entry per task.
+    pub tasks: Vec<Q2Q3Task>,
+}
+
+/// Q2/Q3 on one task.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q2Q3Task {
+    /// The task.
+    pub task: String,
+    /// One row per variant ([`Variant::ALL`]'s order).
+    pub rows: Vec<PolicyRollouts>,
+    /// Fisher's exact p, copilot with vs without the H-VAE.
+    pub fisher_p_hvae: Option<f64>,
+}
+
+/// One outer policy's rollouts (counts `None`: the variant had nothing to train on).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PolicyRollouts {
+    /// The variant's label.
+    pub policy: String,
+    /// Successful rollouts.
+    pub successes: Option<u64>,
+    /// Rollouts.
+    pub rollouts: Option<u64>,
+    /// The Wilson 95 % interval of the success rate.
+    pub wilson95: Option<SuccessInterval>,
+    /// Each rollout.
+    pub per_rollout: Option<Vec<RolloutRecord>>,
+}
+
+/// One recorded rollout, as its episode's metadata tell it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RolloutRecord {
+    /// The scene it played.
+    pub scene_seed: Option<u64>,
+    /// Whether it succeeded.
+    pub success: bool,
+    /// Its steps.
+    pub steps: usize,
+    /// How it failed (the platform's diagnosis).
+    pub failure: Option<String>,
+    /// When the object was first held (s).
+    pub first_hold_s: Option<f64>,
+    /// The object's largest lift (m).
+    pub max_lift_m: Option<f64>,
+}
+
+impl RolloutRecord {
+    /// The record of episode `e`.
+    pub fn of(e: &Episode) -> RolloutRecord {
+        let number = |k: &str| e.metadata.get(k).and_then(|s| s.parse::<f64>().ok());
+        RolloutRecord {
+            scene_seed: e
+                .metadata
+                .get(crate::platforms::META_SCENE_SEED)
+                .and_then(|s| s.parse::<u64>().ok()),
+            success: e.success == Some(true),
+            steps: e.len(),
+            failure: e.metadata.get(crate::platforms::META_FAILURE).cloned(),
+            first_hold_s: number("first_hold_s"),
+            max_lift_m: number("max_lift_m"),
+        }
+    }
+}
+
+/// Q2/Q3: outer-policy success over the rollouts (Table III).
+pub fn q2q3(layout: &Layout, plan: &Plan) -> Result<Section<Q2Q3>> {
     let mut md = String::from(
         "## Q2/Q3: autonomous outer policies (Table III)\n\nSuccess over the rollouts of each outer policy, trained on the successful demonstrations of its collection, with the Wilson 95 % interval, and how the failed rollouts failed (the simulator's diagnosis of each, `nestdex_sim::tasks::FailureMode`).\n\n| task | policy | successes | Wilson 95 % | failures |\n|---|---|---:|---|---|\n",
     );
@@ -254,22 +372,7 @@ pub fn q2q3(layout: &Layout, plan: &Plan) -> Result<(Value, String)> {
                 let ok = eps.iter().filter(|e| e.success == Some(true)).count() as u64;
                 let n = eps.len() as u64;
                 counts.insert(v.name(), (ok, n));
-                per_rollout.insert(
-                    v.name(),
-                    eps.iter()
-                        .map(|e| {
-                            json!({
-                                "scene_seed": e.metadata.get(crate::platforms::META_SCENE_SEED)
-                                    .and_then(|s| s.parse::<u64>().ok()),
-                                "success": e.success == Some(true),
-                                "steps": e.len(),
-                                "failure": e.metadata.get(crate::platforms::META_FAILURE),
-                                "first_hold_s": e.metadata.get("first_hold_s").and_then(|s| s.parse::<f64>().ok()),
-                                "max_lift_m": e.metadata.get("max_lift_m").and_then(|s| s.parse::<f64>().ok()),
-                            })
-                        })
-                        .collect::<Vec<_>>(),
-                );
+                per_rollout.insert(v.name(), eps.iter().map(RolloutRecord::of).collect());
                 let ci = nestdex_eval::success_interval(ok, n, 0.95).ok();
                 (
                     frac(ok, n),
@@ -294,20 +397,24 @@ pub fn q2q3(layout: &Layout, plan: &Plan) -> Result<(Value, String)> {
             (Some(a), Some(b)) => fisher_exact(a.0, a.1, b.0, b.1).ok(),
             _ => None,
         };
-        rows.push(json!({
-            "task": task,
-            "rows": Variant::ALL.iter().map(|v| {
-                let c = counts.get(v.name());
-                json!({
-                    "policy": v.label(),
-                    "successes": c.map(|c| c.0),
-                    "rollouts": c.map(|c| c.1),
-                    "wilson95": c.and_then(|c| nestdex_eval::success_interval(c.0, c.1, 0.95).ok()),
-                    "per_rollout": per_rollout.get(v.name()),
+        rows.push(Q2Q3Task {
+            task: task.clone(),
+            rows: Variant::ALL
+                .iter()
+                .map(|v| {
+                    let c = counts.get(v.name());
+                    PolicyRollouts {
+                        policy: v.label().to_string(),
+                        successes: c.map(|c| c.0),
+                        rollouts: c.map(|c| c.1),
+                        wilson95: c
+                            .and_then(|c| nestdex_eval::success_interval(c.0, c.1, 0.95).ok()),
+                        per_rollout: per_rollout.remove(v.name()),
+                    }
                 })
-            }).collect::<Vec<_>>(),
-            "fisher_p_hvae": p,
-        }));
+                .collect(),
+            fisher_p_hvae: p,
+        });
         md.push_str(&format!(
             "\n{task}: Fisher's exact p, with vs without the H-VAE: {}.\n",
             fmt_p(p)
@@ -337,7 +444,10 @@ pub fn q2q3(layout: &Layout, plan: &Plan) -> Result<(Value, String)> {
     if plan.mode.starts_with("quick") {
         md.push_str("\n**`--quick` budget:** these outer policies trained for a few dozen steps on a handful of demonstrations; their success rates say nothing about the method.\n");
     }
-    Ok((json!({ "tasks": rows }), md))
+    Ok(Section {
+        figures: Q2Q3 { tasks: rows },
+        markdown: md,
+    })
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -438,7 +548,7 @@ fn recorded_trials(dir: &Path, trials: usize, last: usize) -> Result<Option<Vec<
 
 /// Q4: fixed-command replay vs closed loop without / with temporal ensembling on the bottle
 /// grasp ([`nestdex_eval::online`]), trials run on the simulator (or analysed as recorded).
-pub fn q4(layout: &Layout, a: &Q4Spec) -> Result<Output> {
+pub fn q4(layout: &Layout, a: &Q4Spec) -> Result<Section<Q4>> {
     let (trials, quiet) = (a.trials, a.quiet);
     if trials == 0 {
         return usage("--trials must be at least 1");
@@ -475,16 +585,76 @@ pub fn q4(layout: &Layout, a: &Q4Spec) -> Result<Output> {
     let cmp = online::compare(&ordered);
     let plots = q4_plots(&dir, &ordered)?;
     let md = q4_markdown(&cmp, &ordered, trials, &notes);
-    let json = json!({
-        "task": "bottle-grasp", "trials_per_condition": trials, "seed": seed, "t_max": last + 1,
-        "jerk_windows_s": JERK_WINDOWS, "comparison": cmp,
-        "trials": ordered.iter().map(|(k, t)| (k.key().to_string(), json!(t.iter().map(|x| json!({
-            "success": x.success, "jerk_executed": x.jerk_executed, "jerk_raw": x.jerk_raw,
-            "closing_s": x.closing_s, "effort": x.effort})).collect::<Vec<_>>()))).collect::<serde_json::Map<_, _>>(),
-        "plots": plots, "notes": notes,
-    });
-    save(layout, "q4", &json, &md)?;
-    Ok(Output { text: md, json })
+    let figures = Q4 {
+        task: "bottle-grasp".into(),
+        trials_per_condition: trials,
+        seed,
+        t_max: last + 1,
+        jerk_windows_s: JERK_WINDOWS.to_vec(),
+        comparison: cmp,
+        trials: ordered
+            .iter()
+            .map(|(k, t)| (k.key().to_string(), t.iter().map(TrialRecord::of).collect()))
+            .collect(),
+        plots,
+        notes,
+    };
+    Section {
+        figures,
+        markdown: md,
+    }
+    .save(layout, "q4")
+}
+
+/// Q4's figures: each condition's trials, measured and compared.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q4 {
+    /// The task the trials ran.
+    pub task: String,
+    /// Adjudicated trials per condition.
+    pub trials_per_condition: usize,
+    /// The trials' seed (`None`: recorded trials analysed).
+    pub seed: Option<u64>,
+    /// The grasp skill's T_max.
+    pub t_max: usize,
+    /// The closing-phase jerk windows (s).
+    pub jerk_windows_s: Vec<f64>,
+    /// The comparison of the conditions.
+    pub comparison: Comparison,
+    /// Each condition's trials, by [`Condition::key`].
+    pub trials: BTreeMap<String, Vec<TrialRecord>>,
+    /// The figures drawn.
+    pub plots: Vec<String>,
+    /// What was run or analysed, in words.
+    pub notes: Vec<String>,
+}
+
+/// One Q4 trial's measures (its effort curve stays in the plots).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TrialRecord {
+    /// The adjudicated outcome.
+    pub success: bool,
+    /// Closing-phase P95 jerk of the executed commands, per window.
+    pub jerk_executed: Vec<Option<f64>>,
+    /// The same before the per-step command limit.
+    pub jerk_raw: Vec<Option<f64>>,
+    /// Duration of the closing phase (s).
+    pub closing_s: Option<f64>,
+    /// Median whole-hand effort RMS after full closure.
+    pub effort: Option<f64>,
+}
+
+impl TrialRecord {
+    /// The record of `t`.
+    pub fn of(t: &Trial) -> TrialRecord {
+        TrialRecord {
+            success: t.success,
+            jerk_executed: t.jerk_executed.clone(),
+            jerk_raw: t.jerk_raw.clone(),
+            closing_s: t.closing_s,
+            effort: t.effort,
+        }
+    }
 }
 
 /// The run's skills manifest and its grasp skill (Q4 and Q5 run the grasp policy).
@@ -704,16 +874,15 @@ fn q4_markdown(
 /// The measured outcome of Q1 in words: the simulated operator's setting, then on which tasks
 /// the baseline succeeded less often than the copilot and on which as often or more. States
 /// what was measured only.
-fn q1_notes(rows: &[Value], hand_noise: f64) -> String {
-    let rate = |r: &Value, who: &str| r[who]["rate"].as_f64().unwrap_or(0.0);
-    let named = |keep: &dyn Fn(&Value) -> bool| -> Vec<String> {
+fn q1_notes(rows: &[Q1Task], hand_noise: f64) -> String {
+    let named = |keep: &dyn Fn(&Q1Task) -> bool| -> Vec<String> {
         rows.iter()
             .filter(|r| keep(r))
-            .map(|r| r["task"].as_str().unwrap_or("").to_string())
+            .map(|r| r.task.clone())
             .collect()
     };
-    let lower = named(&|r| rate(r, "baseline") < rate(r, "copilot"));
-    let equal = named(&|r| rate(r, "baseline") >= rate(r, "copilot"));
+    let lower = named(&|r| r.baseline.rate < r.copilot.rate);
+    let equal = named(&|r| r.baseline.rate >= r.copilot.rate);
     let mut md = format!(
         "*In the simulator:* the simulated operator closes the hand as its clutch intent says and cannot feel contact; its finger wander is {hand_noise:.2} of the closure range. "
     );
@@ -1003,18 +1172,105 @@ fn spread(postures: &[Vec<f64>]) -> Option<(f64, f64)> {
 /// Scenes per object of Q5's noise floor.
 const Q5_SCENES: u64 = 5;
 
-fn pairwise(names: &[&str], postures: &[Vec<f64>]) -> Vec<Value> {
+fn pairwise(names: &[&str], postures: &[Vec<f64>]) -> Vec<PostureDistance> {
     let mut out = Vec::new();
     for i in 0..postures.len() {
         for j in i + 1..postures.len() {
-            out.push(json!({"a": names[i], "b": names[j], "distance_rad": distance(&postures[i], &postures[j])}));
+            out.push(PostureDistance {
+                a: names[i].to_string(),
+                b: names[j].to_string(),
+                distance_rad: distance(&postures[i], &postures[j]),
+            });
         }
     }
     out
 }
 
+/// Q5's figures: the final postures per object, their distances, the noise floor and the
+/// normal forces.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q5 {
+    /// The objects, in the order of every per-object list.
+    pub objects: Vec<String>,
+    /// The scenes' seed.
+    pub seed: u64,
+    /// Final commanded postures (rad) per object.
+    pub commanded: PolicyAndReplay<Vec<Vec<f64>>>,
+    /// Final measured postures (rad) per object.
+    pub measured: PolicyAndReplay<Vec<Vec<f64>>>,
+    /// Distances between the objects' postures.
+    pub distances: Q5Distances,
+    /// The spread within one object over scenes drawn with the demonstrations' ranges.
+    pub noise_floor: NoiseFloor,
+    /// Final normal force on each object (N).
+    pub normal_force_n: PolicyAndReplay<Vec<f64>>,
+    /// The postures figure.
+    pub plot: String,
+}
+
+/// A measure of the closed-loop policy and of the fixed-command replay.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PolicyAndReplay<T> {
+    /// The closed-loop policy's.
+    pub policy: T,
+    /// The replay's.
+    pub replay: T,
+}
+
+/// Q5's distance tables.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q5Distances {
+    /// Between the policy's commanded postures.
+    pub policy_commanded: Vec<PostureDistance>,
+    /// Between the replay's commanded postures.
+    pub replay_commanded: Vec<PostureDistance>,
+    /// Between the policy's measured postures.
+    pub policy_measured: Vec<PostureDistance>,
+}
+
+/// The joint-space distance between two objects' postures.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PostureDistance {
+    /// One object.
+    pub a: String,
+    /// The other.
+    pub b: String,
+    /// Euclidean distance over the hand's joints (rad).
+    pub distance_rad: f64,
+}
+
+/// Q5's noise floor.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct NoiseFloor {
+    /// Scenes per object.
+    pub scenes_per_object: u64,
+    /// Placement range of the scenes (m).
+    pub jitter_m: f64,
+    /// Size range of the scenes (fraction).
+    pub size_variation: f64,
+    /// Each object's spread.
+    pub objects: Vec<ObjectSpread>,
+    /// Smallest distance between objects (fixed scenes, closed loop, commanded).
+    pub between_min_rad: f64,
+    /// Largest distance within one object.
+    pub within_max_rad: f64,
+}
+
+/// The spread of one object's final commanded postures over scenes.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ObjectSpread {
+    /// The object.
+    pub object: String,
+    /// Scenes.
+    pub scenes: u64,
+    /// Mean pairwise distance (rad).
+    pub mean_within_rad: f64,
+    /// Largest pairwise distance (rad).
+    pub max_within_rad: f64,
+}
+
 /// Q5: one grasp policy on the four objects: distances between final commanded postures.
-pub fn q5(layout: &Layout) -> Result<Output> {
+pub fn q5(layout: &Layout) -> Result<Section<Q5>> {
     let plan = layout.read_plan()?;
     let dir = layout.experiment("q5");
     let (manifest, grasp) = grasp_skill(layout, "Q5")?;
@@ -1081,15 +1337,22 @@ pub fn q5(layout: &Layout) -> Result<Output> {
             posts.push(g.commanded);
         }
         let (mean, max) = spread(&posts).unwrap_or((f64::NAN, f64::NAN));
-        floor.push(json!({"object": o.name(), "scenes": Q5_SCENES, "mean_within_rad": mean, "max_within_rad": max}));
+        floor.push(ObjectSpread {
+            object: o.name().to_string(),
+            scenes: Q5_SCENES,
+            mean_within_rad: mean,
+            max_within_rad: max,
+        });
     }
     let between_min = d_cmd
         .iter()
-        .filter_map(|d| d["distance_rad"].as_f64())
+        .map(|d| d.distance_rad)
+        .filter(|d| d.is_finite())
         .fold(f64::INFINITY, f64::min);
     let within_max = floor
         .iter()
-        .filter_map(|f| f["max_within_rad"].as_f64())
+        .map(|f| f.max_within_rad)
+        .filter(|d| d.is_finite())
         .fold(f64::NAN, f64::max);
     let mut md = String::from(
         "## Q5: contact adaptation (one grasp policy, four objects)\n\nJoint-space distance (rad, Euclidean over the 20 joints) between the final *commanded* postures, after a 3 s clutch ramp and 1.5 s hold in a fixed grasp scene per object. The replay column replays the policy's bottle grasp command trajectory unchanged.\n\n| objects | closed-loop policy: commanded | fixed-command replay: commanded | closed-loop policy: measured |\n|---|---:|---:|---:|\n",
@@ -1097,11 +1360,7 @@ pub fn q5(layout: &Layout) -> Result<Output> {
     for ((a, b), c) in d_cmd.iter().zip(&d_rcmd).zip(&d_meas) {
         md.push_str(&format!(
             "| {} – {} | {:.3} | {:.3} | {:.3} |\n",
-            a["a"].as_str().unwrap_or(""),
-            a["b"].as_str().unwrap_or(""),
-            a["distance_rad"].as_f64().unwrap_or(f64::NAN),
-            b["distance_rad"].as_f64().unwrap_or(f64::NAN),
-            c["distance_rad"].as_f64().unwrap_or(f64::NAN),
+            a.a, a.b, a.distance_rad, b.distance_rad, c.distance_rad,
         ));
     }
     md.push_str(&format!(
@@ -1112,9 +1371,7 @@ pub fn q5(layout: &Layout) -> Result<Output> {
     for f in &floor {
         md.push_str(&format!(
             "| {} | {:.3} | {:.3} |\n",
-            f["object"].as_str().unwrap_or(""),
-            f["mean_within_rad"].as_f64().unwrap_or(f64::NAN),
-            f["max_within_rad"].as_f64().unwrap_or(f64::NAN)
+            f.object, f.mean_within_rad, f.max_within_rad
         ));
     }
     md.push_str(&format!(
@@ -1165,20 +1422,41 @@ pub fn q5(layout: &Layout) -> Result<Output> {
         },
         &png,
     )?;
-    let json = json!({
-        "objects": names, "seed": seed,
-        "commanded": {"policy": cmd, "replay": rcmd},
-        "measured": {"policy": meas, "replay": rmeas},
-        "distances": {"policy_commanded": d_cmd, "replay_commanded": d_rcmd, "policy_measured": d_meas},
-        "noise_floor": {"scenes_per_object": Q5_SCENES, "jitter_m": demo_ranges.jitter_m,
-                        "size_variation": demo_ranges.size_variation, "objects": floor,
-                        "between_min_rad": between_min, "within_max_rad": within_max},
-        "normal_force_n": {"policy": closed.iter().map(|g| g.force).collect::<Vec<_>>(),
-                            "replay": replayed.iter().map(|g| g.force).collect::<Vec<_>>()},
-        "plot": png.display().to_string(),
-    });
-    save(layout, "q5", &json, &md)?;
-    Ok(Output { text: md, json })
+    let figures = Q5 {
+        objects: names.iter().map(|n| n.to_string()).collect(),
+        seed,
+        commanded: PolicyAndReplay {
+            policy: cmd,
+            replay: rcmd,
+        },
+        measured: PolicyAndReplay {
+            policy: meas,
+            replay: rmeas,
+        },
+        distances: Q5Distances {
+            policy_commanded: d_cmd,
+            replay_commanded: d_rcmd,
+            policy_measured: d_meas,
+        },
+        noise_floor: NoiseFloor {
+            scenes_per_object: Q5_SCENES,
+            jitter_m: demo_ranges.jitter_m,
+            size_variation: demo_ranges.size_variation,
+            objects: floor,
+            between_min_rad: between_min,
+            within_max_rad: within_max,
+        },
+        normal_force_n: PolicyAndReplay {
+            policy: closed.iter().map(|g| g.force).collect(),
+            replay: replayed.iter().map(|g| g.force).collect(),
+        },
+        plot: png.display().to_string(),
+    };
+    Section {
+        figures,
+        markdown: md,
+    }
+    .save(layout, "q5")
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1259,7 +1537,7 @@ pub fn judge_selections(
 }
 
 /// Q6: the prototype selector choosing skills in the two-stage and bimanual tasks.
-pub fn q6(layout: &Layout, quiet: bool, stop: Option<StopFlag>) -> Result<Output> {
+pub fn q6(layout: &Layout, quiet: bool, stop: Option<StopFlag>) -> Result<Section<Q6>> {
     let plan = layout.read_plan()?;
     let dir = layout.experiment("q6");
     let manifest = SkillsManifest::load(&layout.skills())
@@ -1368,9 +1646,17 @@ pub fn q6(layout: &Layout, quiet: bool, stop: Option<StopFlag>) -> Result<Output
                     if truth < n && chosen < n {
                         confusion[truth][chosen] += 1;
                     }
-                    seq.push(json!({"pair": pair, "step": step, "chosen": skill_names.get(chosen), "true": skill_names.get(truth)}));
+                    seq.push(Selection {
+                        pair,
+                        step,
+                        chosen: skill_names.get(chosen).cloned(),
+                        truth: skill_names.get(truth).cloned(),
+                    });
                 }
-                sequences.push(json!({"success": attempt.success(), "selections": seq}));
+                sequences.push(SelectionSequence {
+                    success: attempt.success(),
+                    selections: seq,
+                });
                 ds.append(&ep)
                     .map(|_| ())
                     .map_err(|e| Error::Failed(format!("recording into {}: {e}", out.display())))
@@ -1395,16 +1681,15 @@ pub fn q6(layout: &Layout, quiet: bool, stop: Option<StopFlag>) -> Result<Output
             ));
         }
         if let Some(first) = sequences.first() {
-            let seq: Vec<String> = first["selections"]
-                .as_array()
-                .into_iter()
-                .flatten()
+            let seq: Vec<String> = first
+                .selections
+                .iter()
                 .map(|s| {
                     format!(
                         "pair {} → {} (true {})",
-                        s["pair"],
-                        s["chosen"].as_str().unwrap_or("?"),
-                        s["true"].as_str().unwrap_or("?")
+                        s.pair,
+                        s.chosen.as_deref().unwrap_or("?"),
+                        s.truth.as_deref().unwrap_or("?")
                     )
                 })
                 .collect();
@@ -1413,15 +1698,78 @@ pub fn q6(layout: &Layout, quiet: bool, stop: Option<StopFlag>) -> Result<Output
                 seq.join(", ")
             ));
         }
-        tasks_json.push(
-            json!({"task": task, "episodes": episodes, "successes": successes,
-            "confusion": confusion, "skills": skill_names, "sequences": sequences,
-            "correct": correct, "selections": total}),
-        );
+        tasks_json.push(Q6Task {
+            task: task.clone(),
+            episodes,
+            successes,
+            confusion,
+            skills: skill_names.clone(),
+            sequences,
+            correct,
+            selections: total,
+        });
     }
-    let json = json!({ "examples_per_skill": examples, "tasks": tasks_json });
-    save(layout, "q6", &json, &md)?;
-    Ok(Output { text: md, json })
+    Section {
+        figures: Q6 {
+            examples_per_skill: examples,
+            tasks: tasks_json,
+        },
+        markdown: md,
+    }
+    .save(layout, "q6")
+}
+
+/// Q6's figures: the prototype selector's choices per task.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q6 {
+    /// Prototype examples per skill.
+    pub examples_per_skill: Vec<usize>,
+    /// One entry per multi-skill task.
+    pub tasks: Vec<Q6Task>,
+}
+
+/// Q6 on one task.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q6Task {
+    /// The task.
+    pub task: String,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Successful ones.
+    pub successes: u64,
+    /// Selections counted by true skill (row) and chosen skill (column).
+    pub confusion: Vec<Vec<u64>>,
+    /// The skills, in the confusion matrix's order.
+    pub skills: Vec<String>,
+    /// Each episode's selections.
+    pub sequences: Vec<SelectionSequence>,
+    /// Correct selections.
+    pub correct: u64,
+    /// Selections.
+    pub selections: u64,
+}
+
+/// One episode's selections.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SelectionSequence {
+    /// Whether the episode succeeded.
+    pub success: bool,
+    /// The selections, in order.
+    pub selections: Vec<Selection>,
+}
+
+/// One selection: which skill was chosen for a pair, and which was the true stage.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Selection {
+    /// The pair.
+    pub pair: usize,
+    /// The step.
+    pub step: usize,
+    /// The chosen skill.
+    pub chosen: Option<String>,
+    /// The true skill.
+    #[serde(rename = "true")]
+    pub truth: Option<String>,
 }
 
 /// A selection service that hands its selector back to `home` when dropped (one prototype
@@ -1465,23 +1813,23 @@ fn diag_rollouts(
     commands: &mut dyn CommandRunner,
     args: Vec<String>,
     label: &str,
-    rows: &mut Vec<Value>,
+    rows: &mut Vec<DiagnosticRollouts>,
     md: &mut String,
 ) -> Result<(u64, u64)> {
     let out = commands.run(&args)?;
-    let attempts = out.json["attempts"].as_array().cloned().unwrap_or_default();
-    let ok = attempts
-        .iter()
-        .filter(|a| a["success"].as_bool() == Some(true))
-        .count() as u64;
+    let command = format!("nestdex {}", args.join(" "));
+    let attempts: Vec<RolloutOutcome> = serde_json::from_value(out.json["attempts"].clone())
+        .map_err(|e| Error::Failed(format!("`{command}` did not report its rollouts: {e}")))?;
+    let ok = attempts.iter().filter(|a| a.success).count() as u64;
     let n = attempts.len() as u64;
     let ci = nestdex_eval::success_interval(ok, n.max(1), 0.95).ok();
     let mut modes: BTreeMap<&str, usize> = BTreeMap::new();
-    for a in attempts
-        .iter()
-        .filter(|a| a["success"].as_bool() != Some(true))
-    {
-        let mode = a["diagnosis"]["failure"].as_str().unwrap_or("undiagnosed");
+    for a in attempts.iter().filter(|a| !a.success) {
+        let mode = a
+            .diagnosis
+            .as_ref()
+            .and_then(|d| d.failure.as_deref())
+            .unwrap_or("undiagnosed");
         *modes.entry(mode).or_insert(0) += 1;
     }
     let modes: Vec<String> = modes.iter().map(|(k, n)| format!("{k} {n}")).collect();
@@ -1495,11 +1843,121 @@ fn diag_rollouts(
         )),
         modes.join(", ")
     ));
-    rows.push(
-        json!({ "what": label, "successes": ok, "rollouts": n, "wilson95": ci,
-                      "command": format!("nestdex {}", args.join(" ")), "attempts": attempts }),
-    );
+    rows.push(DiagnosticRollouts {
+        what: label.to_string(),
+        successes: ok,
+        rollouts: n,
+        wilson95: ci,
+        command,
+        attempts,
+    });
     Ok((ok, n))
+}
+
+/// The autonomy diagnostics' figures.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Diagnostics {
+    /// One entry per task.
+    pub tasks: Vec<TaskDiagnostics>,
+    /// Wall time (s).
+    pub seconds: f64,
+    /// Rollouts per measurement.
+    pub rollouts_per_row: usize,
+}
+
+/// The diagnostics of one task.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TaskDiagnostics {
+    /// The task.
+    pub task: String,
+    /// Each measurement's rollouts.
+    pub rollouts: Vec<DiagnosticRollouts>,
+    /// Each outer policy's training curves and success against training steps.
+    pub curves: Vec<PolicyCurves>,
+}
+
+/// One measurement of the diagnostics: a set of rollouts.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DiagnosticRollouts {
+    /// What was measured.
+    pub what: String,
+    /// Successful rollouts.
+    pub successes: u64,
+    /// Rollouts.
+    pub rollouts: u64,
+    /// The Wilson 95 % interval.
+    pub wilson95: Option<SuccessInterval>,
+    /// The command that reruns it.
+    pub command: String,
+    /// Each rollout.
+    pub attempts: Vec<RolloutOutcome>,
+}
+
+/// One outer policy's curves.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PolicyCurves {
+    /// Robot-state shift of the final policy's rollouts against the demonstrations.
+    pub state_shift: Vec<StateShift>,
+    /// The variant's label.
+    pub policy: String,
+    /// Training steps of the final policy.
+    pub steps: usize,
+    /// The step its held-out loss converged at.
+    pub converged_at: Option<usize>,
+    /// (step, training loss).
+    pub train_loss: Vec<(usize, f64)>,
+    /// Held-out losses during training.
+    pub held_out: Vec<HeldOutLoss>,
+    /// Rollout success at each kept step count.
+    pub success_by_steps: Vec<SuccessAtSteps>,
+}
+
+/// Rollout success after some training steps.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct SuccessAtSteps {
+    /// Training steps.
+    pub steps: usize,
+    /// Successful rollouts.
+    pub successes: u64,
+    /// Rollouts.
+    pub rollouts: u64,
+}
+
+/// How far one robot-state feature group strays from the demonstrations'.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StateShift {
+    /// The feature group.
+    pub group: String,
+    /// 99th percentile over the demonstrations' steps of the largest |z|.
+    pub demonstrations_p99_abs_z: Option<f64>,
+    /// The same over the rollouts' steps.
+    pub rollouts_p99_abs_z: Option<f64>,
+}
+
+/// What the diagnostics read of a `train-outer` stage's record.
+#[derive(Clone, Debug, Default, Deserialize)]
+struct TrainedRecord {
+    #[serde(default)]
+    steps: usize,
+    #[serde(default)]
+    converged_at: Option<usize>,
+    #[serde(default)]
+    losses: Vec<(usize, f64)>,
+    #[serde(default)]
+    held_out: Vec<HeldOutLoss>,
+}
+
+/// The `output` of a stage record file (default: the file is missing or unreadable).
+fn trained_record(stage: &Path) -> TrainedRecord {
+    #[derive(Deserialize)]
+    struct Stage {
+        output: TrainedRecord,
+    }
+    std::fs::read_to_string(stage)
+        .ok()
+        .and_then(|t| serde_json::from_str::<Stage>(&t).ok())
+        .map(|s| s.output)
+        .unwrap_or_default()
 }
 
 /// The robot-state feature groups of pair 0, as the outer policy's state lays them out.
@@ -1520,7 +1978,7 @@ fn state_group(p: &nestdex_data::PairRecord, g: usize) -> Option<&nestdex_data::
 /// the 99th percentile over steps of the largest |z| of the group's features, for the
 /// demonstrations and for the rollouts. A rollout group far above the demonstrations' is a
 /// policy input the training never showed.
-fn state_shift(demos: &[Episode], rollouts: &[Episode]) -> Vec<Value> {
+fn state_shift(demos: &[Episode], rollouts: &[Episode]) -> Vec<StateShift> {
     let mut out = Vec::new();
     for (g, name) in STATE_GROUPS.iter().enumerate() {
         let cols = demos
@@ -1577,7 +2035,11 @@ fn state_shift(demos: &[Episode], rollouts: &[Episode]) -> Vec<Value> {
             m.sort_by(f64::total_cmp);
             Some(m[((m.len() - 1) as f64 * 0.99).round() as usize])
         };
-        out.push(json!({ "group": name, "demonstrations_p99_abs_z": p99(demos), "rollouts_p99_abs_z": p99(rollouts) }));
+        out.push(StateShift {
+            group: name.to_string(),
+            demonstrations_p99_abs_z: p99(demos),
+            rollouts_p99_abs_z: p99(rollouts),
+        });
     }
     out
 }
@@ -1607,7 +2069,7 @@ pub fn autonomy_diagnostics(
     layout: &Layout,
     a: &DiagnosticsSpec,
     commands: &mut dyn CommandRunner,
-) -> Result<Output> {
+) -> Result<Section<Diagnostics>> {
     let t0 = std::time::Instant::now();
     let plan = layout.read_plan()?;
     let n = a.rollouts.max(1);
@@ -1662,7 +2124,7 @@ pub fn autonomy_diagnostics(
             &mut md,
         )?;
         let mut curves = Vec::new();
-        let mut shifts: Vec<(&str, Vec<Value>)> = Vec::new();
+        let mut shifts: Vec<(&str, Vec<StateShift>)> = Vec::new();
         for v in [Variant::Copilot, Variant::CopilotHvae] {
             let policy = layout.outer(task, v);
             if !policy.join(nestdex_nn::MANIFEST_FILE).exists() {
@@ -1711,12 +2173,8 @@ pub fn autonomy_diagnostics(
                 .root
                 .join("stages")
                 .join(format!("train-outer-{task}-{}.json", v.name()));
-            let trained: Value = std::fs::read_to_string(&stage)
-                .ok()
-                .and_then(|t| serde_json::from_str(&t).ok())
-                .unwrap_or(Value::Null);
-            let out = &trained["output"];
-            let final_steps = out["steps"].as_u64().unwrap_or(0) as usize;
+            let out = trained_record(&stage);
+            let final_steps = out.steps;
             steps.retain(|(k, _)| *k < final_steps);
             steps.push((final_steps, policy.clone()));
             let mut by_steps = Vec::new();
@@ -1735,7 +2193,11 @@ pub fn autonomy_diagnostics(
                     &mut rows,
                     &mut md,
                 )?;
-                by_steps.push(json!({ "steps": k, "successes": ok, "rollouts": m }));
+                by_steps.push(SuccessAtSteps {
+                    steps: *k,
+                    successes: ok,
+                    rollouts: m,
+                });
             }
             // Do the rollouts' robot states stay where the demonstrations' were?
             let demos: Vec<Episode> = open(&copilot)?
@@ -1752,48 +2214,35 @@ pub fn autonomy_diagnostics(
                 Err(_) => Vec::new(),
             };
             shifts.push((v.label(), shift.clone()));
-            curves.push(json!({
-                "state_shift": shift,
-                "policy": v.label(),
-                "steps": final_steps,
-                "converged_at": out["converged_at"],
-                "train_loss": out["losses"],
-                "held_out": out["held_out"],
-                "success_by_steps": by_steps,
-            }));
+            curves.push(PolicyCurves {
+                state_shift: shift,
+                policy: v.label().to_string(),
+                steps: final_steps,
+                converged_at: out.converged_at,
+                train_loss: out.losses,
+                held_out: out.held_out,
+                success_by_steps: by_steps,
+            });
         }
         md.push_str("\n| policy | steps | final train loss | held-out loss: first → min → last | held-out arm / hand error (last) | held-out hand command error, rad (last) |\n|---|---:|---:|---|---|---:|\n");
         for c in &curves {
-            let held: Vec<&Value> = c["held_out"].as_array().into_iter().flatten().collect();
-            let get = |h: &Value, k: &str| h[k].as_f64().unwrap_or(f64::NAN);
-            let min = held
-                .iter()
-                .map(|h| get(h, "loss"))
-                .fold(f64::INFINITY, f64::min);
-            let train_last = c["train_loss"]
-                .as_array()
-                .and_then(|l| l.last())
-                .and_then(|p| p[1].as_f64())
-                .unwrap_or(f64::NAN);
+            let held = &c.held_out;
+            let min = held.iter().map(|h| h.loss).fold(f64::INFINITY, f64::min);
+            let train_last = c.train_loss.last().map_or(f64::NAN, |p| p.1);
             md.push_str(&format!(
                 "| {} | {}{} | {train_last:.4} | {} | {} | {} |\n",
-                c["policy"].as_str().unwrap_or("?"),
-                c["steps"],
-                c["converged_at"]
-                    .as_u64()
+                c.policy,
+                c.steps,
+                c.converged_at
                     .map_or(String::new(), |s| format!(" (converged at {s})")),
                 match (held.first(), held.last()) {
-                    (Some(f), Some(l)) =>
-                        format!("{:.4} → {min:.4} → {:.4}", get(f, "loss"), get(l, "loss")),
+                    (Some(f), Some(l)) => format!("{:.4} → {min:.4} → {:.4}", f.loss, l.loss),
                     _ => "n/a".into(),
                 },
-                held.last().map_or("n/a".into(), |l| format!(
-                    "{:.4} / {:.4}",
-                    get(l, "arm"),
-                    get(l, "hand")
-                )),
                 held.last()
-                    .map_or("n/a".into(), |l| format!("{:.4}", get(l, "hand_joint")))
+                    .map_or("n/a".into(), |l| format!("{:.4} / {:.4}", l.arm, l.hand)),
+                held.last()
+                    .map_or("n/a".into(), |l| format!("{:.4}", l.hand_joint))
             ));
         }
         if !shifts.is_empty() {
@@ -1802,21 +2251,31 @@ pub fn autonomy_diagnostics(
                 for r in rows {
                     md.push_str(&format!(
                         "| {label} | {} | {} | {} |\n",
-                        r["group"].as_str().unwrap_or("?"),
-                        fmt_opt(r["demonstrations_p99_abs_z"].as_f64(), 2),
-                        fmt_opt(r["rollouts_p99_abs_z"].as_f64(), 2)
+                        r.group,
+                        fmt_opt(r.demonstrations_p99_abs_z, 2),
+                        fmt_opt(r.rollouts_p99_abs_z, 2)
                     ));
                 }
             }
         }
         md.push_str("\nLosses are masked L1 in the policy's normalised action units (per column, over valid chunk rows); the held-out set is the plan's held-out copilot demonstrations (their own scenes). The hand command error is the mean absolute error, in radians, of the hand commands the predicted chunks come to (an H-VAE policy's latents decoded) against the recorded commands, the same quantity for both variants. Every curve point is in `result.json`.\n\n");
-        tasks.push(json!({ "task": task, "rollouts": rows, "curves": curves }));
+        tasks.push(TaskDiagnostics {
+            task: task.clone(),
+            rollouts: rows,
+            curves,
+        });
     }
     let seconds = t0.elapsed().as_secs_f64();
     md.push_str(&format!("Wall time of the diagnostics: {seconds:.0} s.\n"));
-    let json = json!({ "tasks": tasks, "seconds": seconds, "rollouts_per_row": n });
-    save(layout, "autonomy", &json, &md)?;
-    Ok(Output { text: md, json })
+    Section {
+        figures: Diagnostics {
+            tasks,
+            seconds,
+            rollouts_per_row: n,
+        },
+        markdown: md,
+    }
+    .save(layout, "autonomy")
 }
 
 fn read_section(layout: &Layout, name: &str) -> Result<Option<(Value, String)>> {
@@ -1833,7 +2292,7 @@ fn read_section(layout: &Layout, name: &str) -> Result<Option<(Value, String)>> 
 }
 
 /// Gathers the experiments into DIR/report.md and DIR/results.json.
-pub fn report(layout: &Layout) -> Result<Output> {
+pub fn report(layout: &Layout) -> Result<Reported> {
     let plan = layout.read_plan()?;
     let mut md = format!(
         "# NestDex pipeline report\n\nRun `{}` ({} mode, seed {}; tasks: {}). {SIM_NOTE}\n\n",
@@ -1915,16 +2374,14 @@ pub fn report(layout: &Layout) -> Result<Output> {
     }
     md.push('\n');
     results.insert("stages".into(), Value::Object(stages));
-    let (q1j, q1m) = q1(layout, &plan)?;
-    save(layout, "q1", &q1j, &q1m)?;
-    md.push_str(&q1m);
+    let s1 = q1(layout, &plan)?.save(layout, "q1")?;
+    md.push_str(&s1.markdown);
     md.push('\n');
-    results.insert("q1".into(), q1j);
-    let (q23j, q23m) = q2q3(layout, &plan)?;
-    save(layout, "q2q3", &q23j, &q23m)?;
-    md.push_str(&q23m);
+    results.insert("q1".into(), value("q1", &s1.figures)?);
+    let s23 = q2q3(layout, &plan)?.save(layout, "q2q3")?;
+    md.push_str(&s23.markdown);
     md.push('\n');
-    results.insert("q2q3".into(), q23j);
+    results.insert("q2q3".into(), value("q2q3", &s23.figures)?);
     for name in ["autonomy", "q4", "q5", "q6"] {
         match read_section(layout, name)? {
             Some((j, m)) => {
@@ -1941,16 +2398,43 @@ pub fn report(layout: &Layout) -> Result<Output> {
     let report = layout.root.join("report.md");
     write_atomic(&report, md.as_bytes())?;
     let results = Value::Object(results);
-    write_json(&layout.root.join("results.json"), &results)?;
-    Ok(Output {
-        text: format!(
-            "{}wrote {} and {}",
-            headline(&results),
-            report.display(),
-            layout.root.join("results.json").display()
-        ),
-        json: json!({ "report": report, "results": layout.root.join("results.json") }),
+    let results_path = layout.root.join("results.json");
+    write_json(&results_path, &results)?;
+    Ok(Reported {
+        headline: headline(&results),
+        report,
+        results: results_path,
     })
+}
+
+/// An experiment's figures as one JSON value of the results document.
+fn value<F: Serialize>(name: &str, figures: &F) -> Result<Value> {
+    serde_json::to_value(figures)
+        .map_err(|e| Error::Failed(format!("{name}: serialising the result: {e}")))
+}
+
+/// The report written ([`report`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Reported {
+    /// `report.md`.
+    pub report: PathBuf,
+    /// `results.json`: the plan, every stage's output, and each experiment's figures.
+    pub results: PathBuf,
+    /// Collection, autonomy and Q4 at a glance.
+    #[serde(skip)]
+    pub headline: String,
+}
+
+impl fmt::Display for Reported {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{}wrote {} and {}",
+            self.headline,
+            self.report.display(),
+            self.results.display()
+        )
+    }
 }
 
 /// The pipeline's summary lines: collection, autonomy and Q4 at a glance (simulator numbers).
@@ -2060,15 +2544,13 @@ mod tests {
         let rolled = vec![state_episode(100, |t| if t >= 90 { 3.0 } else { 0.1 })];
         let shift = state_shift(&demos, &rolled);
         assert_eq!(shift.len(), 4);
-        let get = |g: &str, k: &str| {
-            shift.iter().find(|r| r["group"] == g).unwrap()[k]
-                .as_f64()
-                .unwrap()
-        };
-        assert!((get("arm effort", "demonstrations_p99_abs_z") - 1.0).abs() < 1e-9);
-        assert!((get("arm effort", "rollouts_p99_abs_z") - 30.0).abs() < 1e-9);
+        let get = |g: &str| shift.iter().find(|r| r.group == g).unwrap();
+        let z = |v: Option<f64>| v.unwrap();
+        assert!((z(get("arm effort").demonstrations_p99_abs_z) - 1.0).abs() < 1e-9);
+        assert!((z(get("arm effort").rollouts_p99_abs_z) - 30.0).abs() < 1e-9);
         // The hand states of the rollouts are those of the demonstrations' first 100 steps.
-        assert!(get("hand q", "rollouts_p99_abs_z") <= get("hand q", "demonstrations_p99_abs_z"));
+        let hand = get("hand q");
+        assert!(z(hand.rollouts_p99_abs_z) <= z(hand.demonstrations_p99_abs_z));
     }
 
     /// Words that introduce a cause; none may appear in a section's prose unless a diagnostic
@@ -2093,7 +2575,25 @@ mod tests {
 
     #[test]
     fn q1_and_q4_prose_states_outcomes_only_whichever_way_they_go() {
-        let row = |task: &str, copilot: f64, baseline: f64| json!({ "task": task, "copilot": { "rate": copilot }, "baseline": { "rate": baseline } });
+        let rate = |r: f64| SuccessSummary {
+            rate: r,
+            ..summarize(
+                &[Attempt {
+                    success: true,
+                    duration_s: 1.0,
+                }],
+                0.0,
+            )
+            .unwrap()
+        };
+        let row = |task: &str, copilot: f64, baseline: f64| Q1Task {
+            task: task.into(),
+            copilot: rate(copilot),
+            baseline: rate(baseline),
+            skill_demo_time_s: 0.0,
+            skill_demos: 0,
+            fisher_p: None,
+        };
         // Opposite outcomes: the baseline behind, then level.
         let behind = q1_notes(&[row("bottle-grasp", 1.0, 0.4)], 0.1);
         assert!(

@@ -34,15 +34,40 @@ pub mod pipeline;
 pub mod platforms;
 pub mod rollout;
 pub mod table;
+pub mod tools;
 pub mod train;
 
-/// What a command produced: text for people and a JSON value for scripts.
+/// What an entry point of this crate returns: a typed result that shows itself to people
+/// (`Display`, the command line's text) and serialises for scripts (`Serialize`, its `--json`
+/// object). Every type that is both is one.
+pub trait Report: serde::Serialize + std::fmt::Display {}
+
+impl<T: serde::Serialize + std::fmt::Display + ?Sized> Report for T {}
+
+/// What a command line produced, rendered: text for people and a JSON value for scripts. The
+/// [`CommandRunner`] seam passes this between a runner and the pipeline (a command's result
+/// seen from outside, whatever its type); the entry points themselves return typed
+/// [`Report`]s.
 #[derive(Clone, Debug)]
 pub struct Output {
     /// Text for people.
     pub text: String,
     /// One JSON object for scripts (`--json`).
     pub json: serde_json::Value,
+}
+
+impl Output {
+    /// The rendering of a typed result.
+    pub fn of<R: Report + ?Sized>(r: &R) -> Output {
+        Output {
+            text: r.to_string(),
+            // Every result type serialises to JSON (no non-string map keys); a failure would
+            // be a bug in one of them, shown rather than hidden.
+            json: serde_json::to_value(r).unwrap_or_else(
+                |e| serde_json::json!({ "error": format!("serialising the result: {e}") }),
+            ),
+        }
+    }
 }
 
 /// Runs `nestdex` command lines (the pipeline's stages, the diagnostics' rollouts).

@@ -12,6 +12,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use nestdex_core::StopFlag;
+use serde::Serialize;
 use serde_json::{Value, json};
 
 use crate::layout::{
@@ -130,7 +131,7 @@ fn s<T: ToString>(v: T) -> String {
 }
 
 /// Runs the pipeline `a` asks for, each stage through `commands`.
-pub fn run(a: &PipelineSpec, commands: &mut dyn CommandRunner) -> Result<Output> {
+pub fn run(a: &PipelineSpec, commands: &mut dyn CommandRunner) -> Result<PipelineRun> {
     let plan = Plan::new(a.quick, a.full, a.seed);
     let layout = Layout {
         root: a.out.clone(),
@@ -409,10 +410,14 @@ pub fn run(a: &PipelineSpec, commands: &mut dyn CommandRunner) -> Result<Output>
     }
     let total = t0.elapsed().as_secs_f64();
     let peak = peak_memory_mib();
-    let stages: Vec<Value> = r
+    let stages: Vec<StageTime> = r
         .ran
         .iter()
-        .map(|(n, sec, now)| json!({"stage": n, "seconds": sec, "ran_now": now}))
+        .map(|(n, sec, now)| StageTime {
+            stage: n.clone(),
+            seconds: *sec,
+            ran_now: *now,
+        })
         .collect();
     write_json(
         &a.out.join("stages").join("timing.json"),
@@ -424,20 +429,64 @@ pub fn run(a: &PipelineSpec, commands: &mut dyn CommandRunner) -> Result<Output>
         "--run".into(),
         run_dir.clone(),
     ])?;
-    let mut text = String::new();
-    text.push_str(&format!(
-        "pipeline ({} mode, seed {}): {} stages in {:.0} s (this invocation), peak memory {}\n",
-        plan.mode,
-        plan.seed,
-        r.done,
-        total,
-        peak.map_or("n/a".into(), |m| format!("{m:.0} MiB"))
-    ));
-    text.push_str(&report.text);
-    Ok(Output {
-        text,
-        json: json!({ "plan": plan, "total_s": total, "peak_memory_mib": peak, "stages": stages, "report": report.json }),
+    Ok(PipelineRun {
+        plan,
+        stages_run: r.done,
+        total_s: total,
+        peak_memory_mib: peak,
+        stages,
+        report: serde_json::from_value(report.json)
+            .map_err(|e| Error::Failed(format!("the report stage's result: {e}")))?,
+        report_text: report.text,
     })
+}
+
+/// One stage's wall time in this invocation.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StageTime {
+    /// The stage.
+    pub stage: String,
+    /// Its wall time (s) when it ran (now or earlier).
+    pub seconds: f64,
+    /// Whether it ran in this invocation (not done earlier).
+    pub ran_now: bool,
+}
+
+/// A pipeline run ([`run`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PipelineRun {
+    /// The plan it followed.
+    pub plan: Plan,
+    /// Stages run or skipped.
+    #[serde(skip)]
+    pub stages_run: usize,
+    /// Wall time of this invocation (s).
+    pub total_s: f64,
+    /// Peak resident memory (MiB) where the platform tells it.
+    pub peak_memory_mib: Option<f64>,
+    /// Each stage's time.
+    pub stages: Vec<StageTime>,
+    /// Where the report stage wrote `report.md` and `results.json`.
+    pub report: crate::experiment::Reported,
+    /// The report stage's text.
+    #[serde(skip)]
+    pub report_text: String,
+}
+
+impl std::fmt::Display for PipelineRun {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "pipeline ({} mode, seed {}): {} stages in {:.0} s (this invocation), peak memory {}",
+            self.plan.mode,
+            self.plan.seed,
+            self.stages_run,
+            self.total_s,
+            self.peak_memory_mib
+                .map_or("n/a".into(), |m| format!("{m:.0} MiB"))
+        )?;
+        f.write_str(&self.report_text)
+    }
 }
 
 /// The text a skill selector sees for each built-in skill.

@@ -7,16 +7,16 @@ use std::path::PathBuf;
 use nestdex_act::OuterPolicy;
 use nestdex_clutch::ReplayPolicy;
 use nestdex_copilot::{
-    Attempt, AutonomousConfig, Platform, RolloutDriver, RunSpec, StopRule, Summary,
+    Attempt, AutonomousConfig, Diagnosis, Platform, RolloutDriver, RunSpec, StopRule, Summary,
 };
 use nestdex_core::{ActionCodec, BoxError, ChunkPolicy, IdentityCodec};
 use nestdex_data::{Dataset, Episode};
 use nestdex_ensemble::EnsembleMode;
 use nestdex_hvae::Hvae;
-use serde_json::json;
+use serde::{Deserialize, Serialize};
 
 use crate::drive::{Bar, RunOptions, open_or_create, parse_ensemble, run_error, run_spec};
-use crate::{Error, Output, Result, err, fail};
+use crate::{Error, Result, err, fail};
 
 /// What a rollout (`nestdex rollout`) is asked for.
 #[derive(Clone, Debug)]
@@ -211,7 +211,7 @@ impl RolloutDriver for Roller<'_> {
 }
 
 /// Runs `a.common.episodes` rollouts on `platform`, recording them into `a.out` if given.
-pub fn roll_out<P: Platform>(mut platform: P, a: RolloutSpec) -> Result<Output> {
+pub fn roll_out<P: Platform>(mut platform: P, a: RolloutSpec) -> Result<RolledOut> {
     let device = nestdex_nn::parse_device(&a.common.device)
         .map_err(|e| Error::Usage(format!("--device: {e}")))?;
     let mode = parse_ensemble(&a.ensemble)?;
@@ -281,15 +281,63 @@ pub fn roll_out<P: Platform>(mut platform: P, a: RolloutSpec) -> Result<Output> 
     )
     .map_err(run_error)?;
     drop(roller);
-    let s = Summary::new(&results);
-    let mut text = s.line("rollout");
-    if let Some(dir) = &a.out {
-        text.push_str(&format!("\nwrote {}", dir.display()));
-    }
-    Ok(Output {
-        text,
-        json: json!({ "task": platform.task(), "policy": a.policy, "hvae": a.hvae, "ensemble": a.ensemble,
-                      "summary": s,
-                      "attempts": results.iter().map(|a| json!({"scene_seed": a.scene_seed, "success": a.success(), "duration_s": a.duration_s, "diagnosis": a.diagnosis})).collect::<Vec<_>>() }),
+    Ok(RolledOut {
+        task: platform.task().to_string(),
+        policy: a.policy.clone(),
+        hvae: a.hvae.clone(),
+        ensemble: a.ensemble.clone(),
+        summary: Summary::new(&results),
+        attempts: results
+            .iter()
+            .map(|a| RolloutOutcome {
+                scene_seed: a.scene_seed,
+                success: a.success(),
+                duration_s: a.duration_s,
+                diagnosis: a.diagnosis.clone(),
+            })
+            .collect(),
+        out: a.out.clone(),
     })
+}
+
+/// One rollout: its scene, outcome, duration and the platform's diagnosis.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RolloutOutcome {
+    /// The scene it played.
+    pub scene_seed: u64,
+    /// Whether the platform judged it successful.
+    pub success: bool,
+    /// Its duration (s).
+    pub duration_s: f64,
+    /// What the platform measured of the objects (how a failure failed).
+    pub diagnosis: Option<Diagnosis>,
+}
+
+/// Autonomous rollouts ([`roll_out`]).
+#[derive(Clone, Debug, Serialize)]
+pub struct RolledOut {
+    /// The platform's task.
+    pub task: String,
+    /// The outer policy (none for a replay).
+    pub policy: Option<PathBuf>,
+    /// Its H-VAE.
+    pub hvae: Option<PathBuf>,
+    /// `temporal` or `first`.
+    pub ensemble: String,
+    /// Successes, failures and faults.
+    pub summary: Summary,
+    /// Each rollout, in order.
+    pub attempts: Vec<RolloutOutcome>,
+    /// The dataset they were recorded into.
+    pub out: Option<PathBuf>,
+}
+
+impl std::fmt::Display for RolledOut {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.summary.line("rollout"))?;
+        if let Some(dir) = &self.out {
+            write!(f, "\nwrote {}", dir.display())?;
+        }
+        Ok(())
+    }
 }

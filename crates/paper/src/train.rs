@@ -4,17 +4,18 @@
 //! dataset checks those commands make (a skill the dataset lacks, no successful episode, a
 //! held-out set recorded differently) as named errors.
 
+use std::fmt;
 use std::path::{Path, PathBuf};
 
 use nestdex_act::{
-    ArmActions, Convergence, InnerOptions, InnerTraining, OuterOptions, OuterTraining, Preset,
-    SkillInfo, StateFeatures, TrainConfig,
+    ArmActions, Convergence, HeldOutLoss, InnerOptions, InnerTraining, OuterOptions, OuterTraining,
+    Preset, SkillInfo, StateFeatures, TrainConfig,
 };
-use nestdex_data::{Dataset, Episode};
+use nestdex_data::{Dataset, DatasetInfo, Episode};
 use nestdex_hvae::{Hvae, HvaeConfig};
-use serde_json::json;
+use serde::Serialize;
 
-use crate::{Error, Output, Result, err, fail, usage};
+use crate::{Error, Result, err, fail, usage};
 
 /// Options shared by the training commands.
 #[derive(Clone, Debug)]
@@ -202,7 +203,7 @@ fn demonstrations(path: &std::path::Path, eps: Vec<Episode>, all: bool) -> Resul
 }
 
 /// Trains one inner policy on a skill's demonstrations (`nestdex train-inner`).
-pub fn train_inner(a: &TrainInnerSpec) -> Result<Output> {
+pub fn train_inner(a: &TrainInnerSpec) -> Result<InnerTrained> {
     let preset =
         Preset::named(&a.common.preset).map_err(|e| Error::Usage(format!("--preset: {e}")))?;
     let device = nestdex_nn::parse_device(&a.common.device)
@@ -260,25 +261,20 @@ pub fn train_inner(a: &TrainInnerSpec) -> Result<Output> {
         },
     )
     .map_err(train_err(format!("training inner policy '{}'", a.skill)))?;
-    Ok(Output {
-        text: format!(
-            "inner policy '{}' ({} demos, preset {}): loss {:.4} → {:.4} over {} steps, {:.0} samples/s\nwrote {}",
-            a.skill,
-            chosen.len(),
-            preset.name,
-            r.initial_loss,
-            r.final_loss,
-            r.steps,
-            r.samples_per_second,
-            a.out.display()
-        ),
-        json: json!({ "skill": a.skill, "demos": chosen.len(), "steps": r.steps, "initial_loss": r.initial_loss,
-                      "final_loss": r.final_loss, "samples_per_second": r.samples_per_second, "out": a.out }),
+    Ok(InnerTrained {
+        skill: a.skill.clone(),
+        demos: chosen.len(),
+        preset: preset.name.to_string(),
+        steps: r.steps,
+        initial_loss: r.initial_loss,
+        final_loss: r.final_loss,
+        samples_per_second: r.samples_per_second,
+        out: a.out.clone(),
     })
 }
 
 /// Trains the H-VAE on a dataset's hand commands (`nestdex train-hvae`).
-pub fn train_hvae(a: &TrainHvaeSpec) -> Result<Output> {
+pub fn train_hvae(a: &TrainHvaeSpec) -> Result<HvaeTrained> {
     let device =
         nestdex_nn::parse_device(&a.device).map_err(|e| Error::Usage(format!("--device: {e}")))?;
     let (ds, eps) = open(&a.dataset)?;
@@ -345,30 +341,24 @@ pub fn train_hvae(a: &TrainHvaeSpec) -> Result<Output> {
     }
     vae.save(&a.out).map_err(err("saving the H-VAE".into()))?;
     let n = commands.len() / pair.hand_dof();
-    Ok(Output {
-        text: format!(
-            "H-VAE ({n} hand commands of {} episodes, {} → {}): reconstruction {:.4} → {:.4}, KL {:.3}, {:.1} s{}\nwrote {}",
-            eps.len(),
-            cfg.command_dim,
-            cfg.latent_dim,
-            r.initial_recon,
-            r.final_recon,
-            r.final_kl,
-            r.seconds,
-            if r.interrupted {
-                format!(", interrupted after {} of {} epochs", r.epochs, cfg.epochs)
-            } else {
-                String::new()
-            },
-            a.out.display()
-        ),
-        json: json!({ "commands": n, "episodes": eps.len(), "initial_recon": r.initial_recon, "final_recon": r.final_recon,
-                      "final_kl": r.final_kl, "seconds": r.seconds, "epochs": r.epochs, "interrupted": r.interrupted, "out": a.out }),
+    Ok(HvaeTrained {
+        commands: n,
+        episodes: eps.len(),
+        command_dim: cfg.command_dim,
+        latent_dim: cfg.latent_dim,
+        initial_recon: r.initial_recon,
+        final_recon: r.final_recon,
+        final_kl: r.final_kl,
+        seconds: r.seconds,
+        epochs: r.epochs,
+        planned_epochs: cfg.epochs,
+        interrupted: r.interrupted,
+        out: a.out.clone(),
     })
 }
 
 /// Trains an outer policy on hand commands or H-VAE latents (`nestdex train-outer`).
-pub fn train_outer(a: &TrainOuterSpec) -> Result<Output> {
+pub fn train_outer(a: &TrainOuterSpec) -> Result<OuterTrained> {
     let preset =
         Preset::named(&a.common.preset).map_err(|e| Error::Usage(format!("--preset: {e}")))?;
     let device = nestdex_nn::parse_device(&a.common.device)
@@ -476,50 +466,210 @@ pub fn train_outer(a: &TrainOuterSpec) -> Result<Output> {
         }
     }
     .map_err(train_err("training the outer policy".into()))?;
-    let held_text = match (r.held_out.first(), r.held_out.last()) {
-        (Some(f), Some(l)) => format!(
-            "; held-out loss {:.4} → {:.4} (arm {:.4}, hand {:.4}){}",
-            f.loss,
-            l.loss,
-            l.arm,
-            l.hand,
-            r.converged_at
-                .map_or(String::new(), |s| format!(", converged at step {s}"))
-        ),
-        _ => String::new(),
-    };
-    Ok(Output {
-        text: format!(
-            "outer policy ({} episodes, {}, preset {}): loss {:.4} → {:.4} over {} steps, {:.0} samples/s{held_text}\nwrote {}",
-            eps.len(),
-            if vae.is_some() {
-                "H-VAE latents"
-            } else {
-                "hand commands"
-            },
-            preset.name,
-            r.initial_loss,
-            r.final_loss,
-            r.steps,
-            r.samples_per_second,
-            a.out.display()
-        ),
-        json: json!({ "episodes": eps.len(), "hvae": a.hvae, "encoder": a.encoder, "steps": r.steps, "initial_loss": r.initial_loss,
-                      "final_loss": r.final_loss, "samples_per_second": r.samples_per_second, "out": a.out,
-                      "arm_actions": a.arm_actions, "held_out_episodes": held_out.len(),
-                      "losses": r.losses, "held_out": r.held_out, "converged_at": r.converged_at }),
+    Ok(OuterTrained {
+        episodes: eps.len(),
+        hvae: a.hvae.clone(),
+        encoder: a.encoder.clone(),
+        preset: preset.name.to_string(),
+        steps: r.steps,
+        initial_loss: r.initial_loss,
+        final_loss: r.final_loss,
+        samples_per_second: r.samples_per_second,
+        out: a.out.clone(),
+        arm_actions: a.arm_actions.clone(),
+        held_out_episodes: held_out.len(),
+        losses: r.losses,
+        held_out: r.held_out,
+        converged_at: r.converged_at,
     })
 }
 
+/// A dataset's contents, as `nestdex dataset info` shows them.
+#[derive(Clone, Debug, Serialize)]
+pub struct DatasetSummary {
+    /// Episodes, lengths, skills, success labels, size on disk.
+    #[serde(flatten)]
+    pub info: DatasetInfo,
+    /// The dataset directory.
+    #[serde(skip)]
+    pub dir: PathBuf,
+}
+
+impl fmt::Display for DatasetSummary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.dir.display(), self.info)
+    }
+}
+
 /// What `nestdex dataset info` says about the dataset in `dir`.
-pub fn dataset_info(dir: &Path) -> Result<Output> {
+pub fn dataset_info(dir: &Path) -> Result<DatasetSummary> {
     let ds = Dataset::open(dir).map_err(err(format!("dataset {}", dir.display())))?;
     let info = ds
         .info()
         .map_err(err(format!("dataset {}", dir.display())))?;
-    let json = serde_json::to_value(&info).map_err(err("dataset info".into()))?;
-    Ok(Output {
-        text: format!("{}: {info}", dir.display()),
-        json,
+    Ok(DatasetSummary {
+        info,
+        dir: dir.to_path_buf(),
     })
+}
+
+/// One inner policy trained ([`train_inner`]).
+#[derive(Clone, Debug, Serialize)]
+pub struct InnerTrained {
+    /// The skill.
+    pub skill: String,
+    /// Demonstrations trained on.
+    pub demos: usize,
+    /// The preset.
+    #[serde(skip)]
+    pub preset: String,
+    /// Optimiser steps taken (in this run and any it resumed).
+    pub steps: usize,
+    /// Loss at the first step.
+    pub initial_loss: f64,
+    /// Loss at the last step.
+    pub final_loss: f64,
+    /// Training throughput (samples/s over whole steps).
+    pub samples_per_second: f64,
+    /// The policy directory.
+    pub out: PathBuf,
+}
+
+impl fmt::Display for InnerTrained {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "inner policy '{}' ({} demos, preset {}): loss {:.4} → {:.4} over {} steps, {:.0} samples/s\nwrote {}",
+            self.skill,
+            self.demos,
+            self.preset,
+            self.initial_loss,
+            self.final_loss,
+            self.steps,
+            self.samples_per_second,
+            self.out.display()
+        )
+    }
+}
+
+/// The H-VAE trained ([`train_hvae`]).
+#[derive(Clone, Debug, Serialize)]
+pub struct HvaeTrained {
+    /// Hand commands trained on.
+    pub commands: usize,
+    /// Episodes they came from.
+    pub episodes: usize,
+    /// Command width.
+    #[serde(skip)]
+    pub command_dim: usize,
+    /// Latent width.
+    #[serde(skip)]
+    pub latent_dim: usize,
+    /// Reconstruction loss of the first epoch.
+    pub initial_recon: f64,
+    /// Reconstruction loss of the last epoch.
+    pub final_recon: f64,
+    /// KL term of the last epoch.
+    pub final_kl: f64,
+    /// Training time (s).
+    pub seconds: f64,
+    /// Epochs run.
+    pub epochs: usize,
+    /// Epochs asked for.
+    #[serde(skip)]
+    pub planned_epochs: usize,
+    /// Whether an interrupt ended training early.
+    pub interrupted: bool,
+    /// The H-VAE directory.
+    pub out: PathBuf,
+}
+
+impl fmt::Display for HvaeTrained {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "H-VAE ({} hand commands of {} episodes, {} → {}): reconstruction {:.4} → {:.4}, KL {:.3}, {:.1} s",
+            self.commands,
+            self.episodes,
+            self.command_dim,
+            self.latent_dim,
+            self.initial_recon,
+            self.final_recon,
+            self.final_kl,
+            self.seconds,
+        )?;
+        if self.interrupted {
+            write!(
+                f,
+                ", interrupted after {} of {} epochs",
+                self.epochs, self.planned_epochs
+            )?;
+        }
+        write!(f, "\nwrote {}", self.out.display())
+    }
+}
+
+/// An outer policy trained ([`train_outer`]).
+#[derive(Clone, Debug, Serialize)]
+pub struct OuterTrained {
+    /// Demonstrations trained on.
+    pub episodes: usize,
+    /// The H-VAE whose latents it predicts.
+    pub hvae: Option<PathBuf>,
+    /// The frozen DINOv3 encoder it reads.
+    pub encoder: Option<PathBuf>,
+    /// The preset.
+    #[serde(skip)]
+    pub preset: String,
+    /// Optimiser steps taken.
+    pub steps: usize,
+    /// Loss at the first step.
+    pub initial_loss: f64,
+    /// Loss at the last step.
+    pub final_loss: f64,
+    /// Training throughput (samples/s over whole steps).
+    pub samples_per_second: f64,
+    /// The policy directory.
+    pub out: PathBuf,
+    /// `absolute` or `relative`.
+    pub arm_actions: String,
+    /// Held-out demonstrations measured.
+    pub held_out_episodes: usize,
+    /// (step, training loss) samples.
+    pub losses: Vec<(usize, f64)>,
+    /// Held-out losses measured during training.
+    pub held_out: Vec<HeldOutLoss>,
+    /// The step the held-out loss converged at.
+    pub converged_at: Option<usize>,
+}
+
+impl fmt::Display for OuterTrained {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "outer policy ({} episodes, {}, preset {}): loss {:.4} → {:.4} over {} steps, {:.0} samples/s",
+            self.episodes,
+            if self.hvae.is_some() {
+                "H-VAE latents"
+            } else {
+                "hand commands"
+            },
+            self.preset,
+            self.initial_loss,
+            self.final_loss,
+            self.steps,
+            self.samples_per_second,
+        )?;
+        if let (Some(first), Some(last)) = (self.held_out.first(), self.held_out.last()) {
+            write!(
+                f,
+                "; held-out loss {:.4} → {:.4} (arm {:.4}, hand {:.4})",
+                first.loss, last.loss, last.arm, last.hand
+            )?;
+            if let Some(s) = self.converged_at {
+                write!(f, ", converged at step {s}")?;
+            }
+        }
+        write!(f, "\nwrote {}", self.out.display())
+    }
 }
