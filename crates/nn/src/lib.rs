@@ -56,4 +56,4 @@ pub use manifest::{
     RealStorage, Storage, read_manifest,
 };
 pub use optim::{AdamW, AdamWConfig, LrSchedule, StepInfo, params_without_gradient};
-pub use progress::TrainProgress;
+pub use progress::{CountProgress, TrainProgress};

@@ -50,3 +50,41 @@ impl TrainProgress {
         self.bar.finish_and_clear();
     }
 }
+
+/// Progress over a count of items (episodes, demonstrations) with a short message: a bar on
+/// stderr when visible and stderr is a terminal, nothing otherwise. Cleared when dropped.
+pub struct CountProgress(ProgressBar);
+
+impl CountProgress {
+    /// A bar for `n` items labelled `what`; `visible: false` draws nothing.
+    pub fn new(what: &str, n: u64, visible: bool) -> Self {
+        let bar = ProgressBar::new(n);
+        if !visible {
+            bar.set_draw_target(ProgressDrawTarget::hidden());
+        }
+        if let Ok(style) = ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed_precise})",
+        ) {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar.set_prefix(what.to_string());
+        CountProgress(bar)
+    }
+
+    /// One more item done, with `message` (what it was, or a running count).
+    pub fn inc(&self, message: impl Into<String>) {
+        self.0.set_message(message.into());
+        self.0.inc(1);
+    }
+
+    /// Items done so far.
+    pub fn position(&self) -> u64 {
+        self.0.position()
+    }
+}
+
+impl Drop for CountProgress {
+    fn drop(&mut self) {
+        self.0.finish_and_clear();
+    }
+}

@@ -5,9 +5,9 @@
 
 use std::path::PathBuf;
 
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use nestdex_data::{Dataset, DatasetDescription, Episode, META_TASK, Signal};
 use nestdex_kinematics::robots;
+use nestdex_nn::CountProgress;
 use nestdex_sim::demos::{HAND_DOF, SkillDemo, SkillDemoConfig, skill_demo};
 use nestdex_sim::human::HumanSkill;
 use nestdex_sim::objects::ObjectKind;
@@ -133,15 +133,7 @@ pub fn skill_demos(a: &SkillDemosSpec) -> Result<SkillDemosMade> {
     let mut ds = Dataset::create(&a.out, description)
         .map_err(|e| Error::Failed(format!("creating dataset {dir}: {e}")))?;
 
-    let bar = ProgressBar::new(a.demos as u64);
-    if a.quiet {
-        bar.set_draw_target(ProgressDrawTarget::hidden());
-    }
-    if let Ok(style) =
-        ProgressStyle::with_template("skill-demos [{bar:30}] {pos}/{len} {msg} ({elapsed_precise})")
-    {
-        bar.set_style(style.progress_chars("=> "));
-    }
+    let bar = CountProgress::new("skill-demos", a.demos as u64, !a.quiet);
     let (mut steps, mut crushed, mut seconds) = (0usize, 0usize, 0.0);
     let mut per_object: Vec<(ObjectKind, usize)> = Vec::new();
     for i in 0..a.demos {
@@ -155,10 +147,9 @@ pub fn skill_demos(a: &SkillDemosSpec) -> Result<SkillDemosMade> {
             Some((_, n)) => *n += 1,
             None => per_object.push((demo.object, 1)),
         }
-        bar.set_message(demo.object.name());
-        bar.inc(1);
+        bar.inc(demo.object.name());
     }
-    bar.finish_and_clear();
+    drop(bar);
 
     Ok(SkillDemosMade {
         demos: a.demos,

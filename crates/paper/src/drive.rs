@@ -5,7 +5,6 @@
 
 use std::path::{Path, PathBuf};
 
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use nestdex_act::InnerPolicy;
 use nestdex_clutch::{ReplayPolicy, SkillSlot};
 use nestdex_copilot::{
@@ -14,6 +13,7 @@ use nestdex_copilot::{
 use nestdex_core::{Blocking, BoxError, ChunkPolicy, SelectionService, SkillId};
 use nestdex_data::{Dataset, DatasetDescription, Episode};
 use nestdex_ensemble::{AnyEnsembler, EnsembleMode};
+use nestdex_nn::CountProgress;
 use nestdex_select::{ScriptedSelector, SkillsManifest};
 use nestdex_sim::Rng;
 use nestdex_sim::human::HumanSkill;
@@ -103,35 +103,18 @@ pub struct CollectSpec {
     pub stop_on_fault: bool,
 }
 
-/// Episode progress with a success count.
-pub struct Bar(ProgressBar);
+/// Episode progress with a success count (drawn on stderr when visible).
+pub struct Bar(CountProgress);
 
 impl Bar {
     /// A bar for `n` episodes headed `what`, drawn on stderr when `visible`.
     pub fn new(what: &str, n: usize, visible: bool) -> Self {
-        let bar = ProgressBar::new(n as u64);
-        if !visible {
-            bar.set_draw_target(ProgressDrawTarget::hidden());
-        }
-        if let Ok(style) = ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed_precise})",
-        ) {
-            bar.set_style(style.progress_chars("=> "));
-        }
-        bar.set_prefix(what.to_string());
-        Bar(bar)
+        Bar(CountProgress::new(what, n as u64, visible))
     }
 
     /// One more episode done, `successes` of them successful so far.
     pub fn episode(&self, successes: usize) {
-        self.0.set_message(format!("{successes} successful"));
-        self.0.inc(1);
-    }
-}
-
-impl Drop for Bar {
-    fn drop(&mut self) {
-        self.0.finish_and_clear();
+        self.0.inc(format!("{successes} successful"));
     }
 }
 
