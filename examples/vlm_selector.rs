@@ -19,7 +19,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use nestdex::core::{Error, ImageView, Result, SkillSelector};
+use nestdex::core::{Error, Result, RgbImage, SkillSelector};
 use nestdex::select::{SkillsManifest, VlmConfig, VlmProtocol, VlmSelector, read_png_rgb};
 
 const USAGE: &str = "usage: vlm_selector --url URL --model NAME [--protocol openai|ollama] \
@@ -92,11 +92,7 @@ fn parse_args() -> Result<Args> {
 }
 
 /// The frame as `(width, height, rgb)`: a PNG, or raw RGB8 with the given size.
-fn read_image(
-    path: &Path,
-    width: Option<usize>,
-    height: Option<usize>,
-) -> Result<(usize, usize, Vec<u8>)> {
+fn read_image(path: &Path, width: Option<usize>, height: Option<usize>) -> Result<RgbImage> {
     if path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("png"))
@@ -111,8 +107,7 @@ fn read_image(
     };
     let rgb = std::fs::read(path)
         .map_err(|e| Error::backend(format!("reading {}", path.display()), e))?;
-    ImageView::new(w, h, &rgb).map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
-    Ok((w, h, rgb))
+    RgbImage::new(w, h, rgb).map_err(|e| Error::Config(format!("{}: {e}", path.display())))
 }
 
 fn run() -> Result<()> {
@@ -156,8 +151,8 @@ fn run() -> Result<()> {
     config.structured_outputs |= a.structured_outputs;
 
     let image_path = a.image.ok_or_else(|| missing("--image"))?;
-    let (w, h, rgb) = read_image(&image_path, a.width, a.height)?;
-    let image = ImageView::new(w, h, &rgb)?;
+    let frame = read_image(&image_path, a.width, a.height)?;
+    let (w, h, image) = (frame.width, frame.height, frame.view());
 
     let mut selector = VlmSelector::new(config)?;
     let descriptions = manifest.descriptions();

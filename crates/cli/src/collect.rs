@@ -11,6 +11,7 @@ use nestdex_hardware::inject::{FaultSpec, FaultyFactory};
 use nestdex_paper::drive::{CollectSpec, RunOptions, collect};
 use nestdex_paper::platforms::{self as platform, PlatformKind, check_platform};
 use nestdex_paper::rollout::{RolloutSpec, roll_out};
+use nestdex_sim::platform::SimPlatform;
 
 use crate::{CliResult, Output, usage};
 
@@ -148,17 +149,18 @@ pub fn collect_cmd(a: CollectArgs) -> CliResult<Output> {
         .inject_faults
         .as_deref()
         .map(FaultSpec::parse)
-        .transpose()?;
+        .transpose()
+        .map_err(nestdex_paper::Error::from)?;
     let (task, seed) = (a.common.task.as_str(), a.common.seed);
     let r = match (check_platform(&name(&a.common.platform))?, faults) {
         (PlatformKind::Stub, None) => collect(platform::stub(task, seed)?, a.spec()),
-        (PlatformKind::Sim, None) => collect(platform::sim(task, seed)?, a.spec()),
+        (PlatformKind::Sim, None) => collect(SimPlatform::named(task, seed)?, a.spec()),
         (PlatformKind::Stub, Some(f)) => collect(
             FaultyFactory::new(platform::stub(task, seed)?, f, seed),
             a.spec(),
         ),
         (PlatformKind::Sim, Some(f)) => collect(
-            FaultyFactory::new(platform::sim(task, seed)?, f, seed),
+            FaultyFactory::new(SimPlatform::named(task, seed)?, f, seed),
             a.spec(),
         ),
     }?;
@@ -176,9 +178,10 @@ pub fn rollout_cmd(mut a: RolloutArgs) -> CliResult<Output> {
         .inject_faults
         .as_deref()
         .map(FaultSpec::parse)
-        .transpose()?;
+        .transpose()
+        .map_err(nestdex_paper::Error::from)?;
     let sim = |a: &RolloutArgs| -> CliResult<_> {
-        Ok(platform::sim(task, seed)?.with_scene_seeds(a.scene_seeds.clone()))
+        Ok(SimPlatform::named(task, seed)?.with_scene_seeds(a.scene_seeds.clone()))
     };
     let r = match (check_platform(&name(&a.common.platform))?, faults) {
         (PlatformKind::Stub, None) => roll_out(platform::stub(task, seed)?, a.spec()),

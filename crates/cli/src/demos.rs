@@ -1,4 +1,4 @@
-//! `nestdex skill-demos` ([`nestdex_paper::demos`]): the hand-skill demonstrations D_in of one
+//! `nestdex skill-demos` ([`nestdex_sim::demo_set`]): the hand-skill demonstrations D_in of one
 //! skill (paper Section 4.1.1),
 //! synthesised in the simulator (`nestdex_sim::demos`: a contact-aware human demonstrator
 //! retargeted onto the simulated hand) and written as a `nestdex-data` dataset that
@@ -9,7 +9,8 @@ use std::path::PathBuf;
 use clap::Args;
 
 use crate::choices::{SkillChoice, name};
-use nestdex_paper::demos::{SkillDemosSpec, skill_demos};
+use nestdex_nn::CountProgress;
+use nestdex_sim::demo_set::{SkillDemosSpec, write_skill_demos};
 
 use crate::{CliResult, Output};
 
@@ -43,13 +44,16 @@ pub struct SkillDemosArgs {
 
 /// Runs `nestdex skill-demos`.
 pub fn skill_demos_cmd(a: SkillDemosArgs) -> CliResult<Output> {
-    let r = skill_demos(&SkillDemosSpec {
-        skill: name(&a.skill),
-        objects: a.objects,
-        demos: a.demos,
-        seed: a.seed,
-        out: a.out,
-        quiet: a.quiet,
-    })?;
+    let bar = CountProgress::new("skill-demos", a.demos as u64, !a.quiet);
+    let r = write_skill_demos(
+        &SkillDemosSpec {
+            skill: name(&a.skill),
+            objects: a.objects,
+            demos: a.demos,
+            seed: a.seed,
+            out: a.out,
+        },
+        &mut |demo| bar.inc(demo.object.name()),
+    )?;
     Ok(Output::of(&r))
 }

@@ -6,6 +6,8 @@ use std::path::PathBuf;
 use clap::{Args, Subcommand};
 use nestdex_paper::experiment::{self, DiagnosticsSpec, Q4Spec};
 use nestdex_paper::layout::Layout;
+use nestdex_sim::bench::SimGraspBench;
+use nestdex_sim::platform::SimTasks;
 
 use crate::{CliResult, InProcess, Output};
 
@@ -80,7 +82,7 @@ pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
     Ok(match cmd {
         ExperimentCommand::Q1(a) => {
             let layout = Layout { root: a.run };
-            Output::of(&experiment::q1(&layout, &layout.read_plan()?)?)
+            Output::of(&experiment::q1(&layout, &layout.read_plan()?, &SimTasks)?)
         }
         ExperimentCommand::Q2q3(a) => {
             let layout = Layout { root: a.run };
@@ -95,11 +97,18 @@ pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
                 quiet: a.run.quiet,
                 stop: stop(),
             },
+            &SimTasks,
         )?),
-        ExperimentCommand::Q5(a) => Output::of(&experiment::q5(&Layout { root: a.run })?),
-        ExperimentCommand::Q6(a) => {
-            Output::of(&experiment::q6(&Layout { root: a.run }, a.quiet, stop())?)
-        }
+        ExperimentCommand::Q5(a) => Output::of(&experiment::q5(
+            &Layout { root: a.run },
+            &mut SimGraspBench,
+        )?),
+        ExperimentCommand::Q6(a) => Output::of(&experiment::q6(
+            &Layout { root: a.run },
+            a.quiet,
+            stop(),
+            &SimTasks,
+        )?),
         ExperimentCommand::AutonomyDiagnostics(a) => Output::of(&experiment::autonomy_diagnostics(
             &Layout { root: a.run.run },
             &DiagnosticsSpec {
@@ -107,7 +116,10 @@ pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
                 max_steps: a.max_steps,
             },
             &mut InProcess,
+            &SimTasks,
         )?),
-        ExperimentCommand::Report(a) => Output::of(&experiment::report(&Layout { root: a.run })?),
+        ExperimentCommand::Report(a) => {
+            Output::of(&experiment::report(&Layout { root: a.run }, &SimTasks)?)
+        }
     })
 }

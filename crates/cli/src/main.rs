@@ -67,18 +67,65 @@ enum Command {
     Experiment(experiment::ExperimentCommand),
 }
 
-pub use nestdex_paper::{Error as CliError, Output, fail, usage};
+pub use nestdex_paper::Output;
+
+/// Why a subcommand failed: the library's errors, each with its exit status.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// The experiments' and commands' library.
+    #[error(transparent)]
+    Paper(#[from] nestdex_paper::Error),
+    /// A task the simulator does not have.
+    #[error(transparent)]
+    UnknownTask(#[from] nestdex_sim::platform::UnknownTask),
+    /// Skill demonstrations not written.
+    #[error(transparent)]
+    Demos(#[from] nestdex_sim::demo_set::DemoSetError),
+}
+
+impl CliError {
+    /// 2 for a refused setting, 1 for a failure while running.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            CliError::Paper(e) => e.exit_code(),
+            CliError::UnknownTask(_) => 2,
+            CliError::Demos(e) => {
+                if e.is_setting() {
+                    2
+                } else {
+                    1
+                }
+            }
+        }
+    }
+}
+
+impl From<CliError> for nestdex_paper::Error {
+    /// A subcommand's error as the library sees a stage's (its kind kept).
+    fn from(e: CliError) -> Self {
+        match e {
+            CliError::Paper(e) => e,
+            other if other.exit_code() == 2 => nestdex_paper::Error::Usage(other.to_string()),
+            other => nestdex_paper::Error::Failed(other.to_string()),
+        }
+    }
+}
 
 /// `Result` of a subcommand.
 pub type CliResult<T> = Result<T, CliError>;
+
+/// A refused setting.
+pub fn usage<T>(msg: impl Into<String>) -> CliResult<T> {
+    Err(nestdex_paper::Error::Usage(msg.into()).into())
+}
 
 /// Runs the pipeline's and the diagnostics' stages as subcommands in this process, and prints
 /// their progress lines on stderr.
 pub struct InProcess;
 
 impl nestdex_paper::CommandRunner for InProcess {
-    fn run(&mut self, args: &[String]) -> CliResult<Output> {
-        run_args(args)
+    fn run(&mut self, args: &[String]) -> nestdex_paper::Result<Output> {
+        Ok(run_args(args)?)
     }
     fn note(&mut self, line: &str) {
         eprintln!("{line}");
@@ -109,7 +156,7 @@ fn dispatch(command: Command) -> CliResult<Output> {
 pub fn run_args<S: AsRef<str>>(args: &[S]) -> CliResult<Output> {
     let argv = std::iter::once("nestdex").chain(args.iter().map(AsRef::as_ref));
     let cli = Cli::try_parse_from(argv).map_err(|e| {
-        CliError::Failed(format!("internal command line: {}", e.to_string().trim()))
+        nestdex_paper::Error::Failed(format!("internal command line: {}", e.to_string().trim()))
     })?;
     dispatch(cli.command)
 }

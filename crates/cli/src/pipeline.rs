@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use nestdex_paper::pipeline::{self, PipelineSpec};
+use nestdex_sim::platform::SimTasks;
 
 use crate::{CliResult, InProcess, Output};
 
@@ -44,5 +45,9 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
         quiet: a.quiet,
         stop: Some(crate::interrupt::stop_flag()),
     };
-    Ok(Output::of(&pipeline::run(&spec, &mut InProcess)?))
+    Ok(Output::of(&pipeline::run(
+        &spec,
+        &SimTasks,
+        &mut InProcess,
+    )?))
 }

@@ -190,6 +190,73 @@ pub trait Platform: DeviceFactory + TaskJudge<Self::Arm, Self::Hand> {
                 .collect(),
         }
     }
+    /// The operator's own hand retargeted onto the robot hand, one chunk policy per skill:
+    /// what drives the hands in the direct-teleoperation baseline (`hand_noise`: a simulated
+    /// operator's finger wander, as a fraction of the closure range). `None` (the default):
+    /// the platform has no such hand.
+    fn operator_hands(&self, hand_noise: f64) -> Option<Box<dyn OperatorHands>> {
+        let _ = hand_noise;
+        None
+    }
+}
+
+/// The operator's own hand as the robot hand's command source (the direct-teleoperation
+/// baseline of the paper's Q1): for each skill slot, a [`ChunkPolicy`] whose chunks are the
+/// retargeted operator's hand at the execution indices the clutch asks for.
+pub trait OperatorHands {
+    /// The hand of one skill slot.
+    fn hand(&self, slot: &OperatorHand<'_>) -> Result<Box<dyn ChunkPolicy>, BoxError>;
+}
+
+/// Which skill slot an [`OperatorHands`] hand drives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct OperatorHand<'a> {
+    /// The skill's name (as the skills manifest names it).
+    pub skill: &'a str,
+    /// Its index in the manifest.
+    pub index: usize,
+    /// The episode's seed (the operator's variation between episodes).
+    pub seed: u64,
+    /// The skill's T_max (execution indices of a full closure).
+    pub t_max: usize,
+    /// Rows of each chunk.
+    pub horizon: usize,
+}
+
+impl<T: OperatorHands + ?Sized> OperatorHands for &T {
+    fn hand(&self, slot: &OperatorHand<'_>) -> Result<Box<dyn ChunkPolicy>, BoxError> {
+        (**self).hand(slot)
+    }
+}
+
+impl<T: OperatorHands + ?Sized> OperatorHands for Box<T> {
+    fn hand(&self, slot: &OperatorHand<'_>) -> Result<Box<dyn ChunkPolicy>, BoxError> {
+        (**self).hand(slot)
+    }
+}
+
+/// The platforms of a set of named tasks (a simulator's task list, a robot cell's set-ups):
+/// how an experiment that runs several tasks gets each one's [`Platform`].
+pub trait Tasks {
+    /// The platform of one task.
+    type Platform: Platform;
+    /// Why a platform could not be made (an unknown task name).
+    type Error: std::error::Error + Send + Sync + 'static;
+    /// The task names, in a fixed order.
+    fn names(&self) -> Vec<String>;
+    /// The platform of task `task`, its scenes drawn from `seed`.
+    fn platform(&self, task: &str, seed: u64) -> Result<Self::Platform, Self::Error>;
+}
+
+impl<T: Tasks + ?Sized> Tasks for &T {
+    type Platform = T::Platform;
+    type Error = T::Error;
+    fn names(&self) -> Vec<String> {
+        (**self).names()
+    }
+    fn platform(&self, task: &str, seed: u64) -> Result<Self::Platform, Self::Error> {
+        (**self).platform(task, seed)
+    }
 }
 
 impl<A, H, F: TaskJudge<A, H>> TaskJudge<Injected<A>, Injected<H>> for FaultyFactory<F> {
@@ -226,6 +293,9 @@ impl<P: Platform> Platform for FaultyFactory<P> {
     }
     fn arm_map(&self, pair: usize) -> LeaderFollowerMap {
         self.inner().arm_map(pair)
+    }
+    fn operator_hands(&self, hand_noise: f64) -> Option<Box<dyn OperatorHands>> {
+        self.inner().operator_hands(hand_noise)
     }
 }
 

@@ -34,6 +34,7 @@
 //! # Ok::<(), nestdex_core::Error>(())
 //! ```
 
+pub mod bench;
 pub mod factory;
 mod guard;
 pub mod inject;

@@ -8,16 +8,14 @@ use std::path::{Path, PathBuf};
 use nestdex_act::InnerPolicy;
 use nestdex_clutch::{ReplayPolicy, SkillSlot};
 use nestdex_copilot::{
-    Attempt, CollectDriver, CopilotConfig, Platform, RunSpec, StepLimits, StopRule, Summary,
+    Attempt, CollectDriver, CopilotConfig, OperatorHand, OperatorHands, Platform, RunSpec,
+    StepLimits, StopRule, Summary,
 };
 use nestdex_core::{Blocking, BoxError, ChunkPolicy, SelectionService, SkillId};
 use nestdex_data::{Dataset, DatasetDescription, Episode};
 use nestdex_ensemble::{AnyEnsembler, EnsembleMode};
 use nestdex_nn::CountProgress;
 use nestdex_select::{ScriptedSelector, SkillsManifest};
-use nestdex_sim::Rng;
-use nestdex_sim::human::HumanSkill;
-use nestdex_sim::teleop::RetargetedOperator;
 use serde::Serialize;
 
 use crate::{Error, Result, err, fail, usage};
@@ -151,11 +149,9 @@ pub enum HandDrive<'a> {
     /// the manifest's first skill's spec, each chunk's first action executed.
     Replay(&'a [Vec<f64>]),
     /// The operator's own hand retargeted onto the robot hand (the direct-teleoperation
-    /// baseline), with finger wander `noise`; the manifest's skill specs set the closure pace.
-    Operator {
-        /// Finger wander (fraction of the closure range).
-        noise: f64,
-    },
+    /// baseline; [`Platform::operator_hands`]); the manifest's skill specs set the closure
+    /// pace.
+    Operator(&'a dyn OperatorHands),
 }
 
 /// The manifest's inner policies, loaded from their checkpoints (once per pair and episode:
@@ -199,16 +195,18 @@ pub fn slots_for(drive: &HandDrive<'_>, skills: &Skills<'_>, seed: u64) -> Resul
                     .build(h, dof)
                     .map_err(named("ensembler"))?,
             ),
-            HandDrive::Operator { noise } => {
-                let skill = HumanSkill::ALL
-                    .into_iter()
-                    .find(|k| k.name() == s.name)
-                    .unwrap_or(HumanSkill::Grasp);
-                let size = Rng::stream(seed, 0x512E + i as u64).range(0.9, 1.1);
-                let op = RetargetedOperator::new(skill, size, *noise, seed, spec.t_max, h)
-                    .map_err(named("operator hand"))?;
+            HandDrive::Operator(hands) => {
+                let op = hands
+                    .hand(&OperatorHand {
+                        skill: &s.name,
+                        index: i,
+                        seed,
+                        t_max: spec.t_max,
+                        horizon: h,
+                    })
+                    .map_err(|e| Error::Failed(format!("skill '{}' operator hand: {e}", s.name)))?;
                 (
-                    Box::new(op),
+                    op,
                     EnsembleMode::FirstAction
                         .build(h, dof)
                         .map_err(named("ensembler"))?,
@@ -401,12 +399,19 @@ pub fn collect<P: Platform>(mut platform: P, a: CollectSpec) -> Result<Collected
                 Error::Usage(msg)
             }
         })?;
-    let drive = match a.hand.as_str() {
-        "skills" => HandDrive::Skills(parse_ensemble(&a.ensemble)?),
-        "operator" => HandDrive::Operator {
-            noise: a.hand_noise,
-        },
-        other => {
+    let operator = match a.hand.as_str() {
+        "operator" => Some(platform.operator_hands(a.hand_noise).ok_or_else(|| {
+            Error::Usage(format!(
+                "--hand operator: task {} has no operator hand on this platform",
+                platform.task()
+            ))
+        })?),
+        _ => None,
+    };
+    let drive = match (a.hand.as_str(), &operator) {
+        ("skills", _) => HandDrive::Skills(parse_ensemble(&a.ensemble)?),
+        ("operator", Some(hands)) => HandDrive::Operator(hands.as_ref()),
+        (other, _) => {
             return usage(format!(
                 "unknown --hand '{other}' (known: skills, operator)"
             ));

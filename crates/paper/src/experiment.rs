@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use crate::rollout::RolloutOutcome;
 use nestdex_act::HeldOutLoss;
 use nestdex_clutch::{ClutchExecutor, ClutchMap, ExecutorConfig, ReplayPolicy, SkillSlot};
+use nestdex_copilot::{Platform, Tasks};
 use nestdex_core::{
     Blocking, ChunkPolicy, ClutchReading, ImageEncoder, ImageView, SelectionService, SkillId,
     Tokens,
@@ -22,11 +23,9 @@ use nestdex_data::{Dataset, Episode, EventKind};
 use nestdex_ensemble::EnsembleMode;
 use nestdex_eval::online::{self, Comparison, Condition, JERK_WINDOWS, Trial, TrialSignals};
 use nestdex_eval::{Attempt, SuccessInterval, SuccessSummary, fisher_exact, summarize};
+use nestdex_hardware::DexterousHand;
+use nestdex_hardware::bench::{GraspBench, Placement};
 use nestdex_select::{PrototypeSelector, SkillsManifest};
-use nestdex_sim::objects::ObjectKind;
-use nestdex_sim::scene::GraspScene;
-use nestdex_sim::tasks::TaskKind;
-use nestdex_sim::world::WorldConfig;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
@@ -128,6 +127,21 @@ impl<F: Serialize> Section<F> {
     }
 }
 
+/// The platform of `task` from `tasks`, scenes drawn from `seed` (a name the catalog lacks is
+/// a refused setting).
+fn platform_of<T: Tasks>(tasks: &T, task: &str, seed: u64) -> Result<T::Platform> {
+    tasks
+        .platform(task, seed)
+        .map_err(|e| Error::Usage(e.to_string()))
+}
+
+/// The skills task `task` uses, in stage order (its platform's; none named: `[]`).
+fn task_skills<T: Tasks>(tasks: &T, task: &str, seed: u64) -> Result<Vec<String>> {
+    Ok(platform_of(tasks, task, seed)?
+        .skill_order()
+        .unwrap_or_default())
+}
+
 const SIM_NOTE: &str = "These numbers come from the embedded simulator (`nestdex-sim`), not from the paper's hardware; compare their shape, not their values.";
 
 // ---------------------------------------------------------------------------------------------
@@ -205,17 +219,16 @@ pub struct Q1Task {
 
 /// Q1: collection success and time per successful demonstration, copilot vs the
 /// direct-retargeting baseline.
-pub fn q1(layout: &Layout, plan: &Plan) -> Result<Section<Q1>> {
+pub fn q1<T: Tasks>(layout: &Layout, plan: &Plan, tasks: &T) -> Result<Section<Q1>> {
     let mut md = String::from(
         "## Q1: collection (Table II)\n\nFirst 20 attempts of each collection. Time per successful demonstration = (sum of the attempts' durations + the recorded time of the skill demonstrations the task needs) / successes; the baseline needs no skill demonstrations.\n\n| task | method | attempts | successes | skill-demo time (s) | time per success (s) |\n|---|---|---:|---:|---:|---:|\n",
     );
     let mut rows = Vec::new();
     for task in &plan.tasks {
-        let kind = TaskKind::named(task)
-            .ok_or_else(|| Error::Failed(format!("plan.json names an unknown task '{task}'")))?;
+        let skills = task_skills(tasks, task, plan.seed)?;
         let mut demo_s = 0.0;
         let mut demo_n = 0;
-        for skill in kind.skills() {
+        for skill in &skills {
             let (n, t) = demo_time(&layout.demos(skill))?;
             demo_n += n;
             demo_s += t;
@@ -359,7 +372,7 @@ impl RolloutRecord {
 /// Q2/Q3: outer-policy success over the rollouts (Table III).
 pub fn q2q3(layout: &Layout, plan: &Plan) -> Result<Section<Q2Q3>> {
     let mut md = String::from(
-        "## Q2/Q3: autonomous outer policies (Table III)\n\nSuccess over the rollouts of each outer policy, trained on the successful demonstrations of its collection, with the Wilson 95 % interval, and how the failed rollouts failed (the simulator's diagnosis of each, `nestdex_sim::tasks::FailureMode`).\n\n| task | policy | successes | Wilson 95 % | failures |\n|---|---|---:|---|---|\n",
+        "## Q2/Q3: autonomous outer policies (Table III)\n\nSuccess over the rollouts of each outer policy, trained on the successful demonstrations of its collection, with the Wilson 95 % interval, and how the failed rollouts failed (the platform's diagnosis of each).\n\n| task | policy | successes | Wilson 95 % | failures |\n|---|---|---:|---|---|\n",
     );
     let mut rows = Vec::new();
     for task in &plan.tasks {
@@ -548,7 +561,7 @@ fn recorded_trials(dir: &Path, trials: usize, last: usize) -> Result<Option<Vec<
 
 /// Q4: fixed-command replay vs closed loop without / with temporal ensembling on the bottle
 /// grasp ([`nestdex_eval::online`]), trials run on the simulator (or analysed as recorded).
-pub fn q4(layout: &Layout, a: &Q4Spec) -> Result<Section<Q4>> {
+pub fn q4<T: Tasks>(layout: &Layout, a: &Q4Spec, tasks: &T) -> Result<Section<Q4>> {
     let (trials, quiet) = (a.trials, a.quiet);
     if trials == 0 {
         return usage("--trials must be at least 1");
@@ -567,7 +580,7 @@ pub fn q4(layout: &Layout, a: &Q4Spec) -> Result<Section<Q4>> {
         ));
         (last, None)
     } else {
-        let (last, seed) = q4_run(layout, trials, quiet, a.stop.clone(), &mut notes)?;
+        let (last, seed) = q4_run(layout, tasks, trials, quiet, a.stop.clone(), &mut notes)?;
         (last, Some(seed))
     };
     let mut ordered: Vec<(Condition, Vec<Trial>)> = Vec::new();
@@ -698,8 +711,9 @@ fn sim_common(
 
 /// Runs the Q4 trials into DIR/experiments/q4/{temporal,first,replay}; returns (T_max − 1,
 /// the scenes' seed).
-fn q4_run(
+fn q4_run<T: Tasks>(
     layout: &Layout,
+    tasks: &T,
     trials: usize,
     quiet: bool,
     stop: Option<StopFlag>,
@@ -715,7 +729,7 @@ fn q4_run(
     let seed = plan.seed.wrapping_add(4000);
     let common = sim_common("bottle-grasp", 3 * trials, seed, quiet, stop);
     let last = q4_trials(
-        &mut || crate::platforms::sim("bottle-grasp", seed),
+        &mut || platform_of(tasks, "bottle-grasp", seed),
         &manifest,
         grasp,
         &dir,
@@ -732,7 +746,7 @@ fn q4_run(
 /// attempts), recorded into `dir/{temporal,first,replay}`, the datasets
 /// [`q4`]`(…, analyse_only)` measures. The grasp skill `grasp` of `manifest` drives the hand.
 /// Returns the skill's last execution index (T_max − 1).
-pub fn q4_trials<P: nestdex_copilot::Platform>(
+pub fn q4_trials<P: Platform>(
     platform: &mut dyn FnMut() -> Result<P>,
     manifest: &SkillsManifest,
     grasp: SkillId,
@@ -1072,35 +1086,22 @@ struct Grasped {
     by_index: Vec<Vec<f64>>,
 }
 
-/// Closes `policy` around `object` through the clutch executor (clutch ramp 0 → 1 over 3 s,
-/// then held 1.5 s) in a [`GraspScene`].
-fn grasp_object(
-    object: ObjectKind,
-    seed: u64,
+/// Closes `policy` around `object`, placed on `bench` by `at`, through the clutch executor
+/// (clutch ramp 0 → 1 over 3 s, then held 1.5 s).
+fn grasp_object<B: GraspBench>(
+    bench: &mut B,
+    object: &str,
+    at: &Placement,
     spec: &nestdex_core::SkillSpec,
     policy: Box<dyn ChunkPolicy>,
     mode: EnsembleMode,
 ) -> Result<Grasped> {
-    grasp_object_in(
-        object,
-        GraspScene::new(object, seed, 0.0, 0.0),
-        seed,
-        spec,
-        policy,
-        mode,
-    )
-}
-
-/// [`grasp_object`] in a given scene.
-fn grasp_object_in(
-    object: ObjectKind,
-    scene: GraspScene,
-    seed: u64,
-    spec: &nestdex_core::SkillSpec,
-    policy: Box<dyn ChunkPolicy>,
-    mode: EnsembleMode,
-) -> Result<Grasped> {
-    let mut world = scene.world(WorldConfig::default(), seed);
+    let mut hand = bench
+        .place(object, at)
+        .map_err(|e| Error::Failed(format!("Q5 bench: {e}")))?;
+    let device = |step: usize, e: &dyn std::fmt::Display| {
+        Error::Failed(format!("{object} step {step}: {e}"))
+    };
     let ensembler = mode
         .build(spec.chunk_horizon, spec.dof())
         .map_err(|e| Error::Failed(format!("ensembler: {e}")))?;
@@ -1115,36 +1116,40 @@ fn grasp_object_in(
     )
     .map_err(|e| Error::Failed(format!("executor: {e}")))?;
     let dof = spec.dof();
-    let lower = world.hand_tree().lower_limits();
-    let upper = world.hand_tree().upper_limits();
-    let (mut q, mut e) = (vec![0.0; dof], vec![0.0; dof]);
+    if hand.dof() != dof {
+        return fail(format!(
+            "Q5 bench: the hand has {} joints, the grasp skill {dof}",
+            hand.dof()
+        ));
+    }
+    let limits = hand.limits().to_vec();
+    let mut state = nestdex_core::JointState::zeros(dof);
     let mut command = vec![0.0; dof];
     let mut by_index: Vec<Vec<f64>> = Vec::new();
     let steps = 450;
     for step in 0..steps {
-        world.read_hand(0, &mut q, &mut e);
+        hand.read_state(&mut state).map_err(|e| device(step, &e))?;
         let clutch = (step as f64 / 300.0).min(1.0);
         let s = ex
-            .step(ClutchReading(clutch), &q, &e)
-            .map_err(|err| Error::Failed(format!("{} step {step}: {err}", object.name())))?;
+            .step(ClutchReading(clutch), &state.q, &state.effort)
+            .map_err(|err| device(step, &err))?;
         for (j, c) in command.iter_mut().enumerate() {
-            *c = s.command[j].clamp(lower[j], upper[j]);
+            *c = s.command[j].clamp(limits[j].0, limits[j].1);
         }
         if command.iter().any(|c| !c.is_finite()) {
-            return fail(format!("{} step {step}: non-finite command", object.name()));
+            return fail(format!("{object} step {step}: non-finite command"));
         }
         let k = s.index.0;
         if k == by_index.len() {
             by_index.push(command.clone());
         }
-        world.pair_mut(0).hand.command.copy_from_slice(&command);
-        world.step();
+        hand.command(&command).map_err(|e| device(step, &e))?;
     }
-    world.read_hand(0, &mut q, &mut e);
+    hand.read_state(&mut state).map_err(|e| device(steps, &e))?;
     Ok(Grasped {
         commanded: command,
-        measured: q,
-        force: world.objects()[0].normal_force,
+        measured: state.q,
+        force: bench.normal_force(&hand),
         by_index,
     })
 }
@@ -1270,38 +1275,45 @@ pub struct ObjectSpread {
 }
 
 /// Q5: one grasp policy on the four objects: distances between final commanded postures.
-pub fn q5(layout: &Layout) -> Result<Section<Q5>> {
+pub fn q5<B: GraspBench>(layout: &Layout, bench: &mut B) -> Result<Section<Q5>> {
     let plan = layout.read_plan()?;
     let dir = layout.experiment("q5");
     let (manifest, grasp) = grasp_skill(layout, "Q5")?;
     let load = || load_inner(&manifest, grasp);
     let spec = load()?.skill().clone();
     let seed = plan.seed.wrapping_add(5000);
-    let objects = ObjectKind::ALL;
-    let names: Vec<&str> = objects.iter().map(|o| o.name()).collect();
+    let objects = bench.objects();
+    if objects.len() < 2 {
+        return fail(format!(
+            "Q5 needs at least two objects on the bench, it has {}",
+            objects.len()
+        ));
+    }
+    let names: Vec<&str> = objects.iter().map(String::as_str).collect();
+    let nominal = Placement::nominal(seed);
     let mut closed = Vec::new();
-    for o in objects {
+    for o in &names {
         closed.push(grasp_object(
+            bench,
             o,
-            seed,
+            &nominal,
             &spec,
             Box::new(load()?),
             EnsembleMode::default(),
         )?);
     }
-    // The replay: the bottle grasp's executed commands, replayed on every object.
-    let bottle = objects
-        .iter()
-        .position(|o| *o == ObjectKind::Bottle)
-        .unwrap_or(0);
+    // The replay: the bottle grasp's executed commands (the first object's on a bench without
+    // a bottle), replayed on every object.
+    let bottle = names.iter().position(|o| *o == "bottle").unwrap_or(0);
     let rows = closed[bottle].by_index.clone();
     let mut replayed = Vec::new();
-    for o in objects {
+    for o in &names {
         let replay = ReplayPolicy::new(&rows, spec.chunk_horizon)
             .map_err(|e| Error::Failed(format!("replay: {e}")))?;
         replayed.push(grasp_object(
+            bench,
             o,
-            seed,
+            &nominal,
             &spec,
             Box::new(replay),
             EnsembleMode::FirstAction,
@@ -1316,20 +1328,16 @@ pub fn q5(layout: &Layout) -> Result<Section<Q5>> {
     let d_meas = pairwise(&names, &meas);
     // Noise floor: each object again in Q5_SCENES scenes drawn with the skill demonstrations'
     // placement and size ranges; the spread of its final commanded postures.
-    let demo_ranges = nestdex_sim::demos::SkillDemoConfig::new(
-        nestdex_sim::human::HumanSkill::Grasp,
-        objects.to_vec(),
-    );
+    let demo_ranges = bench.demonstration_placement(seed);
     let mut floor = Vec::new();
-    for o in objects {
+    for o in &names {
         let mut posts = Vec::new();
         for k in 0..Q5_SCENES {
-            let s = seed.wrapping_add(100 + k);
-            let scene = GraspScene::new(o, s, demo_ranges.jitter_m, demo_ranges.size_variation);
-            let g = grasp_object_in(
+            let at = bench.demonstration_placement(seed.wrapping_add(100 + k));
+            let g = grasp_object(
+                bench,
                 o,
-                scene,
-                s,
+                &at,
                 &spec,
                 Box::new(load()?),
                 EnsembleMode::default(),
@@ -1338,7 +1346,7 @@ pub fn q5(layout: &Layout) -> Result<Section<Q5>> {
         }
         let (mean, max) = spread(&posts).unwrap_or((f64::NAN, f64::NAN));
         floor.push(ObjectSpread {
-            object: o.name().to_string(),
+            object: o.to_string(),
             scenes: Q5_SCENES,
             mean_within_rad: mean,
             max_within_rad: max,
@@ -1537,7 +1545,12 @@ pub fn judge_selections(
 }
 
 /// Q6: the prototype selector choosing skills in the two-stage and bimanual tasks.
-pub fn q6(layout: &Layout, quiet: bool, stop: Option<StopFlag>) -> Result<Section<Q6>> {
+pub fn q6<T: Tasks>(
+    layout: &Layout,
+    quiet: bool,
+    stop: Option<StopFlag>,
+    tasks: &T,
+) -> Result<Section<Q6>> {
     let plan = layout.read_plan()?;
     let dir = layout.experiment("q6");
     let manifest = SkillsManifest::load(&layout.skills())
@@ -1591,15 +1604,14 @@ pub fn q6(layout: &Layout, quiet: bool, stop: Option<StopFlag>) -> Result<Sectio
         .iter()
         .filter(|t| *t == "two-stage" || *t == "bimanual-lift")
     {
-        let kind =
-            TaskKind::named(task).ok_or_else(|| Error::Failed(format!("unknown task {task}")))?;
-        let order: Vec<SkillId> = kind
-            .skills()
+        let mut platform = platform_of(tasks, task, plan.seed.wrapping_add(6000))?;
+        let order: Vec<SkillId> = platform
+            .skill_order()
+            .unwrap_or_default()
             .iter()
             .map(|s| manifest.id(s))
             .collect::<std::result::Result<_, _>>()
             .map_err(|e| Error::Failed(format!("skill order: {e}")))?;
-        let mut platform = crate::platforms::sim(task, plan.seed.wrapping_add(6000))?;
         let mut description = nestdex_copilot::Platform::description(&platform);
         description.skills = skill_names.clone();
         let out = dir.join(task);
@@ -2045,8 +2057,8 @@ fn state_shift(demos: &[Episode], rollouts: &[Episode]) -> Vec<StateShift> {
 }
 
 /// The scene seeds of a dataset's successful episodes (the `scene_seed` metadata; a
-/// collection recorded before it existed played `scene_seed(seed, index)`).
-fn success_scene_seeds(dir: &Path, seed: u64) -> Result<Vec<u64>> {
+/// collection recorded before it existed played `platform`'s scene of its index).
+fn success_scene_seeds<P: Platform>(dir: &Path, platform: &P) -> Result<Vec<u64>> {
     let (_, eps) = open(dir)?;
     Ok(eps
         .iter()
@@ -2056,7 +2068,7 @@ fn success_scene_seeds(dir: &Path, seed: u64) -> Result<Vec<u64>> {
             e.metadata
                 .get(crate::platforms::META_SCENE_SEED)
                 .and_then(|s| s.parse().ok())
-                .unwrap_or_else(|| nestdex_sim::tasks::scene_seed(seed, i as u64))
+                .unwrap_or_else(|| platform.scene_seed(i as u64))
         })
         .collect())
 }
@@ -2065,10 +2077,11 @@ fn success_scene_seeds(dir: &Path, seed: u64) -> Result<Vec<u64>> {
 /// step checkpoints, their loss curves, the rollouts' state shift, and an open-loop replay of
 /// the demonstrations on the rollout scenes; the rollouts run as `nestdex rollout` commands
 /// through `commands`.
-pub fn autonomy_diagnostics(
+pub fn autonomy_diagnostics<T: Tasks>(
     layout: &Layout,
     a: &DiagnosticsSpec,
     commands: &mut dyn CommandRunner,
+    catalog: &T,
 ) -> Result<Section<Diagnostics>> {
     let t0 = std::time::Instant::now();
     let plan = layout.read_plan()?;
@@ -2101,7 +2114,7 @@ pub fn autonomy_diagnostics(
             .wrapping_add(crate::layout::ROLLOUT_SEED_OFFSET)
             .to_string();
         let copilot = layout.collection(task, false);
-        let train_seeds = success_scene_seeds(&copilot, plan.seed)?;
+        let train_seeds = success_scene_seeds(&copilot, &platform_of(catalog, task, plan.seed)?)?;
         let train_seeds: Vec<String> = train_seeds.iter().take(n).map(u64::to_string).collect();
         // Open-loop replay of the training demonstrations on the rollout scenes.
         diag_rollouts(
@@ -2292,7 +2305,7 @@ fn read_section(layout: &Layout, name: &str) -> Result<Option<(Value, String)>> 
 }
 
 /// Gathers the experiments into DIR/report.md and DIR/results.json.
-pub fn report(layout: &Layout) -> Result<Reported> {
+pub fn report<T: Tasks>(layout: &Layout, tasks: &T) -> Result<Reported> {
     let plan = layout.read_plan()?;
     let mut md = format!(
         "# NestDex pipeline report\n\nRun `{}` ({} mode, seed {}; tasks: {}). {SIM_NOTE}\n\n",
@@ -2374,7 +2387,7 @@ pub fn report(layout: &Layout) -> Result<Reported> {
     }
     md.push('\n');
     results.insert("stages".into(), Value::Object(stages));
-    let s1 = q1(layout, &plan)?.save(layout, "q1")?;
+    let s1 = q1(layout, &plan, tasks)?.save(layout, "q1")?;
     md.push_str(&s1.markdown);
     md.push('\n');
     results.insert("q1".into(), value("q1", &s1.figures)?);

@@ -4,11 +4,11 @@
 
 use std::path::{Path, PathBuf};
 
-use nestdex_sim::tasks::TaskKind;
+use nestdex_copilot::{Platform, Tasks};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::{Error, Result};
+use crate::{Error, Result, fail};
 
 /// Sizes of one pipeline run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -51,23 +51,29 @@ pub struct Plan {
 }
 
 impl Plan {
-    /// The plan of a `--quick` (tiny sizes), default or `--full` (every task) run with `seed`.
-    pub fn new(quick: bool, full: bool, seed: u64) -> Self {
-        let tasks: Vec<TaskKind> = if full {
-            TaskKind::ALL.to_vec()
-        } else {
-            vec![TaskKind::BottleGrasp]
-        };
+    /// The plan of a `--quick` (tiny sizes), default or `--full` run with `seed` on the tasks
+    /// of `catalog`: every task under `full`, else the first (the simulator's: the bottle
+    /// grasp); the skills are those the tasks use, in order of first use.
+    pub fn new<T: Tasks>(quick: bool, full: bool, seed: u64, catalog: &T) -> Result<Self> {
+        let mut tasks = catalog.names();
+        if tasks.is_empty() {
+            return fail("the platform has no tasks to plan");
+        }
+        if !full {
+            tasks.truncate(1);
+        }
         let mut skills: Vec<String> = Vec::new();
         for t in &tasks {
-            for s in t.skills() {
-                if !skills.iter().any(|k| k == s) {
-                    skills.push(s.to_string());
+            let platform = catalog
+                .platform(t, seed)
+                .map_err(|e| Error::Usage(e.to_string()))?;
+            for s in platform.skill_order().unwrap_or_default() {
+                if !skills.contains(&s) {
+                    skills.push(s);
                 }
             }
         }
-        let tasks = tasks.iter().map(|t| t.name().to_string()).collect();
-        if quick {
+        Ok(if quick {
             Plan {
                 mode: if full { "quick-full" } else { "quick" }.into(),
                 seed,
@@ -105,7 +111,7 @@ impl Plan {
                 q4_trials: 10,
                 hand_noise: 0.1,
             }
-        }
+        })
     }
 }
 
@@ -117,7 +123,7 @@ const OUTER_MIN_STEPS: usize = 600;
 
 /// Seed offsets of the scene sets a pipeline run draws: the collection on `seed`, the held-out
 /// demonstrations on `seed + 250`, the rollouts on `seed + 500` (each episode `e` of a set
-/// seeded `s` plays scene `nestdex_sim::tasks::scene_seed(s, e)`, so the sets are disjoint).
+/// seeded `s` plays its platform's scene `scene_seed(e)`: the simulator's are disjoint across the offsets).
 pub const HELD_OUT_SEED_OFFSET: u64 = 250;
 /// See [`HELD_OUT_SEED_OFFSET`].
 pub const ROLLOUT_SEED_OFFSET: u64 = 500;

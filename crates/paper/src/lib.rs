@@ -15,18 +15,34 @@
 //! with status 2), everything else a failure while running (status 1).
 //!
 //! ```
+//! use nestdex_copilot::Tasks;
+//! use nestdex_hardware::reach::StubReach;
 //! use nestdex_paper::layout::{Layout, Plan, Variant};
 //!
-//! let plan = Plan::new(true, false, 7);
+//! // A catalog of one task: the kinematic stub's reach.
+//! struct Reach;
+//! impl Tasks for Reach {
+//!     type Platform = StubReach;
+//!     type Error = std::convert::Infallible;
+//!     fn names(&self) -> Vec<String> {
+//!         vec!["reach".into()]
+//!     }
+//!     fn platform(&self, _task: &str, seed: u64) -> Result<StubReach, Self::Error> {
+//!         Ok(nestdex_paper::platforms::stub("reach", seed).unwrap())
+//!     }
+//! }
+//!
+//! let plan = Plan::new(true, false, 7, &Reach)?;
 //! assert_eq!((plan.mode.as_str(), plan.seed), ("quick", 7));
-//! assert_eq!(plan.tasks, ["bottle-grasp"]);
+//! assert_eq!(plan.tasks, ["reach"]);
+//! assert!(plan.skills.is_empty()); // the stub's reach names no skills
 //! let run = Layout { root: "runs/a".into() };
 //! assert!(run.outer("bottle-grasp", Variant::CopilotHvae).ends_with("outer/bottle-grasp/copilot-hvae"));
 //! let e = nestdex_paper::usage::<()>("--trials must be at least 1").unwrap_err();
 //! assert_eq!(e.exit_code(), 2);
+//! # Ok::<(), nestdex_paper::Error>(())
 //! ```
 
-pub mod demos;
 pub mod drive;
 pub mod experiment;
 pub mod layout;
@@ -100,9 +116,6 @@ pub enum Error {
     /// A fault specification does not parse.
     #[error("--inject-faults: {0}")]
     FaultSpec(#[from] nestdex_hardware::inject::FaultSpecError),
-    /// The simulator does not know the task.
-    #[error(transparent)]
-    UnknownTask(#[from] nestdex_sim::platform::UnknownTask),
 }
 
 impl Error {
@@ -112,7 +125,6 @@ impl Error {
         match self {
             Error::Usage(_)
             | Error::FaultSpec(_)
-            | Error::UnknownTask(_)
             | Error::Plot(nestdex_plot::PlotError::NoRerun { .. }) => 2,
             _ => 1,
         }

@@ -130,9 +130,14 @@ fn s<T: ToString>(v: T) -> String {
     v.to_string()
 }
 
-/// Runs the pipeline `a` asks for, each stage through `commands`.
-pub fn run(a: &PipelineSpec, commands: &mut dyn CommandRunner) -> Result<PipelineRun> {
-    let plan = Plan::new(a.quick, a.full, a.seed);
+/// Runs the pipeline `a` asks for on the tasks of `tasks` (the plan's; the stages' commands
+/// name them), each stage through `commands`.
+pub fn run<T: nestdex_copilot::Tasks>(
+    a: &PipelineSpec,
+    tasks: &T,
+    commands: &mut dyn CommandRunner,
+) -> Result<PipelineRun> {
+    let plan = Plan::new(a.quick, a.full, a.seed, tasks)?;
     let layout = Layout {
         root: a.out.clone(),
     };

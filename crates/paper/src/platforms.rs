@@ -1,10 +1,10 @@
-//! The platforms the experiments and `nestdex collect` / `rollout` run on: the simulator
-//! ([`nestdex_sim::platform::SimPlatform`]) or the kinematic stub
-//! ([`nestdex_hardware::reach::StubReach`], built here with the built-in arm and hand).
+//! The platforms `nestdex collect` / `rollout` run on by name: the simulator (made by the
+//! caller: `nestdex_sim::platform::SimPlatform`, which this crate does not depend on) or the
+//! kinematic stub ([`nestdex_hardware::reach::StubReach`], built here with the built-in arm
+//! and hand).
 
 use nestdex_hardware::reach::{ReachSpec, StubReach};
 use nestdex_kinematics::robots;
-use nestdex_sim::platform::SimPlatform;
 
 pub use nestdex_copilot::collect::{META_FAILURE, META_SCENE_SEED};
 
@@ -26,11 +26,6 @@ pub fn check_platform(name: &str) -> Result<PlatformKind> {
         "sim" => Ok(PlatformKind::Sim),
         other => usage(format!("unknown platform '{other}' (known: sim, stub)")),
     }
-}
-
-/// The simulator running the task named `task`, scenes drawn from `seed`.
-pub fn sim(task: &str, seed: u64) -> Result<SimPlatform> {
-    Ok(SimPlatform::named(task, seed)?)
 }
 
 /// The kinematic stub's `reach` task with the built-in arm and hand, goals drawn from `seed`.

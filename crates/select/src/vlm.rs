@@ -89,7 +89,7 @@ use std::io::Cursor;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use nestdex_core::{Error, ImageView, Result, SkillId};
+use nestdex_core::{Error, ImageView, Result, RgbImage, SkillId};
 use serde::{Deserialize, Serialize};
 
 /// How long the selector waits before retrying after an HTTP-level failure (status, timeout,
@@ -450,9 +450,9 @@ pub fn encode_png_rgb(image: &ImageView<'_>) -> Result<Vec<u8>> {
 /// anything is allocated.
 pub const MAX_PNG_PIXELS: u64 = 64 << 20;
 
-/// Decodes a PNG file (any colour type and depth) into `(width, height, rgb)`, RGB8 row-major:
+/// Decodes a PNG file (any colour type and depth) into an [`RgbImage`], RGB8 row-major:
 /// palettes are expanded, 16-bit samples reduced to 8, grey replicated, alpha dropped.
-pub fn decode_png_rgb(bytes: &[u8]) -> Result<(usize, usize, Vec<u8>)> {
+pub fn decode_png_rgb(bytes: &[u8]) -> Result<RgbImage> {
     let ctx = "decoding a PNG image";
     let mut dec = png::Decoder::new(Cursor::new(bytes));
     dec.set_transformations(png::Transformations::normalize_to_color8());
@@ -502,11 +502,11 @@ pub fn decode_png_rgb(bytes: &[u8]) -> Result<(usize, usize, Vec<u8>)> {
             rgb.len(),
         ));
     }
-    Ok((w, h, rgb))
+    RgbImage::new(w, h, rgb)
 }
 
-/// Reads a PNG file into `(width, height, rgb)` (see [`decode_png_rgb`]); errors name the path.
-pub fn read_png_rgb(path: &Path) -> Result<(usize, usize, Vec<u8>)> {
+/// Reads a PNG file into an [`RgbImage`] (see [`decode_png_rgb`]); errors name the path.
+pub fn read_png_rgb(path: &Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path)
         .map_err(|e| Error::backend(format!("reading the PNG image {}", path.display()), e))?;
     decode_png_rgb(&bytes).map_err(|e| Error::State(format!("{}: {e}", path.display())))
@@ -840,7 +840,10 @@ mod tests {
         let img = ImageView::new(5, 3, &rgb).unwrap();
         let png = encode_png_rgb(&img).unwrap();
         assert_eq!(&png[1..4], b"PNG");
-        assert_eq!(decode_png_rgb(&png).unwrap(), (5, 3, rgb.clone()));
+        assert_eq!(
+            decode_png_rgb(&png).unwrap(),
+            RgbImage::new(5, 3, rgb.clone()).unwrap()
+        );
 
         // A grey + alpha, 16-bit image comes back as replicated 8-bit RGB.
         let mut grey = Vec::new();
@@ -852,10 +855,9 @@ mod tests {
             w.write_image_data(&[0x12, 0x34, 0xff, 0xff, 0xab, 0xcd, 0x00, 0x00])
                 .unwrap();
         }
-        assert_eq!(
-            decode_png_rgb(&grey).unwrap(),
-            (2, 1, vec![0x12, 0x12, 0x12, 0xab, 0xab, 0xab])
-        );
+        let decoded = decode_png_rgb(&grey).unwrap();
+        assert_eq!((decoded.width, decoded.height), (2, 1));
+        assert_eq!(decoded.rgb, [0x12, 0x12, 0x12, 0xab, 0xab, 0xab]);
         assert!(decode_png_rgb(b"not a png").is_err());
         let empty = ImageView::new(0, 0, &[]).unwrap();
         assert!(encode_png_rgb(&empty).is_err());

@@ -202,6 +202,11 @@ impl SimHand {
     pub fn set_fault(&mut self, fault: SimFault) {
         self.h.fault = fault;
     }
+
+    /// The world this hand is part of.
+    pub fn world(&self) -> &SharedWorld {
+        &self.h.world
+    }
 }
 
 impl ErrorType for SimHand {

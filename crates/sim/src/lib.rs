@@ -24,7 +24,12 @@
 //! * [`operator`]: the scripted operator (leader-arm waypoints by IK, clutch profiles with
 //!   hesitations and reversals, human-like variability);
 //! * [`tasks`]: the tasks (bottle grasp, pick and place, a two-skill task, a bimanual lift), their
-//!   scenes and success checks.
+//!   scenes and success checks;
+//! * [`platform`]: [`platform::SimPlatform`] (a task as a `nestdex_copilot::Platform`, with the
+//!   retargeted operator's hands of [`teleop`] for the baseline) and [`platform::SimTasks`]
+//!   (every task, a `nestdex_copilot::Tasks`); [`bench`]: [`bench::SimGraspBench`] (Q5's hand
+//!   before one object); [`demo_set`]: the skill demonstrations written as a dataset
+//!   (`nestdex skill-demos`).
 //!
 //! `docs/simulator.md` documents the model, its parameters and what it does not model.
 //!
@@ -46,7 +51,9 @@
 //! assert!(effort > 0.5);
 //! ```
 
+pub mod bench;
 pub mod camera;
+pub mod demo_set;
 pub mod demos;
 pub mod devices;
 pub mod geometry;

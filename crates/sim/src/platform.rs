@@ -4,7 +4,7 @@
 //! success check ([`Judge`]) is the [`TaskJudge`], with its [`Diagnosis`] of every episode.
 //!
 //! ```
-//! use nestdex_copilot::{Platform, TaskJudge};
+//! use nestdex_copilot::{OperatorHands, Platform, TaskJudge, Tasks};
 //! use nestdex_hardware::DeviceFactory;
 //! use nestdex_sim::platform::SimPlatform;
 //!
@@ -24,7 +24,7 @@
 use std::sync::{Arc, Mutex};
 
 use nestdex_copilot::collect::{Diagnosis as RunDiagnosis, Measure};
-use nestdex_copilot::{Platform, TaskJudge};
+use nestdex_copilot::{OperatorHands, Platform, TaskJudge, Tasks};
 use nestdex_data::{CameraDescription, DatasetDescription, PairDescription};
 use nestdex_hardware::stub::{ScriptedClutch, ScriptedLeader};
 use nestdex_hardware::{DeviceFactory, OperatorPairs, PairDevices, RobotPair, RobotPairs};
@@ -34,6 +34,7 @@ use crate::camera::CameraConfig;
 use crate::devices::{SharedWorld, SimArm, SimCamera, SimHand};
 use crate::operator::{OperatorScript, OperatorStyle};
 use crate::tasks::{Diagnosis, Judge, TaskInstance, TaskKind};
+use crate::teleop::RetargetedOperators;
 use crate::world::WorldConfig;
 
 /// A task name the simulator does not know.
@@ -236,5 +237,34 @@ impl Platform for SimPlatform {
             Some(&s) => s,
             None => crate::tasks::scene_seed(self.seed, episode),
         }
+    }
+
+    fn operator_hands(&self, hand_noise: f64) -> Option<Box<dyn OperatorHands>> {
+        Some(Box::new(RetargetedOperators { noise: hand_noise }))
+    }
+}
+
+/// The simulator's tasks ([`TaskKind::ALL`]) as [`Tasks`]: each name's [`SimPlatform`].
+///
+/// ```
+/// use nestdex_copilot::{Platform, Tasks};
+/// use nestdex_sim::platform::SimTasks;
+///
+/// assert_eq!(SimTasks.names(), ["bottle-grasp", "pick-place", "two-stage", "bimanual-lift"]);
+/// let p = SimTasks.platform("two-stage", 3).unwrap();
+/// assert_eq!(p.skill_order().unwrap(), ["grasp", "pinch"]);
+/// assert!(SimTasks.platform("juggle", 3).is_err());
+/// ```
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SimTasks;
+
+impl Tasks for SimTasks {
+    type Platform = SimPlatform;
+    type Error = UnknownTask;
+    fn names(&self) -> Vec<String> {
+        TaskKind::ALL.iter().map(|t| t.name().to_string()).collect()
+    }
+    fn platform(&self, task: &str, seed: u64) -> Result<SimPlatform, UnknownTask> {
+        SimPlatform::named(task, seed)
     }
 }

@@ -271,3 +271,29 @@ mod tests {
         );
     }
 }
+
+/// The simulated operator's hands for every skill of a manifest
+/// ([`nestdex_copilot::OperatorHands`]): skill slot i is a [`RetargetedOperator`] performing
+/// the human skill of that name (the power grasp for a name the simulator has no human motion
+/// for), hand size drawn from the episode's seed per slot (0.9–1.1), finger wander `noise`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RetargetedOperators {
+    /// Finger wander (standard deviation as a fraction of the closure range, ≥ 0).
+    pub noise: f64,
+}
+
+impl nestdex_copilot::OperatorHands for RetargetedOperators {
+    fn hand(
+        &self,
+        slot: &nestdex_copilot::OperatorHand<'_>,
+    ) -> std::result::Result<Box<dyn ChunkPolicy>, nestdex_core::BoxError> {
+        let skill = HumanSkill::ALL
+            .into_iter()
+            .find(|k| k.name() == slot.skill)
+            .unwrap_or(HumanSkill::Grasp);
+        let size = Rng::stream(slot.seed, 0x512E + slot.index as u64).range(0.9, 1.1);
+        let op =
+            RetargetedOperator::new(skill, size, self.noise, slot.seed, slot.t_max, slot.horizon)?;
+        Ok(Box::new(op))
+    }
+}
