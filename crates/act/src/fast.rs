@@ -253,11 +253,15 @@ impl FastInner {
                 &l.attn,
                 heads,
                 d,
-                &self.qin[..th * d],
-                th,
-                None,
-                &self.x,
-                th,
+                Queries {
+                    input: &self.qin[..th * d],
+                    rows: th,
+                },
+                KeyValues {
+                    keys: None,
+                    values: &self.x,
+                    rows: th,
+                },
                 &mut self.sc,
                 par,
             );
@@ -273,11 +277,15 @@ impl FastInner {
                 &l.sa,
                 heads,
                 d,
-                &self.qin[..tq * d],
-                tq,
-                None,
-                &self.tgt,
-                tq,
+                Queries {
+                    input: &self.qin[..tq * d],
+                    rows: tq,
+                },
+                KeyValues {
+                    keys: None,
+                    values: &self.tgt,
+                    rows: tq,
+                },
                 &mut self.sc,
                 par,
             );
@@ -287,11 +295,15 @@ impl FastInner {
                 &l.ca,
                 heads,
                 d,
-                &self.qin[..tq * d],
-                tq,
-                Some(&self.kin[..th * d]),
-                &self.x,
-                th,
+                Queries {
+                    input: &self.qin[..tq * d],
+                    rows: tq,
+                },
+                KeyValues {
+                    keys: Some(&self.kin[..th * d]),
+                    values: &self.x,
+                    rows: th,
+                },
                 &mut self.sc,
                 par,
             );
@@ -344,21 +356,34 @@ fn feed_forward(l1: &Lin, l2: &Lin, x: &[f32], rows: usize, sc: &mut Scratch, pa
     linear(&sc.hid, rows, l2, &mut sc.tmp, par);
 }
 
+/// The query input of an attention: `rows` rows of width d.
+#[derive(Clone, Copy)]
+struct Queries<'a> {
+    input: &'a [f32],
+    rows: usize,
+}
+
+/// The key and value inputs of an attention: `rows` rows each; the keys default to the
+/// queries' input (self-attention).
+#[derive(Clone, Copy)]
+struct KeyValues<'a> {
+    keys: Option<&'a [f32]>,
+    values: &'a [f32],
+    rows: usize,
+}
+
 /// sc.tmp[tq × d] = out_proj(MHA(q_in · Wq, k_in · Wk, v_in · Wv)); k_in defaults to q_in.
-#[allow(clippy::too_many_arguments)]
 fn attention(
     a: &Attn,
     heads: usize,
     d: usize,
-    q_in: &[f32],
-    tq: usize,
-    k_in: Option<&[f32]>,
-    v_in: &[f32],
-    tk: usize,
+    q: Queries<'_>,
+    kv: KeyValues<'_>,
     sc: &mut Scratch,
     par: Par,
 ) {
-    let k_in = k_in.unwrap_or(q_in);
+    let (q_in, tq, v_in, tk) = (q.input, q.rows, kv.values, kv.rows);
+    let k_in = kv.keys.unwrap_or(q_in);
     linear(q_in, tq, &a.q, &mut sc.q, par);
     linear(k_in, tk, &a.k, &mut sc.k, par);
     linear(v_in, tk, &a.v, &mut sc.v, par);

@@ -158,13 +158,15 @@ pub fn train_inner(episodes: &[Episode], t: &InnerTraining<'_>) -> Result<TrainR
     )?;
     let mut opt = train::optimizer(&varmap, train_cfg)?;
     let start = train::resume(
-        out,
-        "inner",
-        options.fresh,
-        train_cfg.steps,
+        &train::Resume {
+            dir: out,
+            kind: "inner",
+            fresh: options.fresh,
+            target_steps: train_cfg.steps,
+            device,
+        },
         &varmap,
         &mut opt,
-        device,
         |old: &InnerCheckpoint| {
             train::same("kind", &old.kind.as_str(), &"inner")?;
             train::same("skill", &old.skill.name, &spec.name)?;
@@ -220,15 +222,18 @@ pub fn train_inner(episodes: &[Episode], t: &InnerTraining<'_>) -> Result<TrainR
             ],
         )
     };
+    let what = format!("inner '{}'", skill.name);
     train::run_monitored(
-        &format!("inner '{}'", skill.name),
-        &varmap,
-        train_cfg,
-        windows.len(),
-        start,
+        &train::Loop {
+            what: &what,
+            varmap: &varmap,
+            config: train_cfg,
+            samples: windows.len(),
+            start_step: start,
+            progress,
+            stop: options.stop.as_ref(),
+        },
         &mut opt,
-        progress,
-        options.stop.as_ref(),
         make_batch,
         |x| model.forward_t(x, true),
         save,

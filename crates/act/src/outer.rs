@@ -720,13 +720,15 @@ fn train_outer_impl(
         hand_latent_dim: codec.map(|c| c.latent_dim()),
     };
     let start = train::resume(
-        out,
-        "outer",
-        options.fresh,
-        train_cfg.steps,
+        &train::Resume {
+            dir: out,
+            kind: "outer",
+            fresh: options.fresh,
+            target_steps: train_cfg.steps,
+            device,
+        },
         &varmap,
         &mut opt,
-        device,
         |old: &OuterCheckpoint| {
             train::same("kind", &old.kind.as_str(), &"outer")?;
             train::same("cameras", &old.cameras, &ckpt.cameras)?;
@@ -783,14 +785,16 @@ fn train_outer_impl(
         held.push(asm.held_out_loss(&model, h, &eval_idx, (&s_stats, &a_stats), 0)?);
     }
     let mut report = train::run_monitored(
-        "outer policy",
-        &varmap,
-        train_cfg,
-        samples.len(),
-        start,
+        &train::Loop {
+            what: "outer policy",
+            varmap: &varmap,
+            config: train_cfg,
+            samples: samples.len(),
+            start_step: start,
+            progress,
+            stop: options.stop.as_ref(),
+        },
         &mut opt,
-        progress,
-        options.stop.as_ref(),
         |idx| {
             let shift = (options.image_shift > 0).then_some((options.image_shift, &mut shift_rng));
             asm.batch(&set, idx, &s_stats, &a_stats, shift)

@@ -166,20 +166,34 @@ pub struct Batch<I> {
     pub mask: Option<Tensor>,
 }
 
-/// Runs `config.steps` optimiser steps (minus `start_step`, when resuming).
+/// What a training loop ([`run`], [`run_monitored`]) trains: its label, its parameters and
+/// settings, the number of samples, the step it starts from, and how it reports.
+#[derive(Clone, Copy)]
+pub struct Loop<'a> {
+    /// What is trained (the progress bar's label, and errors').
+    pub what: &'a str,
+    /// The trained parameters.
+    pub varmap: &'a VarMap,
+    /// Steps, batch, learning rate, clipping, seed, checkpoint interval.
+    pub config: &'a TrainConfig,
+    /// Training samples (batches draw indices below this).
+    pub samples: usize,
+    /// The step to start from (a resumed run's, else 0).
+    pub start_step: usize,
+    /// Draw a progress bar.
+    pub progress: bool,
+    /// A stop request: training ends after the step in progress.
+    pub stop: Option<&'a nestdex_core::StopFlag>,
+}
+
+/// Runs `l.config.steps` optimiser steps (minus `l.start_step`, when resuming).
 ///
 /// `make_batch(indices)` builds a batch from sample indices; `forward(inputs)` returns
 /// predictions [B, H, D] on the differentiable path. `checkpoint(step, opt)` is called every
 /// `checkpoint_every` steps and at the end.
-#[allow(clippy::too_many_arguments)]
 pub fn run<I>(
-    what: &str,
-    varmap: &VarMap,
-    config: &TrainConfig,
-    samples: usize,
-    start_step: usize,
+    l: &Loop<'_>,
     opt: &mut AdamW,
-    progress: bool,
     make_batch: impl FnMut(&[usize]) -> Result<Batch<I>>,
     forward: impl Fn(&I) -> candle_core::Result<Tensor> + Sync,
     checkpoint: impl FnMut(usize, &AdamW) -> Result<()>,
@@ -187,20 +201,7 @@ pub fn run<I>(
 where
     I: Send + Sync,
 {
-    run_monitored(
-        what,
-        varmap,
-        config,
-        samples,
-        start_step,
-        opt,
-        progress,
-        None,
-        make_batch,
-        forward,
-        checkpoint,
-        |_, _| Ok(false),
-    )
+    run_monitored(l, opt, make_batch, forward, checkpoint, |_, _| Ok(false))
 }
 
 /// [`run`] with `after_step(steps_done, opt)` called after every optimiser step: it may
@@ -217,16 +218,9 @@ where
 /// the cores: a program that trains this way should set `CANDLE_NUM_THREADS=1` before its first
 /// tensor operation (the `nestdex` command does for its training subcommands; on two cores the
 /// tiny outer policy then trains 1.4–1.7× faster on two threads than on one).
-#[allow(clippy::too_many_arguments)]
 pub fn run_monitored<I>(
-    what: &str,
-    varmap: &VarMap,
-    config: &TrainConfig,
-    samples: usize,
-    start_step: usize,
+    l: &Loop<'_>,
     opt: &mut AdamW,
-    progress: bool,
-    stop: Option<&nestdex_core::StopFlag>,
     mut make_batch: impl FnMut(&[usize]) -> Result<Batch<I>>,
     forward: impl Fn(&I) -> candle_core::Result<Tensor> + Sync,
     mut checkpoint: impl FnMut(usize, &AdamW) -> Result<()>,
@@ -235,6 +229,15 @@ pub fn run_monitored<I>(
 where
     I: Send + Sync,
 {
+    let Loop {
+        what,
+        varmap,
+        config,
+        samples,
+        start_step,
+        progress,
+        stop,
+    } = *l;
     config.validate()?;
     if samples == 0 {
         return Err(Error::Insufficient(format!("{what}: no training samples")));
@@ -489,7 +492,22 @@ fn existing(dir: &Path) -> Result<bool> {
     Ok(entries.next().is_some())
 }
 
-/// Resumes from the checkpoint in `dir`, if there is one: checks it is complete (its manifest
+/// Where and what [`resume`] resumes.
+#[derive(Clone, Copy)]
+pub struct Resume<'a> {
+    /// The output directory that may hold a checkpoint.
+    pub dir: &'a Path,
+    /// The model kind the checkpoint must be (`inner`, `outer`).
+    pub kind: &'a str,
+    /// Start from step 0 whatever the directory holds.
+    pub fresh: bool,
+    /// The run's step count (a checkpoint already there is refused).
+    pub target_steps: usize,
+    /// Where the weights go.
+    pub device: &'a Device,
+}
+
+/// Resumes from the checkpoint in `r.dir`, if there is one: checks it is complete (its manifest
 /// and every file's size and hash), of `kind`, with a `config.json` that `compatible(old)`
 /// accepts (it returns the steps done, or what does not match), and with fewer steps done than
 /// `target_steps`; then loads the weights into `varmap` and the optimiser state, and returns
@@ -497,17 +515,19 @@ fn existing(dir: &Path) -> Result<bool> {
 /// Anything else — a partial or unversioned directory, another kind, another shape, a missing
 /// optimiser state, a run already at its steps — is an [`Error::Resume`] naming the mismatch:
 /// training never overwrites a checkpoint it cannot continue.
-#[allow(clippy::too_many_arguments)]
 pub fn resume<C: serde::de::DeserializeOwned>(
-    dir: &Path,
-    kind: &str,
-    fresh: bool,
-    target_steps: usize,
+    r: &Resume<'_>,
     varmap: &VarMap,
     opt: &mut AdamW,
-    device: &Device,
     compatible: impl FnOnce(&C) -> std::result::Result<usize, String>,
 ) -> Result<usize> {
+    let Resume {
+        dir,
+        kind,
+        fresh,
+        target_steps,
+        device,
+    } = *r;
     if fresh || !existing(dir)? {
         return Ok(0);
     }
@@ -658,13 +678,16 @@ mod tests {
                 })
             };
             run(
-                "linear",
-                &varmap,
-                &cfg,
-                23,
-                0,
+                &Loop {
+                    what: "linear",
+                    varmap: &varmap,
+                    config: &cfg,
+                    samples: 23,
+                    start_step: 0,
+                    progress: false,
+                    stop: None,
+                },
                 &mut opt,
-                false,
                 make,
                 |x| x.apply(&lin),
                 |_, _| Ok(()),
