@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use nestdex_paper::pipeline::{self, PipelineSpec};
+use nestdex_paper::seeds;
 use nestdex_sim::platform::SimTasks;
 
 use crate::{CliResult, InProcess, Output};
@@ -32,6 +33,10 @@ pub struct PipelineArgs {
     /// Hide the progress bars (stage lines are still printed).
     #[arg(long)]
     quiet: bool,
+    /// Run the plan for this many seeds (--seed, --seed + 1, …), each in OUT/seed-S/, and
+    /// report every headline number as median and range over them (OUT/seeds.md).
+    #[arg(long, default_value_t = 1)]
+    seeds: usize,
 }
 
 /// Runs `nestdex pipeline`.
@@ -45,9 +50,9 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
         quiet: a.quiet,
         stop: Some(crate::interrupt::stop_flag()),
     };
-    Ok(Output::of(&pipeline::run(
-        &spec,
-        &SimTasks,
-        &mut InProcess,
-    )?))
+    Ok(if a.seeds == 1 {
+        Output::of(&pipeline::run(&spec, &SimTasks, &mut InProcess)?)
+    } else {
+        Output::of(&seeds::run(&spec, a.seeds, &SimTasks, &mut InProcess)?)
+    })
 }

@@ -224,3 +224,20 @@ fn errors_under_json_are_one_object_and_the_status_tells_usage_from_failure() {
     let (code, out, _) = nestdex(&["jerk", "/nonexistent/traj.csv"]);
     assert_eq!((code, out.as_str()), (1, ""));
 }
+
+#[test]
+fn pipeline_seeds_are_bounded_before_anything_runs() {
+    let out = tmp("seeds-run");
+    for n in ["0", "101"] {
+        let (code, _, err) = nestdex(&[
+            "pipeline",
+            "--quick",
+            "--seeds",
+            n,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_one_line_error(code, &err, &format!("--seeds {n}: between 1 and 100"));
+    }
+    assert!(!out.exists());
+}

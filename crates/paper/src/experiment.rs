@@ -317,6 +317,49 @@ pub struct Q2Q3Task {
     pub rows: Vec<PolicyRollouts>,
     /// Fisher's exact p, copilot with vs without the H-VAE.
     pub fisher_p_hvae: Option<f64>,
+    /// The task's H-VAE: its objective and where its training ended (`None`: none trained).
+    pub hvae: Option<HvaeFigures>,
+}
+
+/// The H-VAE a task's latent-space policies decode through.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct HvaeFigures {
+    /// β, the KL term's weight in the negative ELBO (½ · summed squared reconstruction error of
+    /// the standardised command + β · KL); 1 is the original VAE's objective.
+    pub kl_weight: f64,
+    /// Hand command width.
+    pub command_dim: usize,
+    /// Latent width.
+    pub latent_dim: usize,
+    /// Epochs trained.
+    pub epochs: Option<u64>,
+    /// Reconstruction error of the last epoch (mean squared error per standardised joint).
+    pub final_recon: Option<f64>,
+    /// KL term of the last epoch (per command).
+    pub final_kl: Option<f64>,
+}
+
+/// The H-VAE of `task` in the run, with its training stage's last losses.
+fn hvae_figures(layout: &Layout, task: &str) -> Result<Option<HvaeFigures>> {
+    let dir = layout.hvae(task);
+    if !dir.exists() {
+        return Ok(None);
+    }
+    let vae = nestdex_hvae::Hvae::load(&dir, &candle_core::Device::Cpu)
+        .map_err(|e| Error::Failed(format!("H-VAE {}: {e}", dir.display())))?;
+    let c = vae.config();
+    let out = layout
+        .stage_record(&format!("train-hvae-{task}"))?
+        .map(|r| r["output"].clone())
+        .unwrap_or(Value::Null);
+    Ok(Some(HvaeFigures {
+        kl_weight: c.kl_weight,
+        command_dim: c.command_dim,
+        latent_dim: c.latent_dim,
+        epochs: out["epochs"].as_u64(),
+        final_recon: out["final_recon"].as_f64(),
+        final_kl: out["final_kl"].as_f64(),
+    }))
 }
 
 /// One outer policy's rollouts (counts `None`: the variant had nothing to train on).
@@ -427,11 +470,28 @@ pub fn q2q3(layout: &Layout, plan: &Plan) -> Result<Section<Q2Q3>> {
                 })
                 .collect(),
             fisher_p_hvae: p,
+            hvae: hvae_figures(layout, task)?,
         });
         md.push_str(&format!(
             "\n{task}: Fisher's exact p, with vs without the H-VAE: {}.\n",
             fmt_p(p)
         ));
+        if let Some(h) = rows.last().and_then(|r| r.hvae.as_ref()) {
+            md.push_str(&format!(
+                "\n{task}: the H-VAE ({} → {}) minimises ½ · summed squared reconstruction error of the standardised hand command + β · KL with β = {}{}; after {} epochs a reconstruction error of {} (mean squared error per standardised joint) and a KL term of {} per command.\n",
+                h.command_dim,
+                h.latent_dim,
+                h.kl_weight,
+                if (h.kl_weight - 1.0).abs() < 1e-12 {
+                    " (the original VAE's objective)"
+                } else {
+                    ""
+                },
+                h.epochs.map_or("n/a".into(), |e| e.to_string()),
+                fmt_opt(h.final_recon, 4),
+                fmt_opt(h.final_kl, 3),
+            ));
+        }
     }
     md.push_str("\n*Paper (hardware, Table III):* copilot without H-VAE 60–85 %, with H-VAE 75–100 %, AnyTeleop without H-VAE N/A–75 % over four tasks.\n");
     md.push_str(&format!(
@@ -597,7 +657,14 @@ pub fn q4<T: Tasks>(layout: &Layout, a: &Q4Spec, tasks: &T) -> Result<Section<Q4
     }
     let cmp = online::compare(&ordered);
     let plots = q4_plots(&dir, &ordered)?;
-    let md = q4_markdown(&cmp, &ordered, trials, &notes);
+    // The plan's horizon, where the run's grasp policy can tell it.
+    let horizon = grasp_skill(layout, "Q4")
+        .and_then(|(m, g)| load_inner(&m, g))
+        .ok()
+        .map(|p| p.skill().chunk_horizon);
+    let horizons = q4_horizons(&dir, horizon, &cmp, trials, last)?;
+    let mut md = q4_markdown(&cmp, &ordered, trials, &notes);
+    md.push_str(&q4_horizon_markdown(&horizons));
     let figures = Q4 {
         task: "bottle-grasp".into(),
         trials_per_condition: trials,
@@ -611,6 +678,7 @@ pub fn q4<T: Tasks>(layout: &Layout, a: &Q4Spec, tasks: &T) -> Result<Section<Q4
             .collect(),
         plots,
         notes,
+        horizons,
     };
     Section {
         figures,
@@ -640,6 +708,9 @@ pub struct Q4 {
     pub plots: Vec<String>,
     /// What was run or analysed, in words.
     pub notes: Vec<String>,
+    /// The conditions at each inner horizon that ran (the plan's first; empty when the run's
+    /// grasp policy is not there to tell its horizon).
+    pub horizons: Vec<HorizonComparison>,
 }
 
 /// One Q4 trial's measures (its effort curve stays in the plots).
@@ -737,7 +808,118 @@ fn q4_run<T: Tasks>(
         &common,
         notes,
     )?;
+    // The same trials with the grasp skill trained at the short horizon, where the run has it.
+    let short = crate::layout::Q4_SHORT_HORIZON;
+    let short_policy = layout.inner_at("grasp", short);
+    if short_policy.join(nestdex_nn::MANIFEST_FILE).exists() {
+        let mut short_manifest = manifest.clone();
+        short_manifest.skills[grasp.0].checkpoint = short_policy;
+        let mut short_notes = Vec::new();
+        let short_last = q4_trials(
+            &mut || platform_of(tasks, "bottle-grasp", seed),
+            &short_manifest,
+            grasp,
+            &dir.join(format!("h{short}")),
+            trials,
+            &common,
+            &mut short_notes,
+        )?;
+        if short_last != last {
+            return fail(format!(
+                "Q4: the grasp policies at H_in {short} and at the plan's horizon disagree on T_max ({} vs {})",
+                short_last + 1,
+                last + 1
+            ));
+        }
+        notes.extend(
+            short_notes
+                .into_iter()
+                .map(|n| format!("H_in = {short}: {n}")),
+        );
+    }
     Ok((last, seed))
+}
+
+/// The conditions measured at each inner horizon H_in that ran: the plan's (`main`, whose
+/// policy `horizon` reports) and, where `dir/hN/` holds trials, the short one.
+fn q4_horizons(
+    dir: &Path,
+    horizon: Option<usize>,
+    main: &Comparison,
+    trials: usize,
+    last: usize,
+) -> Result<Vec<HorizonComparison>> {
+    let Some(h_in) = horizon else {
+        return Ok(Vec::new());
+    };
+    let mut rows = vec![HorizonComparison {
+        h_in,
+        comparison: main.clone(),
+    }];
+    let short = crate::layout::Q4_SHORT_HORIZON;
+    let short_dir = dir.join(format!("h{short}"));
+    if short != h_in && short_dir.is_dir() {
+        let mut ordered = Vec::new();
+        for c in Condition::ALL {
+            if let Some(t) = recorded_trials(&short_dir.join(c.key()), trials, last)? {
+                ordered.push((c, t));
+            }
+        }
+        if !ordered.is_empty() {
+            rows.push(HorizonComparison {
+                h_in: short,
+                comparison: online::compare(&ordered),
+            });
+        }
+    }
+    Ok(rows)
+}
+
+/// Q4's conditions at one inner chunk horizon.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct HorizonComparison {
+    /// The grasp policy's h = H_in.
+    pub h_in: usize,
+    /// Its conditions compared.
+    pub comparison: Comparison,
+}
+
+/// The horizon table of Q4's section.
+fn q4_horizon_markdown(rows: &[HorizonComparison]) -> String {
+    if rows.len() < 2 {
+        return String::new();
+    }
+    let mut md = String::from(
+        "Temporal ensembling at two inner chunk horizons (the same scenes; the grasp policy trained at h = H_in on the same demonstrations, steps and seed):\n\n| H_in | temporal: successes | no ensemble: successes | replay: successes | P95 jerk executed, 0.21 s: temporal | no ensemble | no ensemble / temporal (median ratio) | Mann–Whitney p |\n|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for r in rows {
+        let c = &r.comparison;
+        let cell = |k: Condition| {
+            c.conditions.get(&k).map_or("not run".to_string(), |s| {
+                frac(s.successes, s.trials as u64)
+            })
+        };
+        let jerk = |k: Condition| {
+            fmt_opt(
+                c.conditions.get(&k).and_then(|s| s.median_jerk_executed[1]),
+                1,
+            )
+        };
+        let w = c.first_vs_temporal_jerk.as_ref().and_then(|w| w.get(1));
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.h_in,
+            cell(Condition::Temporal),
+            cell(Condition::First),
+            cell(Condition::Replay),
+            jerk(Condition::Temporal),
+            jerk(Condition::First),
+            fmt_opt(w.and_then(|w| w.executed.median_ratio), 2),
+            fmt_p(w.and_then(|w| w.executed.mann_whitney_p)),
+        ));
+    }
+    md.push('\n');
+    md
 }
 
 /// Runs the Q4 trials on any platform: per condition (closed loop with temporal ensembling,
@@ -2509,6 +2691,47 @@ fn headline(r: &Value) -> String {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_horizon_table_reports_each_horizons_medians_and_their_ratio() {
+        use super::*;
+        let trial = |success: bool, jerk: f64| Trial {
+            success,
+            jerk_executed: vec![Some(jerk / 2.0), Some(jerk), Some(jerk * 2.0)],
+            jerk_raw: vec![Some(jerk); 3],
+            closing_s: Some(1.0),
+            effort: Some(0.5),
+            effort_curve: vec![],
+        };
+        let at = |h_in: usize, temporal: [f64; 3], first: [f64; 3], ok: bool| HorizonComparison {
+            h_in,
+            comparison: online::compare(&[
+                (
+                    Condition::Temporal,
+                    temporal.map(|j| trial(true, j)).to_vec(),
+                ),
+                (Condition::First, first.map(|j| trial(ok, j)).to_vec()),
+            ]),
+        };
+        let rows = [
+            at(30, [10.0, 12.0, 14.0], [24.0, 30.0, 36.0], true),
+            at(10, [20.0, 21.0, 22.0], [20.0, 21.0, 22.0], false),
+        ];
+        let md = q4_horizon_markdown(&rows);
+        // Medians 12 and 30: ratio 2.5; three against three fully separated: exact p = 0.1.
+        assert!(
+            md.contains(
+                "| 30 | 3/3 (100 %) | 3/3 (100 %) | not run | 12.0 | 30.0 | 2.50 | 0.1000 |"
+            ),
+            "{md}"
+        );
+        assert!(
+            md.contains("| 10 | 3/3 (100 %) | 0/3 (0 %) | not run | 21.0 | 21.0 | 1.00 | 1.0000 |"),
+            "{md}"
+        );
+        // One horizon alone makes no table.
+        assert!(q4_horizon_markdown(&rows[..1]).is_empty());
+    }
+
     use super::*;
     use nestdex_data::Signal;
 

@@ -99,7 +99,8 @@ impl Plan {
                 tasks,
                 skills,
                 demos: 10,
-                inner: ("tiny".into(), 1500, 10, 10),
+                // The paper's h = H_in = 30.
+                inner: ("tiny".into(), 1500, 30, 30),
                 successes: 20,
                 attempts: 100,
                 hvae_epochs: 100,
@@ -120,6 +121,10 @@ const OUTER_STEP_CAP: usize = 1200;
 /// The default plan's least number of outer-policy training steps before convergence may stop
 /// it.
 const OUTER_MIN_STEPS: usize = 600;
+
+/// The inner chunk horizon Q4 compares the plan's against (the pipeline trains the grasp
+/// skill at h = H_in = this too when the plan's differs).
+pub const Q4_SHORT_HORIZON: usize = 10;
 
 /// Seed offsets of the scene sets a pipeline run draws: the collection on `seed`, the held-out
 /// demonstrations on `seed + 250`, the rollouts on `seed + 500` (each episode `e` of a set
@@ -177,6 +182,14 @@ impl Layout {
     /// The inner policy of `skill`.
     pub fn inner(&self, skill: &str) -> PathBuf {
         self.root.join("policies").join("inner").join(skill)
+    }
+    /// The inner policy of `skill` trained at history h = horizon H_in = `h` (Q4's horizon
+    /// comparison; the manifest's policy is [`Layout::inner`]).
+    pub fn inner_at(&self, skill: &str, h: usize) -> PathBuf {
+        self.root
+            .join("policies")
+            .join(format!("inner-h{h}"))
+            .join(skill)
     }
     /// The skills manifest.
     pub fn skills(&self) -> PathBuf {

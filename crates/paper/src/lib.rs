@@ -49,6 +49,7 @@ pub mod layout;
 pub mod pipeline;
 pub mod platforms;
 pub mod rollout;
+pub mod seeds;
 pub mod table;
 pub mod tools;
 pub mod train;

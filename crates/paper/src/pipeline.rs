@@ -222,6 +222,34 @@ pub fn run<T: nestdex_copilot::Tasks>(
             ],
             std::slice::from_ref(&inner),
         )?;
+        // Q4 compares the grasp policy's ensembling at the plan's horizon and a short one.
+        let short = crate::layout::Q4_SHORT_HORIZON;
+        if skill == "grasp" && (*h, *hh) != (short, short) {
+            let inner_short = layout.inner_at(skill, short);
+            r.stage(
+                &format!("train-inner-{skill}-h{short}"),
+                vec![
+                    s("train-inner"),
+                    s("--dataset"),
+                    path_str(&demos),
+                    s("--skill"),
+                    s(skill),
+                    s("--out"),
+                    path_str(&inner_short),
+                    s("--preset"),
+                    s(preset),
+                    s("--steps"),
+                    s(steps),
+                    s("--history"),
+                    s(short),
+                    s("--horizon"),
+                    s(short),
+                    s("--seed"),
+                    seed.clone(),
+                ],
+                std::slice::from_ref(&inner_short),
+            )?;
+        }
         manifest.push(json!({
             "name": skill,
             "description": skill_description(skill),
