@@ -38,6 +38,26 @@ pub enum EnsembleChoice {
     First,
 }
 
+/// `collect --selector`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SelectorChoice {
+    /// The task's stage order (always right).
+    Scripted,
+    /// Nearest prototype among a collection's selection frames (`--prototypes`).
+    Prototype,
+    /// A vision-language model over HTTP (`--vlm-url`, `--vlm-model`, `--vlm-api`).
+    Vlm,
+}
+
+/// `collect --vlm-api`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum VlmApiChoice {
+    /// OpenAI-compatible chat completions (vLLM, llama.cpp, SGLang).
+    Openai,
+    /// Ollama's `/api/chat`.
+    Ollama,
+}
+
 /// `skill-demos --skill`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum SkillChoice {

@@ -6,11 +6,14 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::choices::{EnsembleChoice, HandChoice, PlatformChoice, name};
+use crate::choices::{
+    EnsembleChoice, HandChoice, PlatformChoice, SelectorChoice, VlmApiChoice, name,
+};
 use nestdex_hardware::inject::{FaultSpec, FaultyFactory};
-use nestdex_paper::drive::{CollectSpec, RunOptions, collect};
+use nestdex_paper::drive::{CollectSpec, RunOptions, SelectorSpec, collect};
 use nestdex_paper::platforms::{self as platform, PlatformKind, check_platform};
 use nestdex_paper::rollout::{RolloutSpec, roll_out};
+use nestdex_select::{VlmConfig, VlmProtocol};
 use nestdex_sim::platform::SimPlatform;
 
 use crate::{CliResult, Output, usage};
@@ -96,6 +99,23 @@ pub struct CollectArgs {
     /// Stop collecting after an attempt that ended on a fault (default: go on to the next).
     #[arg(long)]
     stop_on_fault: bool,
+    /// Who picks the skill at start-up and after each full release: `scripted` (the task's
+    /// stage order), `prototype` (nearest selection frame of `--prototypes`) or `vlm`.
+    #[arg(long, value_enum, default_value = "scripted")]
+    selector: SelectorChoice,
+    /// With `--selector prototype`: a recorded collection whose successful episodes'
+    /// selection frames are the prototypes.
+    #[arg(long, required_if_eq("selector", "prototype"))]
+    prototypes: Option<PathBuf>,
+    /// With `--selector vlm`: the server's root URL (for example http://127.0.0.1:8000).
+    #[arg(long, required_if_eq("selector", "vlm"))]
+    vlm_url: Option<String>,
+    /// With `--selector vlm`: the model name the server knows.
+    #[arg(long, required_if_eq("selector", "vlm"))]
+    vlm_model: Option<String>,
+    /// With `--selector vlm`: the wire protocol.
+    #[arg(long, value_enum, default_value = "openai")]
+    vlm_api: VlmApiChoice,
 }
 
 /// Arguments of `nestdex rollout`.
@@ -208,6 +228,20 @@ impl CollectArgs {
             hand_noise: self.hand_noise,
             ensemble: name(&self.ensemble),
             stop_on_fault: self.stop_on_fault,
+            selector: match self.selector {
+                SelectorChoice::Scripted => SelectorSpec::Scripted,
+                SelectorChoice::Prototype => SelectorSpec::Prototype {
+                    examples: self.prototypes.clone().unwrap_or_default(),
+                },
+                SelectorChoice::Vlm => SelectorSpec::Vlm(VlmConfig::new(
+                    match self.vlm_api {
+                        VlmApiChoice::Openai => VlmProtocol::OpenAi,
+                        VlmApiChoice::Ollama => VlmProtocol::Ollama,
+                    },
+                    self.vlm_url.clone().unwrap_or_default(),
+                    self.vlm_model.clone().unwrap_or_default(),
+                )),
+            },
         }
     }
 }

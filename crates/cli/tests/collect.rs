@@ -514,3 +514,170 @@ fn bad_run_arguments_are_refused_by_flag_before_anything_runs() {
     ]);
     assert!(e.contains("--episodes 0"), "{e}");
 }
+
+/// A one-thread HTTP server answering every request with the chat-completions body of an
+/// OpenAI-compatible server (vLLM's shape) whose message is `answer`; returns its address and
+/// the request bodies it saw. Stops after `max` requests or 30 s.
+fn chat_server(
+    answer: &'static str,
+    max: usize,
+) -> (
+    std::net::SocketAddr,
+    std::sync::Arc<std::sync::Mutex<Vec<String>>>,
+) {
+    use std::io::{BufRead, BufReader, Read, Write};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap();
+    let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let log = std::sync::Arc::clone(&seen);
+    std::thread::spawn(move || {
+        for stream in listener.incoming().take(max) {
+            let Ok(mut stream) = stream else { return };
+            let _ = stream.set_read_timeout(Some(std::time::Duration::from_secs(30)));
+            let mut reader = BufReader::new(stream.try_clone().unwrap());
+            let mut length = 0usize;
+            loop {
+                let mut line = String::new();
+                if reader.read_line(&mut line).unwrap_or(0) == 0 || line == "\r\n" {
+                    break;
+                }
+                if let Some(v) = line.to_ascii_lowercase().strip_prefix("content-length:") {
+                    length = v.trim().parse().unwrap_or(0);
+                }
+            }
+            let mut body = vec![0u8; length];
+            let _ = reader.read_exact(&mut body);
+            log.lock()
+                .unwrap()
+                .push(String::from_utf8_lossy(&body).into_owned());
+            let reply = serde_json::json!({
+                "id": "chatcmpl-1", "object": "chat.completion", "created": 0, "model": "test-vlm",
+                "choices": [{ "index": 0, "finish_reason": "stop",
+                              "message": { "role": "assistant", "content": answer } }],
+            })
+            .to_string();
+            let _ = write!(
+                stream,
+                "HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{reply}",
+                reply.len()
+            );
+        }
+    });
+    (addr, seen)
+}
+
+#[test]
+fn the_selector_in_the_loop_is_the_one_asked_for() {
+    let root = std::env::temp_dir().join(format!("nestdex-cli-select-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let demos = root.join("demos");
+    skill_demos(&demos);
+    let (code, _, err) = nestdex(&[
+        "train-inner",
+        "--dataset",
+        demos.to_str().unwrap(),
+        "--skill",
+        "grasp",
+        "--out",
+        root.join("grasp").to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--steps",
+        "20",
+        "--history",
+        "2",
+        "--horizon",
+        "5",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    // Two skills on one policy: what the selector chose is in the recording.
+    let manifest = root.join("skills.json");
+    std::fs::write(
+        &manifest,
+        r#"{"skills": [{"name": "grasp", "description": "close the hand", "checkpoint": "grasp"},
+                       {"name": "pinch", "description": "pinch", "checkpoint": "grasp"}]}"#,
+    )
+    .unwrap();
+    let first_choice = |dir: &Path| -> f64 {
+        let ep = Dataset::open(dir).unwrap().episode(0).unwrap();
+        let e = ep
+            .events
+            .iter()
+            .find(|e| e.kind == EventKind::Reselect)
+            .expect("a selection");
+        e.value
+    };
+
+    // The scripted selector picks the task's (here the manifest's) first skill.
+    let scripted = root.join("scripted");
+    let (code, _, err) = collect_reach(&manifest, &scripted, &["--quiet", "--json"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(first_choice(&scripted), 0.0);
+
+    // A vision-language model that answers "1" (pinch), asked on its own thread.
+    let (addr, seen) = chat_server("1", 20);
+    let url = format!("http://{addr}");
+    let vlm = root.join("vlm");
+    let (code, v, err) = collect_reach(
+        &manifest,
+        &vlm,
+        &[
+            "--selector",
+            "vlm",
+            "--vlm-url",
+            &url,
+            "--vlm-model",
+            "test-vlm",
+            "--quiet",
+            "--json",
+        ],
+    );
+    assert_eq!(code, 0, "{err} {v}");
+    assert_eq!(first_choice(&vlm), 1.0);
+    let bodies = seen.lock().unwrap().clone();
+    assert!(!bodies.is_empty());
+    let request: serde_json::Value = serde_json::from_str(&bodies[0]).unwrap();
+    assert_eq!(request["model"], "test-vlm");
+    let text = request.to_string();
+    assert!(text.contains("data:image/png;base64,"), "no frame sent");
+    assert!(text.contains("pinch"), "no skill list sent");
+
+    // Prototypes from the scripted collection: every prototype is grasp.
+    let proto = root.join("prototype");
+    let (code, v, err) = collect_reach(
+        &manifest,
+        &proto,
+        &[
+            "--selector",
+            "prototype",
+            "--prototypes",
+            scripted.to_str().unwrap(),
+            "--quiet",
+            "--json",
+        ],
+    );
+    // The stub's reach may not succeed; prototypes come from successful episodes only.
+    if Dataset::open(&scripted)
+        .unwrap()
+        .episode(0)
+        .unwrap()
+        .success
+        == Some(true)
+    {
+        assert_eq!(code, 0, "{err} {v}");
+        assert_eq!(first_choice(&proto), 0.0);
+    } else {
+        assert_eq!(code, 1, "{err}");
+        assert!(err.contains("no selection frames"), "{err}");
+    }
+
+    // The selector's own settings are checked before anything runs.
+    let (code, _, err) = collect_reach(&manifest, &root.join("x"), &["--selector", "vlm"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--vlm-url"), "{err}");
+    assert!(!root.join("x").exists());
+    std::fs::remove_dir_all(&root).unwrap();
+}

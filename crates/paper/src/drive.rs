@@ -11,11 +11,11 @@ use nestdex_copilot::{
     Attempt, CollectDriver, CopilotConfig, OperatorHand, OperatorHands, Platform, RunSpec,
     StepLimits, StopRule, Summary,
 };
-use nestdex_core::{Blocking, BoxError, ChunkPolicy, SelectionService, SkillId};
-use nestdex_data::{Dataset, DatasetDescription, Episode};
+use nestdex_core::{Blocking, BoxError, ChunkPolicy, RgbImage, SelectionService, SkillId};
+use nestdex_data::{Dataset, DatasetDescription, Episode, EventKind};
 use nestdex_ensemble::{AnyEnsembler, EnsembleMode};
 use nestdex_nn::CountProgress;
-use nestdex_select::{ScriptedSelector, SkillsManifest};
+use nestdex_select::{PrototypeSelector, ScriptedSelector, SkillsManifest, Thumbnail, VlmConfig};
 use serde::Serialize;
 
 use crate::{Error, Result, err, fail, usage};
@@ -99,6 +99,8 @@ pub struct CollectSpec {
     pub ensemble: String,
     /// Stop collecting after an attempt that ended on a fault.
     pub stop_on_fault: bool,
+    /// Which selector picks the skills.
+    pub selector: SelectorSpec,
 }
 
 /// Episode progress with a success count (drawn on stderr when visible).
@@ -236,6 +238,134 @@ pub fn scripted_choices(order: &[SkillId], pairs: usize) -> Box<dyn SelectionSer
     Box::new(Blocking::new(ScriptedSelector::new(choices)))
 }
 
+/// The selections of a recorded episode: (pair, step, chosen skill index), from its
+/// reselection events.
+pub fn selections(ep: &Episode) -> Vec<(usize, usize, usize)> {
+    ep.events
+        .iter()
+        .filter(|e| e.kind == EventKind::Reselect)
+        .map(|e| (e.pair.unwrap_or(0), e.step, e.value.max(0.0) as usize))
+        .collect()
+}
+
+/// The wrist frame each pair saw when each selection of `episodes` was made, with the skill
+/// index chosen (the recording's skill list): prototype examples.
+pub fn selection_frames(episodes: &[Episode]) -> Result<Vec<(usize, RgbImage)>> {
+    let mut out = Vec::new();
+    for ep in episodes {
+        for (pair, step, skill) in selections(ep) {
+            let cam = nestdex_copilot::camera_name(pair);
+            let Some(frames) = ep.cameras.get(&cam) else {
+                continue;
+            };
+            let Some(i) = frames.latest_at(step) else {
+                continue;
+            };
+            let Some(rgb) = frames.frame(i) else { continue };
+            let img = RgbImage::new(frames.width(), frames.height(), rgb.to_vec())
+                .map_err(|e| Error::Failed(format!("frame: {e}")))?;
+            out.push((skill, img));
+        }
+    }
+    Ok(out)
+}
+
+/// Which selector picks the skills of a collection (`nestdex collect --selector`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum SelectorSpec {
+    /// The task's stage order for each pair in turn (always right): the paper's Q1–Q3
+    /// collections.
+    #[default]
+    Scripted,
+    /// A nearest-prototype selector over [`Thumbnail`]s of the wrist frames, its prototypes
+    /// the frames at which the successful episodes of the dataset `examples` selected (their
+    /// skills matched to the manifest's by name).
+    Prototype {
+        /// A recorded collection.
+        examples: PathBuf,
+    },
+    /// A vision-language model over HTTP ([`nestdex_select::VlmConfig`]), asked on a thread of
+    /// its own so the control loop never waits (needs the `vlm` feature).
+    Vlm(VlmConfig),
+}
+
+/// The prototype examples of `dir`, their skills as the manifest numbers them.
+fn prototype_examples(dir: &Path, manifest: &SkillsManifest) -> Result<Vec<(SkillId, RgbImage)>> {
+    let ds = Dataset::open(dir).map_err(err(format!("prototype dataset {}", dir.display())))?;
+    let eps = ds
+        .load_all()
+        .map_err(err(format!("prototype dataset {}", dir.display())))?;
+    let ok: Vec<Episode> = eps
+        .into_iter()
+        .filter(|e| e.success == Some(true))
+        .collect();
+    let names = &ds.description().skills;
+    let mut out = Vec::new();
+    for (skill, img) in selection_frames(&ok)? {
+        let Some(name) = names.get(skill) else {
+            continue;
+        };
+        let id = manifest.id(name).map_err(|e| {
+            Error::Usage(format!(
+                "--prototypes {}: its skill '{name}' is not in the manifest ({e})",
+                dir.display()
+            ))
+        })?;
+        out.push((id, img));
+    }
+    if out.is_empty() {
+        return fail(format!(
+            "--prototypes {}: no selection frames in its successful episodes",
+            dir.display()
+        ));
+    }
+    Ok(out)
+}
+
+/// Makes each episode's selection service for `spec` (checked and loaded once, here).
+fn selector_maker(
+    spec: &SelectorSpec,
+    manifest: &SkillsManifest,
+) -> Result<Box<MakeSelector<'static>>> {
+    Ok(match spec {
+        SelectorSpec::Scripted => {
+            Box::new(|order: &[SkillId], pairs: usize| Ok(scripted_choices(order, pairs)))
+        }
+        SelectorSpec::Prototype { examples } => {
+            let examples = prototype_examples(examples, manifest)?;
+            Box::new(move |_: &[SkillId], _: usize| {
+                let mut sel = PrototypeSelector::new(Thumbnail);
+                for (id, img) in &examples {
+                    sel.add_example(*id, &img.view())
+                        .map_err(|e| Error::Failed(format!("prototype example: {e}")))?;
+                }
+                Ok(Box::new(Blocking::new(sel)) as Box<dyn SelectionService>)
+            })
+        }
+        SelectorSpec::Vlm(config) => vlm_maker(config)?,
+    })
+}
+
+#[cfg(feature = "vlm")]
+fn vlm_maker(config: &VlmConfig) -> Result<Box<MakeSelector<'static>>> {
+    config
+        .validate()
+        .map_err(|e| Error::Usage(format!("--vlm-*: {e}")))?;
+    let config = config.clone();
+    Ok(Box::new(move |_: &[SkillId], _: usize| {
+        let vlm = nestdex_select::VlmSelector::new(config.clone())
+            .map_err(|e| Error::Usage(format!("vision-language selector: {e}")))?;
+        let bg = nestdex_select::BackgroundSelector::new(vlm)
+            .map_err(|e| Error::Failed(e.to_string()))?;
+        Ok(Box::new(bg) as Box<dyn SelectionService>)
+    }))
+}
+
+#[cfg(not(feature = "vlm"))]
+fn vlm_maker(_config: &VlmConfig) -> Result<Box<MakeSelector<'static>>> {
+    usage("--selector vlm: this build has no HTTP client (build with the vlm feature)")
+}
+
 /// Makes an episode's skill selector from the stage order and the number of pairs.
 pub type MakeSelector<'a> = dyn FnMut(&[SkillId], usize) -> Result<Box<dyn SelectionService>> + 'a;
 
@@ -255,6 +385,9 @@ pub struct CopilotRun<'a> {
     pub stop: StopRule,
     /// The progress bar's label.
     pub label: &'a str,
+    /// Pace the loop in real time (a wall clock): needed when a selector answers in real time
+    /// (a vision-language model), so the simulated world waits for it as a robot would.
+    pub realtime: bool,
 }
 
 /// What a copilot run of the command line hands the library's loop: the hand drive's slots,
@@ -330,6 +463,7 @@ pub fn run_copilot<P: Platform>(
         order,
         stop,
         label,
+        realtime,
     } = *run;
     let mut driver = Driver {
         skills,
@@ -343,7 +477,10 @@ pub fn run_copilot<P: Platform>(
         platform,
         &run_spec(c, stop),
         order,
-        &CopilotConfig::default(),
+        &CopilotConfig {
+            realtime,
+            ..CopilotConfig::default()
+        },
         &mut driver,
     )
     .map_err(run_error)
@@ -438,11 +575,13 @@ pub fn collect<P: Platform>(mut platform: P, a: CollectSpec) -> Result<Collected
         order: &order,
         stop,
         label: "collect",
+        realtime: matches!(a.selector, SelectorSpec::Vlm(_)),
     };
+    let mut make_selector = selector_maker(&a.selector, &manifest)?;
     let results = run_copilot(
         &mut platform,
         &run,
-        &mut |order, pairs| Ok(scripted_choices(order, pairs)),
+        &mut *make_selector,
         &mut |e, episode, _| {
             ds.append(&episode)
                 .map(|_| ())

@@ -15,21 +15,21 @@ use crate::rollout::RolloutOutcome;
 use nestdex_act::HeldOutLoss;
 use nestdex_clutch::{ClutchExecutor, ClutchMap, ExecutorConfig, ReplayPolicy, SkillSlot};
 use nestdex_copilot::{Platform, Tasks};
-use nestdex_core::{
-    Blocking, ChunkPolicy, ClutchReading, ImageEncoder, ImageView, SelectionService, SkillId,
-    Tokens,
-};
-use nestdex_data::{Dataset, Episode, EventKind};
+use nestdex_core::{Blocking, ChunkPolicy, ClutchReading, ImageView, SelectionService, SkillId};
+use nestdex_data::{Dataset, Episode};
 use nestdex_ensemble::EnsembleMode;
 use nestdex_eval::online::{self, Comparison, Condition, JERK_WINDOWS, Trial, TrialSignals};
 use nestdex_eval::{Attempt, SuccessInterval, SuccessSummary, fisher_exact, summarize};
 use nestdex_hardware::DexterousHand;
 use nestdex_hardware::bench::{GraspBench, Placement};
-use nestdex_select::{PrototypeSelector, SkillsManifest};
+use nestdex_select::{PrototypeSelector, SkillsManifest, Thumbnail};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
-use crate::drive::{CopilotRun, HandDrive, RunOptions, Skills, run_copilot, scripted_choices};
+use crate::drive::{
+    CopilotRun, HandDrive, RunOptions, Skills, run_copilot, scripted_choices, selection_frames,
+    selections,
+};
 use crate::layout::{Layout, Plan, Variant, path_str, peak_memory_mib, write_atomic, write_json};
 use crate::{CommandRunner, Error, Result, fail, usage};
 use nestdex_copilot::StopRule;
@@ -978,6 +978,7 @@ pub fn q4_trials<P: Platform>(
                 on_fault: false,
             },
             label: &label,
+            realtime: false,
         };
         run_copilot(
             &mut platform,
@@ -1652,62 +1653,6 @@ pub fn q5<B: GraspBench>(layout: &Layout, bench: &mut B) -> Result<Section<Q5>> 
 // ---------------------------------------------------------------------------------------------
 // Q6: skill selection.
 
-/// A thumbnail image encoder for the prototype selector: the image average-pooled to 8 × 8
-/// RGB cells, centred and scaled to unit length, as one 192-D token.
-pub struct Thumbnail;
-
-/// Cells per side of [`Thumbnail`].
-const THUMB: usize = 8;
-
-impl ImageEncoder for Thumbnail {
-    fn token_count(&self) -> usize {
-        1
-    }
-    fn token_dim(&self) -> usize {
-        THUMB * THUMB * 3
-    }
-    fn encode(&mut self, image: &ImageView<'_>) -> nestdex_core::Result<Tokens> {
-        let mut sum = vec![0f64; THUMB * THUMB * 3];
-        let mut count = vec![0f64; THUMB * THUMB];
-        for y in 0..image.height {
-            let cy = y * THUMB / image.height;
-            for x in 0..image.width {
-                let cx = x * THUMB / image.width;
-                let c = cy * THUMB + cx;
-                let p = (y * image.width + x) * 3;
-                for ch in 0..3 {
-                    sum[c * 3 + ch] += f64::from(image.rgb[p + ch]);
-                }
-                count[c] += 1.0;
-            }
-        }
-        for (i, v) in sum.iter_mut().enumerate() {
-            *v /= count[i / 3].max(1.0);
-        }
-        let mean = sum.iter().sum::<f64>() / sum.len() as f64;
-        let norm = sum
-            .iter()
-            .map(|v| (v - mean).powi(2))
-            .sum::<f64>()
-            .sqrt()
-            .max(1e-9);
-        Ok(Tokens {
-            count: 1,
-            dim: sum.len(),
-            data: sum.iter().map(|v| ((v - mean) / norm) as f32).collect(),
-        })
-    }
-}
-
-/// The selections of a recorded episode: (pair, step, chosen skill).
-fn selections(ep: &Episode) -> Vec<(usize, usize, usize)> {
-    ep.events
-        .iter()
-        .filter(|e| e.kind == EventKind::Reselect)
-        .map(|e| (e.pair.unwrap_or(0), e.step, e.value.max(0.0) as usize))
-        .collect()
-}
-
 /// Each selection (pair, step, chosen) with its true skill: a pair's n-th selection should
 /// pick the task's n-th stage (the last stage again after the order runs out).
 pub fn judge_selections(
@@ -1744,24 +1689,17 @@ pub fn q6<T: Tasks>(
     let mut examples = vec![0usize; skill_names.len()];
     for task in &plan.tasks {
         let (_, eps) = open(&layout.collection(task, false))?;
-        for ep in eps.iter().filter(|e| e.success == Some(true)).take(5) {
-            for (pair, step, skill) in selections(ep) {
-                let cam = nestdex_copilot::camera_name(pair);
-                let Some(frames) = ep.cameras.get(&cam) else {
-                    continue;
-                };
-                let Some(i) = frames.latest_at(step) else {
-                    continue;
-                };
-                let Some(rgb) = frames.frame(i) else { continue };
-                let img = ImageView::new(frames.width(), frames.height(), rgb)
-                    .map_err(|e| Error::Failed(format!("frame: {e}")))?;
-                selector
-                    .add_example(SkillId(skill), &img)
-                    .map_err(|e| Error::Failed(format!("prototype example: {e}")))?;
-                if let Some(n) = examples.get_mut(skill) {
-                    *n += 1;
-                }
+        let ok: Vec<Episode> = eps
+            .into_iter()
+            .filter(|e| e.success == Some(true))
+            .take(5)
+            .collect();
+        for (skill, img) in selection_frames(&ok)? {
+            selector
+                .add_example(SkillId(skill), &img.view())
+                .map_err(|e| Error::Failed(format!("prototype example: {e}")))?;
+            if let Some(n) = examples.get_mut(skill) {
+                *n += 1;
             }
         }
     }
@@ -1819,6 +1757,7 @@ pub fn q6<T: Tasks>(
             order: &order,
             stop: StopRule::attempts(episodes),
             label: &label,
+            realtime: false,
         };
         run_copilot(
             &mut platform,
@@ -2962,7 +2901,7 @@ mod tests {
         let sel = |step, pair, skill: usize| nestdex_data::Event {
             step,
             pair: Some(pair),
-            kind: EventKind::Reselect,
+            kind: nestdex_data::EventKind::Reselect,
             value: skill as f64,
         };
         // Pair 0: grasp, then pinch (right), then pinch again; pair 1: pinch first (wrong).
@@ -2971,31 +2910,5 @@ mod tests {
         let judged = judge_selections(&selections(&ep), &order);
         let truths: Vec<(usize, usize)> = judged.iter().map(|j| (j.2, j.3)).collect();
         assert_eq!(truths, vec![(0, 0), (1, 0), (1, 1), (1, 1)]);
-    }
-
-    #[test]
-    fn thumbnails_tell_left_from_right() {
-        let half = |left: bool| -> Vec<u8> {
-            let mut v = vec![0u8; 16 * 16 * 3];
-            for y in 0..16 {
-                for x in 0..16 {
-                    if (x < 8) == left {
-                        v[(y * 16 + x) * 3] = 255;
-                    }
-                }
-            }
-            v
-        };
-        let (a, b) = (half(true), half(false));
-        let mut enc = Thumbnail;
-        let ta = enc.encode(&ImageView::new(16, 16, &a).unwrap()).unwrap();
-        let tb = enc.encode(&ImageView::new(16, 16, &b).unwrap()).unwrap();
-        let dot = |x: &Tokens, y: &Tokens| -> f32 {
-            x.data.iter().zip(&y.data).map(|(p, q)| p * q).sum()
-        };
-        assert!((dot(&ta, &ta) - 1.0).abs() < 1e-5);
-        // Red on the left vs red on the right: after centring, the red cells are
-        // anti-correlated and outweigh the shared (dark) green and blue cells.
-        assert!(dot(&ta, &tb) < -0.1, "{}", dot(&ta, &tb));
     }
 }

@@ -44,7 +44,7 @@ pub use vlm::{
 
 use std::path::{Path, PathBuf};
 
-use nestdex_core::{Error, ImageEncoder, ImageView, Result, SkillId, SkillSelector};
+use nestdex_core::{Error, ImageEncoder, ImageView, Result, SkillId, SkillSelector, Tokens};
 use serde::{Deserialize, Serialize};
 
 /// One skill of a manifest.
@@ -274,8 +274,100 @@ impl<E: ImageEncoder> SkillSelector for PrototypeSelector<E> {
     }
 }
 
+/// A thumbnail image encoder for the prototype selector: the image average-pooled to 8 × 8
+/// RGB cells, centred and scaled to unit length, as one 192-D token (nothing to train).
+pub struct Thumbnail;
+
+/// Cells per side of [`Thumbnail`].
+const THUMB: usize = 8;
+
+impl ImageEncoder for Thumbnail {
+    fn token_count(&self) -> usize {
+        1
+    }
+    fn token_dim(&self) -> usize {
+        THUMB * THUMB * 3
+    }
+    fn encode(&mut self, image: &ImageView<'_>) -> Result<Tokens> {
+        let mut sum = vec![0f64; THUMB * THUMB * 3];
+        let mut count = vec![0f64; THUMB * THUMB];
+        for y in 0..image.height {
+            let cy = y * THUMB / image.height;
+            for x in 0..image.width {
+                let cx = x * THUMB / image.width;
+                let c = cy * THUMB + cx;
+                let p = (y * image.width + x) * 3;
+                for ch in 0..3 {
+                    sum[c * 3 + ch] += f64::from(image.rgb[p + ch]);
+                }
+                count[c] += 1.0;
+            }
+        }
+        for (i, v) in sum.iter_mut().enumerate() {
+            *v /= count[i / 3].max(1.0);
+        }
+        let mean = sum.iter().sum::<f64>() / sum.len() as f64;
+        let norm = sum
+            .iter()
+            .map(|v| (v - mean).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            .max(1e-9);
+        Ok(Tokens {
+            count: 1,
+            dim: sum.len(),
+            data: sum.iter().map(|v| ((v - mean) / norm) as f32).collect(),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn thumbnails_tell_left_from_right() {
+        use super::*;
+        let half = |left: bool| -> Vec<u8> {
+            let mut v = vec![0u8; 16 * 16 * 3];
+            for y in 0..16 {
+                for x in 0..16 {
+                    if (x < 8) == left {
+                        v[(y * 16 + x) * 3] = 255;
+                    }
+                }
+            }
+            v
+        };
+        let (a, b) = (half(true), half(false));
+        let mut enc = Thumbnail;
+        let ta = enc.encode(&ImageView::new(16, 16, &a).unwrap()).unwrap();
+        let tb = enc.encode(&ImageView::new(16, 16, &b).unwrap()).unwrap();
+        let dot = |x: &Tokens, y: &Tokens| -> f32 {
+            x.data.iter().zip(&y.data).map(|(p, q)| p * q).sum()
+        };
+        assert!((dot(&ta, &ta) - 1.0).abs() < 1e-5);
+        // Red on the left vs red on the right: after centring, the red cells are
+        // anti-correlated and outweigh the shared (dark) green and blue cells.
+        assert!(dot(&ta, &tb) < -0.1, "{}", dot(&ta, &tb));
+    }
+
+    #[test]
+    fn thumbnails_are_unit_length_cell_means() {
+        use super::*;
+        // 16 × 16: left half black, right half white; each 2 × 2 block is one cell.
+        let rgb: Vec<u8> = (0..16 * 16)
+            .flat_map(|i| if i % 16 < 8 { [0u8; 3] } else { [255u8; 3] })
+            .collect();
+        let t = Thumbnail
+            .encode(&ImageView::new(16, 16, &rgb).unwrap())
+            .unwrap();
+        assert_eq!((t.count, t.dim, t.data.len()), (1, 192, 192));
+        let norm: f32 = t.data.iter().map(|v| v * v).sum::<f32>().sqrt();
+        assert!((norm - 1.0).abs() < 1e-6, "{norm}");
+        // Centred: black cells negative, white cells positive, all of one magnitude.
+        let (black, white) = (t.data[0], t.data[(8 - 1) * 3]);
+        assert!(black < 0.0 && white > 0.0 && (black + white).abs() < 1e-6);
+    }
+
     use super::*;
     use nestdex_core::Tokens;
 
