@@ -890,7 +890,7 @@ fn q4_horizon_markdown(rows: &[HorizonComparison]) -> String {
         return String::new();
     }
     let mut md = String::from(
-        "Temporal ensembling at two inner chunk horizons (the same scenes; the grasp policy trained at h = H_in on the same demonstrations, steps and seed):\n\n| H_in | temporal: successes | no ensemble: successes | replay: successes | P95 jerk executed, 0.21 s: temporal | no ensemble | no ensemble / temporal (median ratio) | Mann–Whitney p |\n|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        "\nTemporal ensembling at two inner chunk horizons (the same scenes; the grasp policy trained at h = H_in on the same demonstrations, steps and seed):\n\n| H_in | temporal: successes | no ensemble: successes | replay: successes | P95 jerk executed, 0.21 s: temporal | no ensemble | no ensemble / temporal (median ratio) | Mann–Whitney p |\n|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     for r in rows {
         let c = &r.comparison;
