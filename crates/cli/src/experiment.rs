@@ -4,10 +4,11 @@
 use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
-use nestdex_paper::experiment::{self, DiagnosticsSpec, Q4Spec};
+use nestdex_paper::experiment::{self, DiagnosticsSpec, Q4Spec, SweepSpec};
 use nestdex_paper::layout::Layout;
 use nestdex_sim::bench::SimGraspBench;
-use nestdex_sim::platform::SimTasks;
+use nestdex_sim::platform::{SimPlatform, SimTasks};
+use nestdex_sim::tasks::ScenePerturbation;
 
 use crate::{CliResult, InProcess, Output};
 
@@ -21,6 +22,10 @@ pub enum ExperimentCommand {
     /// Q4: fixed-command replay vs closed loop without / with temporal ensembling on the bottle
     /// grasp: successes, Fisher p, closing-phase P95 jerk, Mann–Whitney p, effort.
     Q4(Q4Args),
+    /// Q4's three conditions under growing scene perturbations the operator does not see
+    /// (object moved 0–3 cm, scaled 0.9–1.2): where each starts to fail (after q4; outside the
+    /// pipeline's budget, merged into the report when present).
+    Q4Perturbation(SweepArgs),
     /// Q5: one grasp policy on the four objects: distances between final commanded postures.
     Q5(RunArgs),
     /// Q6: the prototype selector choosing skills in the two-stage and bimanual tasks.
@@ -46,6 +51,16 @@ pub struct DiagnosticsArgs {
     /// step limit, which reported diagnostics keep).
     #[arg(long)]
     max_steps: Option<usize>,
+}
+
+/// Arguments of `nestdex experiment q4-perturbation`.
+#[derive(Args, Debug)]
+pub struct SweepArgs {
+    #[command(flatten)]
+    run: RunArgs,
+    /// Adjudicated trials per condition and perturbation.
+    #[arg(long, default_value_t = 10)]
+    trials: usize,
 }
 
 /// A pipeline run directory.
@@ -98,6 +113,23 @@ pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
                 stop: stop(),
             },
             &SimTasks,
+        )?),
+        ExperimentCommand::Q4Perturbation(a) => Output::of(&experiment::q4_perturbations(
+            &Layout { root: a.run.run },
+            &SweepSpec {
+                trials: a.trials,
+                quiet: a.run.quiet,
+                stop: stop(),
+            },
+            &mut |p, seed| {
+                let perturbation = ScenePerturbation {
+                    offset_m: p.offset_m,
+                    scale: p.scale,
+                };
+                Ok(SimPlatform::named("bottle-grasp", seed)
+                    .map_err(|e| nestdex_paper::Error::Usage(e.to_string()))?
+                    .with_perturbation(perturbation))
+            },
         )?),
         ExperimentCommand::Q5(a) => Output::of(&experiment::q5(
             &Layout { root: a.run },

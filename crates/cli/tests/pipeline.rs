@@ -234,10 +234,39 @@ fn quick_pipeline_runs_end_to_end_and_resumes() {
         assert!(c["held_out"].as_array().unwrap().len() >= 2);
     }
     assert!(num(&d["seconds"]) > 0.0);
+    // The perturbation sweep: every perturbation, every condition, one trial each, on Q4's
+    // scenes; the replay replays Q4's first successful temporal trial.
+    let (code, w, err) = common::run_json(&[
+        "experiment",
+        "q4-perturbation",
+        "--run",
+        &out,
+        "--trials",
+        "1",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let rows = w["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 7, "{w}");
+    assert_eq!(rows[0]["perturbation"]["scale"], 1.0);
+    assert_eq!(rows[3]["perturbation"]["offset_m"], 0.03);
+    for r in rows {
+        let c = &r["comparison"]["conditions"];
+        for k in ["temporal", "first", "replay"] {
+            assert_eq!(c[k]["trials"], 1, "{r}");
+        }
+    }
+    assert!(w["replayed_scene_seed"].as_u64().is_some(), "{w}");
     let (code, _, err) = common::run(&["experiment", "report", "--run", &out]);
     assert_eq!(code, 0, "{err}");
     let report = std::fs::read_to_string(root.join("report.md")).unwrap();
     assert!(report.contains("## Autonomy diagnostics"), "{report}");
+    assert!(
+        report.contains("## Q4 under scene perturbations"),
+        "{report}"
+    );
+    assert!(report.contains("| 30 | 1.00 |"), "{report}");
 
     // A second run resumes: every stage is found done.
     let t1 = std::time::Instant::now();

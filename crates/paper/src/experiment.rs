@@ -801,11 +801,14 @@ fn q4_run<T: Tasks>(
     let common = sim_common("bottle-grasp", 3 * trials, seed, quiet, stop);
     let last = q4_trials(
         &mut || platform_of(tasks, "bottle-grasp", seed),
-        &manifest,
-        grasp,
-        &dir,
-        trials,
-        &common,
+        &Q4Trials {
+            manifest: &manifest,
+            grasp,
+            dir: &dir,
+            trials,
+            options: &common,
+            replay: None,
+        },
         notes,
     )?;
     // The same trials with the grasp skill trained at the short horizon, where the run has it.
@@ -817,11 +820,14 @@ fn q4_run<T: Tasks>(
         let mut short_notes = Vec::new();
         let short_last = q4_trials(
             &mut || platform_of(tasks, "bottle-grasp", seed),
-            &short_manifest,
-            grasp,
-            &dir.join(format!("h{short}")),
-            trials,
-            &common,
+            &Q4Trials {
+                manifest: &short_manifest,
+                grasp,
+                dir: &dir.join(format!("h{short}")),
+                trials,
+                options: &common,
+                replay: None,
+            },
             &mut short_notes,
         )?;
         if short_last != last {
@@ -922,21 +928,42 @@ fn q4_horizon_markdown(rows: &[HorizonComparison]) -> String {
     md
 }
 
+/// What [`q4_trials`] runs.
+#[derive(Clone, Copy)]
+pub struct Q4Trials<'a> {
+    /// The skills manifest.
+    pub manifest: &'a SkillsManifest,
+    /// Its grasp skill (what drives the hand).
+    pub grasp: SkillId,
+    /// Where the three datasets go (`temporal/`, `first/`, `replay/`).
+    pub dir: &'a Path,
+    /// Adjudicated trials per condition.
+    pub trials: usize,
+    /// Seed, guard limits, progress, stop request.
+    pub options: &'a RunOptions,
+    /// The hand-command trajectory the replay condition replays (row k: the command at
+    /// execution index k); `None`: the first successful temporal trial's of this run.
+    pub replay: Option<&'a [Vec<f64>]>,
+}
+
 /// Runs the Q4 trials on any platform: per condition (closed loop with temporal ensembling,
-/// without, then fixed-command replay of the first successful temporal trial's hand commands),
-/// fresh episodes from `platform` until `trials` were adjudicated (at most 3 × `trials`
-/// attempts), recorded into `dir/{temporal,first,replay}`, the datasets
-/// [`q4`]`(…, analyse_only)` measures. The grasp skill `grasp` of `manifest` drives the hand.
-/// Returns the skill's last execution index (T_max − 1).
+/// without, then fixed-command replay of `t.replay` or of the first successful temporal
+/// trial's hand commands), fresh episodes from `platform` until `t.trials` were adjudicated
+/// (at most 3 × `trials` attempts), recorded into `t.dir/{temporal,first,replay}`, the datasets
+/// [`q4`]`(…, analyse_only)` measures. Returns the skill's last execution index (T_max − 1).
 pub fn q4_trials<P: Platform>(
     platform: &mut dyn FnMut() -> Result<P>,
-    manifest: &SkillsManifest,
-    grasp: SkillId,
-    dir: &Path,
-    trials: usize,
-    options: &RunOptions,
+    t: &Q4Trials<'_>,
     notes: &mut Vec<String>,
 ) -> Result<usize> {
+    let Q4Trials {
+        manifest,
+        grasp,
+        dir,
+        trials,
+        options,
+        replay,
+    } = *t;
     let skills = Skills {
         manifest,
         device: candle_core::Device::Cpu,
@@ -948,12 +975,13 @@ pub fn q4_trials<P: Platform>(
         let drive = match key {
             "temporal" => HandDrive::Skills(EnsembleMode::default()),
             "first" => HandDrive::Skills(EnsembleMode::FirstAction),
-            _ => match &replay_source {
-                Some(ep) => {
+            _ => match (replay, &replay_source) {
+                (Some(given), _) => HandDrive::Replay(given),
+                (None, Some(ep)) => {
                     rows = replay_rows(ep, last)?;
                     HandDrive::Replay(&rows)
                 }
-                None => {
+                (None, None) => {
                     notes.push("No closed-loop temporal-ensemble trial succeeded, so there was no command trajectory to replay: the replay condition was not run.".to_string());
                     continue;
                 }
@@ -995,6 +1023,206 @@ pub fn q4_trials<P: Platform>(
         )?;
     }
     Ok(last)
+}
+
+/// One scene perturbation of the Q4 sweep: the object moved along +x and scaled after the
+/// operator planned for it (the simulator's `ScenePerturbation`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Perturbation {
+    /// Object displacement along +x, away from the robot (m).
+    pub offset_m: f64,
+    /// Object size factor.
+    pub scale: f64,
+}
+
+/// The sweep's perturbations: none, then the placement offset and the object scale each swept
+/// alone in steps.
+pub const Q4_PERTURBATIONS: [Perturbation; 7] = [
+    Perturbation {
+        offset_m: 0.0,
+        scale: 1.0,
+    },
+    Perturbation {
+        offset_m: 0.01,
+        scale: 1.0,
+    },
+    Perturbation {
+        offset_m: 0.02,
+        scale: 1.0,
+    },
+    Perturbation {
+        offset_m: 0.03,
+        scale: 1.0,
+    },
+    Perturbation {
+        offset_m: 0.0,
+        scale: 0.9,
+    },
+    Perturbation {
+        offset_m: 0.0,
+        scale: 1.1,
+    },
+    Perturbation {
+        offset_m: 0.0,
+        scale: 1.2,
+    },
+];
+
+/// What the perturbation sweep is asked for (`nestdex experiment q4-perturbation`).
+#[derive(Clone, Debug)]
+pub struct SweepSpec {
+    /// Adjudicated trials per condition and perturbation.
+    pub trials: usize,
+    /// Hide the progress bars.
+    pub quiet: bool,
+    /// A stop request (Ctrl-C).
+    pub stop: Option<StopFlag>,
+}
+
+/// The Q4 conditions under one perturbation.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PerturbedConditions {
+    /// The perturbation.
+    pub perturbation: Perturbation,
+    /// The conditions measured and compared.
+    pub comparison: Comparison,
+}
+
+/// The perturbation sweep's figures.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PerturbationSweep {
+    /// Adjudicated trials per condition and perturbation.
+    pub trials_per_condition: usize,
+    /// The scenes' seed (Q4's).
+    pub seed: u64,
+    /// The Q4 trial whose hand commands every replay replays (its scene seed).
+    pub replayed_scene_seed: Option<u64>,
+    /// One row per perturbation.
+    pub rows: Vec<PerturbedConditions>,
+    /// Wall time (s).
+    pub seconds: f64,
+}
+
+/// Q4's three conditions on the same scenes under growing perturbations the operator does not
+/// see ([`Q4_PERTURBATIONS`]): where each condition starts to fail. Every replay replays the
+/// hand commands of Q4's first successful temporal-ensemble trial (recorded unperturbed), so
+/// run `q4` first. `platform(p, seed)` makes the bottle grasp perturbed by `p`.
+pub fn q4_perturbations<P: Platform>(
+    layout: &Layout,
+    a: &SweepSpec,
+    platform: &mut dyn FnMut(&Perturbation, u64) -> Result<P>,
+) -> Result<Section<PerturbationSweep>> {
+    if a.trials == 0 {
+        return usage("--trials must be at least 1");
+    }
+    let t0 = std::time::Instant::now();
+    let plan = layout.read_plan()?;
+    let (manifest, grasp) = grasp_skill(layout, "the perturbation sweep")?;
+    let last = grasp_t_max(layout)? - 1;
+    let source = layout.experiment("q4").join(Condition::Temporal.key());
+    let replayed = if source.join("dataset.json").exists() {
+        open(&source)?
+            .1
+            .into_iter()
+            .find(|e| e.success == Some(true))
+    } else {
+        None
+    };
+    let Some(replayed) = replayed else {
+        return fail(format!(
+            "the perturbation sweep replays Q4's first successful temporal-ensemble trial: none in {} (run `nestdex experiment q4` first)",
+            source.display()
+        ));
+    };
+    let rows = replay_rows(&replayed, last)?;
+    let dir = layout.experiment("q4-perturbation");
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir)
+            .map_err(|e| Error::Failed(format!("removing {}: {e}", dir.display())))?;
+    }
+    let seed = plan.seed.wrapping_add(4000);
+    let common = sim_common("bottle-grasp", 3 * a.trials, seed, a.quiet, a.stop.clone());
+    let mut out = Vec::new();
+    for p in Q4_PERTURBATIONS {
+        let sub = dir.join(format!(
+            "offset{:.0}mm-scale{:.2}",
+            p.offset_m * 1e3,
+            p.scale
+        ));
+        let mut notes = Vec::new();
+        q4_trials(
+            &mut || platform(&p, seed),
+            &Q4Trials {
+                manifest: &manifest,
+                grasp,
+                dir: &sub,
+                trials: a.trials,
+                options: &common,
+                replay: Some(&rows),
+            },
+            &mut notes,
+        )?;
+        let mut ordered = Vec::new();
+        for c in Condition::ALL {
+            if let Some(t) = recorded_trials(&sub.join(c.key()), a.trials, last)? {
+                ordered.push((c, t));
+            }
+        }
+        out.push(PerturbedConditions {
+            perturbation: p,
+            comparison: online::compare(&ordered),
+        });
+        if a.stop.as_ref().is_some_and(StopFlag::is_requested) {
+            break;
+        }
+    }
+    let figures = PerturbationSweep {
+        trials_per_condition: a.trials,
+        seed,
+        replayed_scene_seed: replayed
+            .metadata
+            .get(crate::platforms::META_SCENE_SEED)
+            .and_then(|s| s.parse().ok()),
+        rows: out,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    let markdown = sweep_markdown(&figures);
+    Section { figures, markdown }.save(layout, "q4-perturbation")
+}
+
+/// The sweep's section of the report.
+fn sweep_markdown(f: &PerturbationSweep) -> String {
+    let mut md = format!(
+        "## Q4 under scene perturbations\n\nQ4's three conditions on its scenes (seed {}), each object moved along +x and scaled after the scripted operator planned its approach and grasp for the object as drawn; {} adjudicated trials per condition and perturbation. Every replay replays the hand commands of Q4's first successful temporal-ensemble trial, recorded unperturbed.\n\n| offset (mm) | scale | temporal ensemble | no ensemble | fixed-command replay | P95 jerk executed, 0.21 s: temporal / no ensemble / replay |\n|---:|---:|---:|---:|---:|---|\n",
+        f.seed, f.trials_per_condition
+    );
+    for r in &f.rows {
+        let c = &r.comparison;
+        let cell = |k: Condition| {
+            c.conditions.get(&k).map_or("not run".to_string(), |s| {
+                frac(s.successes, s.trials as u64)
+            })
+        };
+        let jerk = |k: Condition| {
+            fmt_opt(
+                c.conditions.get(&k).and_then(|s| s.median_jerk_executed[1]),
+                1,
+            )
+        };
+        md.push_str(&format!(
+            "| {:.0} | {:.2} | {} | {} | {} | {} / {} / {} |\n",
+            r.perturbation.offset_m * 1e3,
+            r.perturbation.scale,
+            cell(Condition::Temporal),
+            cell(Condition::First),
+            cell(Condition::Replay),
+            jerk(Condition::Temporal),
+            jerk(Condition::First),
+            jerk(Condition::Replay),
+        ));
+    }
+    md.push_str(&format!("\nWall time of the sweep: {:.0} s.\n", f.seconds));
+    md
 }
 
 fn q4_markdown(
@@ -2516,7 +2744,7 @@ pub fn report<T: Tasks>(layout: &Layout, tasks: &T) -> Result<Reported> {
     md.push_str(&s23.markdown);
     md.push('\n');
     results.insert("q2q3".into(), value("q2q3", &s23.figures)?);
-    for name in ["autonomy", "q4", "q5", "q6"] {
+    for name in ["autonomy", "q4", "q4-perturbation", "q5", "q6"] {
         match read_section(layout, name)? {
             Some((j, m)) => {
                 md.push_str(&m);
@@ -2525,6 +2753,7 @@ pub fn report<T: Tasks>(layout: &Layout, tasks: &T) -> Result<Reported> {
             }
             None if name == "q6" => md.push_str("## Q6: skill selection\n\nNot run: it needs the two-stage or bimanual task (`nestdex pipeline --full`).\n\n"),
             None if name == "autonomy" => md.push_str("## Autonomy diagnostics\n\nNot run (outside the pipeline's budget): `nestdex experiment autonomy-diagnostics --run DIR`.\n\n"),
+            None if name == "q4-perturbation" => md.push_str("## Q4 under scene perturbations\n\nNot run (outside the pipeline's budget): `nestdex experiment q4-perturbation --run DIR`.\n\n"),
             None => md.push_str(&format!("## {}\n\nNot run yet (`nestdex experiment {name} --run DIR`).\n\n", name.to_uppercase())),
         }
     }

@@ -155,6 +155,15 @@ impl ObjectSpec {
         self.resting_pose(0.0, 0.0, 0.0).pos.z
     }
 
+    /// The object scaled by `s` (its mass by s³), nothing else changed.
+    pub fn scaled(&self, s: f64) -> ObjectSpec {
+        ObjectSpec {
+            shape: self.shape.scaled(s),
+            mass: self.mass * s.powi(3),
+            ..*self
+        }
+    }
+
     /// The spec with a size drawn within ±`size` (relative) and a stiffness within ±20 %.
     pub fn varied(&self, rng: &mut Rng, size: f64) -> ObjectSpec {
         let s = 1.0 + rng.range(-size, size);

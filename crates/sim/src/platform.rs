@@ -33,7 +33,7 @@ use nestdex_kinematics::robots;
 use crate::camera::CameraConfig;
 use crate::devices::{SharedWorld, SimArm, SimCamera, SimHand};
 use crate::operator::{OperatorScript, OperatorStyle};
-use crate::tasks::{Diagnosis, Judge, TaskInstance, TaskKind};
+use crate::tasks::{Diagnosis, Judge, ScenePerturbation, TaskInstance, TaskKind};
 use crate::teleop::RetargetedOperators;
 use crate::world::WorldConfig;
 
@@ -55,6 +55,7 @@ pub struct SimPlatform {
     style: OperatorStyle,
     world: Option<SharedWorld>,
     judge: Option<Judge>,
+    perturb: ScenePerturbation,
 }
 
 impl SimPlatform {
@@ -67,6 +68,7 @@ impl SimPlatform {
             style: OperatorStyle::default(),
             world: None,
             judge: None,
+            perturb: ScenePerturbation::default(),
         }
     }
 
@@ -88,6 +90,13 @@ impl SimPlatform {
         self
     }
 
+    /// Perturbs every scene by `p` (objects moved and scaled after the operator planned for
+    /// them; see [`ScenePerturbation`]).
+    pub fn with_perturbation(mut self, p: ScenePerturbation) -> Self {
+        self.perturb = p;
+        self
+    }
+
     /// The task.
     pub fn kind(&self) -> TaskKind {
         self.task
@@ -101,11 +110,12 @@ impl SimPlatform {
     }
 
     fn draw(&mut self, episode: u64) -> (SharedWorld, Vec<OperatorScript>) {
-        let instance = TaskInstance::new(
+        let instance = TaskInstance::perturbed(
             self.task,
             self.scene_seed(episode),
             &self.style,
             WorldConfig::default(),
+            &self.perturb,
         );
         self.judge = Some(Judge::new(&instance));
         let world = Arc::new(Mutex::new(instance.world));

@@ -159,10 +159,55 @@ fn home(first: &Segment) -> Pose {
     p
 }
 
+/// A perturbation of the drawn scene that the operator does not see: every object sits
+/// `offset_m` further along +x (away from the robot) and is `scale` times its drawn size (mass
+/// ∝ scale³) while the operator's approach, grasp pose and timing are planned for the object as
+/// drawn. Its default (0, 1) is no perturbation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ScenePerturbation {
+    /// Displacement of every object along +x (m).
+    pub offset_m: f64,
+    /// Size factor of every object.
+    pub scale: f64,
+}
+
+impl Default for ScenePerturbation {
+    fn default() -> Self {
+        ScenePerturbation {
+            offset_m: 0.0,
+            scale: 1.0,
+        }
+    }
+}
+
+impl ScenePerturbation {
+    /// The object placed: `spec` scaled, resting at `pose`'s place moved by the offset.
+    fn place(&self, spec: ObjectSpec, pose: Pose) -> (ObjectSpec, Pose) {
+        if *self == ScenePerturbation::default() {
+            return (spec, pose);
+        }
+        let s = spec.scaled(self.scale);
+        let p = s.resting_pose(pose.pos.x + self.offset_m, pose.pos.y, 0.0);
+        (s, p)
+    }
+}
+
 impl TaskInstance {
     /// Draws task `kind` from `seed` (object placement ±1.5 cm, size ±5 %, stiffness ±20 %;
     /// the operator's timing and clutch shape from `style`).
     pub fn new(kind: TaskKind, seed: u64, style: &OperatorStyle, config: WorldConfig) -> Self {
+        Self::perturbed(kind, seed, style, config, &ScenePerturbation::default())
+    }
+
+    /// [`TaskInstance::new`] with the objects moved and scaled by `perturb` after the
+    /// operator's plan was made for them as drawn.
+    pub fn perturbed(
+        kind: TaskKind,
+        seed: u64,
+        style: &OperatorStyle,
+        config: WorldConfig,
+        perturb: &ScenePerturbation,
+    ) -> Self {
         let mut rng = Rng::stream(seed, 0x7A5C);
         let jitter = 0.015;
         let mut objects = Vec::new();
@@ -176,7 +221,7 @@ impl TaskInstance {
                 let (spec, pose) = object_at(ObjectKind::Bottle, &mut rng, 0.40, 0.0, jitter);
                 plans[0] = pick(&spec, &pose, 0.10);
                 plans[0].push(Segment::new("hold", None, 1.0, 7.0));
-                objects.push((spec, pose));
+                objects.push(perturb.place(spec, pose));
                 stages.push(Stage {
                     object: 0,
                     pair: 0,
@@ -189,7 +234,7 @@ impl TaskInstance {
                 let target = [0.42, 0.12];
                 plans[0] = pick(&spec, &pose, 0.10);
                 plans[0].extend(place(&spec, &pose, target, 0.10));
-                objects.push((spec, pose));
+                objects.push(perturb.place(spec, pose));
                 targets.push(Target {
                     centre: target,
                     radius: 0.06,
@@ -211,8 +256,8 @@ impl TaskInstance {
                 p.extend(pick(&scallion, &sp, 0.10));
                 p.extend(place(&scallion, &sp, tb, 0.10));
                 plans[0] = p;
-                objects.push((radish, rp));
-                objects.push((scallion, sp));
+                objects.push(perturb.place(radish, rp));
+                objects.push(perturb.place(scallion, sp));
                 targets.push(Target {
                     centre: ta,
                     radius: 0.06,
@@ -242,7 +287,7 @@ impl TaskInstance {
                     let (spec, pose) = object_at(ObjectKind::Bottle, &mut rng, 0.40, y, jitter);
                     *plan = pick(&spec, &pose, 0.10);
                     plan.push(Segment::new("hold", None, 1.0, 4.5));
-                    objects.push((spec, pose));
+                    objects.push(perturb.place(spec, pose));
                     stages.push(Stage {
                         object: k,
                         pair: k,
@@ -511,4 +556,44 @@ pub fn scene_seed(seed: u64, episode: u64) -> u64 {
 /// The world-frame position of object `o` (for plots and reports).
 pub fn object_position(world: &World, o: usize) -> Vector3<f64> {
     world.objects()[o].pose.pos
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_perturbation_moves_and_scales_the_object_but_not_the_operators_plan() {
+        let style = OperatorStyle::default();
+        let base = TaskInstance::new(TaskKind::BottleGrasp, 11, &style, WorldConfig::default());
+        let p = ScenePerturbation {
+            offset_m: 0.02,
+            scale: 1.2,
+        };
+        let moved = TaskInstance::perturbed(
+            TaskKind::BottleGrasp,
+            11,
+            &style,
+            WorldConfig::default(),
+            &p,
+        );
+        let (a, b) = (&base.world.objects()[0], &moved.world.objects()[0]);
+        assert!((b.pose.pos.x - a.pose.pos.x - 0.02).abs() < 1e-12);
+        assert!((b.pose.pos.y - a.pose.pos.y).abs() < 1e-12);
+        assert!((b.spec.mass / a.spec.mass - 1.2f64.powi(3)).abs() < 1e-9);
+        // Still resting on the table: its centre rose by the growth of its half height.
+        assert!(b.pose.pos.z > a.pose.pos.z);
+        assert!((b.pose.pos.z / a.pose.pos.z - 1.2).abs() < 1e-9);
+        // The operator's plan is the one made for the object as drawn.
+        assert_eq!(base.scripts, moved.scripts);
+        // No perturbation is the drawn scene exactly.
+        let same = TaskInstance::perturbed(
+            TaskKind::BottleGrasp,
+            11,
+            &style,
+            WorldConfig::default(),
+            &ScenePerturbation::default(),
+        );
+        assert_eq!(same.world.objects()[0].pose.pos, a.pose.pos);
+    }
 }
