@@ -443,9 +443,13 @@ pub fn train_outer(a: &TrainOuterSpec) -> Result<OuterTrained> {
             let mut enc = crate::rollout::load_encoder(dir, a.encoder_size)?;
             let mut caches = Vec::new();
             for cam in &ds.description().cameras {
-                let (cache, _) =
-                    nestdex_vision::EmbeddingCache::build_or_load(&a.dataset, &cam.name, &mut enc)
-                        .map_err(err(format!("embedding camera '{}'", cam.name)))?;
+                let (cache, _) = nestdex_vision::EmbeddingCache::build_or_load_showing(
+                    &a.dataset,
+                    &cam.name,
+                    &mut enc,
+                    !a.common.quiet,
+                )
+                .map_err(err(format!("embedding camera '{}'", cam.name)))?;
                 caches.push(cache);
             }
             nestdex_act::train_outer_frozen(

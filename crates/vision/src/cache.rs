@@ -280,6 +280,17 @@ impl EmbeddingCache {
         camera: &str,
         encoder: &mut E,
     ) -> Result<(EmbeddingCache, CacheReport)> {
+        Self::build_or_load_showing(dataset_dir, camera, encoder, false)
+    }
+
+    /// [`build_or_load`](Self::build_or_load) with a progress bar over the episodes on stderr
+    /// when `progress` is on (and stderr is a terminal).
+    pub fn build_or_load_showing<E: CacheableEncoder + ?Sized>(
+        dataset_dir: impl AsRef<Path>,
+        camera: &str,
+        encoder: &mut E,
+        progress: bool,
+    ) -> Result<(EmbeddingCache, CacheReport)> {
         let dir = dataset_dir.as_ref();
         let dataset = Dataset::open(dir).map_err(data_err)?;
         let frames = dataset_frames(&dataset, camera)?;
@@ -327,6 +338,11 @@ impl EmbeddingCache {
         let mut episodes = Vec::with_capacity(frames.len());
         let mut stale = Vec::new();
         let mut embedded_frames = 0;
+        let bar = nestdex_nn::CountProgress::new(
+            &format!("embedding {camera}"),
+            frames.len() as u64,
+            progress,
+        );
         for (i, cam) in frames.iter().enumerate() {
             let fp = frames_fingerprint(cam);
             match old.remove(&i) {
@@ -337,7 +353,9 @@ impl EmbeddingCache {
                     episodes.push(embed_episode(encoder, cam, fp, (count, dim))?);
                 }
             }
+            bar.inc(format!("{embedded_frames} frames embedded"));
         }
+        drop(bar);
         let cache = EmbeddingCache {
             path: path.clone(),
             identity,

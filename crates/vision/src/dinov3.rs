@@ -31,7 +31,7 @@ use nestdex_core::{Error, ImageEncoder, ImageView, Result, Tokens};
 use serde::{Deserialize, Serialize};
 
 use crate::cache::CacheableEncoder;
-use crate::hash::{Fnv1a64, fnv1a64};
+use crate::hash::fnv1a64;
 use crate::preprocess::Preprocess;
 
 /// The `model_type` of DINOv3 ViT checkpoints.
@@ -450,6 +450,8 @@ impl WeightSource for MapSource<'_> {
 
 struct FileSource<'a> {
     files: Vec<(PathBuf, safetensors::SafeTensors<'a>)>,
+    /// The memory map behind each file's views.
+    maps: Vec<&'a memmap2::Mmap>,
     index: HashMap<String, usize>,
 }
 
@@ -466,7 +468,9 @@ impl WeightSource for FileSource<'_> {
             .1
             .tensor(name)
             .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
-        view.load(device)?.to_dtype(DType::F32)
+        let tensor = view.load(device)?.to_dtype(DType::F32)?;
+        release(self.maps[f], view.data());
+        Ok(tensor)
     }
     fn names(&self) -> Vec<String> {
         self.index.keys().cloned().collect()
@@ -733,26 +737,18 @@ impl Dinov3Vit {
     /// Tensors may be stored in f32, f16, bf16 or f64 and are converted to `dtype`. Block
     /// tensors are found under `layer.N.…` (the published checkpoints) or `model.layer.N.…`
     /// (a `transformers` 5 state dict). A missing or mis-shaped tensor is an error naming it,
-    /// the file and the shape expected. The weights' identity is the FNV-1a 64 of the weight
-    /// file bytes (see [`weights_id`](Self::weights_id)). The files are read into memory
-    /// (no memory map): loading needs the file size in RAM on top of the model.
+    /// the file and the shape expected. The weights' identity is the SHA-256 of each weight
+    /// file, the digest the Hugging Face Hub shows for it (see [`weights_id`](Self::weights_id)).
+    /// The files are memory-mapped, not read: loading needs little more memory than the model.
     pub fn load(dir: impl AsRef<Path>, device: &Device, dtype: DType) -> Result<Self> {
         let dir = dir.as_ref();
         let config = Dinov3Config::from_file(dir.join(CONFIG_FILE))?;
         let files = weight_files(dir)?;
         let mut buffers = Vec::with_capacity(files.len());
-        let mut hasher = Fnv1a64::new();
+        let mut digests = Vec::with_capacity(files.len());
         for path in &files {
-            let bytes = std::fs::read(path)
-                .map_err(|e| Error::backend(format!("{}: reading", path.display()), e))?;
-            if files.len() > 1 {
-                let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
-                hasher
-                    .update(name.as_bytes())
-                    .update_u64(bytes.len() as u64);
-            }
-            hasher.update(&bytes);
-            buffers.push((path.clone(), bytes));
+            digests.push(sha256_file(path)?);
+            buffers.push((path.clone(), map_file(path)?));
         }
         let mut parsed = Vec::with_capacity(buffers.len());
         let mut index = HashMap::new();
@@ -770,9 +766,10 @@ impl Dinov3Vit {
         }
         let src = FileSource {
             files: parsed,
+            maps: buffers.iter().map(|(_, m)| m).collect(),
             index,
         };
-        let weights_id = format!("fnv1a64:{:016x}", hasher.finish());
+        let weights_id = format!("sha256:{}", digests.join(","));
         Self::build(config, &src, device, dtype, weights_id)
     }
 
@@ -1034,9 +1031,10 @@ impl Dinov3Vit {
         self.dtype
     }
 
-    /// The weights' identity: `fnv1a64:<16 hex digits>` of the weight file bytes (for a
-    /// sharded checkpoint: of each shard's file name, length and bytes, in file-name order), or
-    /// the label given to [`from_tensors`](Self::from_tensors) (`random:seed=N`).
+    /// The weights' identity: `sha256:<64 hex digits>` of the weight file, the digest the Hub
+    /// shows (for a sharded checkpoint one digest per shard, in file-name order,
+    /// comma-separated), or the label given to
+    /// [`from_tensors`](Self::from_tensors) (`random:seed=N`).
     pub fn weights_id(&self) -> &str {
         &self.weights_id
     }
@@ -1234,6 +1232,67 @@ fn check_against_weights(config: &Dinov3Config, src: &dyn WeightSource, layer: &
         )));
     }
     Ok(())
+}
+
+/// A read-only memory map of `path`.
+fn map_file(path: &Path) -> Result<memmap2::Mmap> {
+    let file = std::fs::File::open(path)
+        .map_err(|e| Error::backend(format!("{}: opening", path.display()), e))?;
+    // SAFETY: the map is only read, and only while the model is built from it (the tensors
+    // are copied out); a checkpoint file changed by another process during those seconds
+    // would give wrong weights, the same as reading it while it is being written.
+    #[allow(unsafe_code)]
+    let map = unsafe { memmap2::Mmap::map(&file) }
+        .map_err(|e| Error::backend(format!("{}: mapping", path.display()), e))?;
+    Ok(map)
+}
+
+/// Lower-case hex SHA-256 of the file at `path`, read in 1 MiB pieces (through the page
+/// cache, not into this process's memory at once).
+fn sha256_file(path: &Path) -> Result<String> {
+    use sha2::Digest;
+    use std::io::Read;
+    let ctx = || format!("{}: reading", path.display());
+    let mut file = std::fs::File::open(path).map_err(|e| Error::backend(ctx(), e))?;
+    let mut hasher = sha2::Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = file.read(&mut buf).map_err(|e| Error::backend(ctx(), e))?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+    }
+    Ok(hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
+}
+
+/// Gives back the resident pages of `bytes`, a region of `map` whose tensor was copied out, so
+/// the file's pages do not stay in memory beside the model while it is built.
+fn release(map: &memmap2::Mmap, bytes: &[u8]) {
+    #[cfg(unix)]
+    {
+        let offset = (bytes.as_ptr() as usize).wrapping_sub(map.as_ptr() as usize);
+        if bytes.is_empty()
+            || offset
+                .checked_add(bytes.len())
+                .is_none_or(|end| end > map.len())
+        {
+            return;
+        }
+        // SAFETY: `map` is a read-only mapping of a file nobody writes while the model loads;
+        // MADV_DONTNEED drops its pages and a later read (another tensor sharing the first or
+        // last page) faults them back in from the file with the same bytes.
+        #[allow(unsafe_code)]
+        let _ = unsafe {
+            map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, offset, bytes.len())
+        };
+    }
+    #[cfg(not(unix))]
+    let _ = (map, bytes);
 }
 
 /// The weight files of a checkpoint directory: `model.safetensors`, or the shards named by

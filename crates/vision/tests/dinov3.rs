@@ -632,3 +632,14 @@ fn cache_is_built_reused_updated_and_never_silently_stale() {
     assert!(e.contains("no camera 'top'") && e.contains("wrist"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn the_weights_id_is_the_files_sha256() {
+    // `sha256sum crates/vision/tests/fixtures/dinov3_tiny/plain/model.safetensors` (coreutils):
+    // the digest the Hugging Face Hub shows for the file.
+    assert_eq!(
+        load("plain").weights_id(),
+        "sha256:752f37cdada72c5fd0c4f4c29a842754b7cfdfb2f9a23146b2d88d51d56c6cb6"
+    );
+    assert_ne!(load("gated").weights_id(), load("plain").weights_id());
+}
