@@ -14,6 +14,10 @@ pub struct RetargetArgs {
     /// without a config, the project's built-in 20-DoF hand).
     #[arg(long)]
     urdf: Option<PathBuf>,
+    /// The directory the config's relative `urdf_path` is under (dex-retargeting's
+    /// `set_default_urdf_dir`; for its repository, `assets/robots/hands`).
+    #[arg(long, conflicts_with = "urdf")]
+    urdf_dir: Option<PathBuf>,
     /// A dex-retargeting vector config (YAML). Default: the built-in hand's config.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -33,6 +37,7 @@ pub struct RetargetArgs {
 pub fn run(a: RetargetArgs) -> CliResult<Output> {
     let r = retarget_file(&RetargetSpec {
         urdf: a.urdf,
+        urdf_dir: a.urdf_dir,
         config: a.config,
         keypoints: a.keypoints,
         out: a.out,

@@ -261,3 +261,56 @@ fn bad_configs_and_inputs_are_one_line_errors() {
         assert!(err.contains(needle), "{needle}: {err}");
     }
 }
+
+#[test]
+fn urdf_dir_finds_the_hand_in_dex_retargetings_repository_layout() {
+    let Some(shared) = nestdex_testkit::shared_dir("urdf_dir_finds_the_hand") else {
+        return;
+    };
+    // dex-retargeting's layout: configs under configs/teleop/, hands under assets/robots/hands/.
+    let root = std::env::temp_dir().join(format!("nestdex-urdf-dir-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let configs = root.join("configs/teleop");
+    std::fs::create_dir_all(&configs).unwrap();
+    let cfg = configs.join("allegro_hand_right.yml");
+    std::fs::copy(
+        shared.join("robots/retarget_configs/allegro_hand_right.yml"),
+        &cfg,
+    )
+    .unwrap();
+    let hands = root.join("assets/robots/hands");
+    std::fs::create_dir_all(&hands).unwrap();
+    let allegro = shared.join("robots/allegro_hand");
+    let link = hands.join("allegro_hand");
+    std::os::unix::fs::symlink(&allegro, &link).unwrap();
+    let frames = shared.join("data/human_hand_right_621.csv");
+    let out = root.join("joints.csv");
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "retarget",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--keypoints",
+            frames.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        nestdex(&args)
+    };
+    // Without --urdf-dir the hand is not beside the config.
+    let (code, _, err) = run(&[]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("allegro_hand_right.urdf"), "{err}");
+    // With it, the 621 frames retarget onto the 16 Allegro joints.
+    let (code, stdout, err) = run(&["--urdf-dir", hands.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["frames"], 621, "{v}");
+    assert_eq!(v["joints"].as_array().unwrap().len(), 16, "{v}");
+    // It is a way to find the config's urdf_path, so it does not combine with --urdf.
+    let (code, _, _) = run(&["--urdf-dir", "x", "--urdf", "y.urdf"]);
+    assert_eq!(code, 2);
+    std::fs::remove_dir_all(&root).unwrap();
+}

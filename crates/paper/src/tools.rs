@@ -31,6 +31,9 @@ use crate::{Error, Result, err, fail, usage};
 pub struct RetargetSpec {
     /// A robot description (URDF or MJCF) replacing the config's (or the built-in hand).
     pub urdf: Option<PathBuf>,
+    /// Where the config's relative `urdf_path` is found (dex-retargeting's
+    /// `set_default_urdf_dir`); default: the config's directory and its parents.
+    pub urdf_dir: Option<PathBuf>,
     /// A dex-retargeting style YAML config (default: the built-in hand's vector config).
     pub config: Option<PathBuf>,
     /// The landmark sequence (CSV: frame, then x, y, z of each landmark).
@@ -92,12 +95,20 @@ pub fn retarget_file(a: &RetargetSpec) -> Result<Retargeted> {
     let (config, tree): (RetargetConfig, KinematicTree) = match &a.config {
         Some(path) => {
             let (cfg, dir) = RetargetConfig::from_yaml_file(path).map_err(err("config".into()))?;
+            let urdf = match (&a.urdf, &a.urdf_dir) {
+                (Some(u), _) => Some(u.clone()),
+                (None, Some(d)) => cfg.urdf_in(d),
+                (None, None) => None,
+            };
             let tree = cfg
-                .load_tree(&dir, a.urdf.as_deref())
+                .load_tree(&dir, urdf.as_deref())
                 .map_err(err("robot description".into()))?;
             (cfg, tree)
         }
         None => {
+            if a.urdf_dir.is_some() {
+                return usage("--urdf-dir needs --config (it resolves the config's urdf_path)");
+            }
             let tree = match &a.urdf {
                 Some(p) => {
                     KinematicTree::from_urdf_file(p).map_err(err("robot description".into()))?

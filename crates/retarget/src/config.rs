@@ -234,6 +234,20 @@ impl RetargetConfig {
         })
     }
 
+    /// The URDF path under a URDF directory, as dex-retargeting's `set_default_urdf_dir` sets
+    /// it: a relative `urdf_path` joined to `urdf_dir` (an absolute one as it is); `None`
+    /// without a `urdf_path`. For dex-retargeting's repository layout, `urdf_dir` is its
+    /// `assets/robots/hands/`.
+    pub fn urdf_in(&self, urdf_dir: &Path) -> Option<PathBuf> {
+        self.urdf_path.as_ref().map(|p| {
+            if p.is_absolute() {
+                p.clone()
+            } else {
+                urdf_dir.join(p)
+            }
+        })
+    }
+
     /// (origin landmark, task landmark) of each key vector.
     pub fn human_pairs(&self) -> Vec<(usize, usize)> {
         self.target_link_human_indices[0]
