@@ -619,6 +619,37 @@ fn recorded_trials(dir: &Path, trials: usize, last: usize) -> Result<Option<Vec<
         .map(Some)
 }
 
+/// Every condition recorded under `dir` (`dir/{temporal,first,replay}`), measured, in
+/// [`Condition::ALL`]'s order; the conditions without a dataset are left out.
+fn recorded_conditions(
+    dir: &Path,
+    trials: usize,
+    last: usize,
+) -> Result<Vec<(Condition, Vec<Trial>)>> {
+    let mut ordered = Vec::new();
+    for c in Condition::ALL {
+        if let Some(t) = recorded_trials(&dir.join(c.key()), trials, last)? {
+            ordered.push((c, t));
+        }
+    }
+    Ok(ordered)
+}
+
+/// A condition's successes as a table cell (`not run` when it did not run).
+fn successes_cell(c: &Comparison, k: Condition) -> String {
+    c.conditions.get(&k).map_or("not run".to_string(), |s| {
+        frac(s.successes, s.trials as u64)
+    })
+}
+
+/// A condition's median executed-command P95 jerk at the 0.21 s window as a table cell.
+fn jerk_cell(c: &Comparison, k: Condition) -> String {
+    fmt_opt(
+        c.conditions.get(&k).and_then(|s| s.median_jerk_executed[1]),
+        1,
+    )
+}
+
 /// Q4: fixed-command replay vs closed loop without / with temporal ensembling on the bottle
 /// grasp ([`nestdex_eval::online`]), trials run on the simulator (or analysed as recorded).
 pub fn q4<T: Tasks>(layout: &Layout, a: &Q4Spec, tasks: &T) -> Result<Section<Q4>> {
@@ -643,12 +674,7 @@ pub fn q4<T: Tasks>(layout: &Layout, a: &Q4Spec, tasks: &T) -> Result<Section<Q4
         let (last, seed) = q4_run(layout, tasks, trials, quiet, a.stop.clone(), &mut notes)?;
         (last, Some(seed))
     };
-    let mut ordered: Vec<(Condition, Vec<Trial>)> = Vec::new();
-    for c in Condition::ALL {
-        if let Some(t) = recorded_trials(&dir.join(c.key()), trials, last)? {
-            ordered.push((c, t));
-        }
-    }
+    let ordered = recorded_conditions(&dir, trials, last)?;
     if ordered.is_empty() {
         return fail(format!(
             "Q4: no trial datasets in {} (expected temporal/, first/, replay/)",
@@ -865,12 +891,7 @@ fn q4_horizons(
     let short = crate::layout::Q4_SHORT_HORIZON;
     let short_dir = dir.join(format!("h{short}"));
     if short != h_in && short_dir.is_dir() {
-        let mut ordered = Vec::new();
-        for c in Condition::ALL {
-            if let Some(t) = recorded_trials(&short_dir.join(c.key()), trials, last)? {
-                ordered.push((c, t));
-            }
-        }
+        let ordered = recorded_conditions(&short_dir, trials, last)?;
         if !ordered.is_empty() {
             rows.push(HorizonComparison {
                 h_in: short,
@@ -900,17 +921,8 @@ fn q4_horizon_markdown(rows: &[HorizonComparison]) -> String {
     );
     for r in rows {
         let c = &r.comparison;
-        let cell = |k: Condition| {
-            c.conditions.get(&k).map_or("not run".to_string(), |s| {
-                frac(s.successes, s.trials as u64)
-            })
-        };
-        let jerk = |k: Condition| {
-            fmt_opt(
-                c.conditions.get(&k).and_then(|s| s.median_jerk_executed[1]),
-                1,
-            )
-        };
+        let cell = |k| successes_cell(c, k);
+        let jerk = |k| jerk_cell(c, k);
         let w = c.first_vs_temporal_jerk.as_ref().and_then(|w| w.get(1));
         md.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
@@ -1162,12 +1174,7 @@ pub fn q4_perturbations<P: Platform>(
             },
             &mut notes,
         )?;
-        let mut ordered = Vec::new();
-        for c in Condition::ALL {
-            if let Some(t) = recorded_trials(&sub.join(c.key()), a.trials, last)? {
-                ordered.push((c, t));
-            }
-        }
+        let ordered = recorded_conditions(&sub, a.trials, last)?;
         out.push(PerturbedConditions {
             perturbation: p,
             comparison: online::compare(&ordered),
@@ -1198,17 +1205,8 @@ fn sweep_markdown(f: &PerturbationSweep) -> String {
     );
     for r in &f.rows {
         let c = &r.comparison;
-        let cell = |k: Condition| {
-            c.conditions.get(&k).map_or("not run".to_string(), |s| {
-                frac(s.successes, s.trials as u64)
-            })
-        };
-        let jerk = |k: Condition| {
-            fmt_opt(
-                c.conditions.get(&k).and_then(|s| s.median_jerk_executed[1]),
-                1,
-            )
-        };
+        let cell = |k| successes_cell(c, k);
+        let jerk = |k| jerk_cell(c, k);
         md.push_str(&format!(
             "| {:.0} | {:.2} | {} | {} | {} | {} / {} / {} |\n",
             r.perturbation.offset_m * 1e3,

@@ -197,10 +197,8 @@ pub fn run<T: nestdex_copilot::Tasks>(
             ],
             std::slice::from_ref(&demos),
         )?;
-        let inner = layout.inner(skill);
         let (preset, steps, h, hh) = &plan.inner;
-        r.stage(
-            &format!("train-inner-{skill}"),
+        let train_inner = |out: &PathBuf, history: usize, horizon: usize| {
             vec![
                 s("train-inner"),
                 s("--dataset"),
@@ -208,18 +206,23 @@ pub fn run<T: nestdex_copilot::Tasks>(
                 s("--skill"),
                 s(skill),
                 s("--out"),
-                path_str(&inner),
+                path_str(out),
                 s("--preset"),
                 s(preset),
                 s("--steps"),
                 s(steps),
                 s("--history"),
-                s(h),
+                s(history),
                 s("--horizon"),
-                s(hh),
+                s(horizon),
                 s("--seed"),
                 seed.clone(),
-            ],
+            ]
+        };
+        let inner = layout.inner(skill);
+        r.stage(
+            &format!("train-inner-{skill}"),
+            train_inner(&inner, *h, *hh),
             std::slice::from_ref(&inner),
         )?;
         // Q4 compares the grasp policy's ensembling at the plan's horizon and a short one.
@@ -228,25 +231,7 @@ pub fn run<T: nestdex_copilot::Tasks>(
             let inner_short = layout.inner_at(skill, short);
             r.stage(
                 &format!("train-inner-{skill}-h{short}"),
-                vec![
-                    s("train-inner"),
-                    s("--dataset"),
-                    path_str(&demos),
-                    s("--skill"),
-                    s(skill),
-                    s("--out"),
-                    path_str(&inner_short),
-                    s("--preset"),
-                    s(preset),
-                    s("--steps"),
-                    s(steps),
-                    s("--history"),
-                    s(short),
-                    s("--horizon"),
-                    s(short),
-                    s("--seed"),
-                    seed.clone(),
-                ],
+                train_inner(&inner_short, short, short),
                 std::slice::from_ref(&inner_short),
             )?;
         }

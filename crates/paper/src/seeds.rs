@@ -171,6 +171,14 @@ impl Table {
     }
 }
 
+/// median(a) / median(b) (`None` when either is empty or the denominator is not positive).
+fn median_ratio(a: &[f64], b: &[f64]) -> Option<f64> {
+    match (median(a), median(b)) {
+        (Ok(x), Ok(y)) if y > 0.0 => Some(x / y),
+        _ => None,
+    }
+}
+
 /// Adds successes and trials to the pooled count `name`.
 fn pool(counts: &mut BTreeMap<String, [(u64, u64); 2]>, name: String, side: usize, s: u64, n: u64) {
     let c = counts.entry(name).or_default();
@@ -263,10 +271,7 @@ pub fn aggregate(dirs: &[PathBuf]) -> Result<SeedSummary> {
                     .collect()
             };
             let (f, tm) = (jerk("first"), jerk("temporal"));
-            let ratio = match (median(&f), median(&tm)) {
-                (Ok(a), Ok(b)) if b > 0.0 => Some(a / b),
-                _ => None,
-            };
+            let ratio = median_ratio(&f, &tm);
             t.put(
                 "q4 no-ensemble / temporal P95 jerk (executed, 0.21 s), median ratio".into(),
                 i,
@@ -304,10 +309,7 @@ pub fn aggregate(dirs: &[PathBuf]) -> Result<SeedSummary> {
         .collect();
     let pooled_jerk = (!first_jerk.is_empty() && !temporal_jerk.is_empty()).then(|| PooledJerk {
         trials: (first_jerk.len(), temporal_jerk.len()),
-        median_ratio: match (median(&first_jerk), median(&temporal_jerk)) {
-            (Ok(a), Ok(b)) if b > 0.0 => Some(a / b),
-            _ => None,
-        },
+        median_ratio: median_ratio(&first_jerk, &temporal_jerk),
         mann_whitney_p: mann_whitney_u(&first_jerk, &temporal_jerk)
             .ok()
             .map(|r| r.p),
