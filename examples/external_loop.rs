@@ -10,7 +10,7 @@
 //!
 //! The robot node here drives the embedded simulator (the bottle grasp), so the recorded
 //! episode can be compared with [`Copilot::run_episode`] on the same scene: they are equal
-//! (`tests/external_loop.rs`).
+//! (`tests/integration/external_loop.rs`).
 //!
 //! Run: `cargo run --release --example external_loop [-- --seed N --fast]` (`--fast`: step as
 //! fast as the robot node answers instead of at 100 Hz).

@@ -240,6 +240,11 @@ pub struct OuterConfig {
     /// this field existed read all).
     #[serde(default = "StateFeatures::legacy")]
     pub state_features: StateFeatures,
+    /// Values of privileged scene state (an episode's `scene_state` metadata) appended to
+    /// each pair's state after its robot-state features: an oracle policy; `state_dim`
+    /// counts them. 0 (checkpoints written before this field existed): none.
+    #[serde(default)]
+    pub scene_state: usize,
 }
 
 /// How an outer policy expresses its arm commands.

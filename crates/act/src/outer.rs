@@ -178,6 +178,11 @@ pub struct OuterOptions<'a> {
     /// Which robot-state features the policy reads (by default arm and hand positions:
     /// [`StateFeatures`]).
     pub state_features: StateFeatures,
+    /// Also read each episode's privileged scene state ([`Episode::scene_state`], the same
+    /// length in every training and held-out episode), appended to every pair's state: an
+    /// oracle policy, which needs the scene state at run time too
+    /// ([`OuterPolicy::set_scene_state`]).
+    pub scene_state: bool,
 }
 
 /// The largest [`OuterOptions::image_shift`] (pixels).
@@ -188,6 +193,36 @@ pub const MAX_IMAGE_SHIFT: usize = 16;
 struct SampleSet<'a> {
     samples: OuterSamples<'a>,
     latents: Option<Vec<Vec<Vec<f32>>>>,
+    /// Each episode's privileged scene state (empty rows when the policy reads none).
+    scene: Vec<Vec<f32>>,
+}
+
+/// Every episode's scene state ([`Episode::scene_state`]), which must be present and of one
+/// length; `what` names the set in errors.
+fn scene_states(episodes: &[Episode], what: &str) -> Result<Vec<Vec<f32>>> {
+    let mut out: Vec<Vec<f32>> = Vec::with_capacity(episodes.len());
+    for (e, ep) in episodes.iter().enumerate() {
+        let Some(v) = ep.scene_state()? else {
+            return Err(Error::Config(format!(
+                "{what} episode {e} records no scene state (the '{}' metadata): record the demonstrations on a platform that gives one",
+                nestdex_data::META_SCENE_STATE
+            )));
+        };
+        if let Some(first) = out.first()
+            && first.len() != v.len()
+        {
+            return Err(Error::Config(format!(
+                "{what} episode {e} records {} scene-state values, episode 0 {}",
+                v.len(),
+                first.len()
+            )));
+        }
+        out.push(v.iter().map(|&x| x as f32).collect());
+    }
+    if out.first().is_some_and(|v| v.is_empty()) {
+        return Err(Error::Config(format!("{what}: the scene state is empty")));
+    }
+    Ok(out)
 }
 
 impl<'a> SampleSet<'a> {
@@ -196,8 +231,13 @@ impl<'a> SampleSet<'a> {
         description: &DatasetDescription,
         horizon: usize,
         codec: Option<&dyn ActionCodec>,
+        scene: Option<&str>,
     ) -> Result<Self> {
         let samples = OuterSamples::new(episodes, description, horizon)?;
+        let scene = match scene {
+            Some(what) => scene_states(episodes, what)?,
+            None => vec![Vec::new(); episodes.len()],
+        };
         let latents = match codec {
             None => None,
             Some(c) => {
@@ -231,7 +271,11 @@ impl<'a> SampleSet<'a> {
                 Some(all)
             }
         };
-        Ok(SampleSet { samples, latents })
+        Ok(SampleSet {
+            samples,
+            latents,
+            scene,
+        })
     }
 }
 
@@ -252,6 +296,8 @@ struct Assembler<'c> {
     state_dim: usize,
     /// The columns of the recorded state the policy reads ([`StateFeatures`]), over all pairs.
     state_cols: Vec<usize>,
+    /// Scene-state values appended to each pair's features.
+    scene: usize,
     ncam: usize,
     image: (usize, usize),
     device: Device,
@@ -317,27 +363,42 @@ impl Assembler<'_> {
         Ok(())
     }
 
-    /// The policy's state features of a recorded state `full`, into `out`.
-    fn select(&self, full: &[f32], out: &mut [f32]) {
-        for (o, &c) in out.iter_mut().zip(&self.state_cols) {
-            *o = full[c];
+    /// Length of the policy's state over all pairs.
+    fn policy_state_len(&self) -> usize {
+        self.state_cols.len() + self.pairs * self.scene
+    }
+
+    /// The policy's state of sample `i` into `out`: per pair, its features of the recorded
+    /// state `full`, then the episode's scene state.
+    fn select(&self, set: &SampleSet<'_>, i: usize, full: &[f32], out: &mut [f32]) -> Result<()> {
+        let (e, _) = set.samples.sample(i)?;
+        let scene = &set.scene[e];
+        let per_pair = self.state_cols.len() / self.pairs;
+        let width = per_pair + self.scene;
+        for p in 0..self.pairs {
+            let row = &mut out[p * width..(p + 1) * width];
+            for (o, &c) in row.iter_mut().zip(&self.state_cols[p * per_pair..]) {
+                *o = full[c];
+            }
+            row[per_pair..].copy_from_slice(scene);
         }
+        Ok(())
     }
 
     /// Normalisation statistics over states and (valid) action rows.
     fn stats(&self, set: &SampleSet<'_>) -> Result<(NormStats, NormStats)> {
         let samples = &set.samples;
         let row_len = self.row_len();
-        let mut acc_s = NormAccumulator::new(self.state_cols.len())?;
+        let mut acc_s = NormAccumulator::new(self.policy_state_len())?;
         let mut acc_a = NormAccumulator::new(row_len)?;
         let mut full = vec![0f32; self.state_dim];
-        let mut st = vec![0f32; self.state_cols.len()];
+        let mut st = vec![0f32; self.policy_state_len()];
         let mut acts = vec![0f32; self.horizon * row_len];
         let mut mask = vec![0f32; self.horizon];
         let stride = (samples.len() / 2000).max(1);
         for i in (0..samples.len()).step_by(stride) {
             samples.fill_state(i, &mut full)?;
-            self.select(&full, &mut st);
+            self.select(set, i, &full, &mut st)?;
             acc_s.push_f32(&st)?;
             self.actions(set, i, &mut acts, &mut mask)?;
             for (k, m) in mask.iter().enumerate() {
@@ -364,7 +425,7 @@ impl Assembler<'_> {
         let (h_img, w_img) = self.image;
         let (ncam, state_dim, horizon, row_len) = (
             self.ncam,
-            self.state_cols.len(),
+            self.policy_state_len(),
             self.horizon,
             self.row_len(),
         );
@@ -409,7 +470,7 @@ impl Assembler<'_> {
                 }
             }
             samples.fill_state(i, &mut full)?;
-            self.select(&full, &mut st);
+            self.select(set, i, &full, &mut st)?;
             s_stats.normalize_f32(&mut st)?;
             states.extend_from_slice(&st);
             self.actions(set, i, &mut acts, &mut mask)?;
@@ -586,7 +647,8 @@ fn train_outer_impl(
             "image shift augmentation needs pixels; a frozen encoder's cached tokens cannot be shifted".into(),
         ));
     }
-    let set = SampleSet::new(episodes, description, horizon, codec)?;
+    let scene_of = |what| options.scene_state.then_some(what);
+    let set = SampleSet::new(episodes, description, horizon, codec, scene_of("training"))?;
     let samples = &set.samples;
     if samples.is_empty() {
         return Err(Error::Insufficient(
@@ -602,7 +664,19 @@ fn train_outer_impl(
                     .into(),
             ));
         }
-        let h = SampleSet::new(options.held_out, description, horizon, codec)?;
+        let h = SampleSet::new(
+            options.held_out,
+            description,
+            horizon,
+            codec,
+            scene_of("held-out"),
+        )?;
+        if h.scene.first().map(Vec::len) != set.scene.first().map(Vec::len) {
+            return Err(Error::Config(
+                "the held-out episodes record a scene state of another length than the training episodes"
+                    .into(),
+            ));
+        }
         if h.samples.is_empty() {
             return Err(Error::Insufficient(
                 "the held-out demonstrations hold no outer-policy sample".into(),
@@ -674,17 +748,19 @@ fn train_outer_impl(
                 .map(move |c| p * 2 * (arm_dof + hand_dof) + c)
         })
         .collect();
+    let scene = set.scene.first().map_or(0, Vec::len);
     let config = OuterConfig {
         transformer: transformer.clone(),
         horizon,
         pairs,
-        state_dim: per_pair.len(),
+        state_dim: per_pair.len() + scene,
         action_dim: act_per_pair,
         vision,
         cameras: cameras.len(),
         frozen: frozen.clone(),
         arm_actions: options.arm_actions,
         state_features: options.state_features,
+        scene_state: scene,
     };
     let asm = Assembler {
         caches,
@@ -698,6 +774,7 @@ fn train_outer_impl(
         hand_act,
         state_dim,
         state_cols,
+        scene,
         ncam: cameras.len(),
         image: config.vision.image_size,
         device: device.clone(),
@@ -835,6 +912,8 @@ pub struct OuterPolicy {
     encoder: Option<std::cell::RefCell<Box<dyn CacheableEncoder>>>,
     /// The last frames seen and their conv-encoder tokens.
     image_cache: std::cell::RefCell<Option<(Vec<u8>, Tensor)>>,
+    /// The privileged scene state an oracle policy reads ([`OuterPolicy::set_scene_state`]).
+    scene_state: Option<Vec<f32>>,
 }
 
 impl std::fmt::Debug for OuterPolicy {
@@ -899,14 +978,15 @@ impl OuterPolicy {
             .state_features
             .columns(checkpoint.arm_dof, checkpoint.hand_dof)
             .len();
-        if c.state_dim != features {
+        if c.state_dim != features + c.scene_state {
             return Err(Error::Config(format!(
-                "outer policy {}: state_dim {} does not match its state features '{}' of a {}-joint arm and a {}-joint hand ({features} values)",
+                "outer policy {}: state_dim {} does not match its state features '{}' of a {}-joint arm and a {}-joint hand ({features} values) and {} scene-state values",
                 dir.display(),
                 c.state_dim,
                 c.state_features.name(),
                 checkpoint.arm_dof,
-                checkpoint.hand_dof
+                checkpoint.hand_dof,
+                c.scene_state
             )));
         }
         let ck = nestdex_nn::Checkpoint::open(dir)?;
@@ -926,7 +1006,37 @@ impl OuterPolicy {
             dir: dir.to_path_buf(),
             encoder: None,
             image_cache: std::cell::RefCell::new(None),
+            scene_state: None,
         })
+    }
+
+    /// How many privileged scene-state values the policy reads (0: none; an oracle policy
+    /// trained with [`OuterOptions::scene_state`] reads its platform's).
+    pub fn scene_state_dim(&self) -> usize {
+        self.checkpoint.model.scene_state
+    }
+
+    /// Sets the scene state of the episode about to run (the platform's, as the training
+    /// episodes recorded it; `None` clears it). A policy that reads none refuses one, and an
+    /// oracle policy refuses a state of another length or with a non-finite value.
+    pub fn set_scene_state(&mut self, state: Option<&[f64]>) -> Result<()> {
+        let want = self.scene_state_dim();
+        self.scene_state = match state {
+            None => None,
+            Some(v) if v.len() != want => {
+                return Err(Error::Observation(format!(
+                    "the policy reads {want} scene-state values, got {}",
+                    v.len()
+                )));
+            }
+            Some(v) if v.iter().any(|x| !x.is_finite()) => {
+                return Err(Error::Observation(
+                    "the scene state holds a non-finite value".into(),
+                ));
+            }
+            Some(v) => Some(v.iter().map(|&x| x as f32).collect()),
+        };
+        Ok(())
     }
 
     /// The stored checkpoint description.
@@ -964,9 +1074,20 @@ impl OuterPolicy {
             )));
         }
         let columns = c.state_features.columns(arm_dof, hand_dof);
-        let mut st: Vec<f32> = (0..c.pairs)
-            .flat_map(|p| columns.iter().map(move |&k| state[p * full + k] as f32))
-            .collect();
+        let scene: &[f32] = match (&self.scene_state, c.scene_state) {
+            (_, 0) => &[],
+            (Some(v), _) => v,
+            (None, k) => {
+                return Err(Error::Observation(format!(
+                    "the policy reads {k} privileged scene-state values: set them for the episode first (OuterPolicy::set_scene_state)"
+                )));
+            }
+        };
+        let mut st: Vec<f32> = Vec::with_capacity(c.pairs * c.state_dim);
+        for p in 0..c.pairs {
+            st.extend(columns.iter().map(|&k| state[p * full + k] as f32));
+            st.extend_from_slice(scene);
+        }
         self.s_stats.normalize_f32(&mut st)?;
         let images = match (&c.frozen, &self.encoder) {
             (Some(f), Some(encoder)) => {

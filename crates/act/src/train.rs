@@ -218,6 +218,9 @@ where
 /// the cores: a program that trains this way should set `CANDLE_NUM_THREADS=1` before its first
 /// tensor operation (the `nestdex` command does for its training subcommands; on two cores the
 /// tiny outer policy then trains 1.4–1.7× faster on two threads than on one).
+///
+/// Before the first step it calls [`nestdex_nn::reuse_freed_buffers`], so that the C
+/// allocator keeps the buffers candle frees every step instead of faulting them in again.
 pub fn run_monitored<I>(
     l: &Loop<'_>,
     opt: &mut AdamW,
@@ -242,6 +245,7 @@ where
     if samples == 0 {
         return Err(Error::Insufficient(format!("{what}: no training samples")));
     }
+    nestdex_nn::reuse_freed_buffers();
     let on_cpu = varmap
         .all_vars()
         .first()

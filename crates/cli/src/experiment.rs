@@ -51,6 +51,10 @@ pub struct DiagnosticsArgs {
     /// step limit, which reported diagnostics keep).
     #[arg(long)]
     max_steps: Option<usize>,
+    /// Leave out the oracle variants (each copilot policy trained again with the simulator's
+    /// object placements in its state, then rolled out).
+    #[arg(long)]
+    no_oracle: bool,
 }
 
 /// Arguments of `nestdex experiment q4-perturbation`.
@@ -146,6 +150,7 @@ pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
             &DiagnosticsSpec {
                 rollouts: a.rollouts,
                 max_steps: a.max_steps,
+                oracle: !a.no_oracle,
             },
             &mut InProcess,
             &SimTasks,

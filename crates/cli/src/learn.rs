@@ -175,6 +175,10 @@ pub struct TrainOuterArgs {
     /// or `all` (arm q, arm effort, hand q, hand effort).
     #[arg(long, value_enum, default_value = "positions")]
     state_features: StateFeaturesChoice,
+    /// Also read each demonstration's privileged scene state (its `scene_state` metadata, the
+    /// simulator's object placements): an oracle policy, for the autonomy diagnostics.
+    #[arg(long)]
+    scene_state: bool,
     #[command(flatten)]
     common: CommonTrain,
 }
@@ -264,6 +268,7 @@ impl TrainOuterArgs {
             snapshots: self.snapshots.clone(),
             image_shift: self.image_shift,
             state_features: name(&self.state_features),
+            scene_state: self.scene_state,
             common: self.common.spec(),
         }
     }

@@ -171,6 +171,9 @@ fn main() {
             | Command::Pipeline(_)
             | Command::Experiment(_)
     );
+    // Every command runs candle models or large buffers: freed buffers are kept for reuse
+    // instead of being returned to the kernel and faulted in again (nestdex_nn::memory).
+    nestdex_nn::reuse_freed_buffers();
     let runs = trains || matches!(cli.command, Command::Collect(_) | Command::Rollout(_));
     if runs && let Err(e) = interrupt::install() {
         eprintln!("warning: Ctrl-C cannot be handled cleanly here ({e})");

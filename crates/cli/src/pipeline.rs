@@ -24,6 +24,10 @@ pub struct PipelineArgs {
     /// --quick: every task at the tiny sizes).
     #[arg(long)]
     full: bool,
+    /// Only these tasks (comma-separated names) at the plan's sizes: each gets the stages it
+    /// gets in a --full run, with the skills these tasks use.
+    #[arg(long, value_delimiter = ',')]
+    tasks: Vec<String>,
     /// Seed of the demonstrations, the scenes and the training.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -45,6 +49,7 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
         out: a.out,
         quick: a.quick,
         full: a.full,
+        tasks: a.tasks,
         seed: a.seed,
         fresh: a.fresh,
         quiet: a.quiet,

@@ -42,6 +42,10 @@ use crate::{
 /// names the scene it was made on).
 pub const META_SCENE_SEED: &str = "scene_seed";
 
+/// Episode metadata key: the scene's privileged state as its episode began
+/// ([`Platform::scene_state`]; read it back with [`Episode::scene_state`]).
+pub use nestdex_data::META_SCENE_STATE;
+
 /// Episode metadata key: the diagnosed failure mode (`none` for a success), beside the
 /// diagnosis's measures.
 pub const META_FAILURE: &str = "failure";
@@ -198,6 +202,15 @@ pub trait Platform: DeviceFactory + TaskJudge<Self::Arm, Self::Hand> {
         let _ = hand_noise;
         None
     }
+    /// The current episode's scene as it was drawn, in numbers the robot's sensors do not
+    /// give it (privileged: a simulator's object placements, a motion-capture measurement of
+    /// a real cell): asked after the episode's devices are made. Recorded with the episode
+    /// ([`META_SCENE_STATE`]) and offered to a rollout's driver
+    /// ([`RolloutDriver::scene_state`]), so that an oracle policy can be trained and run on
+    /// it. `None` (the default): the platform gives none.
+    fn scene_state(&self) -> Option<Vec<f64>> {
+        None
+    }
 }
 
 /// The operator's own hand as the robot hand's command source (the direct-teleoperation
@@ -296,6 +309,9 @@ impl<P: Platform> Platform for FaultyFactory<P> {
     }
     fn operator_hands(&self, hand_noise: f64) -> Option<Box<dyn OperatorHands>> {
         self.inner().operator_hands(hand_noise)
+    }
+    fn scene_state(&self) -> Option<Vec<f64>> {
+        self.inner().scene_state()
     }
 }
 
@@ -754,6 +770,12 @@ pub trait RolloutDriver {
     ) -> Result<(Self::Policy, EnsembleMode), BoxError>;
     /// The action codec of pair `pair` (hand actions → hand commands of `hand_dof` joints).
     fn codec(&mut self, pair: usize, hand_dof: usize) -> Result<Box<dyn ActionCodec>, BoxError>;
+    /// The privileged scene state of rollout `episode` ([`Platform::scene_state`]), given
+    /// before [`RolloutDriver::policy`] where the platform has one; by default ignored.
+    fn scene_state(&mut self, episode: usize, state: &[f64]) -> Result<(), BoxError> {
+        let _ = (episode, state);
+        Ok(())
+    }
     /// The policy after a rollout, for the next one.
     fn give_back(&mut self, policy: Self::Policy);
     /// Rollout `episode` ended: its recording (labelled with the task and the scene seed;
@@ -786,6 +808,9 @@ pub fn run_rollouts<P: Platform, D: RolloutDriver>(
             .iter()
             .map(|d| (d.arm.dof(), d.hand.dof()))
             .collect();
+        if let Some(state) = platform.scene_state() {
+            driver.scene_state(e, &state).map_err(RunError::Driver)?;
+        }
         let (policy, mode) = driver.policy(e, &dofs).map_err(RunError::Driver)?;
         let mut setups = Vec::new();
         for (k, d) in devices.iter_mut().enumerate() {
@@ -853,6 +878,11 @@ fn finish<P: Platform>(
     episode
         .metadata
         .insert(META_SCENE_SEED.into(), scene.to_string());
+    if let Some(state) = platform.scene_state() {
+        episode
+            .set_scene_state(&state)
+            .map_err(|e| RunError::Setup(format!("the platform's scene state: {e}")))?;
+    }
     // A fault before the first step leaves nothing to record; its reason is in the summary.
     let recording = (!episode.is_empty()).then_some(episode);
     on_episode(e, recording, &attempt).map_err(RunError::Driver)?;

@@ -15,6 +15,10 @@ pub const META_TASK: &str = "task";
 pub const META_FAULT_REASON: &str = "fault_reason";
 /// Conventional metadata key: who teleoperated.
 pub const META_OPERATOR: &str = "operator";
+/// Conventional metadata key: privileged numbers about the episode's scene as it began (a
+/// simulator's object placements; what an oracle policy may read), a JSON array of finite
+/// numbers. Read it with [`Episode::scene_state`].
+pub const META_SCENE_STATE: &str = "scene_state";
 
 /// What happened at an [`Event`]. Built-in kinds have fixed codes (see [`EventKind::code`]);
 /// anything else is [`EventKind::Other`], stored with a code ≥ [`EventKind::OTHER_BASE`] and a
@@ -322,6 +326,60 @@ impl Episode {
             cameras: BTreeMap::new(),
             metadata: BTreeMap::new(),
         }
+    }
+
+    /// The episode's [`META_SCENE_STATE`]: `None` when it has none; an
+    /// [`Error::Invalid`] naming the entry when it is not a JSON array of finite numbers.
+    ///
+    /// ```
+    /// use nestdex_data::{Episode, Signal};
+    /// let mut ep = Episode::skill_demo(vec![0.0], Signal::zeros(1, 2), Signal::zeros(1, 2));
+    /// assert_eq!(ep.scene_state()?, None);
+    /// ep.set_scene_state(&[0.4, -0.01, 0.09, 1.02])?;
+    /// assert_eq!(ep.scene_state()?, Some(vec![0.4, -0.01, 0.09, 1.02]));
+    /// assert!(ep.set_scene_state(&[f64::NAN]).is_err());
+    /// ep.metadata.insert("scene_state".into(), "[0.4, \"x\"]".into());
+    /// assert!(ep.scene_state().unwrap_err().to_string().contains("scene_state"));
+    /// # Ok::<(), nestdex_data::Error>(())
+    /// ```
+    pub fn scene_state(&self) -> Result<Option<Vec<f64>>> {
+        let Some(text) = self.metadata.get(META_SCENE_STATE) else {
+            return Ok(None);
+        };
+        let bad = |reason: String| {
+            Error::invalid(
+                "episode metadata",
+                format!("__metadata__.{META_SCENE_STATE}"),
+                reason,
+            )
+        };
+        let values: Vec<f64> =
+            serde_json::from_str(text).map_err(|e| bad(format!("'{text}': {e}")))?;
+        if let Some(v) = values.iter().find(|v| !v.is_finite()) {
+            return Err(bad(format!("holds {v}")));
+        }
+        Ok(Some(values))
+    }
+
+    /// Records `state` as the episode's [`META_SCENE_STATE`] (what [`Episode::scene_state`]
+    /// reads back); a non-finite value is an [`Error::Invalid`] and records nothing.
+    pub fn set_scene_state(&mut self, state: &[f64]) -> Result<()> {
+        if let Some(v) = state.iter().find(|v| !v.is_finite()) {
+            return Err(Error::invalid(
+                "episode metadata",
+                format!("__metadata__.{META_SCENE_STATE}"),
+                format!("holds {v}"),
+            ));
+        }
+        let text = serde_json::to_string(state).map_err(|e| {
+            Error::invalid(
+                "episode metadata",
+                format!("__metadata__.{META_SCENE_STATE}"),
+                e.to_string(),
+            )
+        })?;
+        self.metadata.insert(META_SCENE_STATE.into(), text);
+        Ok(())
     }
 
     /// Number of control steps T.

@@ -67,8 +67,8 @@ pub mod signal;
 pub use dataset::{DATASET_FILE, Dataset, DatasetInfo, episode_file_name, parse_episode_file_name};
 pub use description::{CameraDescription, DatasetDescription, PairDescription, SCHEMA_VERSION};
 pub use episode::{
-    CameraFrames, Episode, Event, EventKind, META_FAULT_REASON, META_OPERATOR, META_TASK,
-    PairRecord,
+    CameraFrames, Episode, Event, EventKind, META_FAULT_REASON, META_OPERATOR, META_SCENE_STATE,
+    META_TASK, PairRecord,
 };
 pub use error::{Error, Result};
 pub use format::names;

@@ -1,6 +1,6 @@
 //! Significance tests: Fisher's exact test on two success counts and the Mann–Whitney U test.
 //!
-//! Both mirror scipy (checked against scipy 1.17.1 in `tests/scipy_reference.rs`):
+//! Both mirror scipy (checked against scipy 1.17.1 in `tests/integration/scipy_reference.rs`):
 //!
 //! * [`fisher_exact`] is `scipy.stats.fisher_exact(table)` two-sided on the table
 //!   `[[a_succ, a_fail], [b_succ, b_fail]]`: the sum of the hypergeometric probabilities of all

@@ -25,7 +25,7 @@
 //! [`wilson_interval`] (and [`success_interval`], which bundles it with the rate) is the Wilson
 //! score interval of a success proportion, as
 //! `statsmodels.stats.proportion.proportion_confint(count, nobs, alpha, method='wilson')`
-//! computes it (checked against statsmodels 0.15.0 in `tests/statsmodels_reference.rs`):
+//! computes it (checked against statsmodels 0.15.0 in `tests/integration/statsmodels_reference.rs`):
 //!
 //! ```
 //! use nestdex_eval::success::wilson_interval;

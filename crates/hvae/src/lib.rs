@@ -261,7 +261,8 @@ impl Hvae {
 
     /// [`Hvae::train`], watching `stop`: once it is requested, training ends after the
     /// current epoch and the model trained so far is returned ([`HvaeReport::interrupted`];
-    /// [`Hvae::save`] records the epochs done as the checkpoint's step).
+    /// [`Hvae::save`] records the epochs done as the checkpoint's step). Like the policies'
+    /// training loops, it first calls [`nestdex_nn::reuse_freed_buffers`].
     pub fn train_with(
         commands: &[f64],
         config: &HvaeConfig,
@@ -270,6 +271,7 @@ impl Hvae {
         stop: Option<&nestdex_core::StopFlag>,
     ) -> Result<(Self, HvaeReport)> {
         config.validate()?;
+        nestdex_nn::reuse_freed_buffers();
         let d = config.command_dim;
         if !commands.len().is_multiple_of(d) || commands.is_empty() {
             return Err(Error::Invalid(format!(

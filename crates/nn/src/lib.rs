@@ -37,6 +37,7 @@ mod error;
 mod init;
 mod layers;
 mod manifest;
+mod memory;
 mod optim;
 mod progress;
 
@@ -55,5 +56,6 @@ pub use manifest::{
     Checkpoint, CheckpointWriter, MANIFEST_FILE, MANIFEST_FORMAT, Manifest, ManifestEntry,
     RealStorage, Storage, read_manifest,
 };
+pub use memory::{MMAP_THRESHOLD, TRIM_THRESHOLD, reuse_freed_buffers};
 pub use optim::{AdamW, AdamWConfig, LrSchedule, StepInfo, params_without_gradient};
 pub use progress::{CountProgress, TrainProgress};

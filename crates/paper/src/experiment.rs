@@ -59,6 +59,10 @@ pub struct DiagnosticsSpec {
     pub rollouts: usize,
     /// Cut each rollout after this many steps (quick checks only).
     pub max_steps: Option<usize>,
+    /// Also train each copilot variant again with the privileged scene state appended to its
+    /// state (an oracle: `train-outer --scene-state`, otherwise the pipeline's command line)
+    /// and roll it out on the rollout scenes.
+    pub oracle: bool,
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -2269,6 +2273,27 @@ pub struct PolicyCurves {
     pub held_out: Vec<HeldOutLoss>,
     /// Rollout success at each kept step count.
     pub success_by_steps: Vec<SuccessAtSteps>,
+    /// The same training with the privileged scene state appended to the policy's state
+    /// (`None`: not asked for, or the demonstrations record no scene state).
+    pub oracle: Option<OracleRun>,
+}
+
+/// The oracle variant of one policy: trained on the same demonstrations with the same
+/// command line plus `--scene-state`, rolled out on the rollout scenes.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct OracleRun {
+    /// The training command.
+    pub command: String,
+    /// Training steps.
+    pub steps: usize,
+    /// The step its held-out loss converged at.
+    pub converged_at: Option<usize>,
+    /// Its last held-out loss.
+    pub held_out_last: Option<HeldOutLoss>,
+    /// Successful rollouts.
+    pub successes: u64,
+    /// Rollouts.
+    pub rollouts: u64,
 }
 
 /// Rollout success after some training steps.
@@ -2565,6 +2590,58 @@ pub fn autonomy_diagnostics<T: Tasks>(
                 .into_iter()
                 .filter(|e| e.success == Some(true))
                 .collect();
+            // Perception or control: the same training with the scene's true state given.
+            let oracle = if !a.oracle {
+                None
+            } else if demos
+                .iter()
+                .any(|e| !e.metadata.contains_key(nestdex_data::META_SCENE_STATE))
+            {
+                md.push_str(&format!(
+                    "| {} with the scene state (oracle) | not run: the demonstrations record no scene state | | |\n",
+                    v.label()
+                ));
+                None
+            } else {
+                let oracle_dir = dir.join(task).join(v.name()).join("oracle-policy");
+                let mut args =
+                    crate::pipeline::outer_training_args(&plan, layout, task, v, &oracle_dir);
+                if let Some(k) = args.iter().position(|x| x == "--snapshots") {
+                    args.drain(k..k + 2);
+                }
+                args.extend([s("--scene-state"), s("--quiet")]);
+                let trained = commands.run(&args)?;
+                let rollout_args = {
+                    let mut r = base(&oracle_dir, "oracle");
+                    r.extend([
+                        s("--episodes"),
+                        n.to_string(),
+                        s("--seed"),
+                        rollout_seed.clone(),
+                    ]);
+                    r
+                };
+                let (ok, m) = diag_rollouts(
+                    commands,
+                    quiet(rollout_args),
+                    &format!(
+                        "{} with the scene state (oracle), rollout scenes",
+                        v.label()
+                    ),
+                    &mut rows,
+                    &mut md,
+                )?;
+                let out: TrainedRecord =
+                    serde_json::from_value(trained.json.clone()).unwrap_or_default();
+                Some(OracleRun {
+                    command: format!("nestdex {}", args.join(" ")),
+                    steps: out.steps,
+                    converged_at: out.converged_at,
+                    held_out_last: out.held_out.last().copied(),
+                    successes: ok,
+                    rollouts: m,
+                })
+            };
             let final_dir = dir
                 .join(task)
                 .join(v.name())
@@ -2582,6 +2659,7 @@ pub fn autonomy_diagnostics<T: Tasks>(
                 train_loss: out.losses,
                 held_out: out.held_out,
                 success_by_steps: by_steps,
+                oracle,
             });
         }
         md.push_str("\n| policy | steps | final train loss | held-out loss: first → min → last | held-out arm / hand error (last) | held-out hand command error, rad (last) |\n|---|---:|---:|---|---|---:|\n");
@@ -2604,6 +2682,23 @@ pub fn autonomy_diagnostics<T: Tasks>(
                 held.last()
                     .map_or("n/a".into(), |l| format!("{:.4}", l.hand_joint))
             ));
+        }
+        for c in &curves {
+            if let Some(o) = &c.oracle {
+                md.push_str(&format!(
+                    "| {} with the scene state (oracle) | {}{} | | {} | {} | {} |\n",
+                    c.policy,
+                    o.steps,
+                    o.converged_at
+                        .map_or(String::new(), |s| format!(" (converged at {s})")),
+                    o.held_out_last
+                        .map_or("n/a".into(), |l| format!("last {:.4}", l.loss)),
+                    o.held_out_last
+                        .map_or("n/a".into(), |l| format!("{:.4} / {:.4}", l.arm, l.hand)),
+                    o.held_out_last
+                        .map_or("n/a".into(), |l| format!("{:.4}", l.hand_joint))
+                ));
+            }
         }
         if !shifts.is_empty() {
             md.push_str("\nRobot states met in the rollouts (the final policy, rollout scenes) against the training demonstrations: per feature group of pair 0, the 99th percentile over steps of the largest |z| (each feature standardised by the demonstrations' mean and spread).\n\n| policy | group | demonstrations | rollouts |\n|---|---|---:|---:|\n");

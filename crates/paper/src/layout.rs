@@ -55,11 +55,32 @@ impl Plan {
     /// of `catalog`: every task under `full`, else the first (the simulator's: the bottle
     /// grasp); the skills are those the tasks use, in order of first use.
     pub fn new<T: Tasks>(quick: bool, full: bool, seed: u64, catalog: &T) -> Result<Self> {
+        Self::for_tasks(quick, full, seed, catalog, &[])
+    }
+
+    /// [`Plan::new`] on the tasks named in `only` (in the catalogue's order; empty: the
+    /// plan's own), each known to `catalog` — an unknown name is a usage error listing the
+    /// known ones.
+    pub fn for_tasks<T: Tasks>(
+        quick: bool,
+        full: bool,
+        seed: u64,
+        catalog: &T,
+        only: &[String],
+    ) -> Result<Self> {
         let mut tasks = catalog.names();
         if tasks.is_empty() {
             return fail("the platform has no tasks to plan");
         }
-        if !full {
+        if let Some(unknown) = only.iter().find(|t| !tasks.contains(t)) {
+            return Err(Error::Usage(format!(
+                "--tasks: unknown task '{unknown}' (known: {})",
+                tasks.join(", ")
+            )));
+        }
+        if !only.is_empty() {
+            tasks.retain(|t| only.contains(t));
+        } else if !full {
             tasks.truncate(1);
         }
         let mut skills: Vec<String> = Vec::new();

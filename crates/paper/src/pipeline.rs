@@ -31,6 +31,10 @@ pub struct PipelineSpec {
     pub quick: bool,
     /// Every task and Q6.
     pub full: bool,
+    /// Only these tasks, by name, at the plan's sizes (empty: the plan's tasks: the first, or
+    /// every one under `full`): each task gets the stages and sizes it gets in a run of every
+    /// task, with the skills those tasks use.
+    pub tasks: Vec<String>,
     /// Seed of the demonstrations, the scenes and the training.
     pub seed: u64,
     /// Delete an earlier run in `out` first instead of resuming it.
@@ -126,6 +130,58 @@ impl Runner<'_> {
     }
 }
 
+/// The `nestdex train-outer` command line of the pipeline's stage that trains `variant` of
+/// `task` (the plan's sizes, held-out set and seed), writing to `out`: the autonomy
+/// diagnostics train their oracle variant with the same one.
+pub fn outer_training_args(
+    plan: &Plan,
+    layout: &Layout,
+    task: &str,
+    variant: Variant,
+    out: &std::path::Path,
+) -> Vec<String> {
+    let (preset, steps, batch, horizon) = &plan.outer;
+    let mut args = vec![
+        s("train-outer"),
+        s("--dataset"),
+        path_str(&layout.collection(task, variant == Variant::Baseline)),
+        s("--out"),
+        path_str(out),
+        s("--preset"),
+        s(preset),
+        s("--steps"),
+        s(steps),
+        s("--batch"),
+        s(batch),
+        s("--horizon"),
+        s(horizon),
+        s("--held-out"),
+        path_str(&layout.held_out(task)),
+        s("--until-converged"),
+        s(plan.outer_min_steps),
+        s("--eval-every"),
+        s(plan.eval_every),
+        // Data-parallel over every core (docs/benchmarks.md).
+        s("--threads"),
+        s(0),
+        // Arm and hand positions (docs/benchmarks.md: arm efforts leave the training
+        // range in closed loop).
+        s("--state-features"),
+        s("positions"),
+        // Step checkpoints for the diagnostics' success-vs-steps curve.
+        s("--snapshots"),
+        [1, 2, 3]
+            .map(|q| (plan.outer.1 * q / 4).to_string())
+            .join(","),
+        s("--seed"),
+        s(plan.seed),
+    ];
+    if variant == Variant::CopilotHvae {
+        args.extend([s("--hvae"), path_str(&layout.hvae(task))]);
+    }
+    args
+}
+
 fn s<T: ToString>(v: T) -> String {
     v.to_string()
 }
@@ -137,7 +193,7 @@ pub fn run<T: nestdex_copilot::Tasks>(
     tasks: &T,
     commands: &mut dyn CommandRunner,
 ) -> Result<PipelineRun> {
-    let plan = Plan::new(a.quick, a.full, a.seed, tasks)?;
+    let plan = Plan::for_tasks(a.quick, a.full, a.seed, tasks, &a.tasks)?;
     let layout = Layout {
         root: a.out.clone(),
     };
@@ -331,45 +387,7 @@ pub fn run<T: nestdex_copilot::Tasks>(
                 continue;
             }
             let policy = layout.outer(task, variant);
-            let (preset, steps, batch, horizon) = &plan.outer;
-            let mut args = vec![
-                s("train-outer"),
-                s("--dataset"),
-                path_str(&layout.collection(task, variant == Variant::Baseline)),
-                s("--out"),
-                path_str(&policy),
-                s("--preset"),
-                s(preset),
-                s("--steps"),
-                s(steps),
-                s("--batch"),
-                s(batch),
-                s("--horizon"),
-                s(horizon),
-                s("--held-out"),
-                path_str(&held_out),
-                s("--until-converged"),
-                s(plan.outer_min_steps),
-                s("--eval-every"),
-                s(plan.eval_every),
-                // Data-parallel over every core (docs/benchmarks.md).
-                s("--threads"),
-                s(0),
-                // Arm and hand positions (docs/benchmarks.md: arm efforts leave the training
-                // range in closed loop).
-                s("--state-features"),
-                s("positions"),
-                // Step checkpoints for the diagnostics' success-vs-steps curve.
-                s("--snapshots"),
-                [1, 2, 3]
-                    .map(|q| (plan.outer.1 * q / 4).to_string())
-                    .join(","),
-                s("--seed"),
-                seed.clone(),
-            ];
-            if variant == Variant::CopilotHvae {
-                args.extend([s("--hvae"), path_str(&hvae)]);
-            }
+            let args = outer_training_args(&plan, &layout, task, variant, &policy);
             r.stage(&name, args, std::slice::from_ref(&policy))?;
             let rollouts = layout.rollouts(task, variant);
             let mut args = vec![

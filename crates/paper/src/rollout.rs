@@ -189,6 +189,17 @@ impl RolloutDriver for Roller<'_> {
         })
     }
 
+    fn scene_state(&mut self, e: usize, state: &[f64]) -> std::result::Result<(), BoxError> {
+        // Only an oracle policy reads the platform's privileged scene state.
+        if let Some(p) = self.slot.as_mut()
+            && p.scene_state_dim() > 0
+        {
+            p.set_scene_state(Some(state))
+                .map_err(err(format!("rollout {e}: the platform's scene state")))?;
+        }
+        Ok(())
+    }
+
     fn give_back(&mut self, policy: RolloutPolicy) {
         if let RolloutPolicy::Outer(p) = policy {
             self.slot = Some(*p);

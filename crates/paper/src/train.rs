@@ -142,6 +142,9 @@ pub struct TrainOuterSpec {
     /// Robot-state features the policy reads: `positions` (arm and hand q), `no-arm-effort`
     /// or `all` (arm q, arm effort, hand q, hand effort).
     pub state_features: String,
+    /// Also read each demonstration's privileged scene state (its `scene_state` metadata):
+    /// an oracle policy, rolled out on a platform that gives the state.
+    pub scene_state: bool,
     /// The shared training settings.
     pub common: TrainCommon,
 }
@@ -415,6 +418,7 @@ pub fn train_outer(a: &TrainOuterSpec) -> Result<OuterTrained> {
         image_shift: a.image_shift,
         state_features: StateFeatures::named(&a.state_features)
             .map_err(err("--state-features".into()))?,
+        scene_state: a.scene_state,
     };
     if a.encoder.is_some() && (!held_out.is_empty() || options.arm_actions != ArmActions::Absolute)
     {

@@ -191,6 +191,17 @@ impl Shape {
         }
     }
 
+    /// A length that scales with the shape: the radius of a sphere, cylinder or capsule, a
+    /// box's first half extent (so `shape.scaled(s).length() == s * shape.length()`).
+    pub fn length(&self) -> f64 {
+        match *self {
+            Shape::Sphere { radius }
+            | Shape::Cylinder { radius, .. }
+            | Shape::Capsule { radius, .. } => radius,
+            Shape::Box { half } => half[0],
+        }
+    }
+
     /// The same shape with every length scaled by `s`.
     pub fn scaled(&self, s: f64) -> Shape {
         match *self {

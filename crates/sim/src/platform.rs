@@ -56,7 +56,12 @@ pub struct SimPlatform {
     world: Option<SharedWorld>,
     judge: Option<Judge>,
     perturb: ScenePerturbation,
+    scene_state: Option<Vec<f64>>,
 }
+
+/// Values per object of [`SimPlatform`]'s scene state: its position x, y, z (m) and its size
+/// against the object's nominal size.
+pub const SCENE_STATE_PER_OBJECT: usize = 4;
 
 impl SimPlatform {
     /// The simulator running `task`, episodes drawn from `seed`.
@@ -69,6 +74,7 @@ impl SimPlatform {
             world: None,
             judge: None,
             perturb: ScenePerturbation::default(),
+            scene_state: None,
         }
     }
 
@@ -118,6 +124,18 @@ impl SimPlatform {
             &self.perturb,
         );
         self.judge = Some(Judge::new(&instance));
+        self.scene_state = Some(
+            instance
+                .world
+                .objects()
+                .iter()
+                .flat_map(|o| {
+                    let nominal = o.spec.kind.spec().shape.length();
+                    let p = o.pose.pos;
+                    [p.x, p.y, p.z, o.spec.shape.length() / nominal]
+                })
+                .collect(),
+        );
         let world = Arc::new(Mutex::new(instance.world));
         self.world = Some(world.clone());
         (world, instance.scripts)
@@ -201,6 +219,12 @@ pub fn run_diagnosis(d: &Diagnosis) -> RunDiagnosis {
 impl Platform for SimPlatform {
     fn task(&self) -> &str {
         self.task.name()
+    }
+
+    /// Each object of the episode's scene as drawn (after any [`ScenePerturbation`]):
+    /// [`SCENE_STATE_PER_OBJECT`] values, its position and its size scale.
+    fn scene_state(&self) -> Option<Vec<f64>> {
+        self.scene_state.clone()
     }
 
     fn description(&self) -> DatasetDescription {

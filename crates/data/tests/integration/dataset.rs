@@ -1,11 +1,11 @@
 //! Datasets on disk: round trips, atomic writes, validation errors, Python readability.
 
-mod common;
+use crate::common;
 
 use std::collections::HashMap;
 use std::path::Path;
 
-use common::{TempDir, assert_bit_identical, task_description, task_episode};
+use crate::common::{TempDir, assert_bit_identical, task_description, task_episode};
 use nestdex_data::{
     CameraFrames, Dataset, DatasetDescription, Episode, Error, Event, EventKind, PairRecord,
     Signal, episode_file_name,

@@ -14,7 +14,7 @@ use nestdex_sim::world::World;
 
 const FINGERS: [&str; 5] = ["thumb", "index", "middle", "ring", "little"];
 
-/// Lifts the palm by `dz` (IK) and runs `steps` steps (as in tests/physics.rs).
+/// Lifts the palm by `dz` (IK) and runs `steps` steps (as in tests/integration/physics.rs).
 fn lift(world: &mut World, dz: f64, steps: usize) {
     let mut ik = palm_ik();
     let mut up = *world.pairs()[0].palm();
@@ -256,7 +256,7 @@ fn demonstrator_hand_sizes_and_objects_spread_over_the_set() {
 }
 
 /// The numbers behind the squeeze margins: 20 grasp demos per object, then an 8 cm lift held
-/// for 6 s. `cargo test -p nestdex-sim --test demos -- --ignored --nocapture`.
+/// for 6 s. `cargo test -p nestdex-sim --test integration demos:: -- --ignored --nocapture`.
 #[test]
 #[ignore = "a report (about 10 s in a test build), not a check"]
 fn report_forces_and_lift_per_object() {

@@ -1,9 +1,9 @@
 //! The copilot stepped one cycle at a time, and device faults met by the fault policy: held
 //! timeouts, recovery, disconnects, non-finite readings, stale camera frames.
 
-mod common;
+use crate::common;
 
-use common::{build, description, selector, stub_devices};
+use crate::common::{build, description, selector, stub_devices};
 use nestdex_copilot::{
     ExternalClock, FaultPolicy, FaultSource, Outcome, PairDevices, StepStatus, fault,
 };

@@ -1,7 +1,5 @@
 //! `nestdex dataset info`, `train-inner`, `train-hvae` and `train-outer` on small datasets.
 
-mod common;
-
 use std::path::Path;
 
 use nestdex_data::{
@@ -9,7 +7,7 @@ use nestdex_data::{
     PairRecord, Signal,
 };
 
-use common::run_json as nestdex;
+use crate::common::run_json as nestdex;
 
 fn task_dataset(dir: &Path) {
     let desc = DatasetDescription {

@@ -400,19 +400,19 @@ fn every_parser_survives_mutated_inputs_within_2_gib() {
         return;
     }
     let exe = std::env::current_exe().unwrap();
+    // The harness names this test by its path below the test binary's root module.
+    let this = "every_parser_survives_mutated_inputs_within_2_gib";
+    let test = match module_path!().split_once("::") {
+        Some((_, module)) => format!("{module}::{this}"),
+        None => this.to_string(),
+    };
     for name in PARSERS {
         let t0 = std::time::Instant::now();
         let out = Command::new("sh")
             .arg("-c")
             .arg("ulimit -v 2097152 && exec \"$0\" \"$@\"")
             .arg(&exe)
-            .args([
-                "--exact",
-                "every_parser_survives_mutated_inputs_within_2_gib",
-                "--nocapture",
-                "--test-threads",
-                "1",
-            ])
+            .args(["--exact", &test, "--nocapture", "--test-threads", "1"])
             .env(CHILD_ENV, name)
             .env("MALLOC_ARENA_MAX", "2")
             .env("RAYON_NUM_THREADS", "1")

@@ -1,15 +1,13 @@
 //! `nestdex view`: text summary, PNG figures per pair, and its errors, on small datasets built
 //! here.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 
 use nestdex_data::{
     Dataset, DatasetDescription, Episode, Event, EventKind, PairDescription, PairRecord, Signal,
 };
 
-use common::{run, run_json};
+use crate::common::{run, run_json};
 
 fn temp_root(name: &str) -> PathBuf {
     let root = std::env::temp_dir().join(format!("nestdex-cli-view-{name}-{}", std::process::id()));

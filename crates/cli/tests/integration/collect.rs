@@ -1,14 +1,14 @@
 //! `nestdex collect` and `nestdex rollout` on the stub platform: skill demos → inner policy →
 //! copilot collection → outer policy → autonomous rollout, each read back and checked.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 
 use nestdex_data::{Dataset, DatasetDescription, Episode, EventKind, PairDescription, Signal};
 use nestdex_kinematics::robots;
 
-use common::run_json as nestdex;
+use crate::common::run_json as nestdex;
 
 /// `nestdex collect --platform stub --task reach --skills MANIFEST --out OUT EXTRA…`.
 fn collect_reach(manifest: &Path, out: &Path, extra: &[&str]) -> (i32, serde_json::Value, String) {

@@ -1,10 +1,8 @@
 //! The `nestdex` binary end to end: outputs with known answers, and one-line errors.
 
-mod common;
-
 use std::path::PathBuf;
 
-use common::run as nestdex;
+use crate::common::run as nestdex;
 
 fn json(stdout: &str) -> serde_json::Value {
     serde_json::from_str(stdout.trim()).expect("one JSON object")

@@ -1,8 +1,6 @@
 //! `nestdex embed` on the tiny DINOv3 fixture of `nestdex-vision` (a random `DINOv3ViTModel`
 //! saved by `transformers`, and the summary PyTorch computed for its test image).
 
-mod common;
-
 use std::path::PathBuf;
 
 fn fixture(rel: &str) -> String {
@@ -13,7 +11,7 @@ fn fixture(rel: &str) -> String {
         .to_string()
 }
 
-use common::run as nestdex;
+use crate::common::run as nestdex;
 
 /// A refused argument (exit status 2) or a failure while running (exit status 1): one line
 /// naming the problem.

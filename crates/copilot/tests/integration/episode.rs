@@ -1,9 +1,9 @@
 //! A full copilot episode on the stub platform with replay policies: reselection, hesitation,
 //! reversal, guard clamps, recording and read-back, and a fault mid-episode.
 
-mod common;
+use crate::common;
 
-use common::{HAND, build, copilot, copilot_with, description, stub_devices};
+use crate::common::{HAND, build, copilot, copilot_with, description, stub_devices};
 use nestdex_copilot::{FaultPolicy, FaultSource, Outcome};
 use nestdex_core::{ImageView, SelectionService, SkillId};
 use nestdex_data::{Dataset, EventKind};

@@ -1,14 +1,12 @@
 //! `nestdex skill-demos`: synthetic hand-skill demonstrations written as a dataset, read back
 //! and checked; bad arguments are one-line errors with exit status 2.
 
-mod common;
-
 use std::path::PathBuf;
 
 use nestdex_data::Dataset;
 use nestdex_kinematics::robots;
 
-use common::run_json as nestdex;
+use crate::common::run_json as nestdex;
 
 fn root(name: &str) -> PathBuf {
     let root = std::env::temp_dir().join(format!("nestdex-cli-{name}-{}", std::process::id()));

@@ -95,6 +95,7 @@ fn every_parameter_receives_a_gradient() {
         frozen: None,
         arm_actions: Default::default(),
         state_features: nestdex_act::StateFeatures::All,
+        scene_state: 0,
     };
     let model =
         OuterModel::new(&cfg, nestdex_nn::seeded_builder(&vm, 2, DType::F32, &dev)).unwrap();
@@ -221,6 +222,87 @@ fn learns_where_to_go_from_the_image() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// An oracle policy: every episode shows the same image, and only its recorded scene state
+/// says where the arm goes; the policy learns it from that state and needs it at run time.
+#[test]
+fn an_oracle_reads_the_scene_state() {
+    use nestdex_act::OuterOptions;
+    let dev = Device::Cpu;
+    let desc = description();
+    let with_scene = |target: f64| {
+        let mut ep = episode(12, 30);
+        let pair = &mut ep.pairs[0];
+        pair.arm_command = Some(Signal::from_fn(30, 7, |_, j| {
+            target * (1.0 + 0.1 * j as f64)
+        }));
+        ep.metadata
+            .insert("scene_state".into(), format!("[{target}, 0.25]"));
+        ep
+    };
+    let episodes: Vec<Episode> = [-0.4, 0.4, -0.3, 0.3].map(with_scene).into();
+    let out = std::env::temp_dir().join(format!("nestdex-oracle-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let preset = Preset::tiny();
+    let train = TrainConfig {
+        steps: 150,
+        batch: 8,
+        lr: 2e-3,
+        warmup: 10,
+        ..preset.outer_train.clone()
+    };
+    let options = OuterOptions {
+        scene_state: true,
+        ..OuterOptions::default()
+    };
+    let training = OuterTraining {
+        description: &desc,
+        codec: None,
+        transformer: &preset.transformer,
+        horizon: 6,
+        train: &train,
+        device: &dev,
+        out: &out,
+        progress: false,
+        options: &options,
+    };
+    // Every episode must record a scene state of one length.
+    let mut missing = episodes.clone();
+    missing[2].metadata.remove("scene_state");
+    let e = train_outer(&missing, &training).unwrap_err().to_string();
+    assert!(
+        e.contains("training episode 2 records no scene state"),
+        "{e}"
+    );
+    let mut longer = episodes.clone();
+    longer[1]
+        .metadata
+        .insert("scene_state".into(), "[0.4, 0.25, 1.0]".into());
+    let e = train_outer(&longer, &training).unwrap_err().to_string();
+    assert!(e.contains("episode 1 records 3 scene-state values"), "{e}");
+
+    train_outer(&episodes, &training).unwrap();
+    let mut policy = OuterPolicy::load(&out, &dev).unwrap();
+    assert_eq!(policy.scene_state_dim(), 2);
+    // Positions (27 values) and the two scene-state values.
+    assert_eq!(policy.checkpoint().model.state_dim, 29);
+    let px = image(12);
+    let views = [ImageView::new(S, S, &px).unwrap()];
+    let e = policy
+        .predict_raw(&[0.0; 54], &views)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("set them for the episode first"), "{e}");
+    assert!(policy.set_scene_state(Some(&[0.4])).is_err());
+    assert!(policy.set_scene_state(Some(&[f64::NAN, 0.25])).is_err());
+    let mut arm = Vec::new();
+    for target in [-0.4, 0.4] {
+        policy.set_scene_state(Some(&[target, 0.25])).unwrap();
+        arm.push(policy.predict_raw(&[0.0; 54], &views).unwrap()[0]);
+    }
+    assert!(arm[0] < -0.2 && arm[1] > 0.2, "{arm:?}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 /// Relative arm actions, a held-out curve, a step snapshot and the convergence rule together:
 /// the policy still returns absolute commands.
 #[test]
@@ -260,6 +342,7 @@ fn relative_arm_actions_with_held_out_curve_and_snapshots() {
         stop: None,
         image_shift: 2,
         state_features: nestdex_act::StateFeatures::NoArmEffort,
+        scene_state: false,
     };
     let report = train_outer(
         &episodes,

@@ -4,12 +4,12 @@
 //! policy's held cycles.
 
 #[allow(dead_code)]
-#[path = "../examples/external_loop.rs"]
-mod external_loop;
+#[path = "../../examples/external_loop.rs"]
+mod example;
 
 use std::time::Duration;
 
-use external_loop::{Loop, run_direct, run_external};
+use example::{Loop, run_direct, run_external};
 use nestdex::copilot::{FaultSource, Outcome};
 use nestdex::hardware::ErrorKind;
 

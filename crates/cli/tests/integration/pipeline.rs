@@ -2,7 +2,7 @@
 //! and baseline collection → H-VAE → three outer policies → rollouts → Q4/Q5 trials → report;
 //! then a resumed run that finds every stage done, and a refused resume with other settings.
 
-mod common;
+use crate::common;
 
 use nestdex_data::Dataset;
 use serde_json::Value;
@@ -211,9 +211,10 @@ fn quick_pipeline_runs_end_to_end_and_resumes() {
         .iter()
         .map(|r| r["what"].as_str().unwrap())
         .collect();
-    // Replay; per variant: training scenes, 3 snapshots and the final policy.
-    assert_eq!(what.len(), 1 + 2 * (1 + 4), "{what:?}");
+    // Replay; per variant: training scenes, 3 snapshots, the final policy and the oracle.
+    assert_eq!(what.len(), 1 + 2 * (1 + 4 + 1), "{what:?}");
     assert!(what[0].contains("replay"));
+    assert!(what[6].contains("(oracle)"), "{what:?}");
     for r in t["rollouts"].as_array().unwrap() {
         assert_eq!(r["rollouts"], 1, "{r}");
         assert!(r["successes"].as_u64().unwrap() <= 1);
@@ -232,6 +233,26 @@ fn quick_pipeline_runs_end_to_end_and_resumes() {
     for c in t["curves"].as_array().unwrap() {
         assert_eq!(c["success_by_steps"].as_array().unwrap().len(), 4, "{c}");
         assert!(c["held_out"].as_array().unwrap().len() >= 2);
+        let o = &c["oracle"];
+        assert_eq!(o["rollouts"], 1, "{o}");
+        assert!(o["steps"].as_u64().unwrap() > 0, "{o}");
+        assert!(o["held_out_last"]["loss"].as_f64().unwrap() > 0.0, "{o}");
+        assert!(
+            o["command"].as_str().unwrap().contains("--scene-state"),
+            "{o}"
+        );
+    }
+    // The oracle read what the collection recorded: the bottle's position and size scale as
+    // drawn (placement 0.40 ± 0.015 m, 0.0 ± 0.015 m; size ±5 %).
+    for e in Dataset::open(root.join("datasets/bottle-grasp/copilot"))
+        .unwrap()
+        .load_all()
+        .unwrap()
+    {
+        let v = e.scene_state().unwrap().expect("a recorded scene state");
+        assert_eq!(v.len(), 4, "{v:?}");
+        assert!((v[0] - 0.40).abs() <= 0.015 && v[1].abs() <= 0.015, "{v:?}");
+        assert!(v[2] > 0.0 && (v[3] - 1.0).abs() <= 0.05, "{v:?}");
     }
     assert!(num(&d["seconds"]) > 0.0);
     // The perturbation sweep: every perturbation, every condition, one trial each, on Q4's
@@ -283,4 +304,42 @@ fn quick_pipeline_runs_end_to_end_and_resumes() {
     assert_eq!(code, 2);
     assert!(err.contains("--fresh"), "{err}");
     let _ = std::fs::remove_dir_all(&root);
+}
+
+/// `--tasks` plans only the tasks it names, with the skills they use; an unknown name is
+/// refused before anything runs, naming the known ones.
+#[test]
+fn pipeline_tasks_pick_the_plan_and_refuse_unknown_names() {
+    let dir = std::env::temp_dir().join(format!("nestdex-tasks-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = dir.to_string_lossy().to_string();
+    let (code, _, err) = common::run(&[
+        "pipeline",
+        "--quick",
+        "--tasks",
+        "pick-place,juggling",
+        "--out",
+        &out,
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("unknown task 'juggling'"), "{err}");
+    assert!(err.contains("bottle-grasp, pick-place"), "{err}");
+    assert!(!dir.exists(), "nothing may be written for a refused plan");
+    let plan = nestdex_paper::layout::Plan::for_tasks(
+        false,
+        false,
+        0,
+        &nestdex_sim::platform::SimTasks,
+        &["bimanual-lift".to_string(), "pick-place".to_string()],
+    )
+    .unwrap();
+    // In the catalogue's order, at the default sizes.
+    assert_eq!(plan.tasks, ["pick-place", "bimanual-lift"]);
+    assert_eq!((plan.mode.as_str(), plan.rollouts), ("default", 20));
+    let full =
+        nestdex_paper::layout::Plan::new(false, true, 0, &nestdex_sim::platform::SimTasks).unwrap();
+    assert!(
+        plan.skills.iter().all(|s| full.skills.contains(s)),
+        "{plan:?}"
+    );
 }

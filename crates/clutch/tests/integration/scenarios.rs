@@ -1,8 +1,8 @@
 //! Hand-written scenarios: a hesitating operator, a full reversal, reselection, bad input.
 
-mod common;
+use crate::common;
 
-use common::{TracePolicy, spec, trace_executor};
+use crate::common::{TracePolicy, spec, trace_executor};
 use nestdex_clutch::{ClutchExecutor, ClutchMap, Event, ExecutorConfig, ReplayPolicy, SkillSlot};
 use nestdex_core::{
     ActionChunk, ChunkPolicy, ClutchReading, Error, ExecIndex, Observation, SkillId,

@@ -1,12 +1,10 @@
 //! `nestdex retarget` end to end on a synthetic sequence with a known answer.
 
-mod common;
-
 use nalgebra::Vector3;
 use nestdex_kinematics::robots;
 use nestdex_retarget::RetargetConfig;
 
-use common::run as nestdex;
+use crate::common::run as nestdex;
 
 #[test]
 fn retargets_the_robots_own_key_vectors_back_to_its_posture() {

@@ -1,8 +1,6 @@
 //! Property tests of the clutch executor, stated in the paper's words (Section 4.2).
 
-mod common;
-
-use common::{trace_executor, value};
+use crate::common::{trace_executor, value};
 use nestdex_clutch::{Event, target_index};
 use nestdex_core::{ClutchReading, Progress};
 use proptest::prelude::*;

@@ -3,11 +3,9 @@
 //! an autonomous rollout. The inner policy, trained on measured q and effort only and run closed
 //! loop through the clutch executor, must hold the bottle for 5.5 s in most seeded trials.
 
-mod common;
-
 use nestdex_data::{Dataset, EventKind};
 
-use common::run_json as nestdex;
+use crate::common::run_json as nestdex;
 
 #[test]
 fn skill_demos_to_collection_to_rollout_on_the_simulator() {

@@ -136,3 +136,53 @@ fn task_names_round_trip() {
     }
     assert_eq!(TaskKind::named("juggle"), None);
 }
+
+/// The platform's scene state is each object's drawn position and size scale, after a
+/// perturbation: the objects move by its offset and grow by its scale, and the state says so.
+#[test]
+fn the_scene_state_is_the_drawn_placement() {
+    use nestdex_copilot::Platform;
+    use nestdex_hardware::DeviceFactory;
+    use nestdex_sim::platform::{SCENE_STATE_PER_OBJECT, SimPlatform};
+    use nestdex_sim::tasks::ScenePerturbation;
+    let state = |p: ScenePerturbation, task: TaskKind| {
+        let mut platform = SimPlatform::new(task, 7).with_perturbation(p);
+        assert_eq!(platform.scene_state(), None, "no episode drawn yet");
+        platform.robot_episode(3).unwrap();
+        platform.scene_state().unwrap()
+    };
+    let plain = state(ScenePerturbation::default(), TaskKind::BottleGrasp);
+    assert_eq!(plain.len(), SCENE_STATE_PER_OBJECT);
+    // The bottle stands at (0.40, 0.00) ± 1.5 cm, its size within ±5 %.
+    assert!(
+        (plain[0] - 0.40).abs() <= 0.015 && plain[1].abs() <= 0.015,
+        "{plain:?}"
+    );
+    assert!((plain[3] - 1.0).abs() <= 0.05, "{plain:?}");
+    let moved = state(
+        ScenePerturbation {
+            offset_m: 0.02,
+            scale: 1.1,
+        },
+        TaskKind::BottleGrasp,
+    );
+    assert!(
+        (moved[0] - plain[0] - 0.02).abs() < 1e-12,
+        "{moved:?} {plain:?}"
+    );
+    assert!((moved[1] - plain[1]).abs() < 1e-12);
+    assert!(
+        (moved[3] / plain[3] - 1.1).abs() < 1e-9,
+        "{moved:?} {plain:?}"
+    );
+    // Every object of a task with several has its four values.
+    for task in TaskKind::ALL {
+        let mut platform = SimPlatform::new(task, 7);
+        platform.robot_episode(0).unwrap();
+        let s = platform.scene_state().unwrap();
+        assert!(
+            !s.is_empty() && s.len().is_multiple_of(SCENE_STATE_PER_OBJECT),
+            "{task:?}: {s:?}"
+        );
+    }
+}

@@ -1,8 +1,6 @@
 //! Training samples: inner windows (Eq. 4), outer samples, normalisation statistics.
 
-mod common;
-
-use common::{TempDir, task_description, task_episode, val};
+use crate::common::{TempDir, task_description, task_episode, val};
 use nestdex_data::{
     DEFAULT_STD_FLOOR, Episode, InnerWindows, NormAccumulator, NormStats, OuterSamples, Signal,
     Trajectory,

@@ -1,0 +1,7 @@
+//! The crate's integration tests, one test binary (each module was a binary of its own;
+//! one binary links the dependencies once). Tests that install a counting global
+//! allocator stay binaries of their own.
+
+mod inner;
+mod outer;
+mod outer_frozen;
