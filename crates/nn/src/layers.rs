@@ -109,11 +109,8 @@ impl LayerNorm {
         } else {
             x2.to_dtype(DType::F32)?
         };
-        // Statistics over the last dimension (candle's fast reduction), then γ and β as rows.
-        let mean = x2.mean_keepdim(1)?;
-        let xc = x2.broadcast_sub(&mean)?;
-        let var = xc.sqr()?.mean_keepdim(1)?;
-        let xhat = xc.broadcast_div(&(var + f64::from(self.eps))?.sqrt()?)?;
+        // Standardised rows (one fused kernel each way on the CPU), then γ and β as rows.
+        let xhat = crate::fused::standardize(&x2.contiguous()?, f64::from(self.eps))?;
         let y = ((xhat * rows(&self.weight, n)?)? + rows(&self.bias, n)?)?;
         y.to_dtype(x.dtype())?.reshape(dims)
     }
@@ -178,8 +175,12 @@ impl MultiHeadAttention {
         let k = self.split(&self.k.forward(key)?)?;
         let v = self.split(&self.v.forward(value)?)?;
         let scale = 1.0 / (self.head_dim as f64).sqrt();
-        let scores = (q.matmul(&k.t()?)? * scale)?;
-        let attn = softmax_t(&scores, train)?;
+        let attn = if train {
+            // The scale folded into one fused softmax kernel each way.
+            crate::fused::scaled_softmax(&q.matmul(&k.t()?)?, scale)?
+        } else {
+            softmax_t(&(q.matmul(&k.t()?)? * scale)?, false)?
+        };
         let out = attn.matmul(&v)?.transpose(1, 2)?.reshape((b, tq, d))?;
         self.o.forward(&out)
     }
@@ -203,7 +204,7 @@ impl FeedForward {
 
     /// Applies the block.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.l2.forward(&self.l1.forward(x)?.relu()?)
+        self.l2.forward(&crate::fused::relu(&self.l1.forward(x)?)?)
     }
 }
 

@@ -34,6 +34,7 @@
 mod checkpoint;
 mod device;
 mod error;
+pub mod fused;
 mod init;
 mod layers;
 mod manifest;

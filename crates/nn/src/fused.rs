@@ -1,0 +1,475 @@
+//! Fused CPU kernels with hand-written backward passes for the transformer's element-wise
+//! pieces: a scaled softmax over the last dimension, ReLU, and layer normalisation's
+//! standardisation.
+//!
+//! candle differentiates these as chains of primitive operations: its softmax takes the row
+//! maximum (whose backward compares every element with it), divides by the row sum (whose
+//! backward squares the divisor over the whole tensor), and every intermediate tensor gets a
+//! zero-filled gradient buffer that the chain then adds into. In a training step of the tiny
+//! outer policy at H = 100 those comparisons, squares, fills and adds took about a third of the
+//! backward pass (`docs/benchmarks.md`). Each kernel here is one custom operation forwards and
+//! one backwards. They run on contiguous f32 CPU tensors; anything else (another device, another
+//! dtype) takes candle's composite path, with the same values.
+
+use candle_core::{
+    CpuStorage, CustomOp1, CustomOp2, CustomOp3, D, DType, Layout, Result, Shape, Tensor,
+};
+
+fn cpu_f32<'a>(what: &str, storage: &'a CpuStorage, layout: &Layout) -> Result<&'a [f32]> {
+    let CpuStorage::F32(data) = storage else {
+        return Err(candle_core::Error::Msg(format!("{what}: f32 only")));
+    };
+    let Some((a, b)) = layout.contiguous_offsets() else {
+        return Err(candle_core::Error::Msg(format!(
+            "{what}: contiguous input only"
+        )));
+    };
+    Ok(&data[a..b])
+}
+
+/// Whether `x` can take the fused kernels (a contiguous f32 tensor on the CPU, rank ≥ 1).
+fn fusable(x: &Tensor) -> bool {
+    x.device().is_cpu() && x.dtype() == DType::F32 && x.rank() >= 1 && x.is_contiguous()
+}
+
+fn last_dim(shape: &Shape) -> Result<usize> {
+    shape
+        .dims()
+        .last()
+        .copied()
+        .filter(|&d| d > 0)
+        .ok_or_else(|| candle_core::Error::Msg("fused kernel: empty last dimension".into()))
+}
+
+// ---------------------------------------------------------------------------------------------
+// softmax(scale · x) over the last dimension.
+
+#[derive(Clone, Copy, Debug)]
+struct ScaledSoftmax {
+    scale: f32,
+}
+
+impl CustomOp1 for ScaledSoftmax {
+    fn name(&self) -> &'static str {
+        "nestdex-scaled-softmax"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = cpu_f32("softmax", storage, layout)?;
+        let d = last_dim(layout.shape())?;
+        let mut y = vec![0f32; x.len()];
+        for (yr, xr) in y.chunks_exact_mut(d).zip(x.chunks_exact(d)) {
+            let max = xr.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
+            let mut sum = 0f32;
+            for (o, &v) in yr.iter_mut().zip(xr) {
+                *o = ((v - max) * self.scale).exp();
+                sum += *o;
+            }
+            let inv = 1.0 / sum;
+            for o in yr.iter_mut() {
+                *o *= inv;
+            }
+        }
+        Ok((CpuStorage::F32(y), layout.shape().clone()))
+    }
+
+    fn bwd(&self, _arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        let g = grad_res.contiguous()?;
+        Ok(Some(res.apply_op2_no_bwd(
+            &g,
+            &SoftmaxGrad { scale: self.scale },
+        )?))
+    }
+}
+
+/// dx = scale · y ⊙ (dy − Σ dy ⊙ y) per row, from (y, dy).
+#[derive(Clone, Copy, Debug)]
+struct SoftmaxGrad {
+    scale: f32,
+}
+
+impl CustomOp2 for SoftmaxGrad {
+    fn name(&self) -> &'static str {
+        "nestdex-scaled-softmax-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let y = cpu_f32("softmax backward", s1, l1)?;
+        let g = cpu_f32("softmax backward", s2, l2)?;
+        let d = last_dim(l1.shape())?;
+        let mut dx = vec![0f32; y.len()];
+        for ((o, yr), gr) in dx
+            .chunks_exact_mut(d)
+            .zip(y.chunks_exact(d))
+            .zip(g.chunks_exact(d))
+        {
+            let dot: f32 = yr.iter().zip(gr).map(|(a, b)| a * b).sum();
+            for ((o, &yv), &gv) in o.iter_mut().zip(yr).zip(gr) {
+                *o = self.scale * yv * (gv - dot);
+            }
+        }
+        Ok((CpuStorage::F32(dx), l1.shape().clone()))
+    }
+}
+
+/// softmax(scale · x) over the last dimension, differentiable. On a contiguous f32 CPU tensor
+/// and a positive `scale`, one fused kernel each way; otherwise candle's `softmax` of
+/// `x · scale`.
+pub fn scaled_softmax(x: &Tensor, scale: f64) -> Result<Tensor> {
+    if fusable(x) && scale > 0.0 {
+        x.apply_op1(ScaledSoftmax {
+            scale: scale as f32,
+        })
+    } else {
+        candle_nn::ops::softmax(&(x * scale)?, D::Minus1)
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// ReLU.
+
+#[derive(Clone, Copy, Debug)]
+struct Relu;
+
+impl CustomOp1 for Relu {
+    fn name(&self) -> &'static str {
+        "nestdex-relu"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = cpu_f32("relu", storage, layout)?;
+        let y: Vec<f32> = x.iter().map(|&v| v.max(0.0)).collect();
+        Ok((CpuStorage::F32(y), layout.shape().clone()))
+    }
+
+    fn bwd(&self, _arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        let g = grad_res.contiguous()?;
+        Ok(Some(res.apply_op2_no_bwd(&g, &ReluGrad)?))
+    }
+}
+
+/// dx = dy where y > 0, from (y, dy).
+#[derive(Clone, Copy, Debug)]
+struct ReluGrad;
+
+impl CustomOp2 for ReluGrad {
+    fn name(&self) -> &'static str {
+        "nestdex-relu-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let y = cpu_f32("relu backward", s1, l1)?;
+        let g = cpu_f32("relu backward", s2, l2)?;
+        let dx: Vec<f32> = y
+            .iter()
+            .zip(g)
+            .map(|(&y, &g)| if y > 0.0 { g } else { 0.0 })
+            .collect();
+        Ok((CpuStorage::F32(dx), l1.shape().clone()))
+    }
+}
+
+/// max(x, 0), differentiable (the gradient is 0 where x ≤ 0, as candle's). One fused kernel
+/// each way on a contiguous f32 CPU tensor; otherwise candle's `relu`.
+pub fn relu(x: &Tensor) -> Result<Tensor> {
+    if fusable(x) {
+        x.apply_op1(Relu)
+    } else {
+        x.relu()
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Layer normalisation's standardisation (x − mean) / sqrt(var + eps) over the last dimension.
+
+#[derive(Clone, Copy, Debug)]
+struct Standardize {
+    eps: f32,
+}
+
+/// Mean and 1 / sqrt(var + eps) of one row.
+fn row_stats(x: &[f32], eps: f32) -> (f32, f32) {
+    let n = x.len() as f32;
+    let mean = x.iter().sum::<f32>() / n;
+    let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+    (mean, 1.0 / (var + eps).sqrt())
+}
+
+impl CustomOp1 for Standardize {
+    fn name(&self) -> &'static str {
+        "nestdex-standardize"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = cpu_f32("layer norm", storage, layout)?;
+        let d = last_dim(layout.shape())?;
+        let mut y = vec![0f32; x.len()];
+        for (yr, xr) in y.chunks_exact_mut(d).zip(x.chunks_exact(d)) {
+            let (mean, inv) = row_stats(xr, self.eps);
+            for (o, &v) in yr.iter_mut().zip(xr) {
+                *o = (v - mean) * inv;
+            }
+        }
+        Ok((CpuStorage::F32(y), layout.shape().clone()))
+    }
+
+    fn bwd(&self, arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        let g = grad_res.contiguous()?;
+        Ok(Some(arg.apply_op3_no_bwd(
+            res,
+            &g,
+            &StandardizeGrad { eps: self.eps },
+        )?))
+    }
+}
+
+/// dx = (dŷ − mean(dŷ) − ŷ · mean(dŷ ⊙ ŷ)) / σ per row, from (x, ŷ, dŷ).
+#[derive(Clone, Copy, Debug)]
+struct StandardizeGrad {
+    eps: f32,
+}
+
+impl CustomOp3 for StandardizeGrad {
+    fn name(&self) -> &'static str {
+        "nestdex-standardize-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let x = cpu_f32("layer norm backward", s1, l1)?;
+        let y = cpu_f32("layer norm backward", s2, l2)?;
+        let g = cpu_f32("layer norm backward", s3, l3)?;
+        let d = last_dim(l1.shape())?;
+        let n = d as f32;
+        let mut dx = vec![0f32; x.len()];
+        for (((o, xr), yr), gr) in dx
+            .chunks_exact_mut(d)
+            .zip(x.chunks_exact(d))
+            .zip(y.chunks_exact(d))
+            .zip(g.chunks_exact(d))
+        {
+            let (_, inv) = row_stats(xr, self.eps);
+            let mean_g = gr.iter().sum::<f32>() / n;
+            let mean_gy = gr.iter().zip(yr).map(|(a, b)| a * b).sum::<f32>() / n;
+            for ((o, &yv), &gv) in o.iter_mut().zip(yr).zip(gr) {
+                *o = (gv - mean_g - yv * mean_gy) * inv;
+            }
+        }
+        Ok((CpuStorage::F32(dx), l1.shape().clone()))
+    }
+}
+
+/// (x − mean) / sqrt(var + eps) over the last dimension (biased variance, as layer norm),
+/// differentiable. One fused kernel each way on a contiguous f32 CPU tensor; otherwise
+/// candle's composite operations.
+pub fn standardize(x: &Tensor, eps: f64) -> Result<Tensor> {
+    if fusable(x) {
+        return x.apply_op1(Standardize { eps: eps as f32 });
+    }
+    let mean = x.mean_keepdim(D::Minus1)?;
+    let xc = x.broadcast_sub(&mean)?;
+    let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+    xc.broadcast_div(&(var + eps)?.sqrt()?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    /// A [4, 7] input with values spread over about ±3, not symmetric.
+    fn input() -> Var {
+        let x = Tensor::arange(0f32, 28.0, &Device::Cpu)
+            .unwrap()
+            .reshape((4, 7))
+            .unwrap();
+        let x = ((x * 1.37).unwrap().sin().unwrap() * 3.0).unwrap();
+        Var::from_tensor(&(x + 0.2).unwrap()).unwrap()
+    }
+
+    /// A fixed probe, so the loss Σ probe ⊙ f(x) has a gradient that differs per element.
+    fn probe() -> Tensor {
+        Tensor::arange(0f32, 28.0, &Device::Cpu)
+            .unwrap()
+            .reshape((4, 7))
+            .unwrap()
+            .cos()
+            .unwrap()
+    }
+
+    /// Values and gradients of `fused` equal those of candle's own composite `reference`.
+    fn same_as_candle(fused: impl Fn(&Tensor) -> Tensor, reference: impl Fn(&Tensor) -> Tensor) {
+        let x = input();
+        let (yf, yr) = (fused(x.as_tensor()), reference(x.as_tensor()));
+        let diff = |a: &Tensor, b: &Tensor| -> f32 {
+            (a - b)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .max(0)
+                .unwrap()
+                .to_scalar()
+                .unwrap()
+        };
+        assert!(diff(&yf, &yr) < 1e-5, "values differ by {}", diff(&yf, &yr));
+        let gf = (yf * probe())
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let gr = (yr * probe())
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let (gf, gr) = (
+            gf.get(x.as_tensor()).unwrap(),
+            gr.get(x.as_tensor()).unwrap(),
+        );
+        let big: f32 = gr.abs().unwrap().max_all().unwrap().to_scalar().unwrap();
+        assert!(big > 1e-2, "the reference gradient is not trivial");
+        assert!(diff(gf, gr) < 1e-4, "gradients differ by {}", diff(gf, gr));
+    }
+
+    #[test]
+    fn scaled_softmax_matches_candle() {
+        for scale in [1.0, 0.125, 2.5] {
+            same_as_candle(
+                |x| scaled_softmax(x, scale).unwrap(),
+                |x| candle_nn::ops::softmax(&(x * scale).unwrap(), D::Minus1).unwrap(),
+            );
+        }
+        // Rows sum to one, and a strided input takes candle's path with the same values.
+        let x = input();
+        let y = scaled_softmax(x.as_tensor(), 0.5).unwrap();
+        let sums: Vec<f32> = y.sum(1).unwrap().to_vec1().unwrap();
+        assert!(sums.iter().all(|s| (s - 1.0).abs() < 1e-6), "{sums:?}");
+        let t = x.as_tensor().t().unwrap();
+        assert!(!t.is_contiguous());
+        let a: Vec<f32> = scaled_softmax(&t, 0.5)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let b: Vec<f32> = scaled_softmax(&t.contiguous().unwrap(), 0.5)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        assert!(a.iter().zip(&b).all(|(a, b)| (a - b).abs() < 1e-6));
+    }
+
+    #[test]
+    fn relu_matches_candle() {
+        same_as_candle(|x| relu(x).unwrap(), |x| x.relu().unwrap());
+    }
+
+    #[test]
+    fn standardize_matches_candle() {
+        let eps = 1e-5;
+        same_as_candle(
+            |x| standardize(x, eps).unwrap(),
+            |x| {
+                let mean = x.mean_keepdim(1).unwrap();
+                let xc = x.broadcast_sub(&mean).unwrap();
+                let var = xc.sqr().unwrap().mean_keepdim(1).unwrap();
+                xc.broadcast_div(&(var + eps).unwrap().sqrt().unwrap())
+                    .unwrap()
+            },
+        );
+    }
+
+    /// The fused backward passes against central finite differences of the fused forwards.
+    #[test]
+    fn gradients_match_finite_differences() {
+        type Op = Box<dyn Fn(&Tensor) -> Tensor>;
+        let fs: [(&str, Op); 3] = [
+            ("softmax", Box::new(|x| scaled_softmax(x, 0.7).unwrap())),
+            ("relu", Box::new(|x| relu(x).unwrap())),
+            ("standardize", Box::new(|x| standardize(x, 1e-5).unwrap())),
+        ];
+        let x0: Vec<f64> = input()
+            .as_tensor()
+            .flatten_all()
+            .unwrap()
+            .to_dtype(DType::F64)
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let p: Vec<f64> = probe()
+            .flatten_all()
+            .unwrap()
+            .to_dtype(DType::F64)
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        for (name, f) in &fs {
+            let loss = |v: &[f64]| -> f64 {
+                let x = Tensor::from_vec(
+                    v.iter().map(|&a| a as f32).collect::<Vec<_>>(),
+                    (4, 7),
+                    &Device::Cpu,
+                )
+                .unwrap();
+                let y: Vec<f32> = f(&x).flatten_all().unwrap().to_vec1().unwrap();
+                y.iter().zip(&p).map(|(a, b)| f64::from(*a) * b).sum()
+            };
+            let x = input();
+            let y = f(x.as_tensor());
+            let g = (y * probe())
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let g: Vec<f32> = g
+                .get(x.as_tensor())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            let h = 1e-2;
+            for i in 0..x0.len() {
+                // ReLU's kink: skip elements within a step of zero.
+                if *name == "relu" && x0[i].abs() < 2.0 * h {
+                    continue;
+                }
+                let (mut up, mut down) = (x0.clone(), x0.clone());
+                up[i] += h;
+                down[i] -= h;
+                let fd = (loss(&up) - loss(&down)) / (2.0 * h);
+                assert!(
+                    (fd - f64::from(g[i])).abs() < 2e-3,
+                    "{name}: element {i}: finite difference {fd}, backward {}",
+                    g[i]
+                );
+            }
+        }
+    }
+}
