@@ -9,8 +9,17 @@ use crate::landmark_csv::LandmarkSequence;
 use crate::landmarks::{Landmarks, key_vectors};
 use crate::vector::{SolveReport, VectorRetargeter, Workspace};
 
-/// Counters and timings of a sequence.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// Solve-time histogram bins per decade.
+pub const SOLVE_BINS_PER_DECADE: usize = 16;
+/// Solve-time histogram bins: 100 ns to 10 s (8 decades); shorter solves count in the first
+/// bin, longer ones in the last.
+pub const SOLVE_BINS: usize = 8 * SOLVE_BINS_PER_DECADE;
+/// The lower edge of the first solve-time bin (s).
+pub const SOLVE_HISTOGRAM_START_S: f64 = 1e-7;
+
+/// Counters and timings of a sequence, of a fixed size however long it runs: counts, sums,
+/// extremes and a log-spaced histogram of the solve times.
+#[derive(Clone, Debug, PartialEq)]
 pub struct SequenceStats {
     /// Frames offered.
     pub frames: usize,
@@ -18,28 +27,93 @@ pub struct SequenceStats {
     pub solved: usize,
     /// Frames skipped because landmarks were missing or not finite (the last solution was kept).
     pub skipped: usize,
-    /// Solve time of every solved frame, in seconds.
-    pub solve_seconds: Vec<f64>,
-    /// Mean key-vector error of every solved frame (m).
-    pub errors: Vec<f64>,
+    /// Sum of the solved frames' solve times (s).
+    pub solve_seconds_sum: f64,
+    /// The longest solve (s; 0 before the first).
+    pub solve_seconds_max: f64,
+    /// Solves per log-spaced time bin: bin k holds solve times in
+    /// [start · 10^(k / 16), start · 10^((k + 1) / 16)) with start = 100 ns
+    /// ([`SequenceStats::bin_edges`]).
+    pub solve_histogram: [u64; SOLVE_BINS],
+    /// Sum of the solved frames' mean key-vector errors (m).
+    pub error_sum: f64,
+    /// The largest mean key-vector error of a solved frame (m; 0 before the first).
+    pub error_max: f64,
+}
+
+impl Default for SequenceStats {
+    fn default() -> Self {
+        SequenceStats {
+            frames: 0,
+            solved: 0,
+            skipped: 0,
+            solve_seconds_sum: 0.0,
+            solve_seconds_max: 0.0,
+            solve_histogram: [0; SOLVE_BINS],
+            error_sum: 0.0,
+            error_max: 0.0,
+        }
+    }
 }
 
 impl SequenceStats {
-    /// The `p`-th percentile (0–100, nearest rank) of the solve times, in seconds.
+    /// The lower and upper edge (s) of solve-time bin `k`.
+    pub fn bin_edges(k: usize) -> (f64, f64) {
+        let at = |i: usize| {
+            SOLVE_HISTOGRAM_START_S * 10f64.powf(i as f64 / SOLVE_BINS_PER_DECADE as f64)
+        };
+        (at(k), at(k + 1))
+    }
+
+    /// The bin a solve time of `seconds` counts in.
+    fn bin(seconds: f64) -> usize {
+        let k =
+            ((seconds / SOLVE_HISTOGRAM_START_S).log10() * SOLVE_BINS_PER_DECADE as f64).floor();
+        if k.is_nan() || k < 0.0 {
+            0
+        } else {
+            (k as usize).min(SOLVE_BINS - 1)
+        }
+    }
+
+    /// Counts one solved frame.
+    fn record(&mut self, seconds: f64, error: f64) {
+        self.solved += 1;
+        self.solve_seconds_sum += seconds;
+        self.solve_seconds_max = self.solve_seconds_max.max(seconds);
+        self.solve_histogram[Self::bin(seconds)] += 1;
+        self.error_sum += error;
+        self.error_max = self.error_max.max(error);
+    }
+
+    /// The `p`-th percentile (0–100, nearest rank) of the solve times, in seconds, read off the
+    /// histogram: the geometric centre of the bin that holds it (within ±7.5 % of the exact
+    /// value between 100 ns and 10 s), and never above the longest solve.
     pub fn solve_time_percentile(&self, p: f64) -> Option<f64> {
-        if self.solve_seconds.is_empty() {
+        let n: u64 = self.solve_histogram.iter().sum();
+        if n == 0 {
             return None;
         }
-        let mut v = self.solve_seconds.clone();
-        v.sort_by(f64::total_cmp);
-        let rank = ((p / 100.0) * (v.len() - 1) as f64).round() as usize;
-        Some(v[rank.min(v.len() - 1)])
+        let rank = ((p.clamp(0.0, 100.0) / 100.0) * (n - 1) as f64).round() as u64;
+        let mut seen = 0;
+        for (k, &c) in self.solve_histogram.iter().enumerate() {
+            seen += c;
+            if seen > rank {
+                let (lo, hi) = Self::bin_edges(k);
+                return Some((lo * hi).sqrt().min(self.solve_seconds_max));
+            }
+        }
+        Some(self.solve_seconds_max)
+    }
+
+    /// Mean solve time of the solved frames (s).
+    pub fn mean_solve_seconds(&self) -> Option<f64> {
+        (self.solved > 0).then(|| self.solve_seconds_sum / self.solved as f64)
     }
 
     /// Mean of the per-frame mean key-vector errors (m).
     pub fn mean_error(&self) -> Option<f64> {
-        (!self.errors.is_empty())
-            .then(|| self.errors.iter().sum::<f64>() / self.errors.len() as f64)
+        (self.solved > 0).then(|| self.error_sum / self.solved as f64)
     }
 }
 
@@ -57,6 +131,8 @@ pub struct SequenceRetargeter {
     alpha: Option<f64>,
     started: bool,
     stats: SequenceStats,
+    /// Every joint's mid-range: where a sequence starts.
+    neutral: Vec<f64>,
 }
 
 impl SequenceRetargeter {
@@ -70,12 +146,23 @@ impl SequenceRetargeter {
             ws,
             solution: neutral.clone(),
             output: neutral.clone(),
-            last: neutral,
+            last: neutral.clone(),
+            neutral,
             alpha,
             started: false,
             stats: SequenceStats::default(),
             solver,
         }
+    }
+
+    /// Starts a new sequence: the next frame starts from the middle of every joint's range
+    /// again, the filter restarts and the statistics are zeroed (nothing is allocated).
+    pub fn reset(&mut self) {
+        self.solution.copy_from_slice(&self.neutral);
+        self.output.copy_from_slice(&self.neutral);
+        self.last.copy_from_slice(&self.neutral);
+        self.started = false;
+        self.stats = SequenceStats::default();
     }
 
     /// The solver.
@@ -118,9 +205,8 @@ impl SequenceRetargeter {
             self.stats.skipped += 1;
             return Ok(None);
         }
-        self.stats.solve_seconds.push(t0.elapsed().as_secs_f64());
-        self.stats.errors.push(report.mean_error);
-        self.stats.solved += 1;
+        self.stats
+            .record(t0.elapsed().as_secs_f64(), report.mean_error);
         self.last.copy_from_slice(&self.solution);
         match self.alpha {
             Some(a) if self.started => {
@@ -171,4 +257,45 @@ pub struct RetargetedSequence {
     pub joints: Vec<Vec<f64>>,
     /// Per frame, whether it was solved (false: missing or non-finite landmarks, output held).
     pub solved: Vec<bool>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Percentiles read off the histogram are within 7.5 % of the exact nearest-rank ones.
+    #[test]
+    fn histogram_percentiles_are_close_to_exact() {
+        let mut stats = SequenceStats::default();
+        // Log-uniform solve times from 2 µs to 3 ms, in a scrambled order.
+        let times: Vec<f64> = (0..5000)
+            .map(|i| {
+                let u = ((i * 7919) % 5000) as f64 / 4999.0;
+                2e-6 * (1500f64).powf(u)
+            })
+            .collect();
+        for &t in &times {
+            stats.record(t, 1e-3);
+        }
+        let mut sorted = times.clone();
+        sorted.sort_by(f64::total_cmp);
+        for p in [0.0, 10.0, 50.0, 90.0, 99.0, 100.0] {
+            let exact = sorted[((p / 100.0) * 4999.0_f64).round() as usize];
+            let got = stats.solve_time_percentile(p).unwrap();
+            assert!((got / exact - 1.0).abs() < 0.075, "p{p}: {got} vs {exact}");
+        }
+        assert_eq!(stats.solved, 5000);
+        let mean = times.iter().sum::<f64>() / 5000.0;
+        assert!((stats.mean_solve_seconds().unwrap() - mean).abs() < 1e-15);
+        assert_eq!(stats.solve_seconds_max, sorted[4999]);
+        assert!((stats.mean_error().unwrap() - 1e-3).abs() < 1e-15);
+        // Out-of-range times land in the end bins; an empty histogram has no percentile.
+        stats.record(1e-9, 0.0);
+        stats.record(100.0, 0.0);
+        assert_eq!(stats.solve_histogram[0], 1);
+        assert_eq!(stats.solve_histogram[SOLVE_BINS - 1], 1);
+        assert_eq!(SequenceStats::default().solve_time_percentile(50.0), None);
+        let (lo, hi) = SequenceStats::bin_edges(SOLVE_BINS - 1);
+        assert!((hi / 10.0 - 1.0).abs() < 1e-9 && lo < hi);
+    }
 }

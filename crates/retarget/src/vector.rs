@@ -567,4 +567,14 @@ impl RetargetConfig {
     pub fn build(&self, tree: KinematicTree) -> Result<VectorRetargeter> {
         VectorRetargeter::new(self, tree)
     }
+
+    /// The [`SequenceRetargeter`](crate::SequenceRetargeter) this config describes on `tree`:
+    /// its solver ([`RetargetConfig::build`]) and its low-pass filter
+    /// ([`RetargetConfig::filter_alpha`]).
+    pub fn build_sequence(&self, tree: KinematicTree) -> Result<crate::SequenceRetargeter> {
+        Ok(crate::SequenceRetargeter::new(
+            self.build(tree)?,
+            self.filter_alpha(),
+        ))
+    }
 }

@@ -268,9 +268,38 @@ fn recorded_sequence_on_the_project_hand() {
     for f in &frames {
         seq.step(Some(f)).unwrap();
     }
-    let s = seq.stats();
+    let s = seq.stats().clone();
     let mean = s.mean_error().unwrap();
     let median_us = s.solve_time_percentile(50.0).unwrap() * 1e6;
+    // The statistics stay a fixed size: counts in the histogram add up to the solved frames.
+    assert_eq!(s.solve_histogram.iter().sum::<u64>(), 621);
+    assert!(s.error_max >= mean && s.solve_seconds_max * 1e6 >= median_us);
+    // After a reset the sequence replays exactly as a fresh one built from the config.
+    let outputs = |seq: &mut SequenceRetargeter| -> Vec<Vec<f64>> {
+        frames
+            .iter()
+            .map(|f| {
+                seq.step(Some(f)).unwrap();
+                seq.output().to_vec()
+            })
+            .collect()
+    };
+    seq.reset();
+    assert_eq!(seq.stats().frames, 0);
+    let again = outputs(&mut seq);
+    let mut fresh = SequenceRetargeter::new(builtin(), None);
+    assert_eq!(again, outputs(&mut fresh));
+    // build_sequence applies the config's filter: its first frame is unfiltered, the next is
+    // α · x + (1 − α) · y of the unfiltered solutions.
+    let config = RetargetConfig::builtin_hand();
+    let alpha = config.filter_alpha().expect("the built-in config filters");
+    let mut filtered = config.build_sequence(robots::hand()).unwrap();
+    let f = outputs(&mut filtered);
+    assert_eq!(f[0], again[0]);
+    for (j, y) in f[1].iter().enumerate() {
+        let want = alpha * again[1][j] + (1.0 - alpha) * again[0][j];
+        assert!((y - want).abs() < 1e-12, "joint {j}: {y} vs {want}");
+    }
     eprintln!(
         "recorded sequence: mean key-vector error {:.2} mm, median solve {median_us:.1} µs",
         mean * 1e3
