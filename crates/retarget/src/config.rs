@@ -57,9 +57,10 @@ fn default_alpha() -> f64 {
 /// The `retargeting:` block of a dex-retargeting vector config.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RetargetConfig {
-    /// Must be `vector` (position and DexPilot configs are not supported).
+    /// The retargeting type (dex-retargeting's `type`, matched case-insensitively); only
+    /// [`RetargetKind::Vector`] is implemented here.
     #[serde(rename = "type")]
-    pub kind: String,
+    pub kind: RetargetKind,
     /// The robot hand's URDF, relative to the config file (or absolute).
     #[serde(default)]
     pub urdf_path: Option<PathBuf>,
@@ -90,6 +91,60 @@ pub struct RetargetConfig {
     /// dex-retargeting's virtual floating base; not supported (must be false).
     #[serde(default)]
     pub add_dummy_free_joint: bool,
+}
+
+/// dex-retargeting's retargeting types.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum RetargetKind {
+    /// Key vectors between links (the paper's Huber vector retargeting).
+    #[default]
+    Vector,
+    /// Link positions (dex-retargeting's `position`; not implemented here yet).
+    Position,
+    /// DexPilot's fingertip-pair and wrist vectors (not implemented here yet).
+    DexPilot,
+}
+
+impl RetargetKind {
+    /// Every type, in dex-retargeting's order.
+    pub const ALL: [RetargetKind; 3] = [
+        RetargetKind::Vector,
+        RetargetKind::Position,
+        RetargetKind::DexPilot,
+    ];
+
+    /// The name dex-retargeting's configs spell (`vector`, `position`, `DexPilot`).
+    pub fn name(self) -> &'static str {
+        match self {
+            RetargetKind::Vector => "vector",
+            RetargetKind::Position => "position",
+            RetargetKind::DexPilot => "DexPilot",
+        }
+    }
+
+    /// The type named `name`, in any letter case (dex-retargeting lower-cases it).
+    pub fn parse(name: &str) -> Option<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name().eq_ignore_ascii_case(name))
+    }
+}
+
+impl Serialize for RetargetKind {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for RetargetKind {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        Self::parse(&name).ok_or_else(|| {
+            serde::de::Error::custom(format!(
+                "unknown retargeting type '{name}' (dex-retargeting's: vector, position, DexPilot)"
+            ))
+        })
+    }
 }
 
 #[derive(Deserialize)]
@@ -143,12 +198,23 @@ fn check_keys(value: &serde_json::Value) -> std::result::Result<(), String> {
         .ok_or("no 'retargeting:' block")?
         .as_object()
         .ok_or("'retargeting:' is not a mapping")?;
-    if let Some(kind) = block.get("type").and_then(|t| t.as_str())
-        && !kind.eq_ignore_ascii_case("vector")
-    {
-        return Err(format!(
-            "type '{kind}' is not supported yet (only 'vector' retargeting is implemented; position and DexPilot are planned)"
-        ));
+    // The type first, so that a position or DexPilot config is named as such rather than by
+    // the first key vector retargeting does not know.
+    if let Some(kind) = block.get("type").and_then(|t| t.as_str()) {
+        match RetargetKind::parse(kind) {
+            Some(RetargetKind::Vector) => {}
+            Some(other) => {
+                return Err(format!(
+                    "type '{kind}' is not supported yet ({} retargeting; only 'vector' retargeting is implemented)",
+                    other.name()
+                ));
+            }
+            None => {
+                return Err(format!(
+                    "unknown retargeting type '{kind}' (dex-retargeting's: vector, position, DexPilot)"
+                ));
+            }
+        }
     }
     for k in block.keys() {
         if KNOWN_KEYS.contains(&k.as_str()) {
@@ -265,10 +331,10 @@ impl RetargetConfig {
                 message,
             })
         };
-        if self.kind != "vector" {
+        if self.kind != RetargetKind::Vector {
             return bad(format!(
                 "type '{}' is not supported (only 'vector' retargeting is)",
-                self.kind
+                self.kind.name()
             ));
         }
         let m = self.target_task_link_names.len();
@@ -374,7 +440,7 @@ impl RetargetConfig {
             }
         }
         RetargetConfig {
-            kind: "vector".into(),
+            kind: RetargetKind::Vector,
             urdf_path: None,
             target_origin_link_names: vec!["palm".into(); tasks.len()],
             target_link_human_indices: [vec![0; tasks.len()], human],
@@ -467,6 +533,26 @@ mod tests {
         }
         let m = e(YAML.replace("type: vector", "type: DexPilot"));
         assert!(m.contains("'DexPilot' is not supported yet"), "{m}");
+        // The type is matched in any letter case, and checked before the keys: a DexPilot
+        // config is named as such, not by the first key vector retargeting lacks.
+        for spelling in ["Vector", "VECTOR"] {
+            let c = RetargetConfig::from_yaml_str(
+                &YAML.replace("type: vector", &format!("type: {spelling}")),
+                "t.yml",
+            )
+            .unwrap();
+            assert_eq!(c.kind, RetargetKind::Vector);
+        }
+        let m = e(format!(
+            "{}  finger_tip_link_names: [a]\n",
+            YAML.replace("type: vector", "type: dexpilot")
+        ));
+        assert!(
+            m.contains("type 'dexpilot' is not supported yet (DexPilot retargeting"),
+            "{m}"
+        );
+        let m = e(YAML.replace("type: vector", "type: inverse"));
+        assert!(m.contains("unknown retargeting type 'inverse'"), "{m}");
         // dex-retargeting's default for joint limits is what this crate does.
         RetargetConfig::from_yaml_str(&format!("{YAML}  has_joint_limits: true\n"), "t.yml")
             .unwrap();

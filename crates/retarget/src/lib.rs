@@ -55,7 +55,7 @@ pub mod triangulate;
 pub mod vector;
 
 pub use camera::{Camera, CameraSet, Intrinsics};
-pub use config::RetargetConfig;
+pub use config::{RetargetConfig, RetargetKind};
 pub use error::{Error, Result};
 pub use landmarks::{Handedness, LANDMARK_COUNT, Landmark, Landmarks};
 pub use sequence::{RetargetedSequence, SequenceRetargeter, SequenceStats};
