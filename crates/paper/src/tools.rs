@@ -59,6 +59,10 @@ pub struct Retargeted {
     pub p99_solve_us: f64,
     /// Mean key-vector error (m).
     pub mean_error_m: f64,
+    /// Mean accepted solver iterations per solved frame.
+    pub mean_iterations: f64,
+    /// Solved frames that stopped at the solver's iteration limit.
+    pub unconverged: usize,
     /// The hand's joints, in the output's column order.
     pub joints: Vec<String>,
     /// The landmark file.
@@ -74,7 +78,7 @@ impl fmt::Display for Retargeted {
         write!(
             f,
             "{}: {} frames, {} solved, {} skipped (missing or non-finite landmarks)\n\
-             solve time per frame: median {:.1} µs, p99 {:.1} µs\n\
+             solve time per frame: median {:.1} µs, p99 {:.1} µs; {:.1} solver iterations per frame, {} frames at the iteration limit\n\
              mean key-vector error: {:.2} mm\nwrote {} ({} joints)",
             self.source.display(),
             self.frames,
@@ -82,6 +86,8 @@ impl fmt::Display for Retargeted {
             self.skipped,
             self.median_solve_us,
             self.p99_solve_us,
+            self.mean_iterations,
+            self.unconverged,
             self.mean_error_m * 1e3,
             self.out.display(),
             self.joints.len()
@@ -147,6 +153,8 @@ pub fn retarget_file(a: &RetargetSpec) -> Result<Retargeted> {
         median_solve_us: s.solve_time_percentile(50.0).unwrap_or(f64::NAN) * 1e6,
         p99_solve_us: s.solve_time_percentile(99.0).unwrap_or(f64::NAN) * 1e6,
         mean_error_m: s.mean_error().unwrap_or(f64::NAN),
+        mean_iterations: s.mean_iterations().unwrap_or(f64::NAN),
+        unconverged: s.unconverged,
         joints,
         source: a.keypoints.clone(),
         out: a.out.clone(),

@@ -39,6 +39,10 @@ pub struct SequenceStats {
     pub error_sum: f64,
     /// The largest mean key-vector error of a solved frame (m; 0 before the first).
     pub error_max: f64,
+    /// Sum of the solved frames' accepted solver iterations.
+    pub iterations_sum: u64,
+    /// Solved frames that stopped at the iteration limit rather than a tolerance.
+    pub unconverged: usize,
 }
 
 impl Default for SequenceStats {
@@ -52,6 +56,8 @@ impl Default for SequenceStats {
             solve_histogram: [0; SOLVE_BINS],
             error_sum: 0.0,
             error_max: 0.0,
+            iterations_sum: 0,
+            unconverged: 0,
         }
     }
 }
@@ -74,6 +80,13 @@ impl SequenceStats {
         } else {
             (k as usize).min(SOLVE_BINS - 1)
         }
+    }
+
+    /// Counts one solved frame's solver report.
+    fn record_report(&mut self, seconds: f64, report: &SolveReport) {
+        self.record(seconds, report.mean_error);
+        self.iterations_sum += report.iterations as u64;
+        self.unconverged += usize::from(!report.converged);
     }
 
     /// Counts one solved frame.
@@ -104,6 +117,11 @@ impl SequenceStats {
             }
         }
         Some(self.solve_seconds_max)
+    }
+
+    /// Mean accepted solver iterations per solved frame.
+    pub fn mean_iterations(&self) -> Option<f64> {
+        (self.solved > 0).then(|| self.iterations_sum as f64 / self.solved as f64)
     }
 
     /// Mean solve time of the solved frames (s).
@@ -206,7 +224,7 @@ impl SequenceRetargeter {
             return Ok(None);
         }
         self.stats
-            .record(t0.elapsed().as_secs_f64(), report.mean_error);
+            .record_report(t0.elapsed().as_secs_f64(), &report);
         self.last.copy_from_slice(&self.solution);
         match self.alpha {
             Some(a) if self.started => {

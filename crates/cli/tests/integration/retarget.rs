@@ -61,6 +61,8 @@ fn retargets_the_robots_own_key_vectors_back_to_its_posture() {
     assert_eq!(v["skipped"], 1);
     assert!(v["mean_error_m"].as_f64().unwrap() < 2e-3, "{v}");
     assert!(v["median_solve_us"].as_f64().unwrap() > 0.0);
+    assert!(v["mean_iterations"].as_f64().unwrap() > 0.0, "{v}");
+    assert!(v["unconverged"].as_u64().is_some(), "{v}");
     let written = std::fs::read_to_string(&out).unwrap();
     let mut lines = written.lines();
     let header = lines.next().unwrap();

@@ -273,6 +273,10 @@ fn recorded_sequence_on_the_project_hand() {
     let median_us = s.solve_time_percentile(50.0).unwrap() * 1e6;
     // The statistics stay a fixed size: counts in the histogram add up to the solved frames.
     assert_eq!(s.solve_histogram.iter().sum::<u64>(), 621);
+    // The solver iterated, never past its limit of 50 per frame.
+    let iterations = s.mean_iterations().unwrap();
+    assert!(iterations > 0.0 && iterations <= 50.0, "{iterations}");
+    assert!(s.unconverged <= s.solved);
     assert!(s.error_max >= mean && s.solve_seconds_max * 1e6 >= median_us);
     // After a reset the sequence replays exactly as a fresh one built from the config.
     let outputs = |seq: &mut SequenceRetargeter| -> Vec<Vec<f64>> {
