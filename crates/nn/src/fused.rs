@@ -41,6 +41,32 @@ fn last_dim(shape: &Shape) -> Result<usize> {
         .ok_or_else(|| candle_core::Error::Msg("fused kernel: empty last dimension".into()))
 }
 
+/// Runs `row(out_row, input_rows)` over every last-dimension row of `N` contiguous f32
+/// inputs of one length (a kernel's operands: forwards x; backwards the saved tensors and the
+/// incoming gradient), into a fresh output of the first input's shape.
+fn map_rows<const N: usize>(
+    what: &str,
+    inputs: [(&CpuStorage, &Layout); N],
+    mut row: impl FnMut(&mut [f32], [&[f32]; N]),
+) -> Result<(CpuStorage, Shape)> {
+    let shape = inputs[0].1.shape().clone();
+    let d = last_dim(&shape)?;
+    let mut data: [&[f32]; N] = [&[]; N];
+    for (slot, (storage, layout)) in data.iter_mut().zip(inputs) {
+        *slot = cpu_f32(what, storage, layout)?;
+    }
+    if data.iter().any(|x| x.len() != data[0].len()) {
+        return Err(candle_core::Error::Msg(format!(
+            "{what}: operands of different sizes"
+        )));
+    }
+    let mut out = vec![0f32; data[0].len()];
+    for (r, o) in out.chunks_exact_mut(d).enumerate() {
+        row(o, data.map(|x| &x[r * d..(r + 1) * d]));
+    }
+    Ok((CpuStorage::F32(out), shape))
+}
+
 // ---------------------------------------------------------------------------------------------
 // softmax(scale · x) over the last dimension.
 
@@ -55,10 +81,7 @@ impl CustomOp1 for ScaledSoftmax {
     }
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = cpu_f32("softmax", storage, layout)?;
-        let d = last_dim(layout.shape())?;
-        let mut y = vec![0f32; x.len()];
-        for (yr, xr) in y.chunks_exact_mut(d).zip(x.chunks_exact(d)) {
+        map_rows("softmax", [(storage, layout)], |yr, [xr]| {
             let max = xr.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
             let mut sum = 0f32;
             for (o, &v) in yr.iter_mut().zip(xr) {
@@ -69,8 +92,7 @@ impl CustomOp1 for ScaledSoftmax {
             for o in yr.iter_mut() {
                 *o *= inv;
             }
-        }
-        Ok((CpuStorage::F32(y), layout.shape().clone()))
+        })
     }
 
     fn bwd(&self, _arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
@@ -100,21 +122,12 @@ impl CustomOp2 for SoftmaxGrad {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let y = cpu_f32("softmax backward", s1, l1)?;
-        let g = cpu_f32("softmax backward", s2, l2)?;
-        let d = last_dim(l1.shape())?;
-        let mut dx = vec![0f32; y.len()];
-        for ((o, yr), gr) in dx
-            .chunks_exact_mut(d)
-            .zip(y.chunks_exact(d))
-            .zip(g.chunks_exact(d))
-        {
+        map_rows("softmax backward", [(s1, l1), (s2, l2)], |o, [yr, gr]| {
             let dot: f32 = yr.iter().zip(gr).map(|(a, b)| a * b).sum();
             for ((o, &yv), &gv) in o.iter_mut().zip(yr).zip(gr) {
                 *o = self.scale * yv * (gv - dot);
             }
-        }
-        Ok((CpuStorage::F32(dx), l1.shape().clone()))
+        })
     }
 }
 
@@ -213,16 +226,12 @@ impl CustomOp1 for Standardize {
     }
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = cpu_f32("layer norm", storage, layout)?;
-        let d = last_dim(layout.shape())?;
-        let mut y = vec![0f32; x.len()];
-        for (yr, xr) in y.chunks_exact_mut(d).zip(x.chunks_exact(d)) {
+        map_rows("layer norm", [(storage, layout)], |yr, [xr]| {
             let (mean, inv) = row_stats(xr, self.eps);
             for (o, &v) in yr.iter_mut().zip(xr) {
                 *o = (v - mean) * inv;
             }
-        }
-        Ok((CpuStorage::F32(y), layout.shape().clone()))
+        })
     }
 
     fn bwd(&self, arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
@@ -255,26 +264,19 @@ impl CustomOp3 for StandardizeGrad {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let x = cpu_f32("layer norm backward", s1, l1)?;
-        let y = cpu_f32("layer norm backward", s2, l2)?;
-        let g = cpu_f32("layer norm backward", s3, l3)?;
-        let d = last_dim(l1.shape())?;
-        let n = d as f32;
-        let mut dx = vec![0f32; x.len()];
-        for (((o, xr), yr), gr) in dx
-            .chunks_exact_mut(d)
-            .zip(x.chunks_exact(d))
-            .zip(y.chunks_exact(d))
-            .zip(g.chunks_exact(d))
-        {
-            let (_, inv) = row_stats(xr, self.eps);
-            let mean_g = gr.iter().sum::<f32>() / n;
-            let mean_gy = gr.iter().zip(yr).map(|(a, b)| a * b).sum::<f32>() / n;
-            for ((o, &yv), &gv) in o.iter_mut().zip(yr).zip(gr) {
-                *o = (gv - mean_g - yv * mean_gy) * inv;
-            }
-        }
-        Ok((CpuStorage::F32(dx), l1.shape().clone()))
+        let n = last_dim(l1.shape())? as f32;
+        map_rows(
+            "layer norm backward",
+            [(s1, l1), (s2, l2), (s3, l3)],
+            |o, [xr, yr, gr]| {
+                let (_, inv) = row_stats(xr, self.eps);
+                let mean_g = gr.iter().sum::<f32>() / n;
+                let mean_gy = gr.iter().zip(yr).map(|(a, b)| a * b).sum::<f32>() / n;
+                for ((o, &yv), &gv) in o.iter_mut().zip(yr).zip(gr) {
+                    *o = (gv - mean_g - yv * mean_gy) * inv;
+                }
+            },
+        )
     }
 }
 
