@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
 use nestdex_core::{ActionChunk, ActionCodec, ChunkPolicy, Observation};
-use nestdex_data::{DatasetDescription, Episode, NormAccumulator, NormStats, OuterSamples};
+use nestdex_data::{
+    DatasetDescription, Episode, NormAccumulator, NormStats, OuterSamples, PauseRule,
+};
 use nestdex_vision::{CacheableEncoder, ConvEncoderConfig, EmbeddingCache};
 use serde::{Deserialize, Serialize};
 
@@ -183,6 +185,25 @@ pub struct OuterOptions<'a> {
     /// oracle policy, which needs the scene state at run time too
     /// ([`OuterPolicy::set_scene_state`]).
     pub scene_state: bool,
+    /// Remove each training and held-out demonstration's interior pauses before sampling
+    /// ([`Episode::without_pauses`]): stretches where no command and no measured position
+    /// moves, followed by motion, whose end nothing the policy observes announces. `None`
+    /// (the default): every step is sampled. Not with a frozen encoder's cached tokens.
+    pub trim_pauses: Option<PauseRule>,
+}
+
+/// Each episode without its interior pauses, and the steps removed in all.
+fn trimmed(episodes: &[Episode], rule: &PauseRule, what: &str) -> Result<(Vec<Episode>, usize)> {
+    let mut out = Vec::with_capacity(episodes.len());
+    let mut removed = 0;
+    for (e, ep) in episodes.iter().enumerate() {
+        let (t, n) = ep
+            .without_pauses(rule)
+            .map_err(|err| Error::Config(format!("{what} episode {e}: {err}")))?;
+        out.push(t);
+        removed += n;
+    }
+    Ok((out, removed))
 }
 
 /// The largest [`OuterOptions::image_shift`] (pixels).
@@ -242,7 +263,7 @@ impl<'a> SampleSet<'a> {
             None => None,
             Some(c) => {
                 let mut all = Vec::with_capacity(episodes.len());
-                let mut lat = vec![0f64; c.latent_dim()];
+                let mut lat = Vec::new();
                 for (e, ep) in episodes.iter().enumerate() {
                     let mut per_pair = Vec::with_capacity(ep.pairs.len());
                     for (k, pair) in ep.pairs.iter().enumerate() {
@@ -258,13 +279,10 @@ impl<'a> SampleSet<'a> {
                                 cmd.cols()
                             )));
                         }
-                        let mut rows = Vec::with_capacity(cmd.rows() * lat.len());
-                        for t in 0..cmd.rows() {
-                            c.encode(cmd.row(t), &mut lat)
-                                .map_err(|err| Error::Config(err.to_string()))?;
-                            rows.extend(lat.iter().map(|&v| v as f32));
-                        }
-                        per_pair.push(rows);
+                        lat.resize(cmd.rows() * c.latent_dim(), 0.0);
+                        c.encode_rows(cmd.as_slice(), &mut lat)
+                            .map_err(|err| Error::Config(format!("episode {e}: {err}")))?;
+                        per_pair.push(lat.iter().map(|&v| v as f32).collect());
                     }
                     all.push(per_pair);
                 }
@@ -407,7 +425,18 @@ impl Assembler<'_> {
                 }
             }
         }
-        Ok((acc_s.finish(1e-2)?, acc_a.finish(1e-2)?))
+        let mut a_stats = acc_a.finish(1e-2)?;
+        if self.codec.is_some() {
+            // H-VAE latents keep their prior's unit scale: the KL term already puts a used
+            // latent dimension at about unit spread, and a dimension the H-VAE leaves unused
+            // (its posterior mean barely varies) would otherwise be scaled up to weigh in the
+            // loss as much as the used ones, with nothing to predict in it.
+            for p in 0..self.pairs {
+                let first = p * self.act_per_pair() + self.arm_dof;
+                a_stats.std[first..first + self.hand_act].fill(1.0);
+            }
+        }
+        Ok((acc_s.finish(1e-2)?, a_stats))
     }
 
     /// A normalised batch of samples `idx`; with `shift` (the largest offset and a generator),
@@ -565,8 +594,10 @@ impl Assembler<'_> {
         let mut row = vec![0f32; row_len];
         let mut truth = vec![0f32; horizon * self.hand_dof];
         let mut mask = vec![0f32; horizon];
-        let mut latent = vec![0f64; self.hand_act];
-        let mut command = vec![0f64; self.hand_dof];
+        // Every valid row's hand part (latents or commands) and the command recorded, so an
+        // H-VAE decodes them all in one pass.
+        let mut hand = Vec::new();
+        let mut recorded = Vec::new();
         for (j, &i) in idx.iter().enumerate() {
             set.samples.fill_mask(i, &mut mask)?;
             for p in 0..self.pairs {
@@ -575,27 +606,24 @@ impl Assembler<'_> {
                     row.copy_from_slice(&pred[(j * horizon + k) * row_len..][..row_len]);
                     a_stats.denormalize_f32(&mut row)?;
                     let h = &row[p * apr + self.arm_dof..(p + 1) * apr];
-                    match self.codec {
-                        Some(c) => {
-                            for (l, v) in latent.iter_mut().zip(h) {
-                                *l = f64::from(*v);
-                            }
-                            c.decode(&latent, &mut command)
-                                .map_err(|e| Error::Config(e.to_string()))?;
-                        }
-                        None => {
-                            for (c, v) in command.iter_mut().zip(h) {
-                                *c = f64::from(*v);
-                            }
-                        }
-                    }
+                    hand.extend(h.iter().map(|&v| f64::from(v)));
                     let t = &truth[k * self.hand_dof..(k + 1) * self.hand_dof];
-                    for (c, t) in command.iter().zip(t) {
-                        acc[0] += (c - f64::from(*t)).abs();
-                        acc[1] += 1.0;
-                    }
+                    recorded.extend(t.iter().map(|&v| f64::from(v)));
                 }
             }
+        }
+        let commands = match self.codec {
+            Some(c) => {
+                let mut out = vec![0f64; recorded.len()];
+                c.decode_rows(&hand, &mut out)
+                    .map_err(|e| Error::Config(e.to_string()))?;
+                out
+            }
+            None => hand,
+        };
+        for (c, t) in commands.iter().zip(&recorded) {
+            acc[0] += (c - t).abs();
+            acc[1] += 1.0;
         }
         Ok(())
     }
@@ -647,6 +675,23 @@ fn train_outer_impl(
             "image shift augmentation needs pixels; a frozen encoder's cached tokens cannot be shifted".into(),
         ));
     }
+    let trims = match &options.trim_pauses {
+        None => None,
+        Some(_) if caches.is_some() => {
+            return Err(Error::Config(
+                "trimming pauses changes the frames; a frozen encoder's cached tokens cannot follow"
+                    .into(),
+            ));
+        }
+        Some(rule) => Some((
+            trimmed(episodes, rule, "training")?,
+            trimmed(options.held_out, rule, "held-out")?,
+        )),
+    };
+    let (episodes, held_out, pause_steps_removed) = match &trims {
+        None => (episodes, options.held_out, 0),
+        Some(((train, a), (held, b))) => (&train[..], &held[..], a + b),
+    };
     let scene_of = |what| options.scene_state.then_some(what);
     let set = SampleSet::new(episodes, description, horizon, codec, scene_of("training"))?;
     let samples = &set.samples;
@@ -655,7 +700,7 @@ fn train_outer_impl(
             "no outer-policy samples in the dataset".into(),
         ));
     }
-    let held_samples = if options.held_out.is_empty() {
+    let held_samples = if held_out.is_empty() {
         None
     } else {
         if caches.is_some() {
@@ -664,13 +709,7 @@ fn train_outer_impl(
                     .into(),
             ));
         }
-        let h = SampleSet::new(
-            options.held_out,
-            description,
-            horizon,
-            codec,
-            scene_of("held-out"),
-        )?;
+        let h = SampleSet::new(held_out, description, horizon, codec, scene_of("held-out"))?;
         if h.scene.first().map(Vec::len) != set.scene.first().map(Vec::len) {
             return Err(Error::Config(
                 "the held-out episodes record a scene state of another length than the training episodes"
@@ -894,6 +933,7 @@ fn train_outer_impl(
         },
     )?;
     report.held_out = held;
+    report.pause_steps_removed = pause_steps_removed;
     Ok(report)
 }
 

@@ -35,6 +35,10 @@ pub struct TrainReport {
     /// Whether a stop request ended training early (its checkpoint is at `steps`).
     #[serde(default)]
     pub interrupted: bool,
+    /// Steps of the training and held-out demonstrations removed as pauses before sampling
+    /// (`OuterOptions::trim_pauses`; 0 without).
+    #[serde(default)]
+    pub pause_steps_removed: usize,
 }
 
 /// The loss on held-out demonstrations at one training step, in the policy's normalised units:
@@ -330,6 +334,7 @@ where
         held_out: Vec::new(),
         converged_at: stopped.filter(|_| !interrupted),
         interrupted,
+        pause_steps_removed: 0,
     })
 }
 

@@ -179,6 +179,9 @@ pub struct TrainOuterArgs {
     /// simulator's object placements): an oracle policy, for the autonomy diagnostics.
     #[arg(long)]
     scene_state: bool,
+    /// Remove the demonstrations' interior pauses (nothing moves for ≥ 0.2 s, motion after).
+    #[arg(long)]
+    trim_pauses: bool,
     #[command(flatten)]
     common: CommonTrain,
 }
@@ -269,6 +272,7 @@ impl TrainOuterArgs {
             image_shift: self.image_shift,
             state_features: name(&self.state_features),
             scene_state: self.scene_state,
+            trim_pauses: self.trim_pauses,
             common: self.common.spec(),
         }
     }

@@ -89,6 +89,18 @@ pub fn check_len(what: &str, values: &[f64], expected: usize) -> Result<()> {
     }
 }
 
+/// The number of `width`-value rows in `values` (an error naming `what` when it is not whole).
+pub fn rows_of(what: &str, values: &[f64], width: usize) -> Result<usize> {
+    if width == 0 || !values.len().is_multiple_of(width) {
+        return Err(Error::len_mismatch(
+            what,
+            values.len().next_multiple_of(width.max(1)),
+            values.len(),
+        ));
+    }
+    Ok(values.len() / width)
+}
+
 /// True when every element of `values` is finite (branch-free, vectorisable fast path).
 pub fn all_finite(values: &[f64]) -> bool {
     // x · 0 is 0 for finite x and NaN for NaN or ±∞; eight independent lanes let the compiler

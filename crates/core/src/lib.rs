@@ -50,7 +50,7 @@ pub mod stop;
 pub mod traits;
 pub mod types;
 
-pub use error::{BoxError, Error, Result, all_finite, check_finite, check_len};
+pub use error::{BoxError, Error, Result, all_finite, check_finite, check_len, rows_of};
 pub use mapping::{JointMap, LeaderFollowerMap};
 pub use names::{edit_distance, nearest, suggest_field};
 pub use rng::SplitMix64;

@@ -1,6 +1,6 @@
 //! The small traits through which the crates meet.
 
-use crate::error::{Error, Result, check_len};
+use crate::error::{Error, Result, check_len, rows_of};
 use crate::state::{ActionChunk, ProprioHistory};
 use crate::types::{ExecIndex, SkillId};
 
@@ -227,6 +227,28 @@ pub trait ActionCodec {
     fn encode(&self, command: &[f64], latent: &mut [f64]) -> Result<()>;
     /// Decodes one latent action into a full hand command.
     fn decode(&self, latent: &[f64], command: &mut [f64]) -> Result<()>;
+    /// Encodes many commands at once: `commands` holds n rows of [`command_dim`](Self::command_dim)
+    /// values, `latents` n rows of [`latent_dim`](Self::latent_dim). The default encodes row by
+    /// row; a codec that runs a network (the H-VAE) overrides it with one batched pass.
+    fn encode_rows(&self, commands: &[f64], latents: &mut [f64]) -> Result<()> {
+        let (d, k) = (self.command_dim(), self.latent_dim());
+        let n = rows_of("hand commands", commands, d)?;
+        check_len("latent rows output", latents, n * k)?;
+        for (c, l) in commands.chunks_exact(d).zip(latents.chunks_exact_mut(k)) {
+            self.encode(c, l)?;
+        }
+        Ok(())
+    }
+    /// Decodes many latents at once (n rows each way, as [`encode_rows`](Self::encode_rows)).
+    fn decode_rows(&self, latents: &[f64], commands: &mut [f64]) -> Result<()> {
+        let (d, k) = (self.command_dim(), self.latent_dim());
+        let n = rows_of("hand latents", latents, k)?;
+        check_len("command rows output", commands, n * d)?;
+        for (l, c) in latents.chunks_exact(k).zip(commands.chunks_exact_mut(d)) {
+            self.decode(l, c)?;
+        }
+        Ok(())
+    }
 }
 
 impl<C: ActionCodec + ?Sized> ActionCodec for Box<C> {
@@ -241,6 +263,12 @@ impl<C: ActionCodec + ?Sized> ActionCodec for Box<C> {
     }
     fn decode(&self, latent: &[f64], command: &mut [f64]) -> Result<()> {
         (**self).decode(latent, command)
+    }
+    fn encode_rows(&self, commands: &[f64], latents: &mut [f64]) -> Result<()> {
+        (**self).encode_rows(commands, latents)
+    }
+    fn decode_rows(&self, latents: &[f64], commands: &mut [f64]) -> Result<()> {
+        (**self).decode_rows(latents, commands)
     }
 }
 
@@ -257,6 +285,12 @@ impl<C: ActionCodec + ?Sized> ActionCodec for &C {
     fn decode(&self, latent: &[f64], command: &mut [f64]) -> Result<()> {
         (**self).decode(latent, command)
     }
+    fn encode_rows(&self, commands: &[f64], latents: &mut [f64]) -> Result<()> {
+        (**self).encode_rows(commands, latents)
+    }
+    fn decode_rows(&self, latents: &[f64], commands: &mut [f64]) -> Result<()> {
+        (**self).decode_rows(latents, commands)
+    }
 }
 
 impl<C: ActionCodec + ?Sized> ActionCodec for &mut C {
@@ -271,6 +305,12 @@ impl<C: ActionCodec + ?Sized> ActionCodec for &mut C {
     }
     fn decode(&self, latent: &[f64], command: &mut [f64]) -> Result<()> {
         (**self).decode(latent, command)
+    }
+    fn encode_rows(&self, commands: &[f64], latents: &mut [f64]) -> Result<()> {
+        (**self).encode_rows(commands, latents)
+    }
+    fn decode_rows(&self, latents: &[f64], commands: &mut [f64]) -> Result<()> {
+        (**self).decode_rows(latents, commands)
     }
 }
 

@@ -62,6 +62,7 @@ pub mod format;
 pub mod inner;
 pub mod norm;
 pub mod outer;
+pub mod pause;
 pub mod signal;
 
 pub use dataset::{DATASET_FILE, Dataset, DatasetInfo, episode_file_name, parse_episode_file_name};
@@ -75,4 +76,5 @@ pub use format::names;
 pub use inner::{InnerWindows, Trajectory};
 pub use norm::{DEFAULT_STD_FLOOR, NormAccumulator, NormStats};
 pub use outer::OuterSamples;
+pub use pause::PauseRule;
 pub use signal::Signal;

@@ -79,9 +79,15 @@ pub struct HvaeConfig {
     pub latent_dim: usize,
     /// Encoder hidden widths; the decoder mirrors them (\[128, 64\] in the paper).
     pub hidden: Vec<usize>,
+    /// The decoder's Gaussian output variance ([`DecoderVariance`]): learned per feature (the
+    /// default, as the original VAE's Gaussian decoder) or fixed at 1. Checkpoints written
+    /// before the setting existed read as [`DecoderVariance::Unit`].
+    #[serde(default = "DecoderVariance::unit")]
+    pub decoder_variance: DecoderVariance,
     /// Weight β of the KL term in the training objective, the negative evidence lower bound of
-    /// a decoder with unit-variance Gaussian output on the standardised commands: per command,
-    /// ½·Σ_j (x̂_j − x_j)² + β·KL(q(z|x) ‖ N(0, I)). β = 1 (the default) is the original VAE's
+    /// a decoder with Gaussian output of variance σ_j² on the standardised commands: per
+    /// command, ½·Σ_j [(x̂_j − x_j)²/σ_j² + log σ_j²] + β·KL(q(z|x) ‖ N(0, I)) (σ_j = 1 with
+    /// [`DecoderVariance::Unit`]). β = 1 (the default) is the original VAE's
     /// objective (Kingma and Welling), as the paper states; smaller β weighs reconstruction more.
     pub kl_weight: f64,
     /// Training epochs.
@@ -100,6 +106,7 @@ impl Default for HvaeConfig {
             command_dim: 20,
             latent_dim: 10,
             hidden: vec![128, 64],
+            decoder_variance: DecoderVariance::Learned,
             kl_weight: 1.0,
             epochs: 100,
             batch: 512,
@@ -156,6 +163,35 @@ impl HvaeConfig {
     }
 }
 
+/// The variance of the decoder's Gaussian output, in standardised units.
+///
+/// With a fixed unit variance the objective treats every detail finer than one standard
+/// deviation of a joint as noise, and the H-VAE can leave most latent dimensions unused (the
+/// posterior of each equals the prior); a learned variance (Kingma and Welling's Gaussian MLP
+/// decoder, here one log-variance per feature, limited to [−9, 4]) shrinks to what the
+/// reconstruction reaches, so finer hand detail is worth encoding.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DecoderVariance {
+    /// σ_j = 1 for every standardised feature.
+    Unit,
+    /// One learned log σ_j² per feature (initialised at 0).
+    Learned,
+}
+
+impl DecoderVariance {
+    fn unit() -> Self {
+        DecoderVariance::Unit
+    }
+}
+
+/// The smallest and largest learned decoder log-variance.
+const DECODER_LOGVAR_RANGE: (f64, f64) = (-9.0, 4.0);
+
+/// A latent dimension counts as used when the posterior mean's standard deviation over the
+/// training commands exceeds this (Burda et al.'s activity threshold, 0.01 on the variance).
+pub const ACTIVE_LATENT_STD: f64 = 0.1;
+
 /// Training history.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HvaeReport {
@@ -173,6 +209,18 @@ pub struct HvaeReport {
     /// A stop request ended training before `config.epochs`.
     #[serde(default)]
     pub interrupted: bool,
+    /// Latent dimensions in use after training: those whose posterior mean varies over the
+    /// training commands by more than [`ACTIVE_LATENT_STD`] (standard deviation).
+    #[serde(default)]
+    pub active_latents: usize,
+    /// Root mean square of the decoder's output standard deviation σ_j over the features
+    /// (standardised units; 1 with [`DecoderVariance::Unit`]).
+    #[serde(default = "one")]
+    pub decoder_std: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 struct Net {
@@ -181,6 +229,8 @@ struct Net {
     logvar: Linear,
     dec: Vec<Linear>,
     out: Linear,
+    /// The learned per-feature decoder log-variance (`None`: unit variance).
+    out_logvar: Option<Tensor>,
 }
 
 impl Net {
@@ -200,12 +250,21 @@ impl Net {
             d = h;
         }
         let out = linear(d, cfg.command_dim, vb.pp("out"))?;
+        let out_logvar = match cfg.decoder_variance {
+            DecoderVariance::Unit => None,
+            DecoderVariance::Learned => Some(vb.get_with_hints(
+                cfg.command_dim,
+                "out_logvar",
+                candle_nn::Init::Const(0.0),
+            )?),
+        };
         Ok(Net {
             enc,
             mu,
             logvar,
             dec,
             out,
+            out_logvar,
         })
     }
 
@@ -334,13 +393,22 @@ impl Hvae {
                 let eps = Tensor::from_vec(eps, (idx.len(), config.latent_dim), device)?;
                 let z = (&mu + (&logvar * 0.5)?.exp()?.mul(&eps)?)?;
                 // Mean squared error per feature (what the report shows), and the ELBO's
-                // ½·Σ over features of it.
-                let recon = (net.decode(&z)? - &x)?.sqr()?.mean_all()?;
+                // Gaussian negative log-likelihood summed over features.
+                let sq = (net.decode(&z)? - &x)?.sqr()?;
+                let recon = sq.mean_all()?;
                 let kl = ((mu.sqr()? + logvar.exp()? - &logvar)? - 1.0)?
                     .sum(1)?
                     .mean_all()?
                     .affine(0.5, 0.0)?;
-                let loss = ((&recon * (0.5 * d as f64))? + (&kl * config.kl_weight)?)?;
+                let nll = match &net.out_logvar {
+                    None => (&recon * (0.5 * d as f64))?,
+                    Some(lv) => {
+                        let lv = lv.clamp(DECODER_LOGVAR_RANGE.0, DECODER_LOGVAR_RANGE.1)?;
+                        let weighted = sq.broadcast_mul(&lv.neg()?.exp()?)?.sum(1)?.mean_all()?;
+                        ((weighted + lv.sum_all()?)? * 0.5)?
+                    }
+                };
+                let loss = (nll + (&kl * config.kl_weight)?)?;
                 let grads = loss.backward()?;
                 opt.step(&grads)?;
                 let r = f64::from(recon.to_scalar::<f32>()?);
@@ -357,25 +425,48 @@ impl Hvae {
             last_kl = sum_kl / count as f64;
         }
         bar.finish();
+        let seconds = start.elapsed().as_secs_f64();
+        let vae = Hvae {
+            net,
+            config: config.clone(),
+            stats,
+            device: device.clone(),
+            varmap: Some(varmap),
+            epochs_done,
+        };
         let report = HvaeReport {
             initial_recon: first,
             final_recon: last,
             final_kl: last_kl,
-            seconds: start.elapsed().as_secs_f64(),
+            seconds,
             epochs: epochs_done,
             interrupted: epochs_done < config.epochs,
+            active_latents: vae.active_latents(commands)?,
+            decoder_std: vae.decoder_std()?,
         };
-        Ok((
-            Hvae {
-                net,
-                config: config.clone(),
-                stats,
-                device: device.clone(),
-                varmap: Some(varmap),
-                epochs_done,
-            },
-            report,
-        ))
+        Ok((vae, report))
+    }
+
+    /// How many latent dimensions `commands` (row-major hand commands) use: those whose
+    /// posterior mean's standard deviation over them exceeds [`ACTIVE_LATENT_STD`].
+    pub fn active_latents(&self, commands: &[f64]) -> Result<usize> {
+        let k = self.config.latent_dim;
+        let z = self.encode_batch(commands)?;
+        let acc = NormStats::fit_with_floor(&z, k, 1e-12)?;
+        Ok(acc.std.iter().filter(|&&s| s > ACTIVE_LATENT_STD).count())
+    }
+
+    /// Root mean square over the features of the decoder's output standard deviation
+    /// (standardised units; 1 for a unit-variance decoder).
+    pub fn decoder_std(&self) -> Result<f64> {
+        let Some(lv) = &self.net.out_logvar else {
+            return Ok(1.0);
+        };
+        let lv: Vec<f32> = lv
+            .clamp(DECODER_LOGVAR_RANGE.0, DECODER_LOGVAR_RANGE.1)?
+            .to_vec1()?;
+        let mean_var = lv.iter().map(|&v| f64::from(v).exp()).sum::<f64>() / lv.len() as f64;
+        Ok(mean_var.sqrt())
     }
 
     /// The configuration.
@@ -505,6 +596,29 @@ impl ActionCodec for Hvae {
         command.copy_from_slice(&c);
         Ok(())
     }
+
+    /// One batched pass ([`Hvae::encode_batch`]).
+    fn encode_rows(&self, commands: &[f64], latents: &mut [f64]) -> nestdex_core::Result<()> {
+        let n = nestdex_core::rows_of("hand commands", commands, self.config.command_dim)?;
+        check_len("latent rows output", latents, n * self.config.latent_dim)?;
+        let z = self
+            .encode_batch(commands)
+            .map_err(|e| nestdex_core::Error::backend("H-VAE encode", e))?;
+        latents.copy_from_slice(&z);
+        Ok(())
+    }
+
+    /// One batched pass ([`Hvae::decode_batch`]).
+    fn decode_rows(&self, latents: &[f64], commands: &mut [f64]) -> nestdex_core::Result<()> {
+        let n = nestdex_core::rows_of("hand latents", latents, self.config.latent_dim)?;
+        check_len("command rows output", commands, n * self.config.command_dim)?;
+        let c = self
+            .decode_batch(latents)
+            .map_err(|e| nestdex_core::Error::backend("H-VAE decode", e))?;
+        check_finite("decoded hand commands", &c)?;
+        commands.copy_from_slice(&c);
+        Ok(())
+    }
 }
 
 #[cfg(test)]
@@ -528,12 +642,17 @@ mod tests {
         let (mu, logvar) = net.encode(&x).unwrap();
         let eps = Tensor::ones((4, 10), DType::F32, &dev).unwrap();
         let z = (&mu + (&logvar * 0.5).unwrap().exp().unwrap().mul(&eps).unwrap()).unwrap();
+        // The learned decoder log-variance weighs the squared error (the default config).
+        let lv = net.out_logvar.as_ref().unwrap();
         let recon = (net.decode(&z).unwrap() - &x)
             .unwrap()
             .sqr()
             .unwrap()
+            .broadcast_mul(&lv.neg().unwrap().exp().unwrap())
+            .unwrap()
             .mean_all()
             .unwrap();
+        let recon = (recon + lv.sum_all().unwrap()).unwrap();
         let kl = ((mu.sqr().unwrap() + logvar.exp().unwrap() - &logvar).unwrap() - 1.0)
             .unwrap()
             .mean_all()

@@ -2,7 +2,7 @@
 
 use candle_core::Device;
 use nestdex_core::ActionCodec;
-use nestdex_hvae::{Hvae, HvaeConfig};
+use nestdex_hvae::{DecoderVariance, Hvae, HvaeConfig};
 use nestdex_nn::SplitMix64;
 
 /// 20-D commands = mean posture + 3 synergies with random weights + 0.005 rad noise.
@@ -46,26 +46,45 @@ fn reconstructs_synergy_commands_through_ten_latents() {
             / test.len() as f64)
             .sqrt()
     };
-    // A weak KL term (β = 0.01) reconstructs within 0.03 rad RMS (the commands span about
-    // ±0.8 rad); the original VAE's objective (β = 1, the default) trades reconstruction for a
-    // smaller KL: within 0.1 rad, with less KL than the weak run.
-    let weak = HvaeConfig {
+    // With a unit-variance decoder (every detail finer than a joint's standard deviation is
+    // "noise"), a weak KL term (β = 0.01) reconstructs within 0.03 rad RMS (the commands span
+    // about ±0.8 rad), while β = 1 trades reconstruction for a smaller KL: within 0.1 rad,
+    // worse than the weak run, with less KL and fewer latent dimensions in use.
+    let unit = |kl_weight| HvaeConfig {
         epochs: 40,
         batch: 256,
-        kl_weight: 0.01,
+        kl_weight,
+        decoder_variance: DecoderVariance::Unit,
         ..HvaeConfig::default()
     };
-    let (weak_vae, weak_report) = Hvae::train(&train, &weak, &dev, false).unwrap();
+    let (weak_vae, weak_report) = Hvae::train(&train, &unit(0.01), &dev, false).unwrap();
     let weak_rms = held_out_rms(&weak_vae);
     assert!(
         weak_rms < 0.03,
         "held-out RMS reconstruction error {weak_rms} rad"
     );
+    let (unit_vae, unit_report) = Hvae::train(&train, &unit(1.0), &dev, false).unwrap();
+    let unit_rms = held_out_rms(&unit_vae);
+    assert!(
+        unit_rms < 0.1 && unit_rms > weak_rms,
+        "β = 1: {unit_rms} rad, β = 0.01: {weak_rms} rad"
+    );
+    assert!(
+        unit_report.final_kl < weak_report.final_kl,
+        "KL β = 1: {}, β = 0.01: {}",
+        unit_report.final_kl,
+        weak_report.final_kl
+    );
+    assert_eq!(unit_report.decoder_std, 1.0);
+    // The default: β = 1 with a learned decoder variance (the original VAE's Gaussian
+    // decoder). Over enough steps for the variance to shrink towards the reconstruction
+    // error (smaller batches), the reconstruction beats the unit-variance one at the same β.
     let cfg = HvaeConfig {
         epochs: 40,
-        batch: 256,
+        batch: 64,
         ..HvaeConfig::default()
     };
+    assert_eq!(cfg.decoder_variance, DecoderVariance::Learned);
     let (vae, report) = Hvae::train(&train, &cfg, &dev, false).unwrap();
     assert!(
         report.final_recon < 0.2 * report.initial_recon,
@@ -73,15 +92,12 @@ fn reconstructs_synergy_commands_through_ten_latents() {
     );
     let rms = held_out_rms(&vae);
     assert!(
-        rms < 0.1 && rms > weak_rms,
-        "β = 1: {rms} rad, β = 0.01: {weak_rms} rad"
+        rms < 0.5 * unit_rms,
+        "learned: {rms} rad, unit: {unit_rms} rad"
     );
-    assert!(
-        report.final_kl < weak_report.final_kl,
-        "KL β = 1: {}, β = 0.01: {}",
-        report.final_kl,
-        weak_report.final_kl
-    );
+    assert!(report.decoder_std < 0.5, "{report:?}");
+    // The three synergies, each in a latent dimension of its own.
+    assert!((3..=4).contains(&report.active_latents), "{report:?}");
     let z = vae.encode_batch(&test).unwrap();
 
     // ActionCodec on one command matches the batch path; save → load is exact.
@@ -117,6 +133,21 @@ fn reconstructs_synergy_commands_through_ten_latents() {
     let e = Hvae::load(&dir, &dev).unwrap_err().to_string();
     assert!(e.contains("mu.weight"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A configuration written before the decoder variance was a setting reads as the unit
+/// variance it was trained with; an unknown variance name is refused.
+#[test]
+fn older_configs_read_as_a_unit_variance_decoder() {
+    let old = r#"{"command_dim": 20, "latent_dim": 10, "hidden": [128, 64], "kl_weight": 1.0,
+        "epochs": 100, "batch": 512, "lr": 0.001, "seed": 0}"#;
+    let cfg: HvaeConfig = serde_json::from_str(old).unwrap();
+    assert_eq!(cfg.decoder_variance, DecoderVariance::Unit);
+    let bad = old.replace("\"seed\": 0", "\"seed\": 0, \"decoder_variance\": \"wide\"");
+    let e = serde_json::from_str::<HvaeConfig>(&bad)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("wide"), "{e}");
 }
 
 #[test]

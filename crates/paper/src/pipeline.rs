@@ -168,6 +168,10 @@ pub fn outer_training_args(
         // range in closed loop).
         s("--state-features"),
         s("positions"),
+        // Interior pauses out of the demonstrations (docs/benchmarks.md: the copilot's
+        // release waits 1.3 s with nothing observable changing, and the policies trained on
+        // every step stopped there).
+        s("--trim-pauses"),
         // Step checkpoints for the diagnostics' success-vs-steps curve.
         s("--snapshots"),
         [1, 2, 3]

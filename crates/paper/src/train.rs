@@ -145,6 +145,10 @@ pub struct TrainOuterSpec {
     /// Also read each demonstration's privileged scene state (its `scene_state` metadata):
     /// an oracle policy, rolled out on a platform that gives the state.
     pub scene_state: bool,
+    /// Remove the demonstrations' interior pauses before sampling (the default
+    /// [`nestdex_data::PauseRule`]: no command moving 0.01 rad and no position 0.005 rad for
+    /// 0.2 s or more, motion after).
+    pub trim_pauses: bool,
     /// The shared training settings.
     pub common: TrainCommon,
 }
@@ -356,6 +360,8 @@ pub fn train_hvae(a: &TrainHvaeSpec) -> Result<HvaeTrained> {
         epochs: r.epochs,
         planned_epochs: cfg.epochs,
         interrupted: r.interrupted,
+        active_latents: r.active_latents,
+        decoder_std: r.decoder_std,
         out: a.out.clone(),
     })
 }
@@ -419,6 +425,7 @@ pub fn train_outer(a: &TrainOuterSpec) -> Result<OuterTrained> {
         state_features: StateFeatures::named(&a.state_features)
             .map_err(err("--state-features".into()))?,
         scene_state: a.scene_state,
+        trim_pauses: a.trim_pauses.then(nestdex_data::PauseRule::default),
     };
     if a.encoder.is_some() && (!held_out.is_empty() || options.arm_actions != ArmActions::Absolute)
     {
@@ -489,6 +496,7 @@ pub fn train_outer(a: &TrainOuterSpec) -> Result<OuterTrained> {
         losses: r.losses,
         held_out: r.held_out,
         converged_at: r.converged_at,
+        pause_steps_removed: r.pause_steps_removed,
     })
 }
 
@@ -588,6 +596,10 @@ pub struct HvaeTrained {
     pub planned_epochs: usize,
     /// Whether an interrupt ended training early.
     pub interrupted: bool,
+    /// Latent dimensions in use ([`nestdex_hvae::HvaeReport::active_latents`]).
+    pub active_latents: usize,
+    /// The decoder's output standard deviation, standardised units (RMS over the features).
+    pub decoder_std: f64,
     /// The H-VAE directory.
     pub out: PathBuf,
 }
@@ -596,14 +608,16 @@ impl fmt::Display for HvaeTrained {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "H-VAE ({} hand commands of {} episodes, {} → {}): reconstruction {:.4} → {:.4}, KL {:.3}, {:.1} s",
+            "H-VAE ({} hand commands of {} episodes, {} → {}, {} latents used): reconstruction {:.4} → {:.4}, KL {:.3}, decoder σ {:.3}, {:.1} s",
             self.commands,
             self.episodes,
             self.command_dim,
             self.latent_dim,
+            self.active_latents,
             self.initial_recon,
             self.final_recon,
             self.final_kl,
+            self.decoder_std,
             self.seconds,
         )?;
         if self.interrupted {
@@ -649,6 +663,8 @@ pub struct OuterTrained {
     pub held_out: Vec<HeldOutLoss>,
     /// The step the held-out loss converged at.
     pub converged_at: Option<usize>,
+    /// Demonstration steps removed as pauses before sampling (`--trim-pauses`; 0 without).
+    pub pause_steps_removed: usize,
 }
 
 impl fmt::Display for OuterTrained {

@@ -343,6 +343,7 @@ fn relative_arm_actions_with_held_out_curve_and_snapshots() {
         image_shift: 2,
         state_features: nestdex_act::StateFeatures::NoArmEffort,
         scene_state: false,
+        trim_pauses: None,
     };
     let report = train_outer(
         &episodes,
@@ -402,4 +403,79 @@ fn relative_arm_actions_with_held_out_curve_and_snapshots() {
         policy.predict_raw(&state, &views).unwrap()
     );
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// A pause whose end nothing observable announces: the arm rests at 0 for 40 steps, with the
+/// same frame and state throughout, then ramps to 1. Trained on every step, the policy at the
+/// resting state predicts rest (most of the pause's chunks are still); with the pauses trimmed,
+/// the rest's first step is followed by the ramp and the policy predicts the move.
+#[test]
+fn trimming_pauses_lets_the_policy_move_on_from_a_rest() {
+    use nestdex_act::{OuterOptions, OuterTraining};
+    use nestdex_data::PauseRule;
+    let dev = Device::Cpu;
+    let desc = description();
+    let len = 70;
+    let arm = |t: usize| ((t as f64 - 40.0) / 10.0).clamp(0.0, 1.0);
+    let resting = || {
+        let mut ep = episode(12, len);
+        let pair = &mut ep.pairs[0];
+        pair.arm_command = Some(Signal::from_fn(len, 7, |t, _| arm(t + 1)));
+        pair.arm_q = Some(Signal::from_fn(len, 7, |t, _| arm(t)));
+        ep
+    };
+    let episodes = vec![resting(), resting()];
+    let preset = Preset::tiny();
+    let train = TrainConfig {
+        steps: 150,
+        batch: 8,
+        lr: 2e-3,
+        warmup: 10,
+        ..preset.outer_train.clone()
+    };
+    let mut first_moves = Vec::new();
+    for trim in [None, Some(PauseRule::default())] {
+        let out = std::env::temp_dir().join(format!(
+            "nestdex-outer-pause-{}-{}",
+            trim.is_some(),
+            std::process::id()
+        ));
+        let _ = std::fs::remove_dir_all(&out);
+        let options = OuterOptions {
+            trim_pauses: trim,
+            state_features: nestdex_act::StateFeatures::Positions,
+            ..OuterOptions::default()
+        };
+        let report = train_outer(
+            &episodes,
+            &OuterTraining {
+                description: &desc,
+                codec: None,
+                transformer: &preset.transformer,
+                horizon: 5,
+                train: &train,
+                options: &options,
+                device: &dev,
+                out: &out,
+                progress: false,
+            },
+        )
+        .unwrap();
+        // The rest: steps 0..=39 hold command 0 (the command at t is arm(t + 1)) and q 0; the
+        // command moves at step 40 (arm(41) = 0.1): steps 1..40 go, per episode.
+        assert_eq!(
+            report.pause_steps_removed,
+            if trim.is_some() { 78 } else { 0 }
+        );
+        let policy = OuterPolicy::load(&out, &dev).unwrap();
+        let px = image(12);
+        let views = [ImageView::new(S, S, &px).unwrap()];
+        // The resting state: arm and hand at 0.
+        let chunk = policy.predict_raw(&[0.0; 54], &views).unwrap();
+        // Row 4 (five steps ahead), arm joint 0: 0.5 on the trimmed ramp, 0 at rest.
+        first_moves.push(chunk[4 * 27]);
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    assert!(first_moves[0].abs() < 0.1, "{first_moves:?}");
+    assert!(first_moves[1] > 0.3, "{first_moves:?}");
 }
