@@ -98,11 +98,12 @@ pub struct TrainHvaeArgs {
     /// Epochs (paper: 100).
     #[arg(long, default_value_t = 100)]
     epochs: usize,
-    /// β, the weight of the KL term in the negative ELBO (½·summed squared reconstruction
-    /// error of the standardised command + β·KL); default 1, the original VAE's objective
-    /// (`HvaeConfig::default`).
+    /// β, the weight of the KL term in the negative ELBO; default 1, the original VAE's.
     #[arg(long)]
     kl_weight: Option<f64>,
+    /// Fix the decoder's output variance at 1 (standardised units) instead of learning it.
+    #[arg(long)]
+    unit_variance: bool,
     /// Batch size (paper: 512).
     #[arg(long, default_value_t = 512)]
     batch: usize,
@@ -242,6 +243,7 @@ impl TrainHvaeArgs {
             all_pairs: self.all_pairs,
             epochs: self.epochs,
             kl_weight: self.kl_weight,
+            unit_variance: self.unit_variance,
             batch: self.batch,
             seed: self.seed,
             device: self.device.clone(),

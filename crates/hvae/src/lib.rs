@@ -2,9 +2,11 @@
 //!
 //! The hand-action VAE of NestDex (Section 4.3): a standardised hand command (20-D) → MLP
 //! \[128, 64\] → a 10-D Gaussian latent → the mirrored decoder. Trained on the original VAE's
-//! objective — ½·squared reconstruction error summed over the command + β·KL(q(z|x) ‖ N(0, I)),
-//! β = 1 ([`HvaeConfig::kl_weight`]) — with the reparameterisation trick; the paper's defaults
-//! are 100 epochs, batch 512, learning rate 1e-3 ([`HvaeConfig::default`]).
+//! objective — the Gaussian decoder's negative log-likelihood summed over the command (a
+//! learned variance per feature, [`DecoderVariance`]) + β·KL(q(z|x) ‖ N(0, I)), β = 1
+//! ([`HvaeConfig::kl_weight`]) — with the reparameterisation trick; the paper's defaults are 100
+//! epochs, batch 512, learning rate 1e-3 ([`HvaeConfig::default`]). [`HvaeReport`] says how many
+//! latent dimensions the trained H-VAE uses.
 //! [`Hvae::encode`] returns the posterior mean (the outer policy's targets) and
 //! [`Hvae::decode`] the full hand command; [`Hvae`] implements [`nestdex_core::ActionCodec`].
 //! Saved as `model.safetensors` + `config.json` + `stats.json` (the standardisation).

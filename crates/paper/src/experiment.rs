@@ -328,9 +328,13 @@ pub struct Q2Q3Task {
 /// The H-VAE a task's latent-space policies decode through.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct HvaeFigures {
-    /// β, the KL term's weight in the negative ELBO (½ · summed squared reconstruction error of
-    /// the standardised command + β · KL); 1 is the original VAE's objective.
+    /// β, the KL term's weight in the negative ELBO (the decoder's Gaussian negative
+    /// log-likelihood of the standardised command + β · KL); 1 is the original VAE's objective.
     pub kl_weight: f64,
+    /// Whether the decoder's output variance was learned (`false`: fixed at 1).
+    pub learned_variance: bool,
+    /// Latent dimensions in use after training (`None`: not recorded).
+    pub active_latents: Option<u64>,
     /// Hand command width.
     pub command_dim: usize,
     /// Latent width.
@@ -358,6 +362,8 @@ fn hvae_figures(layout: &Layout, task: &str) -> Result<Option<HvaeFigures>> {
         .unwrap_or(Value::Null);
     Ok(Some(HvaeFigures {
         kl_weight: c.kl_weight,
+        learned_variance: c.decoder_variance == nestdex_hvae::DecoderVariance::Learned,
+        active_latents: out["active_latents"].as_u64(),
         command_dim: c.command_dim,
         latent_dim: c.latent_dim,
         epochs: out["epochs"].as_u64(),
@@ -482,9 +488,14 @@ pub fn q2q3(layout: &Layout, plan: &Plan) -> Result<Section<Q2Q3>> {
         ));
         if let Some(h) = rows.last().and_then(|r| r.hvae.as_ref()) {
             md.push_str(&format!(
-                "\n{task}: the H-VAE ({} → {}) minimises ½ · summed squared reconstruction error of the standardised hand command + β · KL with β = {}{}; after {} epochs a reconstruction error of {} (mean squared error per standardised joint) and a KL term of {} per command.\n",
+                "\n{task}: the H-VAE ({} → {}) minimises the Gaussian negative log-likelihood of the standardised hand command ({}) + β · KL with β = {}{}; after {} epochs a reconstruction error of {} (mean squared error per standardised joint), a KL term of {} per command, and {} of its {} latent dimensions in use.\n",
                 h.command_dim,
                 h.latent_dim,
+                if h.learned_variance {
+                    "a learned variance per joint"
+                } else {
+                    "unit variance: ½ · summed squared error"
+                },
                 h.kl_weight,
                 if (h.kl_weight - 1.0).abs() < 1e-12 {
                     " (the original VAE's objective)"
@@ -494,6 +505,8 @@ pub fn q2q3(layout: &Layout, plan: &Plan) -> Result<Section<Q2Q3>> {
                 h.epochs.map_or("n/a".into(), |e| e.to_string()),
                 fmt_opt(h.final_recon, 4),
                 fmt_opt(h.final_kl, 3),
+                h.active_latents.map_or("n/a".into(), |n| n.to_string()),
+                h.latent_dim,
             ));
         }
     }

@@ -84,10 +84,13 @@ pub struct TrainHvaeSpec {
     pub all_pairs: bool,
     /// Epochs (paper: 100).
     pub epochs: usize,
-    /// β, the weight of the KL term in the negative ELBO (½·summed squared reconstruction
-    /// error of the standardised command + β·KL); default 1, the original VAE's objective
-    /// (`HvaeConfig::default`).
+    /// β, the weight of the KL term in the negative ELBO (the decoder's Gaussian negative
+    /// log-likelihood of the standardised command + β·KL); default 1, the original VAE's
+    /// objective (`HvaeConfig::default`).
     pub kl_weight: Option<f64>,
+    /// Fix the decoder's output variance at 1 ([`nestdex_hvae::DecoderVariance::Unit`])
+    /// instead of learning it.
+    pub unit_variance: bool,
     /// Batch size (paper: 512).
     pub batch: usize,
     /// Seed.
@@ -331,6 +334,11 @@ pub fn train_hvae(a: &TrainHvaeSpec) -> Result<HvaeTrained> {
         batch: a.batch,
         seed: a.seed,
         kl_weight: a.kl_weight.unwrap_or(HvaeConfig::default().kl_weight),
+        decoder_variance: if a.unit_variance {
+            nestdex_hvae::DecoderVariance::Unit
+        } else {
+            nestdex_hvae::DecoderVariance::Learned
+        },
         ..HvaeConfig::default()
     };
     if !a.fresh

@@ -189,6 +189,30 @@ fn train_everything_on_a_small_dataset() {
     ]);
     assert_eq!(code, 0, "{err}");
     assert_eq!(v["commands"], 40 + 45 + 50);
+    // The decoder variance is learned by default (it moves from its initial σ = 1) and
+    // fixed at 1 with `--unit-variance`, which the checkpoint's config records.
+    assert_ne!(v["decoder_std"], 1.0, "{v}");
+    let unit = root.join("hvae-unit");
+    let (code, u, err) = nestdex(&[
+        "train-hvae",
+        "--dataset",
+        d,
+        "--out",
+        unit.to_str().unwrap(),
+        "--epochs",
+        "2",
+        "--unit-variance",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(u["decoder_std"], 1.0);
+    let cfg: serde_json::Value = nestdex_nn::Checkpoint::open(&unit)
+        .unwrap()
+        .load_json("config.json")
+        .unwrap();
+    assert_eq!(cfg["decoder_variance"], "unit");
+    assert!(v["active_latents"].as_u64().unwrap() <= 10, "{v}");
 
     let outer = root.join("outer");
     let (code, v, err) = nestdex(&[
