@@ -301,14 +301,18 @@ pub enum StateFeatures {
     /// Arm q and hand q only.
     #[default]
     Positions,
+    /// Arm q only: the hand's measured positions are left out too, so the hand commands
+    /// cannot follow the hand's own state back.
+    ArmPositions,
 }
 
 impl StateFeatures {
     /// Every selection, in the order of [`name`](Self::name)'s list.
-    pub const ALL: [StateFeatures; 3] = [
+    pub const ALL: [StateFeatures; 4] = [
         StateFeatures::All,
         StateFeatures::NoArmEffort,
         StateFeatures::Positions,
+        StateFeatures::ArmPositions,
     ];
 
     /// What a checkpoint written before the selection existed reads: [`All`](Self::All).
@@ -316,12 +320,13 @@ impl StateFeatures {
         StateFeatures::All
     }
 
-    /// The name on the command line (`all`, `no-arm-effort`, `positions`).
+    /// The name on the command line (`all`, `no-arm-effort`, `positions`, `arm-positions`).
     pub fn name(self) -> &'static str {
         match self {
             StateFeatures::All => "all",
             StateFeatures::NoArmEffort => "no-arm-effort",
             StateFeatures::Positions => "positions",
+            StateFeatures::ArmPositions => "arm-positions",
         }
     }
 
@@ -332,7 +337,7 @@ impl StateFeatures {
             .find(|f| f.name() == name)
             .ok_or_else(|| {
                 Error::Config(format!(
-                    "unknown state features '{name}' (all, no-arm-effort, positions)"
+                    "unknown state features '{name}' (all, no-arm-effort, positions, arm-positions)"
                 ))
             })
     }
@@ -347,6 +352,7 @@ impl StateFeatures {
             StateFeatures::All => (0..2 * (arm + hand)).collect(),
             StateFeatures::NoArmEffort => arm_q.chain(hand_q).chain(hand_effort).collect(),
             StateFeatures::Positions => arm_q.chain(hand_q).collect(),
+            StateFeatures::ArmPositions => arm_q.collect(),
         }
     }
 }
@@ -378,6 +384,7 @@ mod tests {
             vec![0, 1, 4, 5, 6, 7, 8, 9]
         );
         assert_eq!(StateFeatures::Positions.columns(2, 3), vec![0, 1, 4, 5, 6]);
+        assert_eq!(StateFeatures::ArmPositions.columns(2, 3), vec![0, 1]);
         for f in StateFeatures::ALL {
             assert_eq!(StateFeatures::named(f.name()).unwrap(), f);
         }

@@ -107,6 +107,8 @@ pub enum StateFeaturesChoice {
     NoArmEffort,
     /// Arm q, arm effort, hand q, hand effort.
     All,
+    /// Arm q only.
+    ArmPositions,
 }
 
 #[cfg(test)]

@@ -172,8 +172,8 @@ pub struct TrainOuterArgs {
     /// each axis, edges repeated (0: off; at most 16).
     #[arg(long, default_value_t = 0)]
     image_shift: usize,
-    /// Robot-state features the policy reads: `positions` (arm and hand q), `no-arm-effort`
-    /// or `all` (arm q, arm effort, hand q, hand effort).
+    /// Robot-state features the policy reads: `positions` (arm and hand q), `arm-positions`,
+    /// `no-arm-effort` or `all` (arm q, arm effort, hand q, hand effort).
     #[arg(long, value_enum, default_value = "positions")]
     state_features: StateFeaturesChoice,
     /// Also read each demonstration's privileged scene state (its `scene_state` metadata, the

@@ -142,8 +142,8 @@ pub struct TrainOuterSpec {
     /// Random-shift augmentation: shift each training frame by up to this many pixels along
     /// each axis, edges repeated (0: off; at most 16).
     pub image_shift: usize,
-    /// Robot-state features the policy reads: `positions` (arm and hand q), `no-arm-effort`
-    /// or `all` (arm q, arm effort, hand q, hand effort).
+    /// Robot-state features the policy reads: `positions` (arm and hand q), `arm-positions`,
+    /// `no-arm-effort` or `all` (arm q, arm effort, hand q, hand effort).
     pub state_features: String,
     /// Also read each demonstration's privileged scene state (its `scene_state` metadata):
     /// an oracle policy, rolled out on a platform that gives the state.
