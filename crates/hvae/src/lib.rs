@@ -578,25 +578,18 @@ impl ActionCodec for Hvae {
         self.config.latent_dim
     }
 
+    /// One command: [`encode_rows`](ActionCodec::encode_rows) on a single row.
     fn encode(&self, command: &[f64], latent: &mut [f64]) -> nestdex_core::Result<()> {
         check_len("hand command", command, self.config.command_dim)?;
         check_len("latent output", latent, self.config.latent_dim)?;
-        let z = self
-            .encode_batch(command)
-            .map_err(|e| nestdex_core::Error::backend("H-VAE encode", e))?;
-        latent.copy_from_slice(&z);
-        Ok(())
+        self.encode_rows(command, latent)
     }
 
+    /// One latent: [`decode_rows`](ActionCodec::decode_rows) on a single row.
     fn decode(&self, latent: &[f64], command: &mut [f64]) -> nestdex_core::Result<()> {
         check_len("hand latent", latent, self.config.latent_dim)?;
         check_len("hand command output", command, self.config.command_dim)?;
-        let c = self
-            .decode_batch(latent)
-            .map_err(|e| nestdex_core::Error::backend("H-VAE decode", e))?;
-        check_finite("decoded hand command", &c)?;
-        command.copy_from_slice(&c);
-        Ok(())
+        self.decode_rows(latent, command)
     }
 
     /// One batched pass ([`Hvae::encode_batch`]).
