@@ -43,7 +43,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "mean key-vector error {:.2} mm (α = {}, δ = {} m, β = {:.2e})",
         s.mean_error().unwrap_or(f64::NAN) * 1e3,
         config.scaling_factor,
-        config.huber_delta,
+        config.huber(),
         config.beta()
     );
     println!(

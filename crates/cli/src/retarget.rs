@@ -18,7 +18,7 @@ pub struct RetargetArgs {
     /// `set_default_urdf_dir`; for its repository, `assets/robots/hands`).
     #[arg(long, conflicts_with = "urdf")]
     urdf_dir: Option<PathBuf>,
-    /// A dex-retargeting vector config (YAML). Default: the built-in hand's config.
+    /// A dex-retargeting config (YAML: vector, position or DexPilot). Default: the built-in hand's.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Landmarks CSV: `frame,x0,y0,z0,…,x20,y20,z20`, wrist-frame landmarks in metres.

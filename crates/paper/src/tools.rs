@@ -34,7 +34,8 @@ pub struct RetargetSpec {
     /// Where the config's relative `urdf_path` is found (dex-retargeting's
     /// `set_default_urdf_dir`); default: the config's directory and its parents.
     pub urdf_dir: Option<PathBuf>,
-    /// A dex-retargeting style YAML config (default: the built-in hand's vector config).
+    /// A dex-retargeting YAML config, vector, position or DexPilot (default: the built-in hand's
+    /// vector config).
     pub config: Option<PathBuf>,
     /// The landmark sequence (CSV: frame, then x, y, z of each landmark).
     pub keypoints: PathBuf,

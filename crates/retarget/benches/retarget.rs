@@ -1,6 +1,8 @@
 //! One warm-started retargeting frame: the project's 20-DoF hand, 15 key vectors, the recorded
 //! human sequence (`../shared/data/human_hand_right_621.csv`; a synthetic closing sequence when
-//! it is absent).
+//! it is absent); and, when `../shared` is there, the same sequence on the Wuji, Allegro and LEAP
+//! hands with dex-retargeting's vector configs (`benches/peers/retarget.sh` compares those with
+//! dex-retargeting itself).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Vector3;
@@ -78,5 +80,35 @@ fn bench(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench);
+/// The recorded sequence on the shared hands, through their dex-retargeting vector configs.
+fn bench_shared_hands(c: &mut Criterion) {
+    let (Some(shared), Some(lms)) = (nestdex_testkit::shared_dir("retarget bench"), recorded())
+    else {
+        return;
+    };
+    let dir = shared.join("robots/retarget_configs");
+    for (name, label) in [
+        ("wuji_hand_right.yml", "wuji"),
+        ("allegro_hand_right.yml", "allegro"),
+        ("leap_hand_right.yml", "leap"),
+    ] {
+        let (cfg, cfg_dir) = RetargetConfig::from_yaml_file(dir.join(name)).unwrap();
+        let mut seq = cfg
+            .build_sequence(cfg.load_tree(&cfg_dir, None).unwrap())
+            .unwrap();
+        let mut k = 0;
+        c.bench_function(&format!("retarget_frame_recorded_{label}"), |b| {
+            b.iter(|| {
+                if k % lms.len() == 0 {
+                    seq.reset();
+                }
+                let r = seq.step(Some(black_box(&lms[k % lms.len()]))).unwrap();
+                k += 1;
+                black_box(r)
+            })
+        });
+    }
+}
+
+criterion_group!(benches, bench, bench_shared_hands);
 criterion_main!(benches);

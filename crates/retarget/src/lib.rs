@@ -9,15 +9,18 @@
 //!   multi-view triangulation (DLT with conditioning, optional reprojection refinement,
 //!   per-view confidences, outlier-view rejection; a landmark seen by fewer than two usable views
 //!   is missing, never invented);
-//! * [`config`]: dex-retargeting's YAML vector configs read as they are, and how their loss maps
-//!   onto Eq. 3 (β = M·δ·normal_delta);
+//! * [`config`]: dex-retargeting's YAML configs (vector, position, DexPilot) read as they are,
+//!   unknown keys refused with the nearest known one, and how each loss maps onto Eq. 3
+//!   (β = M·δ·normal_delta for vector retargeting);
 //! * [`vector`]: the stateless Eq. 3 solver — Σ_i Huber_δ(‖α·v_i^h − v_i^r(q)‖) + β‖q − q_{t−1}‖²
 //!   within joint limits, by bounded Levenberg–Marquardt on analytic Jacobians from
-//!   `nestdex-kinematics`;
+//!   `nestdex-kinematics`; the same solver serves position retargeting (Huber on each
+//!   coordinate of link positions) and DexPilot (fingertip-pair and wrist vectors with its
+//!   pinch switching kept between frames), each reproducing dex-retargeting 0.5.0's loss;
 //! * [`sequence`]: one [`SequenceRetargeter`] per hand (warm start, low-pass filter, statistics),
 //!   so each hand runs in its own thread.
 //!
-//! Bring your own hand: a URDF and a dex-retargeting vector config are all it takes (mimic
+//! Bring your own hand: a URDF and a dex-retargeting config are all it takes (mimic
 //! joints are folded into their source joint). Landmarks must be in the hand frame described
 //! in [`landmarks::hand_frame`]; [`landmarks::to_hand_frame`] puts camera-frame landmarks there.
 //!

@@ -181,6 +181,7 @@ impl SequenceRetargeter {
         self.last.copy_from_slice(&self.neutral);
         self.started = false;
         self.stats = SequenceStats::default();
+        self.ws.reset();
     }
 
     /// The solver.

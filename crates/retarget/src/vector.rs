@@ -1,11 +1,13 @@
-//! Vector retargeting with a Huber penalty (Eq. 3), solved by a bounded Levenberg–Marquardt
-//! (projected Gauss–Newton) method with analytic Jacobians.
+//! Retargeting with a Huber penalty (Eq. 3), solved by a bounded Levenberg–Marquardt
+//! (projected Gauss–Newton) method with analytic Jacobians: dex-retargeting's vector, position
+//! and DexPilot objectives, each written as terms on link-to-link vectors (a position is the
+//! vector from the hand's root).
 
 use nalgebra::{Matrix3xX, Vector3};
 use nestdex_kinematics::{BuildOptions, FkState, KinematicTree};
 use serde::{Deserialize, Serialize};
 
-use crate::config::RetargetConfig;
+use crate::config::{RetargetConfig, RetargetKind};
 use crate::error::{Error, Result};
 
 /// Solver settings.
@@ -15,7 +17,13 @@ pub struct SolverSettings {
     pub max_iterations: usize,
     /// Stop when the infinity norm of the projected gradient falls below this.
     pub gradient_tolerance: f64,
-    /// Stop when an accepted step lowers the objective by less than this fraction.
+    /// Stop when an accepted step lowers the objective by less than this fraction of it.
+    ///
+    /// The default, 1e-6, is about 30× stricter than dex-retargeting's own stopping rule on the
+    /// Allegro and LEAP vector configs (NLopt's `ftol_abs` 1e-6 on its mean loss, ≈ 3e-5 of the
+    /// objective there). Tighter values buy little: beyond it the steps creep along directions
+    /// only the smoothness term constrains (on the Allegro hand, 1e-9 took 40 iterations per
+    /// frame against 10 for a mean objective lower by 2e-5 of itself; `docs/benchmarks.md`).
     pub relative_tolerance: f64,
     /// Stop when the step's infinity norm falls below this (rad or m).
     pub step_tolerance: f64,
@@ -28,7 +36,7 @@ impl Default for SolverSettings {
         SolverSettings {
             max_iterations: 50,
             gradient_tolerance: 1e-10,
-            relative_tolerance: 1e-9,
+            relative_tolerance: 1e-6,
             step_tolerance: 1e-9,
             initial_damping: 1e-4,
         }
@@ -40,7 +48,9 @@ impl Default for SolverSettings {
 pub struct SolveReport {
     /// The Eq. 3 objective at the solution, smoothness term included.
     pub objective: f64,
-    /// Mean key-vector error ‖α·v_i^h − v_i^r(q)‖ over the M vectors (m).
+    /// Mean residual length ‖y_i − v_i^r(q)‖ over the M terms (m), where y_i is the frame's
+    /// target: α·v_i^h for vector retargeting (the mean key-vector error), the landmark position
+    /// for position retargeting, the (possibly switched) DexPilot target.
     pub mean_error: f64,
     /// Accepted iterations.
     pub iterations: usize,
@@ -48,19 +58,43 @@ pub struct SolveReport {
     pub converged: bool,
 }
 
-/// The stateless Eq. 3 problem for one robot hand: key vectors, weights and bounds. It holds no
-/// per-sequence state; a [`Workspace`] holds the scratch memory, so one problem can serve many
-/// threads, each with its own workspace.
+/// DexPilot's pinch switching (dex-retargeting's `DexPilotOptimizer`): which of the
+/// fingertip-pair terms are switched, and their targets.
+#[derive(Clone, Debug)]
+struct DexPilot {
+    /// Thumb pairs (the first `thumb_pairs` terms): one per other finger.
+    thumb_pairs: usize,
+    /// Pairs of two other fingers (the next terms): the thumb pairs they depend on.
+    other_pairs: Vec<(usize, usize)>,
+    project_dist: f64,
+    escape_dist: f64,
+}
+
+/// DexPilot's target length of a switched thumb pair (dex-retargeting's η₁, m).
+const DEXPILOT_ETA1: f64 = 1e-4;
+/// DexPilot's target length of a switched pair of two other fingers (η₂, m).
+const DEXPILOT_ETA2: f64 = 3e-2;
+/// The human distance (m) under which a pair of two other fingers may switch.
+const DEXPILOT_OTHER_PAIR_DIST: f64 = 0.03;
+
+/// The stateless Eq. 3 problem for one robot hand: terms, weights and bounds, for any of
+/// dex-retargeting's three objectives ([`RetargetKind`]). It holds no per-sequence state; a
+/// [`Workspace`] holds the scratch memory (and DexPilot's switches), so one problem can serve
+/// many threads, each with its own workspace.
 #[derive(Clone, Debug)]
 pub struct VectorRetargeter {
     tree: KinematicTree,
     base: usize,
+    kind: RetargetKind,
     origins: Vec<usize>,
     tasks: Vec<usize>,
     pairs: Vec<(usize, usize)>,
     alpha: f64,
     delta: f64,
     beta: f64,
+    /// dex-retargeting's loss × this = Eq. 3's data term.
+    loss_scale: f64,
+    dexpilot: Option<DexPilot>,
     /// Indices into q of the optimised joints.
     opt: Vec<usize>,
     /// Values of q for joints that are not optimised.
@@ -72,7 +106,9 @@ pub struct VectorRetargeter {
     settings: SolverSettings,
 }
 
-/// Scratch memory for [`VectorRetargeter`]; allocated once, reused every frame.
+/// Scratch memory for [`VectorRetargeter`]; allocated once, reused every frame. For DexPilot it
+/// also keeps the pinch switches from one frame to the next, as dex-retargeting's optimiser
+/// does: use one workspace per sequence and [`Workspace::reset`] it between sequences.
 #[derive(Clone, Debug)]
 pub struct Workspace {
     fk: FkState,
@@ -80,7 +116,14 @@ pub struct Workspace {
     /// Per key vector, 3 × n_opt Jacobian rows (row-major blocks).
     jv: Vec<f64>,
     res: Vec<Vector3<f64>>,
-    weights: Vec<f64>,
+    /// Per term and coordinate: IRLS weight × term weight.
+    weights: Vec<Vector3<f64>>,
+    /// Per term: the frame's target vector.
+    targets: Vec<Vector3<f64>>,
+    /// Per term: the frame's weight.
+    term_weights: Vec<f64>,
+    /// DexPilot: whether each fingertip-pair term is switched.
+    projected: Vec<bool>,
     hess: Vec<f64>,
     grad: Vec<f64>,
     a: Vec<f64>,
@@ -89,6 +132,13 @@ pub struct Workspace {
     step: Vec<f64>,
     q: Vec<f64>,
     q_trial: Vec<f64>,
+}
+
+impl Workspace {
+    /// Forgets what the previous frames left (DexPilot's switches), for a new sequence.
+    pub fn reset(&mut self) {
+        self.projected.iter_mut().for_each(|p| *p = false);
+    }
 }
 
 fn huber(r: f64, delta: f64) -> f64 {
@@ -152,15 +202,15 @@ impl VectorRetargeter {
             });
         }
         let link = |n: &String| tree.link(n).map_err(Error::from);
-        let origins = config
-            .target_origin_link_names
+        let root = tree.root();
+        let link_pairs = config.link_pairs();
+        let origins = link_pairs
             .iter()
-            .map(link)
+            .map(|p| p.origin.as_ref().map_or(Ok(root), link))
             .collect::<Result<Vec<_>>>()?;
-        let tasks = config
-            .target_task_link_names
+        let tasks = link_pairs
             .iter()
-            .map(link)
+            .map(|p| link(&p.task))
             .collect::<Result<Vec<_>>>()?;
         let opt: Vec<usize> = match &config.target_joint_names {
             None => (0..tree.dof()).collect(),
@@ -175,9 +225,30 @@ impl VectorRetargeter {
                 message: "target_joint_names is empty".into(),
             });
         }
-        let base = tree.root();
-        let lower: Vec<f64> = opt.iter().map(|&i| tree.dofs()[i].lower).collect();
-        let upper: Vec<f64> = opt.iter().map(|&i| tree.dofs()[i].upper).collect();
+        let base = root;
+        // Without joint limits dex-retargeting bounds every joint at ±10⁴.
+        let (lower, upper): (Vec<f64>, Vec<f64>) = if config.has_joint_limits {
+            opt.iter()
+                .map(|&i| (tree.dofs()[i].lower, tree.dofs()[i].upper))
+                .unzip()
+        } else {
+            opt.iter().map(|_| (-1e4, 1e4)).unzip()
+        };
+        let dexpilot = (config.kind == RetargetKind::DexPilot).then(|| {
+            let f = config.finger_tip_link_names.len();
+            let mut other_pairs = Vec::new();
+            for i in 0..f.saturating_sub(2) {
+                for j in i + 1..f - 1 {
+                    other_pairs.push((j, i));
+                }
+            }
+            DexPilot {
+                thumb_pairs: f - 1,
+                other_pairs,
+                project_dist: config.project_dist,
+                escape_dist: config.escape_dist,
+            }
+        });
         let vec_cols = origins
             .iter()
             .zip(&tasks)
@@ -194,10 +265,16 @@ impl VectorRetargeter {
         let fixed = vec![0.0; tree.dof()];
         Ok(VectorRetargeter {
             base,
+            kind: config.kind,
             pairs: config.human_pairs(),
-            alpha: config.scaling_factor,
-            delta: config.huber_delta,
+            alpha: match config.kind {
+                RetargetKind::Position => 1.0,
+                _ => config.scaling_factor,
+            },
+            delta: config.huber(),
             beta: config.beta(),
+            loss_scale: config.loss_scale(),
+            dexpilot,
             origins,
             tasks,
             opt,
@@ -227,9 +304,20 @@ impl VectorRetargeter {
         &self.tree
     }
 
-    /// Number of key vectors M.
+    /// Number of terms M (key vectors; links for position retargeting).
     pub fn vector_count(&self) -> usize {
         self.tasks.len()
+    }
+
+    /// Which of dex-retargeting's objectives this is.
+    pub fn kind(&self) -> RetargetKind {
+        self.kind
+    }
+
+    /// The factor between Eq. 3's data term and the loss dex-retargeting reports
+    /// ([`RetargetConfig::loss_scale`]).
+    pub fn loss_scale(&self) -> f64 {
+        self.loss_scale
     }
 
     /// (origin landmark, task landmark) of each key vector.
@@ -251,7 +339,10 @@ impl VectorRetargeter {
             jac: Matrix3xX::zeros(self.tree.dof()),
             jv: vec![0.0; m * 3 * n],
             res: vec![Vector3::zeros(); m],
-            weights: vec![0.0; m],
+            weights: vec![Vector3::zeros(); m],
+            targets: vec![Vector3::zeros(); m],
+            term_weights: vec![1.0; m],
+            projected: vec![false; m],
             hess: vec![0.0; n * n],
             grad: vec![0.0; n],
             a: vec![0.0; n * n],
@@ -263,16 +354,23 @@ impl VectorRetargeter {
         }
     }
 
-    /// The middle of each joint's range (0 for unlimited joints): the first frame's start.
+    /// The middle of each joint's range (0 for unlimited joints, and for every optimised joint
+    /// when the config turns joint limits off): the first frame's start, as in dex-retargeting.
     pub fn neutral(&self) -> Vec<f64> {
-        self.tree
+        let mut q: Vec<f64> = self
+            .tree
             .dofs()
             .iter()
             .map(|d| {
                 let m = 0.5 * (d.lower + d.upper);
                 if m.is_finite() { m } else { 0.0 }
             })
-            .collect()
+            .collect();
+        for (k, &j) in self.opt.iter().enumerate() {
+            let m = 0.5 * (self.lower[k] + self.upper[k]);
+            q[j] = if m.is_finite() { m } else { 0.0 };
+        }
+        q
     }
 
     /// Robot key vectors v_i^r(q) (in the hand's root frame) for a full joint vector q.
@@ -313,26 +411,74 @@ impl VectorRetargeter {
         Ok(())
     }
 
-    /// Evaluates Eq. 3 at the full joint vector in `ws.q` (FK included); fills residuals and
-    /// IRLS weights. Returns (objective, mean key-vector error).
-    fn evaluate(
-        &self,
-        q: &[f64],
-        human: &[Vector3<f64>],
-        q_prev: &[f64],
-        ws: &mut Workspace,
-    ) -> (f64, f64) {
+    /// The frame's targets and term weights from the human key vectors (and, for DexPilot, its
+    /// switches, updated from the human fingertip distances; repeating a frame changes nothing).
+    fn prepare(&self, human: &[Vector3<f64>], ws: &mut Workspace) {
+        let Some(dp) = &self.dexpilot else {
+            for (t, h) in ws.targets.iter_mut().zip(human) {
+                *t = h * self.alpha;
+            }
+            return;
+        };
+        let s1 = dp.thumb_pairs;
+        let pairs = s1 + dp.other_pairs.len();
+        for (p, h) in ws.projected.iter_mut().zip(human).take(s1) {
+            let d = h.norm();
+            if d < dp.project_dist {
+                *p = true;
+            } else if d > dp.escape_dist {
+                *p = false;
+            }
+        }
+        for (k, &(a, b)) in dp.other_pairs.iter().enumerate() {
+            ws.projected[s1 + k] = ws.projected[a]
+                && ws.projected[b]
+                && human[s1 + k].norm() <= DEXPILOT_OTHER_PAIR_DIST;
+        }
+        let m = self.tasks.len();
+        for (k, &h) in human.iter().enumerate().take(m) {
+            if k < pairs && ws.projected[k] {
+                let (eta, w) = if k < s1 {
+                    (DEXPILOT_ETA1, 200.0)
+                } else {
+                    (DEXPILOT_ETA2, 400.0)
+                };
+                ws.targets[k] = h / (h.norm() + 1e-6) * eta;
+                ws.term_weights[k] = w;
+            } else {
+                ws.targets[k] = h * self.alpha;
+                ws.term_weights[k] = if k < pairs { 1.0 } else { m as f64 };
+            }
+        }
+    }
+
+    /// Evaluates Eq. 3 at the full joint vector `q` (FK included) against the prepared targets;
+    /// fills residuals and IRLS weights. Returns (objective, mean residual length).
+    fn evaluate(&self, q: &[f64], q_prev: &[f64], ws: &mut Workspace) -> (f64, f64) {
         self.tree.forward_unchecked(q, &mut ws.fk);
         let mut f = 0.0;
         let mut err = 0.0;
-        for (i, h) in human.iter().enumerate() {
+        let elementwise = self.kind == RetargetKind::Position;
+        for i in 0..self.tasks.len() {
             let v = ws.fk.position(self.tasks[i]) - ws.fk.position(self.origins[i]);
-            let e = v - h * self.alpha;
+            let e = v - ws.targets[i];
             let r = e.norm();
-            f += huber(r, self.delta);
+            let tw = ws.term_weights[i];
             err += r;
             ws.res[i] = e;
-            ws.weights[i] = if r <= self.delta { 1.0 } else { self.delta / r };
+            if elementwise {
+                let mut w = Vector3::zeros();
+                for c in 0..3 {
+                    let a = e[c].abs();
+                    f += tw * huber(a, self.delta);
+                    w[c] = tw * if a <= self.delta { 1.0 } else { self.delta / a };
+                }
+                ws.weights[i] = w;
+            } else {
+                f += tw * huber(r, self.delta);
+                let w = tw * if r <= self.delta { 1.0 } else { self.delta / r };
+                ws.weights[i] = Vector3::repeat(w);
+            }
         }
         for &j in &self.opt {
             let d = q[j] - q_prev[j];
@@ -368,11 +514,11 @@ impl VectorRetargeter {
             let w = ws.weights[i];
             let e = ws.res[i];
             for &a in cols {
-                let ja = [block[a], block[n + a], block[2 * n + a]];
-                ws.grad[a] += w * (ja[0] * e.x + ja[1] * e.y + ja[2] * e.z);
+                let ja = [w.x * block[a], w.y * block[n + a], w.z * block[2 * n + a]];
+                ws.grad[a] += ja[0] * e.x + ja[1] * e.y + ja[2] * e.z;
                 for &b in cols {
                     ws.hess[a * n + b] +=
-                        w * (ja[0] * block[b] + ja[1] * block[n + b] + ja[2] * block[2 * n + b]);
+                        ja[0] * block[b] + ja[1] * block[n + b] + ja[2] * block[2 * n + b];
                 }
             }
         }
@@ -410,7 +556,8 @@ impl VectorRetargeter {
         for (k, &j) in self.opt.iter().enumerate() {
             q[j] = q_init[j].clamp(self.lower[k], self.upper[k]);
         }
-        let (mut f, mut err) = self.evaluate(&q, human, q_prev, ws);
+        self.prepare(human, ws);
+        let (mut f, mut err) = self.evaluate(&q, q_prev, ws);
         let mut mu = s.initial_damping;
         let mut iterations = 0;
         let mut converged = false;
@@ -457,7 +604,7 @@ impl VectorRetargeter {
                     qt[j] = (q[j] + ws.step[k]).clamp(self.lower[k], self.upper[k]);
                     step_norm = step_norm.max((qt[j] - q[j]).abs());
                 }
-                let (ft, et) = self.evaluate(&qt, human, q_prev, ws);
+                let (ft, et) = self.evaluate(&qt, q_prev, ws);
                 if ft < f {
                     let decrease = f - ft;
                     std::mem::swap(&mut q, &mut qt);
@@ -477,7 +624,7 @@ impl VectorRetargeter {
             }
             if !accepted {
                 // No step lowers the objective: at a (numerical) minimum. Restore the FK state.
-                let _ = self.evaluate(&q, human, q_prev, ws);
+                let _ = self.evaluate(&q, q_prev, ws);
                 converged = true;
                 break;
             }
@@ -506,7 +653,8 @@ impl VectorRetargeter {
     ) -> Result<f64> {
         self.check(human, q_prev)?;
         self.tree.check_q(q).map_err(Error::from)?;
-        Ok(self.evaluate(q, human, q_prev, ws).0)
+        self.prepare(human, ws);
+        Ok(self.evaluate(q, q_prev, ws).0)
     }
 
     /// The gradient of the Eq. 3 objective with respect to the optimised joints, the gradient
@@ -528,7 +676,8 @@ impl VectorRetargeter {
                 got: out.len(),
             });
         }
-        self.evaluate(q, human, q_prev, ws);
+        self.prepare(human, ws);
+        self.evaluate(q, q_prev, ws);
         self.linearise(q, q_prev, ws);
         out.copy_from_slice(&ws.grad);
         Ok(())

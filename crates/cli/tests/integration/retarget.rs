@@ -104,7 +104,8 @@ fn bad_configs_and_inputs_are_one_line_errors() {
     ]);
     assert_eq!(code, 1, "a bad input file: {err}");
     assert!(
-        err.contains("'position' is not supported") && err.trim_end().lines().count() == 1,
+        err.contains("'target_origin_link_names' is not read by position retargeting")
+            && err.trim_end().lines().count() == 1,
         "{err}"
     );
     let (code, _, err) = nestdex(&[
@@ -313,4 +314,48 @@ fn urdf_dir_finds_the_hand_in_dex_retargetings_repository_layout() {
     let (code, _, _) = run(&["--urdf-dir", "x", "--urdf", "y.urdf"]);
     assert_eq!(code, 2);
     std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn dex_retargetings_position_and_dexpilot_configs_run_as_they_ship() {
+    let Some(shared) = nestdex_testkit::shared_dir("position_and_dexpilot_configs") else {
+        return;
+    };
+    let dir = std::env::temp_dir().join(format!("nestdex-retarget-kinds-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let frames = shared.join("data/human_hand_right_621.csv");
+    for name in [
+        "allegro_hand_right_position.yml",
+        "leap_hand_right_position.yml",
+        "allegro_hand_right_dexpilot.yml",
+        "leap_hand_right_dexpilot.yml",
+    ] {
+        let out = dir.join(format!("{name}.csv"));
+        let cfg = shared.join("robots/retarget_configs").join(name);
+        let (code, stdout, err) = nestdex(&[
+            "retarget",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--keypoints",
+            frames.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ]);
+        assert_eq!(code, 0, "{name}: {err}");
+        let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+        assert_eq!(
+            (v["frames"].as_u64(), v["solved"].as_u64()),
+            (Some(621), Some(621)),
+            "{name}: {v}"
+        );
+        assert_eq!(v["joints"].as_array().unwrap().len(), 16, "{name}: {v}");
+        // Mean residual: centimetres (position targets are unscaled human landmarks, and the
+        // Allegro hand is about 1.6 times a human hand).
+        let e = v["mean_error_m"].as_f64().unwrap();
+        assert!(e > 0.0 && e < 0.1, "{name}: {e}");
+        let rows = std::fs::read_to_string(&out).unwrap().lines().count();
+        assert_eq!(rows, 622, "{name}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -1,5 +1,6 @@
-//! Vector retargeting (Eq. 3): gradient against finite differences, round trips on the
-//! project's hand and the shared hands, limits, missing frames and the recorded sequence.
+//! Retargeting (Eq. 3): gradients of the vector, position and DexPilot objectives against
+//! finite differences, round trips on the project's hand and the shared hands, limits, missing
+//! frames and the recorded sequence.
 
 use nalgebra::Vector3;
 use nestdex_kinematics::{KinematicTree, robots};
@@ -40,28 +41,27 @@ fn human_for(solver: &VectorRetargeter, q: &[f64], alpha: f64) -> Vec<Vector3<f6
     v.iter().map(|x| x / alpha).collect()
 }
 
-#[test]
-fn objective_and_gradient_agree_by_finite_differences() {
-    let solver = builtin().with_beta(0.37);
+/// Central finite differences of the objective against its analytic gradient at random
+/// postures, for random human inputs of the given scale (small: quadratic Huber region; large:
+/// linear region).
+fn check_gradient(
+    solver: &VectorRetargeter,
+    human_at: impl Fn(&mut Rng, usize) -> Vec<Vector3<f64>>,
+) {
     let tree = solver.tree().clone();
-    let mut rng = Rng(7);
+    let mut rng = Rng(11);
     let mut ws = solver.workspace();
+    let n = solver.optimised_joints().len();
     for case in 0..6 {
-        let q_true = random_q(&tree, &mut rng);
-        // Perturb the targets: small (quadratic Huber region) and large (linear region).
-        let scale = if case % 2 == 0 { 0.005 } else { 0.06 };
-        let human: Vec<Vector3<f64>> = human_for(&solver, &q_true, 1.05)
-            .iter()
-            .map(|v| v + Vector3::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5) * scale)
-            .collect();
+        let human = human_at(&mut rng, case);
         let q = random_q(&tree, &mut rng);
         let q_prev = random_q(&tree, &mut rng);
-        let mut g = vec![0.0; 20];
+        let mut g = vec![0.0; n];
         solver
             .gradient(&human, &q, &q_prev, &mut ws, &mut g)
             .unwrap();
         let h = 1e-6;
-        for j in 0..20 {
+        for (k, &j) in solver.optimised_joints().iter().enumerate() {
             let mut qp = q.clone();
             let mut qm = q.clone();
             qp[j] += h;
@@ -70,12 +70,73 @@ fn objective_and_gradient_agree_by_finite_differences() {
             let fm = solver.objective(&human, &qm, &q_prev, &mut ws).unwrap();
             let fd = (fp - fm) / (2.0 * h);
             assert!(
-                (fd - g[j]).abs() < 1e-7 * (1.0 + fd.abs()),
-                "case {case} joint {j}: gradient {} vs finite difference {fd}",
-                g[j]
+                (fd - g[k]).abs() < 1e-7 * (1.0 + fd.abs()),
+                "{:?} case {case} joint {j}: gradient {} vs finite difference {fd}",
+                solver.kind(),
+                g[k]
             );
         }
     }
+}
+
+#[test]
+fn objective_and_gradient_agree_by_finite_differences() {
+    let solver = builtin().with_beta(0.37);
+    let tree = solver.tree().clone();
+    check_gradient(&solver, |rng, case| {
+        // Perturb the targets: small (quadratic Huber region) and large (linear region).
+        let q_true = random_q(&tree, rng);
+        let scale = if case % 2 == 0 { 0.005 } else { 0.06 };
+        human_for(&solver, &q_true, 1.05)
+            .iter()
+            .map(|v| v + Vector3::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5) * scale)
+            .collect()
+    });
+}
+
+#[test]
+fn position_objective_gradient_agrees_with_finite_differences() {
+    let yaml = "retargeting:\n  type: position\n  target_link_names: [thumb_tip, index_tip, middle_tip, ring_tip, little_tip, index_link3]\n  target_link_human_indices: [4, 8, 12, 16, 20, 6]\n  add_dummy_free_joint: false\n";
+    let cfg = RetargetConfig::from_yaml_str(yaml, "position.yml").unwrap();
+    let solver = cfg.build(robots::hand()).unwrap().with_beta(0.21);
+    assert_eq!(solver.kind(), nestdex_retarget::RetargetKind::Position);
+    let tree = solver.tree().clone();
+    check_gradient(&solver, |rng, case| {
+        // Landmark positions near the robot's own link positions (vectors from the root).
+        let q = random_q(&tree, rng);
+        let scale = if case % 2 == 0 { 0.01 } else { 0.08 };
+        human_for(&solver, &q, 1.0)
+            .iter()
+            .map(|v| v + Vector3::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5) * scale)
+            .collect()
+    });
+}
+
+#[test]
+fn dexpilot_objective_gradient_agrees_with_finite_differences() {
+    let yaml = "retargeting:\n  type: DexPilot\n  wrist_link_name: palm\n  finger_tip_link_names: [thumb_tip, index_tip, middle_tip, ring_tip, little_tip]\n  scaling_factor: 1.05\n";
+    let cfg = RetargetConfig::from_yaml_str(yaml, "dexpilot.yml").unwrap();
+    let solver = cfg.build(robots::hand()).unwrap().with_beta(0.13);
+    assert_eq!(solver.vector_count(), 15);
+    let tree = solver.tree().clone();
+    check_gradient(&solver, |rng, case| {
+        let q = random_q(&tree, rng);
+        let mut h: Vec<Vector3<f64>> = human_for(&solver, &q, 1.05)
+            .iter()
+            .map(|v| v + Vector3::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5) * 0.02)
+            .collect();
+        // Odd cases pinch: thumb pairs within 1 cm, so their switched terms (targets of 0.1 mm
+        // with weight 200, and the pairs of other fingers with weight 400) are differentiated.
+        if case % 2 == 1 {
+            for v in h.iter_mut().take(4) {
+                *v = *v / v.norm() * 0.01;
+            }
+            for v in h.iter_mut().skip(4).take(6) {
+                *v = *v / v.norm() * 0.02;
+            }
+        }
+        h
+    });
 }
 
 fn round_trip(solver: &VectorRetargeter, alpha: f64, seed: u64, trials: usize) -> f64 {
@@ -336,4 +397,62 @@ proptest! {
             prop_assert!(v.is_finite() && *v >= d.lower && *v <= d.upper);
         }
     }
+}
+
+/// DexPilot's switch keeps between frames: a thumb pair switches on below `project_dist`, stays
+/// on between it and `escape_dist`, and off above; `Workspace::reset` forgets it.
+#[test]
+fn dexpilot_switches_with_hysteresis_between_frames() {
+    let yaml = "retargeting:\n  type: DexPilot\n  wrist_link_name: palm\n  finger_tip_link_names: [thumb_tip, index_tip]\n";
+    let cfg = RetargetConfig::from_yaml_str(yaml, "dexpilot.yml").unwrap();
+    let solver = cfg.build(robots::hand()).unwrap().with_beta(0.0);
+    // One pair (index → thumb) and two wrist vectors.
+    assert_eq!(solver.vector_count(), 3);
+    let q = solver.neutral();
+    let mut ws = solver.workspace();
+    let mut robot = vec![Vector3::zeros(); 3];
+    solver.robot_vectors(&q, &mut ws, &mut robot).unwrap();
+    let frame = |d: f64| {
+        let dir = robot[0] / robot[0].norm();
+        vec![dir * d, robot[1], robot[2]]
+    };
+    let f = |d: f64, ws: &mut nestdex_retarget::Workspace| {
+        solver.objective(&frame(d), &q, &q, ws).unwrap()
+    };
+    let delta = cfg.huber();
+    let pair = robot[0].norm();
+    // Unswitched at 4 cm: the pair's residual against the human vector, weight 1.
+    let off = f(0.04, &mut ws);
+    let huber = |r: f64| {
+        if r <= delta {
+            0.5 * r * r
+        } else {
+            delta * (r - 0.5 * delta)
+        }
+    };
+    let wrist = f(0.04, &mut ws) - huber((pair - 0.04).abs());
+    assert!(
+        wrist.abs() < 1e-12,
+        "the wrist vectors are matched exactly: {wrist}"
+    );
+    // 2 cm < project_dist: switched to 0.1 mm along the human direction with weight 200.
+    let on = f(0.02, &mut ws);
+    assert!(
+        (on - 200.0 * huber(pair - 1e-4 / (0.02 + 1e-6) * 0.02)).abs() < 1e-12,
+        "{on}"
+    );
+    // 4 cm, between project_dist and escape_dist: still switched (the target's length is
+    // 0.1 mm · d / (d + 10⁻⁶), so it moves by a hair with d).
+    let still = f(0.04, &mut ws);
+    assert!(
+        (still - on).abs() < 1e-6 * on && still > 100.0 * off,
+        "{still} {on} {off}"
+    );
+    // 6 cm > escape_dist: off again, and 4 cm stays off.
+    f(0.06, &mut ws);
+    assert!((f(0.04, &mut ws) - off).abs() < 1e-15);
+    // A reset forgets a switch.
+    f(0.02, &mut ws);
+    ws.reset();
+    assert!((f(0.04, &mut ws) - off).abs() < 1e-15);
 }
