@@ -15,6 +15,7 @@ use nestdex_kinematics::{KinematicTree, robots};
 use nestdex_plot::episode::{EpisodeSummary, pair_figure};
 use nestdex_plot::render_png;
 use nestdex_plot::rerun_export::HandMount;
+use nestdex_plot::retarget::{KeyVectorFrame, key_vector_figure};
 use nestdex_retarget::landmark_csv::LandmarkSequence;
 use nestdex_retarget::{RetargetConfig, SequenceRetargeter};
 use nestdex_vision::{Dinov3Summary, Dinov3Vit, Preprocess, parse_dtype, read_png};
@@ -43,7 +44,13 @@ pub struct RetargetSpec {
     pub out: PathBuf,
     /// Skip the config's low-pass filter.
     pub no_filter: bool,
+    /// Draw the human target vectors beside the robot's for a few frames
+    /// ([`RETARGET_PNG_FRAMES`], evenly spaced) as `frame_NNNNNN.png` files in this directory.
+    pub png: Option<PathBuf>,
 }
+
+/// How many frames `retarget --png` draws.
+pub const RETARGET_PNG_FRAMES: usize = 4;
 
 /// What [`retarget_file`] solved.
 #[derive(Clone, Debug, Serialize)]
@@ -72,6 +79,8 @@ pub struct Retargeted {
     /// The CSV written.
     #[serde(skip)]
     pub out: PathBuf,
+    /// The pictures drawn (`png`).
+    pub pngs: Vec<PathBuf>,
 }
 
 impl fmt::Display for Retargeted {
@@ -80,7 +89,7 @@ impl fmt::Display for Retargeted {
             f,
             "{}: {} frames, {} solved, {} skipped (missing or non-finite landmarks)\n\
              solve time per frame: median {:.1} µs, p99 {:.1} µs; {:.1} solver iterations per frame, {} frames at the iteration limit\n\
-             mean key-vector error: {:.2} mm\nwrote {} ({} joints)",
+             mean key-vector error: {:.2} mm\nwrote {} ({} joints){}",
             self.source.display(),
             self.frames,
             self.solved,
@@ -91,7 +100,11 @@ impl fmt::Display for Retargeted {
             self.unconverged,
             self.mean_error_m * 1e3,
             self.out.display(),
-            self.joints.len()
+            self.joints.len(),
+            match self.pngs.first().and_then(|p| p.parent()) {
+                Some(d) => format!("\ndrew {} frames in {}", self.pngs.len(), d.display()),
+                None => String::new(),
+            }
         )
     }
 }
@@ -136,7 +149,56 @@ pub fn retarget_file(a: &RetargetSpec) -> Result<Retargeted> {
         LandmarkSequence::read(&a.keypoints).map_err(|e| Error::Failed(e.to_string()))?;
     let joints: Vec<String> = solver.tree().dof_names().map(str::to_string).collect();
     let mut seq = SequenceRetargeter::new(solver, alpha);
-    let out = seq.retarget_all(&landmarks).map_err(err(src))?;
+    // The frames to draw, evenly spaced; each drawn when solved.
+    let n = landmarks.len();
+    let picks: Vec<usize> = match &a.png {
+        Some(_) if n > 0 => {
+            let k = RETARGET_PNG_FRAMES.min(n);
+            (0..k).map(|i| i * (n - 1) / (k - 1).max(1)).collect()
+        }
+        _ => Vec::new(),
+    };
+    let mut drawn = Vec::new();
+    let mut scratch = seq.solver().workspace();
+    let out = seq
+        .retarget_all_inspect(&landmarks, |row, s| {
+            if !picks.contains(&row) {
+                return;
+            }
+            let m = s.solver().vector_count();
+            let mut o = vec![nalgebra::Vector3::zeros(); m];
+            let mut t = o.clone();
+            if s.solver()
+                .endpoints(s.solution(), &mut scratch, &mut o, &mut t)
+                .is_ok()
+            {
+                let arr =
+                    |v: &[nalgebra::Vector3<f64>]| v.iter().map(|x| [x.x, x.y, x.z]).collect();
+                drawn.push(KeyVectorFrame {
+                    frame: landmarks.frames()[row],
+                    origins: arr(&o),
+                    tasks: arr(&t),
+                    targets: arr(s.workspace().targets()),
+                });
+            }
+        })
+        .map_err(err(src))?;
+    let mut pngs = Vec::new();
+    if let Some(dir) = &a.png {
+        std::fs::create_dir_all(dir).map_err(err(dir.display().to_string()))?;
+        let title = a
+            .config
+            .as_ref()
+            .and_then(|c| c.file_name())
+            .map_or("built-in hand".to_string(), |f| {
+                f.to_string_lossy().into_owned()
+            });
+        for f in &drawn {
+            let path = dir.join(format!("frame_{:06}.png", f.frame));
+            render_png(&key_vector_figure(f, &title), &path)?;
+            pngs.push(path);
+        }
+    }
     let frame_col: Vec<f64> = out.frames.iter().map(|&f| f as f64).collect();
     let solved_col: Vec<f64> = out.solved.iter().map(|&s| f64::from(u8::from(s))).collect();
     let mut header = vec!["frame".to_string()];
@@ -159,6 +221,7 @@ pub fn retarget_file(a: &RetargetSpec) -> Result<Retargeted> {
         joints,
         source: a.keypoints.clone(),
         out: a.out.clone(),
+        pngs,
     })
 }
 

@@ -7,6 +7,8 @@
 //! * [`episode`]: one recorded episode as an [`EpisodeSummary`] and one figure per arm–hand
 //!   pair ([`episode::pair_figure`]) of every signal it recorded, with markers at skill
 //!   changes and events (what `nestdex view` shows).
+//! * [`retarget`]: one retargeted frame's human target vectors beside the robot's, in the x–z
+//!   and y–z planes of the hand's root frame (what `nestdex retarget --png` draws).
 //! * [`rerun_export`]: the episode as a recording for the rerun viewer (`rerun` feature).
 //!
 //! Every failure is a [`PlotError`] naming the problem: a figure too small or without finite
@@ -47,6 +49,7 @@ use std::path::PathBuf;
 pub mod episode;
 pub mod figure;
 pub mod rerun_export;
+pub mod retarget;
 
 pub use episode::EpisodeSummary;
 pub use figure::{

@@ -199,6 +199,16 @@ impl SequenceRetargeter {
         &self.output
     }
 
+    /// The last frame's solution (before the low-pass filter).
+    pub fn solution(&self) -> &[f64] {
+        &self.solution
+    }
+
+    /// The solver's workspace: [`Workspace::targets`] holds the last solved frame's targets.
+    pub fn workspace(&self) -> &Workspace {
+        &self.ws
+    }
+
     /// Retargets one frame of landmarks (in the hand frame). `None` — missing or non-finite
     /// landmarks — keeps the last output, counts the frame as skipped and returns `Ok(None)`;
     /// nothing is passed to the solver.
@@ -243,6 +253,16 @@ impl SequenceRetargeter {
     /// ([`LandmarkSequence`]): per joint, the output at each frame (held where a frame was
     /// skipped), and per frame whether it was solved. An error names the frame.
     pub fn retarget_all(&mut self, landmarks: &LandmarkSequence) -> Result<RetargetedSequence> {
+        self.retarget_all_inspect(landmarks, |_, _| {})
+    }
+
+    /// [`SequenceRetargeter::retarget_all`], calling `inspect(row, self)` after each solved
+    /// frame (to draw or log that frame's solution and targets).
+    pub fn retarget_all_inspect(
+        &mut self,
+        landmarks: &LandmarkSequence,
+        mut inspect: impl FnMut(usize, &SequenceRetargeter),
+    ) -> Result<RetargetedSequence> {
         let dof = self.output.len();
         let mut joints = vec![Vec::with_capacity(landmarks.len()); dof];
         let mut solved = Vec::with_capacity(landmarks.len());
@@ -254,6 +274,9 @@ impl SequenceRetargeter {
                     frame: *frame,
                     source: Box::new(e),
                 })?;
+            if report.is_some() {
+                inspect(row, self);
+            }
             solved.push(report.is_some());
             for (col, v) in joints.iter_mut().zip(&self.output) {
                 col.push(*v);

@@ -139,6 +139,13 @@ impl Workspace {
     pub fn reset(&mut self) {
         self.projected.iter_mut().for_each(|p| *p = false);
     }
+
+    /// Each term's target vector in the last frame solved or scored with this workspace
+    /// (α·v_i^h for vector retargeting, the landmark position for position retargeting,
+    /// DexPilot's possibly switched target).
+    pub fn targets(&self) -> &[Vector3<f64>] {
+        &self.targets
+    }
 }
 
 fn huber(r: f64, delta: f64) -> f64 {
@@ -383,6 +390,37 @@ impl VectorRetargeter {
         self.tree.forward(q, &mut ws.fk)?;
         for (o, (&a, &b)) in out.iter_mut().zip(self.origins.iter().zip(&self.tasks)) {
             *o = ws.fk.position(b) - ws.fk.position(a);
+        }
+        Ok(())
+    }
+
+    /// Positions (in the hand's root frame) of each term's origin and task link at the full
+    /// joint vector q: the robot vector of term i runs from `origins[i]` to `tasks[i]` (the
+    /// origin is the root itself for position retargeting).
+    pub fn endpoints(
+        &self,
+        q: &[f64],
+        ws: &mut Workspace,
+        origins: &mut [Vector3<f64>],
+        tasks: &mut [Vector3<f64>],
+    ) -> Result<()> {
+        let m = self.tasks.len();
+        for (what, got) in [
+            ("origin buffer", origins.len()),
+            ("task buffer", tasks.len()),
+        ] {
+            if got != m {
+                return Err(Error::Length {
+                    what,
+                    expected: m,
+                    got,
+                });
+            }
+        }
+        self.tree.forward(q, &mut ws.fk)?;
+        for i in 0..m {
+            origins[i] = *ws.fk.position(self.origins[i]);
+            tasks[i] = *ws.fk.position(self.tasks[i]);
         }
         Ok(())
     }

@@ -54,10 +54,26 @@ fn retargets_the_robots_own_key_vectors_back_to_its_posture() {
         out.to_str().unwrap(),
         "--no-filter",
         "--json",
+        "--png",
+        dir.join("png").to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{stderr}");
     let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(v["frames"], 30);
+    // Four frames drawn, evenly spaced over the 30 (rows 0, 9, 19, 29), each a PNG.
+    let pngs: Vec<&str> = v["pngs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p.as_str().unwrap())
+        .collect();
+    assert_eq!(pngs.len(), 4, "{v}");
+    for (p, f) in pngs.iter().zip([0, 9, 19, 29]) {
+        assert!(p.ends_with(&format!("frame_{f:06}.png")), "{p}");
+        let bytes = std::fs::read(p).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG", "{p}");
+        assert!(bytes.len() > 5_000, "{p}: {} bytes", bytes.len());
+    }
     assert_eq!(v["skipped"], 1);
     assert!(v["mean_error_m"].as_f64().unwrap() < 2e-3, "{v}");
     assert!(v["median_solve_us"].as_f64().unwrap() > 0.0);
