@@ -8,7 +8,8 @@
 //! `retarget`, `hardware`, `copilot`, `eval`, `data`, and `select` without its HTTP client);
 //! `learn` adds `nn`, `vision`, `act` and `hvae` (candle); `sim` the embedded simulator; `vlm`
 //! the vision-language-model selector's HTTP client; `plots` the PNG figures and episode views;
-//! `paper` the experiments, training runs and pipeline (`nestdex-paper`);
+//! `lerobot` the LeRobot v3 dataset export; `paper` the experiments, training runs and pipeline
+//! (`nestdex-paper`);
 //! `full` all of them.
 //!
 //! ```
@@ -35,6 +36,8 @@ pub use nestdex_hardware as hardware;
 #[cfg(feature = "learn")]
 pub use nestdex_hvae as hvae;
 pub use nestdex_kinematics as kinematics;
+#[cfg(feature = "lerobot")]
+pub use nestdex_lerobot as lerobot;
 #[cfg(feature = "learn")]
 pub use nestdex_nn as nn;
 #[cfg(feature = "paper")]

@@ -141,17 +141,15 @@ pub struct RolloutArgs {
     /// Record the rollouts into this dataset directory.
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Instead of a policy: replay the commands a dataset's successful episodes sent (arm and
-    /// hand, open loop), episode i on rollout scene i — how much of the task a fixed
-    /// trajectory solves on scenes it was not recorded on.
+    /// Instead of a policy: replay the arm and hand commands of a dataset's successful
+    /// episodes open loop, episode i on rollout scene i (what a fixed trajectory solves).
     #[arg(long, conflicts_with_all = ["policy", "hvae", "encoder"])]
     replay: Option<PathBuf>,
     /// Play these scene seeds (e.g. the `scene_seed` metadata of a collection's episodes)
     /// instead of drawing episodes from `--seed`; `--episodes` is then their count.
     #[arg(long, value_delimiter = ',')]
     scene_seeds: Vec<u64>,
-    /// End each episode after at most this many steps (default and upper bound: the task's
-    /// step limit); for quick checks, not for reported results.
+    /// End each episode after at most this many steps (≤ the task's limit; quick checks only).
     #[arg(long)]
     max_steps: Option<usize>,
     /// Inject device faults as `collect --inject-faults` does (the arm, hand and camera).

@@ -12,8 +12,7 @@ use crate::{CliResult, Output};
 /// Arguments of `nestdex embed`.
 #[derive(Args, Debug)]
 pub struct EmbedArgs {
-    /// Checkpoint directory written by `transformers`' `save_pretrained` (`config.json` +
-    /// `model.safetensors`, or a sharded `model.safetensors.index.json`).
+    /// A `transformers` `save_pretrained` directory (config.json + model.safetensors or shards).
     #[arg(long)]
     weights: PathBuf,
     /// The image to embed (PNG; grey, RGB or RGBA, 8 or 16 bits).

@@ -1,5 +1,4 @@
-//! `nestdex train-inner`, `train-hvae`, `train-outer` and `dataset info`: arguments, and
-//! [`nestdex_paper::train`].
+//! `nestdex train-inner`, `train-hvae`, `train-outer`, `dataset …`: [`nestdex_paper::train`].
 
 use std::path::PathBuf;
 
@@ -37,12 +36,10 @@ pub struct CommonTrain {
     /// Hide the progress bar.
     #[arg(long)]
     quiet: bool,
-    /// Also save a checkpoint every this many steps (0: only at the end); each save is
-    /// complete on its own, so a crash loses at most this many steps.
+    /// Also save a whole checkpoint every N steps (0: only at the end): a crash loses ≤ N steps.
     #[arg(long, default_value_t = 0)]
     save_every: usize,
-    /// Start from step 0 even if the output directory holds a checkpoint (it is replaced at
-    /// the first save). Without it, a checkpoint there is resumed, or training refuses.
+    /// Start from step 0 over a checkpoint in the output (default: resume it, or refuse).
     #[arg(long)]
     fresh: bool,
 }
@@ -53,8 +50,7 @@ pub struct TrainInnerArgs {
     /// Skill-demonstration dataset.
     #[arg(long)]
     dataset: PathBuf,
-    /// The skill to train (episodes whose `skill` metadata names it, or every episode of a
-    /// single-skill dataset).
+    /// The skill to train (episodes whose `skill` metadata names it; all, for one skill).
     #[arg(long)]
     skill: String,
     /// Output policy directory (an existing checkpoint there is resumed).
@@ -91,8 +87,7 @@ pub struct TrainHvaeArgs {
     /// Train on every episode, not only those labelled successful.
     #[arg(long)]
     all_episodes: bool,
-    /// Pool the hand commands of every pair (same hand model on each arm, as in the bimanual
-    /// task) instead of `--pair`'s alone.
+    /// Pool every pair's hand commands (one hand model on each arm, bimanual), not `--pair`'s.
     #[arg(long)]
     all_pairs: bool,
     /// Epochs (paper: 100).
@@ -194,6 +189,13 @@ pub enum DatasetCommand {
     Info {
         /// The dataset directory.
         dir: PathBuf,
+    },
+    /// Write it as a new LeRobot v3.0 dataset OUT; --fps must divide the control rate.
+    ExportLerobot {
+        dir: PathBuf,
+        out: PathBuf,
+        #[arg(long)]
+        fps: Option<f64>,
     },
 }
 
@@ -299,5 +301,8 @@ pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
 pub fn dataset_cmd(c: DatasetCommand) -> CliResult<Output> {
     match c {
         DatasetCommand::Info { dir } => Ok(Output::of(&train::dataset_info(&dir)?)),
+        DatasetCommand::ExportLerobot { dir, out, fps } => {
+            Ok(Output::of(&train::export_lerobot(&dir, &out, fps)?))
+        }
     }
 }

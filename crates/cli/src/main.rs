@@ -187,8 +187,7 @@ fn main() {
             std::env::set_var("CANDLE_NUM_THREADS", "1")
         };
     }
-    let result = dispatch(cli.command);
-    match result {
+    match dispatch(cli.command) {
         Ok(out) => {
             let text = if cli.json {
                 out.json.to_string()

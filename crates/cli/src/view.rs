@@ -18,8 +18,7 @@ pub struct ViewArgs {
     /// Index of the episode in the dataset (default: N of DIR:N, else 0).
     #[arg(long = "episode", value_name = "N")]
     index: Option<usize>,
-    /// Write one figure per arm–hand pair k into this directory (created when missing):
-    /// OUTDIR/episode{N}_pair{k}.png.
+    /// Write one figure per arm–hand pair k as OUTDIR/episode{N}_pair{k}.png (OUTDIR created).
     #[arg(long, value_name = "OUTDIR")]
     png: Option<PathBuf>,
     /// Write the episode as a rerun recording (link poses from forward kinematics, wrist

@@ -117,6 +117,9 @@ pub enum Error {
     /// A fault specification does not parse.
     #[error("--inject-faults: {0}")]
     FaultSpec(#[from] nestdex_hardware::inject::FaultSpecError),
+    /// A LeRobot export failed or was refused.
+    #[error("LeRobot export: {0}")]
+    Lerobot(#[from] nestdex_lerobot::Error),
 }
 
 impl Error {
@@ -126,6 +129,7 @@ impl Error {
         match self {
             Error::Usage(_)
             | Error::FaultSpec(_)
+            | Error::Lerobot(nestdex_lerobot::Error::Invalid(_))
             | Error::Plot(nestdex_plot::PlotError::NoRerun { .. }) => 2,
             _ => 1,
         }

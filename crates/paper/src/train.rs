@@ -537,6 +537,39 @@ pub fn dataset_info(dir: &Path) -> Result<DatasetSummary> {
     })
 }
 
+/// What `nestdex dataset export-lerobot` wrote.
+#[derive(Clone, Debug, Serialize)]
+pub struct LerobotExported(pub nestdex_lerobot::ExportReport);
+
+impl fmt::Display for LerobotExported {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let r = &self.0;
+        write!(
+            f,
+            "wrote LeRobot {} dataset {}: {} episodes, {} frames at {} fps (every {} control steps), \
+             {} tasks\nfeatures: {}",
+            nestdex_lerobot::CODEBASE_VERSION,
+            r.out.display(),
+            r.episodes,
+            r.frames,
+            r.fps,
+            r.stride,
+            r.tasks.len(),
+            r.features.join(", ")
+        )
+    }
+}
+
+/// Exports the dataset in `dir` as a LeRobot v3.0 dataset in `out` ([`nestdex_lerobot::export`]).
+pub fn export_lerobot(dir: &Path, out: &Path, fps: Option<f64>) -> Result<LerobotExported> {
+    let ds = Dataset::open(dir).map_err(err(format!("dataset {}", dir.display())))?;
+    let opts = nestdex_lerobot::ExportOptions {
+        fps,
+        robot_type: None,
+    };
+    Ok(LerobotExported(nestdex_lerobot::export(&ds, out, &opts)?))
+}
+
 /// One inner policy trained ([`train_inner`]).
 #[derive(Clone, Debug, Serialize)]
 pub struct InnerTrained {

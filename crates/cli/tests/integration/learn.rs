@@ -433,3 +433,46 @@ fn killed_and_interrupted_training_leaves_a_complete_checkpoint() {
     assert!(step > 0 && step < 1_000_000);
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn dataset_export_lerobot_writes_a_lerobot_dataset_and_refuses_bad_rates() {
+    let root = std::env::temp_dir().join(format!("nestdex-cli-lerobot-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let collection = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../lerobot/tests/fixtures/collection");
+    let out = root.join("lerobot");
+    let args = |fps: &str| {
+        vec![
+            "dataset".to_string(),
+            "export-lerobot".into(),
+            collection.display().to_string(),
+            out.display().to_string(),
+            "--fps".into(),
+            fps.into(),
+            "--json".into(),
+        ]
+    };
+    let a: Vec<String> = args("50");
+    let (code, v, err) = nestdex(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(code, 0, "{err}");
+    // Two episodes of 60 steps from their first camera frame, every second step.
+    assert_eq!(
+        (v["episodes"].as_u64(), v["stride"].as_u64()),
+        (Some(2), Some(2)),
+        "{v}"
+    );
+    assert!(out.join("meta/info.json").is_file());
+    // The output exists now: a second export is refused (status 2), and so is a rate that does
+    // not divide 100 Hz.
+    let (code, _, err) = nestdex(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("exists"), "{err}");
+    std::fs::remove_dir_all(&out).unwrap();
+    let b: Vec<String> = args("30");
+    let (code, _, err) = nestdex(&b.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("does not divide the control rate"), "{err}");
+    assert!(!out.exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
