@@ -11,6 +11,15 @@ pub fn name<T: ValueEnum>(v: &T) -> String {
         .unwrap_or_default()
 }
 
+/// `dataset import-lerobot --kind`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ImportKindChoice {
+    /// Hand-skill demonstrations (train-inner).
+    SkillDemos,
+    /// Complete-task demonstrations (train-hvae, train-outer).
+    TaskDemos,
+}
+
 /// `--platform`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum PlatformChoice {
@@ -111,31 +120,7 @@ pub enum StateFeaturesChoice {
     ArmPositions,
 }
 
+// The unit test lives outside src/ (the binary's sources are argument parsing and printing).
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn every_choice_is_named_as_the_libraries_parse_it() {
-        for c in PresetChoice::value_variants() {
-            assert!(nestdex_act::Preset::named(&name(c)).is_ok(), "{c:?}");
-        }
-        for c in ArmActionsChoice::value_variants() {
-            assert!(nestdex_act::ArmActions::named(&name(c)).is_ok(), "{c:?}");
-        }
-        for c in StateFeaturesChoice::value_variants() {
-            assert!(nestdex_act::StateFeatures::named(&name(c)).is_ok(), "{c:?}");
-        }
-        for c in DtypeChoice::value_variants() {
-            assert!(nestdex_vision::parse_dtype(&name(c)).is_ok(), "{c:?}");
-        }
-        for c in PlatformChoice::value_variants() {
-            let p = nestdex_paper::platforms::check_platform(&name(c));
-            assert!(p.is_ok(), "{c:?}");
-        }
-        assert_eq!(name(&StateFeaturesChoice::NoArmEffort), "no-arm-effort");
-        assert_eq!(name(&EnsembleChoice::Temporal), "temporal");
-        assert_eq!(name(&HandChoice::Operator), "operator");
-        assert_eq!(name(&SkillChoice::Pinch), "pinch");
-    }
-}
+#[path = "../tests/unit/choices.rs"]
+mod tests;

@@ -80,31 +80,26 @@ pub struct CollectArgs {
     /// Stop once this many attempts succeeded (`--episodes` stays the cap).
     #[arg(long)]
     until: Option<usize>,
-    /// What drives the hand: `skills` (the copilot: the manifest's inner policies) or
-    /// `operator` (the direct-retargeting baseline: the operator's own noisy hand, retargeted).
+    /// What drives the hand: `skills` (the copilot) or `operator` (direct retargeting).
     #[arg(long, value_enum, default_value = "skills")]
     hand: HandChoice,
-    /// With `--hand operator`: the operator's finger wander (standard deviation, as a
-    /// fraction of the closure range).
+    /// With `--hand operator`: the finger wander (std. dev., fraction of the closure range).
     #[arg(long, default_value_t = 0.1)]
     hand_noise: f64,
     /// With `--hand skills`: `temporal` (Eq. 2) or `first` (the first action of each chunk).
     #[arg(long, value_enum, default_value = "temporal")]
     ensemble: EnsembleChoice,
-    /// Inject device faults, e.g. `timeout=0.01,nan=0.001,stale=0.01,disconnect@step=900`:
-    /// rates per device exchange on every device, and pair 0's hand disconnecting at a step.
-    /// Drawn from `--seed`.
+    /// Inject device faults, e.g. `timeout=0.01,nan=0.001,stale=0.01,disconnect@step=900` (rates
+    /// per device exchange; pair 0's hand disconnecting at a step), drawn from `--seed`.
     #[arg(long)]
     inject_faults: Option<String>,
     /// Stop collecting after an attempt that ended on a fault (default: go on to the next).
     #[arg(long)]
     stop_on_fault: bool,
-    /// Who picks the skill at start-up and after each full release: `scripted` (the task's
-    /// stage order), `prototype` (nearest selection frame of `--prototypes`) or `vlm`.
+    /// Who picks the skill at start-up and after each full release.
     #[arg(long, value_enum, default_value = "scripted")]
     selector: SelectorChoice,
-    /// With `--selector prototype`: a recorded collection whose successful episodes'
-    /// selection frames are the prototypes.
+    /// With `--selector prototype`: a collection whose successes' selection frames are used.
     #[arg(long, required_if_eq("selector", "prototype"))]
     prototypes: Option<PathBuf>,
     /// With `--selector vlm`: the server's root URL (for example http://127.0.0.1:8000).

@@ -14,26 +14,22 @@ use crate::{CliResult, InProcess, Output};
 
 #[derive(Subcommand, Debug)]
 pub enum ExperimentCommand {
-    /// Q1: collection success and time per successful demonstration, copilot vs the
-    /// direct-retargeting baseline (first 20 attempts of each collection).
+    /// Q1: collection success and time per success, copilot vs direct retargeting (20 attempts).
     Q1(RunArgs),
     /// Q2/Q3: outer-policy success over the rollouts (Table III's three rows).
     Q2q3(RunArgs),
     /// Q4: fixed-command replay vs closed loop without / with temporal ensembling on the bottle
     /// grasp: successes, Fisher p, closing-phase P95 jerk, Mann–Whitney p, effort.
     Q4(Q4Args),
-    /// Q4's three conditions under growing scene perturbations the operator does not see
-    /// (object moved 0–3 cm, scaled 0.9–1.2): where each starts to fail (after q4; outside the
-    /// pipeline's budget, merged into the report when present).
+    /// Q4's conditions under growing unseen scene perturbations (object moved 0–3 cm, scaled
+    /// 0.9–1.2): where each starts to fail (after q4; merged into the report when present).
     Q4Perturbation(SweepArgs),
     /// Q5: one grasp policy on the four objects: distances between final commanded postures.
     Q5(RunArgs),
     /// Q6: the prototype selector choosing skills in the two-stage and bimanual tasks.
     Q6(RunArgs),
-    /// Why autonomy succeeds or fails: the outer policies on their own training scenes, at
-    /// several training step counts, their loss curves, and an open-loop replay of the
-    /// demonstrations on the rollout scenes (outside the pipeline's budget; merged into the
-    /// report when present).
+    /// Why autonomy succeeds or fails: outer policies on their training scenes, at several step
+    /// counts, loss curves, open-loop replay (merged into the report when present).
     AutonomyDiagnostics(DiagnosticsArgs),
     /// Gather the experiments into DIR/report.md and DIR/results.json.
     Report(RunArgs),
@@ -47,12 +43,10 @@ pub struct DiagnosticsArgs {
     /// Rollouts per measurement.
     #[arg(long, default_value_t = 10)]
     rollouts: usize,
-    /// Cut each rollout after this many steps (for quick checks; the default is the task's
-    /// step limit, which reported diagnostics keep).
+    /// Cut each rollout after this many steps (quick checks; default: the task's step limit).
     #[arg(long)]
     max_steps: Option<usize>,
-    /// Leave out the oracle variants (each copilot policy trained again with the simulator's
-    /// object placements in its state, then rolled out).
+    /// Leave out the oracle variants (copilot policies retrained with the object placements).
     #[arg(long)]
     no_oracle: bool,
 }

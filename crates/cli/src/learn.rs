@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
 
-use crate::choices::{ArmActionsChoice, PresetChoice, StateFeaturesChoice, name};
+use crate::choices::{ArmActionsChoice, ImportKindChoice, PresetChoice, StateFeaturesChoice, name};
 use nestdex_paper::train::{self, TrainCommon, TrainHvaeSpec, TrainInnerSpec, TrainOuterSpec};
 
 use crate::{CliResult, Output};
@@ -197,6 +197,23 @@ pub enum DatasetCommand {
         #[arg(long)]
         fps: Option<f64>,
     },
+    /// Read a LeRobot v3.0 dataset SRC into a new NestDex dataset OUT (docs/data-format.md).
+    ImportLerobot {
+        src: PathBuf,
+        out: PathBuf,
+        #[arg(long, value_enum, default_value = "task-demos")]
+        kind: ImportKindChoice,
+        /// Where each pair's signals sit, and the state/action keys (JSON; default: read off
+        /// an export's feature names).
+        #[arg(long)]
+        mapping: Option<PathBuf>,
+        /// Image features to keep as cameras (default: every one).
+        #[arg(long)]
+        image: Vec<String>,
+        /// Import skill demos that have no efforts with zero efforts.
+        #[arg(long)]
+        zero_effort: bool,
+    },
 }
 
 impl CommonTrain {
@@ -303,6 +320,18 @@ pub fn dataset_cmd(c: DatasetCommand) -> CliResult<Output> {
         DatasetCommand::Info { dir } => Ok(Output::of(&train::dataset_info(&dir)?)),
         DatasetCommand::ExportLerobot { dir, out, fps } => {
             Ok(Output::of(&train::export_lerobot(&dir, &out, fps)?))
+        }
+        DatasetCommand::ImportLerobot {
+            src,
+            out,
+            kind,
+            mapping,
+            image,
+            zero_effort,
+        } => {
+            let (kind, images) = (name(&kind), image);
+            let s = (src, out, kind, mapping, images, zero_effort);
+            Ok(Output::of(&train::import_lerobot(&s.into())?))
         }
     }
 }

@@ -13,19 +13,16 @@ use crate::{CliResult, InProcess, Output};
 /// Arguments of `nestdex pipeline`.
 #[derive(Args, Debug)]
 pub struct PipelineArgs {
-    /// Output directory: datasets, checkpoints, plots, report.md, results.json. A run there
-    /// with the same settings is resumed.
+    /// Output: datasets, checkpoints, plots, report.md, results.json (same settings: resumed).
     #[arg(long, default_value = "nestdex-run")]
     out: PathBuf,
     /// Tiny sizes: a few minutes, for a first look and the tests.
     #[arg(long)]
     quick: bool,
-    /// Every task (bottle grasp, pick and place, two-stage, bimanual lift) and Q6 (with
-    /// --quick: every task at the tiny sizes).
+    /// Every task (bottle grasp, pick and place, two-stage, bimanual lift) and Q6.
     #[arg(long)]
     full: bool,
-    /// Only these tasks (comma-separated names) at the plan's sizes: each gets the stages it
-    /// gets in a --full run, with the skills these tasks use.
+    /// Only these tasks (comma-separated) at the plan's sizes, each with its --full stages.
     #[arg(long, value_delimiter = ',')]
     tasks: Vec<String>,
     /// Seed of the demonstrations, the scenes and the training.
@@ -37,8 +34,7 @@ pub struct PipelineArgs {
     /// Hide the progress bars (stage lines are still printed).
     #[arg(long)]
     quiet: bool,
-    /// Run the plan for this many seeds (--seed, --seed + 1, …), each in OUT/seed-S/, and
-    /// report every headline number as median and range over them (OUT/seeds.md).
+    /// Run the plan for seeds --seed, --seed + 1, … in OUT/seed-S/; medians in OUT/seeds.md.
     #[arg(long, default_value_t = 1)]
     seeds: usize,
 }

@@ -1,8 +1,9 @@
 //! # nestdex-lerobot
 //!
 //! NestDex datasets as [LeRobot](https://github.com/huggingface/lerobot) datasets (codebase
-//! v3.0), so a NestDex collection can be trained with LeRobot's policies and shared on the
-//! Hugging Face Hub: [`export`] writes
+//! v3.0) and back: [`import`] reads a LeRobot dataset into NestDex episodes (so the inner and
+//! outer policies train on a team's LeRobot demonstrations), and [`export`] writes a NestDex
+//! collection for LeRobot's policies and the Hugging Face Hub:
 //!
 //! ```text
 //! OUT/meta/info.json                           features, fps, counts, path templates
@@ -77,6 +78,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+pub mod import;
 mod parquet_out;
 mod stats;
 
@@ -87,6 +89,7 @@ use nestdex_data::{CameraFrames, Dataset, DatasetDescription, Episode, META_TASK
 use serde::Serialize;
 use serde_json::{Value, json};
 
+pub use import::{ImportKind, ImportOptions, ImportReport, Mapping, PairMapping, import};
 pub use stats::FeatureStats;
 
 /// The LeRobot codebase version written.
@@ -491,17 +494,7 @@ pub fn export(dataset: &Dataset, out: &Path, opts: &ExportOptions) -> Result<Exp
             dataset.dir().display()
         )));
     }
-    let parent = out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).map_err(io(parent))?;
-    let name = out
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "lerobot".into());
-    let scratch = parent.join(format!(".{name}.partial-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&scratch);
+    let scratch = scratch_beside(out)?;
     let result = write_all(dataset, &scratch, fps, stride, opts);
     match result {
         Ok(mut report) => {
@@ -514,6 +507,23 @@ pub fn export(dataset: &Dataset, out: &Path, opts: &ExportOptions) -> Result<Exp
             Err(e)
         }
     }
+}
+
+/// A fresh scratch directory path beside `out` (its parent created), for writing a whole
+/// directory and renaming it into place.
+pub(crate) fn scratch_beside(out: &Path) -> Result<PathBuf> {
+    let parent = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent).map_err(io(parent))?;
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "dataset".into());
+    let scratch = parent.join(format!(".{name}.partial-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&scratch);
+    Ok(scratch)
 }
 
 fn write_all(

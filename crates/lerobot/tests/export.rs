@@ -180,3 +180,184 @@ fn bad_requests_are_refused_before_anything_is_written() {
     assert_eq!(files(&dir), Vec::<PathBuf>::new());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Export at the control rate, then import: the same signals to float32 precision, the same
+/// camera frame at every step, labels and task kept.
+#[test]
+fn export_then_import_gives_the_same_episodes() {
+    let dir = scratch("round");
+    let ds = Dataset::open(fixtures().join("collection")).unwrap();
+    let opts = ExportOptions {
+        fps: Some(100.0),
+        ..Default::default()
+    };
+    export(&ds, &dir.join("lerobot"), &opts).unwrap();
+    let report = nestdex_lerobot::import(
+        &dir.join("lerobot"),
+        &dir.join("back"),
+        &nestdex_lerobot::ImportOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(report.codebase_version, "v3.0");
+    assert_eq!(report.control_rate_hz, 100.0);
+    let back = Dataset::open(dir.join("back")).unwrap();
+    assert_eq!(back.len(), 2);
+    assert_eq!(back.description().pairs, ds.description().pairs);
+    let f32s = |v: &[f64]| v.iter().map(|&x| x as f32 as f64).collect::<Vec<_>>();
+    for e in 0..2 {
+        let (a, b) = (ds.episode(e).unwrap(), back.episode(e).unwrap());
+        let s0 = a.cameras["wrist0"].steps()[0];
+        assert_eq!(b.len(), a.len() - s0);
+        let (pa, pb) = (&a.pairs[0], &b.pairs[0]);
+        for t in 0..b.len() {
+            let s = s0 + t;
+            assert_eq!(
+                pb.hand_q.row(t),
+                f32s(pa.hand_q.row(s)).as_slice(),
+                "e{e} t{t}"
+            );
+            assert_eq!(
+                pb.hand_effort.row(t),
+                f32s(pa.hand_effort.row(s)).as_slice()
+            );
+            assert_eq!(
+                pb.arm_q.as_ref().unwrap().row(t),
+                f32s(pa.arm_q.as_ref().unwrap().row(s)).as_slice()
+            );
+            // The command of every step after the first exported one (the first is the
+            // action of frame 0, sent at the step after it).
+            if t > 0 {
+                assert_eq!(
+                    pb.hand_command.as_ref().unwrap().row(t),
+                    f32s(pa.hand_command.as_ref().unwrap().row(s)).as_slice()
+                );
+                assert_eq!(
+                    pb.arm_command.as_ref().unwrap().row(t),
+                    f32s(pa.arm_command.as_ref().unwrap().row(s)).as_slice()
+                );
+            }
+            let (ca, cb) = (&a.cameras["wrist0"], &b.cameras["wrist0"]);
+            assert_eq!(
+                cb.frame(cb.latest_at(t).unwrap()),
+                ca.frame(ca.latest_at(s).unwrap()),
+                "e{e} t{t}"
+            );
+        }
+        assert_eq!(b.success, a.success);
+        assert_eq!(
+            b.metadata.get("task"),
+            a.metadata.get("task").or(Some(&ds.description().name))
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A dataset LeRobot itself wrote (tests/fixtures/make_lerobot_dataset.py), read with a mapping
+/// file: every value it put in, frame t at step t, the command at step t the action of frame
+/// t − 1.
+#[test]
+fn a_dataset_lerobot_wrote_imports_with_a_mapping() {
+    let dir = scratch("written");
+    let mapping: nestdex_lerobot::Mapping = serde_json::from_str(
+        &std::fs::read_to_string(fixtures().join("lerobot_written_mapping.json")).unwrap(),
+    )
+    .unwrap();
+    let expected: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(fixtures().join("lerobot_written_expected.json")).unwrap(),
+    )
+    .unwrap();
+    let src = fixtures().join("lerobot_written");
+    let opts = nestdex_lerobot::ImportOptions {
+        mapping: Some(mapping.clone()),
+        ..Default::default()
+    };
+    let report = nestdex_lerobot::import(&src, &dir.join("task"), &opts).unwrap();
+    assert_eq!((report.episodes, report.steps), (2, 12));
+    assert_eq!(report.control_rate_hz, 30.0);
+    assert_eq!(report.cameras, vec!["cam".to_string()]);
+    let ds = Dataset::open(dir.join("task")).unwrap();
+    assert_eq!(
+        ds.description().pairs[0].hand_joints,
+        ["thumb", "index", "middle"]
+    );
+    for (e, want) in expected.as_array().unwrap().iter().enumerate() {
+        let ep = ds.episode(e).unwrap();
+        let state = want["state"].as_array().unwrap();
+        let action = want["action"].as_array().unwrap();
+        assert_eq!(ep.len(), state.len());
+        assert_eq!(ep.metadata["task"], want["task"].as_str().unwrap());
+        // The values are float32 (LeRobot's and the script's): compare them as float32.
+        let v = |row: &serde_json::Value, i: usize| row[i].as_f64().unwrap() as f32;
+        let f = |r: &[f64]| r.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+        let p = &ep.pairs[0];
+        for t in 0..ep.len() {
+            let s = &state[t];
+            assert_eq!(f(p.arm_q.as_ref().unwrap().row(t)), [v(s, 0), v(s, 1)]);
+            assert_eq!(f(p.hand_q.row(t)), [v(s, 2), v(s, 3), v(s, 4)]);
+            assert_eq!(f(p.hand_effort.row(t)), [v(s, 5), v(s, 6), v(s, 7)]);
+            let a = &action[t.saturating_sub(1)];
+            let hc = f(p.hand_command.as_ref().unwrap().row(t));
+            assert_eq!(hc, [v(a, 2), v(a, 3), v(a, 4)]);
+            assert_eq!(
+                f(p.arm_command.as_ref().unwrap().row(t)),
+                [v(a, 0), v(a, 1)]
+            );
+            let img: Vec<u8> = want["image"][t]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_u64().unwrap() as u8)
+                .collect();
+            assert_eq!(
+                ep.cameras["cam"].frame(t).unwrap(),
+                img.as_slice(),
+                "e{e} t{t}"
+            );
+        }
+    }
+    // Skill demonstrations train on efforts: without a range for them the import is refused,
+    // unless zero efforts are asked for.
+    let mut no_effort = mapping.clone();
+    no_effort.pairs[0].hand_effort = None;
+    let skill = |zero_effort| nestdex_lerobot::ImportOptions {
+        kind: nestdex_lerobot::ImportKind::SkillDemos,
+        mapping: Some(no_effort.clone()),
+        zero_effort,
+        ..Default::default()
+    };
+    let e = nestdex_lerobot::import(&src, &dir.join("skill"), &skill(false))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("no hand efforts") && e.contains("--zero-effort"),
+        "{e}"
+    );
+    assert!(!dir.join("skill").exists());
+    let r = nestdex_lerobot::import(&src, &dir.join("skill"), &skill(true)).unwrap();
+    assert!(r.cameras.is_empty());
+    let ep = Dataset::open(dir.join("skill"))
+        .unwrap()
+        .episode(1)
+        .unwrap();
+    assert!(ep.pairs[0].hand_effort.as_slice().iter().all(|&x| x == 0.0));
+    // Bad input names the file and the feature.
+    let mut wide = mapping.clone();
+    wide.pairs[0].hand_q = [2, 9];
+    let o = nestdex_lerobot::ImportOptions {
+        mapping: Some(wide),
+        ..Default::default()
+    };
+    let e = nestdex_lerobot::import(&src, &dir.join("bad"), &o)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("info.json") && e.contains("hand_q") && e.contains("dimension 8"),
+        "{e}"
+    );
+    // Without a mapping, names that are not an export's say what is missing.
+    let e = nestdex_lerobot::import(&src, &dir.join("bad"), &Default::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("give a mapping file"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -570,6 +570,90 @@ pub fn export_lerobot(dir: &Path, out: &Path, fps: Option<f64>) -> Result<Lerobo
     Ok(LerobotExported(nestdex_lerobot::export(&ds, out, &opts)?))
 }
 
+/// What `nestdex dataset import-lerobot` reads and how.
+#[derive(Clone, Debug)]
+pub struct LerobotImportSpec {
+    /// The LeRobot dataset.
+    pub src: PathBuf,
+    /// The NestDex dataset to create.
+    pub out: PathBuf,
+    /// `skill-demos` or `task-demos`.
+    pub kind: String,
+    /// A mapping file (JSON, [`nestdex_lerobot::Mapping`]).
+    pub mapping: Option<PathBuf>,
+    /// Image features to keep (empty: all).
+    pub images: Vec<String>,
+    /// Zero efforts for skill demos without them.
+    pub zero_effort: bool,
+}
+
+impl From<(PathBuf, PathBuf, String, Option<PathBuf>, Vec<String>, bool)> for LerobotImportSpec {
+    /// (src, out, kind, mapping, images, zero_effort).
+    fn from(v: (PathBuf, PathBuf, String, Option<PathBuf>, Vec<String>, bool)) -> Self {
+        let (src, out, kind, mapping, images, zero_effort) = v;
+        LerobotImportSpec {
+            src,
+            out,
+            kind,
+            mapping,
+            images,
+            zero_effort,
+        }
+    }
+}
+
+/// What `nestdex dataset import-lerobot` wrote.
+#[derive(Clone, Debug, Serialize)]
+pub struct LerobotImported(pub nestdex_lerobot::ImportReport);
+
+impl fmt::Display for LerobotImported {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let r = &self.0;
+        write!(
+            f,
+            "read LeRobot {} into {}: {} episodes, {} steps at {} Hz, cameras: {}",
+            r.codebase_version,
+            r.out.display(),
+            r.episodes,
+            r.steps,
+            r.control_rate_hz,
+            if r.cameras.is_empty() {
+                "none".into()
+            } else {
+                r.cameras.join(", ")
+            }
+        )
+    }
+}
+
+/// Reads a LeRobot v3.0 dataset into a new NestDex dataset ([`nestdex_lerobot::import`]).
+pub fn import_lerobot(spec: &LerobotImportSpec) -> Result<LerobotImported> {
+    let mapping: Option<nestdex_lerobot::Mapping> = match &spec.mapping {
+        None => None,
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(err(p.display().to_string()))?;
+            let m = serde_json::from_str(&text)
+                .map_err(|e| Error::Usage(format!("mapping file {}: {e}", p.display())))?;
+            Some(m)
+        }
+    };
+    let defaults = nestdex_lerobot::ImportOptions::default();
+    let key = |get: fn(&nestdex_lerobot::Mapping) -> Option<String>, default: String| {
+        mapping.as_ref().and_then(get).unwrap_or(default)
+    };
+    let opts = nestdex_lerobot::ImportOptions {
+        kind: nestdex_lerobot::ImportKind::named(&spec.kind)?,
+        state_key: key(|m| m.state.clone(), defaults.state_key),
+        action_key: key(|m| m.action.clone(), defaults.action_key),
+        image_keys: spec.images.clone(),
+        mapping: mapping.clone(),
+        zero_effort: spec.zero_effort,
+    };
+    Ok(LerobotImported(nestdex_lerobot::import(
+        &spec.src, &spec.out, &opts,
+    )?))
+}
+
 /// One inner policy trained ([`train_inner`]).
 #[derive(Clone, Debug, Serialize)]
 pub struct InnerTrained {

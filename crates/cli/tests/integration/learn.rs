@@ -474,5 +474,34 @@ fn dataset_export_lerobot_writes_a_lerobot_dataset_and_refuses_bad_rates() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("does not divide the control rate"), "{err}");
     assert!(!out.exists());
+    // A dataset LeRobot itself wrote, read back with a mapping file.
+    let fixtures =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../lerobot/tests/fixtures");
+    let (src, mapping) = (
+        fixtures.join("lerobot_written"),
+        fixtures.join("lerobot_written_mapping.json"),
+    );
+    let back = root.join("back");
+    let (s, m, b) = (
+        src.to_str().unwrap(),
+        mapping.to_str().unwrap(),
+        back.to_str().unwrap(),
+    );
+    let (code, v, err) = nestdex(&["dataset", "import-lerobot", s, b, "--mapping", m, "--json"]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(
+        (v["episodes"].as_u64(), v["steps"].as_u64()),
+        (Some(2), Some(12)),
+        "{v}"
+    );
+    let (code, info, _) = nestdex(&["dataset", "info", b, "--json"]);
+    assert_eq!(code, 0);
+    assert_eq!(info["episodes"], 2, "{info}");
+    // Without a mapping its names do not say where the hand is: refused, nothing written.
+    let other = root.join("other");
+    let (code, _, err) = nestdex(&["dataset", "import-lerobot", s, other.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("give a mapping file"), "{err}");
+    assert!(!other.exists());
     let _ = std::fs::remove_dir_all(&root);
 }
