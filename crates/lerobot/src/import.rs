@@ -358,18 +358,9 @@ pub fn import(src: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportRepo
             out.display()
         )));
     }
-    let scratch = crate::scratch_beside(out)?;
-    match import_into(src, &scratch, opts) {
-        Ok(mut report) => {
-            std::fs::rename(&scratch, out).map_err(io(out))?;
-            report.out = out.to_path_buf();
-            Ok(report)
-        }
-        Err(e) => {
-            let _ = std::fs::remove_dir_all(&scratch);
-            Err(e)
-        }
-    }
+    let mut report = crate::whole_directory(out, |dir| import_into(src, dir, opts))?;
+    report.out = out.to_path_buf();
+    Ok(report)
 }
 
 fn import_into(src: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportReport> {

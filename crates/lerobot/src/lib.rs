@@ -494,13 +494,19 @@ pub fn export(dataset: &Dataset, out: &Path, opts: &ExportOptions) -> Result<Exp
             dataset.dir().display()
         )));
     }
+    let mut report = whole_directory(out, |dir| write_all(dataset, dir, fps, stride, opts))?;
+    report.out = out.to_path_buf();
+    Ok(report)
+}
+
+/// Runs `write` on a fresh scratch directory beside `out` and renames it to `out` when it
+/// succeeds (removing it when it fails), so `out` is absent or whole.
+pub(crate) fn whole_directory<T>(out: &Path, write: impl FnOnce(&Path) -> Result<T>) -> Result<T> {
     let scratch = scratch_beside(out)?;
-    let result = write_all(dataset, &scratch, fps, stride, opts);
-    match result {
-        Ok(mut report) => {
+    match write(&scratch) {
+        Ok(v) => {
             std::fs::rename(&scratch, out).map_err(io(out))?;
-            report.out = out.to_path_buf();
-            Ok(report)
+            Ok(v)
         }
         Err(e) => {
             let _ = std::fs::remove_dir_all(&scratch);
@@ -509,9 +515,8 @@ pub fn export(dataset: &Dataset, out: &Path, opts: &ExportOptions) -> Result<Exp
     }
 }
 
-/// A fresh scratch directory path beside `out` (its parent created), for writing a whole
-/// directory and renaming it into place.
-pub(crate) fn scratch_beside(out: &Path) -> Result<PathBuf> {
+/// A fresh scratch directory path beside `out` (its parent created).
+fn scratch_beside(out: &Path) -> Result<PathBuf> {
     let parent = out
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
