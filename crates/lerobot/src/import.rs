@@ -1,4 +1,4 @@
-//! LeRobot v3.0 datasets read into NestDex episodes ([`import`]), so `train-inner`,
+//! LeRobot v3.0 (and v2.1) datasets read into NestDex episodes ([`import`]), so `train-inner`,
 //! `train-hvae` and `train-outer` train on a team's existing LeRobot demonstrations.
 //!
 //! One LeRobot frame becomes one NestDex control step (the control rate is LeRobot's fps). A
@@ -372,12 +372,12 @@ fn import_into(src: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportRep
         .and_then(Value::as_str)
         .unwrap_or("")
         .to_string();
-    if version != "v3.0" {
+    if version != "v3.0" && version != "v2.1" {
         return Err(bad(
             &info_path,
             format!(
-                "codebase_version '{version}' is not read here (v3.0 is; convert older datasets \
-                 with lerobot's `convert_dataset_v21_to_v30`)"
+                "codebase_version '{version}' is not read here (v3.0 and v2.1 are; convert older \
+                 datasets with lerobot's converters first)"
             ),
         ));
     }
@@ -708,10 +708,31 @@ fn import_into(src: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportRep
     })
 }
 
-/// Task strings by task_index from `meta/tasks.parquet` (pandas' index column, or a `task`
-/// column).
+/// Task strings by task_index from `meta/tasks.parquet` (v3.0: pandas' index column, or a
+/// `task` column) or `meta/tasks.jsonl` (v2.1: one `{"task_index", "task"}` object per line).
 fn read_tasks(src: &Path) -> Result<Vec<String>> {
     let path = src.join("meta/tasks.parquet");
+    let jsonl = src.join("meta/tasks.jsonl");
+    if !path.exists() && jsonl.exists() {
+        let text = std::fs::read_to_string(&jsonl).map_err(io(&jsonl))?;
+        let mut out: BTreeMap<i64, String> = BTreeMap::new();
+        for (i, line) in text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty())
+        {
+            let v: Value = serde_json::from_str(line)
+                .map_err(|e| bad(&jsonl, format!("line {}: {e}", i + 1)))?;
+            let (Some(k), Some(t)) = (v["task_index"].as_i64(), v["task"].as_str()) else {
+                return Err(bad(
+                    &jsonl,
+                    format!("line {}: no task_index and task", i + 1),
+                ));
+            };
+            out.insert(k, t.to_string());
+        }
+        return Ok(out.into_values().collect());
+    }
     if !path.exists() {
         return Ok(Vec::new());
     }

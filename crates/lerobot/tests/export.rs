@@ -361,3 +361,41 @@ fn a_dataset_lerobot_wrote_imports_with_a_mapping() {
     assert!(e.contains("give a mapping file"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The same dataset in LeRobot's v2.1 layout (tests/fixtures/make_lerobot_v21.py) imports to
+/// the same episodes as the v3.0 original.
+#[test]
+fn a_v21_dataset_imports_like_its_v30_original() {
+    let dir = scratch("v21");
+    let mapping: nestdex_lerobot::Mapping = serde_json::from_str(
+        &std::fs::read_to_string(fixtures().join("lerobot_written_mapping.json")).unwrap(),
+    )
+    .unwrap();
+    let opts = nestdex_lerobot::ImportOptions {
+        mapping: Some(mapping),
+        ..Default::default()
+    };
+    let a = nestdex_lerobot::import(&fixtures().join("lerobot_written"), &dir.join("v30"), &opts)
+        .unwrap();
+    let b = nestdex_lerobot::import(
+        &fixtures().join("lerobot_written_v21"),
+        &dir.join("v21"),
+        &opts,
+    )
+    .unwrap();
+    assert_eq!(
+        (a.codebase_version.as_str(), b.codebase_version.as_str()),
+        ("v3.0", "v2.1")
+    );
+    let (da, db) = (
+        Dataset::open(dir.join("v30")).unwrap(),
+        Dataset::open(dir.join("v21")).unwrap(),
+    );
+    assert_eq!(db.len(), 2);
+    for e in 0..2 {
+        let (ea, eb) = (da.episode(e).unwrap(), db.episode(e).unwrap());
+        assert_eq!(ea, eb, "episode {e}");
+        assert!(eb.metadata.contains_key("task"));
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
