@@ -566,18 +566,9 @@ fn jitter(i: usize) -> f64 {
     ((i as f64 * 0.618_033_988_75).fract() - 0.5) * 0.5
 }
 
-/// The median of finite `values` (sorted in place), `None` when empty.
+/// The median of finite `values` (reordered in place; `nestdex-eval`'s), `None` when empty.
 fn median(values: &mut [f64]) -> Option<f64> {
-    if values.is_empty() {
-        return None;
-    }
-    values.sort_by(f64::total_cmp);
-    let n = values.len();
-    Some(if n % 2 == 1 {
-        values[n / 2]
-    } else {
-        0.5 * (values[n / 2 - 1] + values[n / 2])
-    })
+    nestdex_eval::quantile::median_in_place(values).ok()
 }
 
 /// `name` cut to `max` characters, ending in `.` when cut.

@@ -2,6 +2,7 @@
 //! inverse kinematics, minimum-jerk in joint space) with human-like timing and position
 //! variability, and clutch profiles with hesitations and partial reversals.
 
+use nestdex_hardware::reach::min_jerk;
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::Pose;
@@ -107,11 +108,6 @@ impl OperatorScript {
             .find(|(_, l)| *l == label)
             .map(|(s, _)| *s)
     }
-}
-
-fn min_jerk(tau: f64) -> f64 {
-    let t = tau.clamp(0.0, 1.0);
-    t * t * t * (10.0 - 15.0 * t + 6.0 * t * t)
 }
 
 /// One clutch ramp from `from` to `to` over `n` steps, with an optional hesitation and an
