@@ -327,6 +327,21 @@ fn decode_png(bytes: &[u8], h: usize, w: usize, what: &str) -> Result<Vec<u8>> {
     })
 }
 
+/// One record batch of a data file, its columns decoded once.
+struct Batch {
+    path: PathBuf,
+    /// The state rows, `state_dim` each.
+    state: Vec<f64>,
+    /// The action rows, `action_dim` each (empty for skill demos).
+    action: Vec<f64>,
+    /// Per kept camera, each row's image bytes.
+    images: Vec<Vec<Vec<u8>>>,
+    /// Each row's task_index, when the column is there.
+    task: Option<Vec<f64>>,
+    /// Each row's `nestdex.success`, when the column is there.
+    success: Option<Vec<f64>>,
+}
+
 /// Every row of a data file.
 fn read_table(path: &Path) -> Result<Vec<arrow_array::RecordBatch>> {
     let file = File::open(path).map_err(io(path))?;
@@ -336,17 +351,6 @@ fn read_table(path: &Path) -> Result<Vec<arrow_array::RecordBatch>> {
     reader
         .collect::<std::result::Result<Vec<_>, _>>()
         .map_err(|e| bad(path, e))
-}
-
-fn column(batches: &[arrow_array::RecordBatch], name: &str, path: &Path) -> Result<Vec<ArrayRef>> {
-    batches
-        .iter()
-        .map(|b| {
-            b.column_by_name(name)
-                .cloned()
-                .ok_or_else(|| bad(path, format!("no column '{name}'")))
-        })
-        .collect()
 }
 
 /// Reads the LeRobot v3.0 dataset in `src` into a new NestDex dataset in `out` (which must not
@@ -568,57 +572,75 @@ fn import_into(src: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportRep
     let tasks = read_tasks(src)?;
     let mut ds = Dataset::create(out, desc.clone())?;
     let mut steps = 0;
+    // Every batch's columns decoded once; each episode's rows located by (batch, row) and
+    // ordered by frame.
     let mut episodes: BTreeMap<i64, Vec<(i64, usize, usize)>> = BTreeMap::new();
-    let mut tables = Vec::new();
-    for (fi, path) in files.iter().enumerate() {
-        let batches = read_table(path)?;
-        for (bi, b) in batches.iter().enumerate() {
-            let ep = column(std::slice::from_ref(b), "episode_index", path)?;
-            let fr = column(std::slice::from_ref(b), "frame_index", path)?;
-            let ep =
-                numeric_rows(&ep[0], 1).ok_or_else(|| bad(path, "episode_index is not int64"))?;
-            let fr =
-                numeric_rows(&fr[0], 1).ok_or_else(|| bad(path, "frame_index is not int64"))?;
+    let mut batches: Vec<Batch> = Vec::new();
+    for path in &files {
+        for b in read_table(path)? {
+            let index = |key: &str| {
+                b.column_by_name(key)
+                    .and_then(|c| numeric_rows(c, 1))
+                    .ok_or_else(|| bad(path, format!("no int64 column '{key}'")))
+            };
+            let (ep, fr) = (index("episode_index")?, index("frame_index")?);
             for (row, (e, f)) in ep.iter().zip(&fr).enumerate() {
-                episodes
-                    .entry(*e as i64)
-                    .or_default()
-                    .push((*f as i64, tables.len(), row));
+                let rows = episodes.entry(*e as i64).or_default();
+                rows.push((*f as i64, batches.len(), row));
             }
-            let _ = (fi, bi);
-            tables.push((path.clone(), b.clone()));
+            let values = |key: &str, width: usize| -> Result<Vec<f64>> {
+                let col = b
+                    .column_by_name(key)
+                    .ok_or_else(|| bad(path, format!("no column '{key}'")))?;
+                let v = numeric_rows(col, width).ok_or_else(|| {
+                    bad(
+                        path,
+                        format!("'{key}' is not a numeric column of width {width}"),
+                    )
+                })?;
+                match v.iter().find(|v| !v.is_finite()) {
+                    Some(x) => Err(bad(path, format!("'{key}' holds {x}"))),
+                    None => Ok(v),
+                }
+            };
+            let images = cameras
+                .iter()
+                .map(|(key, _, _)| {
+                    b.column_by_name(key)
+                        .and_then(image_bytes)
+                        .ok_or_else(|| bad(path, format!("'{key}' is not an image column")))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            batches.push(Batch {
+                path: path.clone(),
+                state: values(&opts.state_key, state_dim)?,
+                action: match opts.kind {
+                    ImportKind::TaskDemos => values(&opts.action_key, action_dim)?,
+                    ImportKind::SkillDemos => Vec::new(),
+                },
+                images,
+                task: b
+                    .column_by_name("task_index")
+                    .and_then(|c| numeric_rows(c, 1)),
+                success: b
+                    .column_by_name("nestdex.success")
+                    .and_then(|c| numeric_rows(c, 1)),
+            });
         }
     }
     for rows in episodes.values_mut() {
         rows.sort();
         let t_len = rows.len();
-        let value_rows = |key: &str, width: usize| -> Result<Vec<f64>> {
+        let gather = |get: fn(&Batch) -> &[f64], width: usize| -> Vec<f64> {
             let mut out = Vec::with_capacity(t_len * width);
-            let mut cache: BTreeMap<usize, Vec<f64>> = BTreeMap::new();
-            for &(_, t, r) in rows.iter() {
-                let (path, b) = &tables[t];
-                if let std::collections::btree_map::Entry::Vacant(v) = cache.entry(t) {
-                    let col = b
-                        .column_by_name(key)
-                        .ok_or_else(|| bad(path, format!("no column '{key}'")))?;
-                    let vals = numeric_rows(col, width).ok_or_else(|| {
-                        bad(
-                            path,
-                            format!("'{key}' is not a numeric column of width {width}"),
-                        )
-                    })?;
-                    v.insert(vals);
-                }
-                out.extend_from_slice(&cache[&t][r * width..(r + 1) * width]);
+            for &(_, bi, r) in rows.iter() {
+                out.extend_from_slice(&get(&batches[bi])[r * width..(r + 1) * width]);
             }
-            if let Some(v) = out.iter().find(|v| !v.is_finite()) {
-                return Err(Error::Invalid(format!("'{key}' holds {v}")));
-            }
-            Ok(out)
+            out
         };
-        let state_v = value_rows(&opts.state_key, state_dim)?;
+        let state_v = gather(|b| &b.state, state_dim);
         let action_v = match opts.kind {
-            ImportKind::TaskDemos => Some(value_rows(&opts.action_key, action_dim)?),
+            ImportKind::TaskDemos => Some(gather(|b| &b.action, action_dim)),
             ImportKind::SkillDemos => None,
         };
         let take = |flat: &[f64], dim: usize, r: &[usize; 2], shift: bool| -> Signal {
@@ -656,39 +678,22 @@ fn import_into(src: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportRep
         let time: Vec<f64> = (0..t_len).map(|t| t as f64 / fps).collect();
         let mut ep = Episode::skill_demo(time, Signal::zeros(t_len, 1), Signal::zeros(t_len, 1));
         ep.pairs = pairs;
-        for (key, h, w) in &cameras {
+        for (c, (key, h, w)) in cameras.iter().enumerate() {
             let mut frames = CameraFrames::new(*h, *w);
-            for (t, &(_, ti, r)) in rows.iter().enumerate() {
-                let (path, b) = &tables[ti];
-                let col = b
-                    .column_by_name(key)
-                    .ok_or_else(|| bad(path, format!("no column '{key}'")))?;
-                let bytes = image_bytes(col)
-                    .ok_or_else(|| bad(path, format!("'{key}' is not an image column")))?;
-                let rgb = decode_png(
-                    &bytes[r],
-                    *h,
-                    *w,
-                    &format!("{} '{key}' row {r}", path.display()),
-                )?;
-                frames.push(t, &rgb)?;
+            for (t, &(_, bi, r)) in rows.iter().enumerate() {
+                let b = &batches[bi];
+                let what = format!("{} '{key}' row {r}", b.path.display());
+                frames.push(t, &decode_png(&b.images[c][r], *h, *w, &what)?)?;
             }
             ep.cameras.insert(cam_name(key), frames);
         }
-        if let Some((_, ti, r)) = rows.first() {
-            let (_, b) = &tables[*ti];
-            if let Some(task) = b
-                .column_by_name("task_index")
-                .and_then(|c| numeric_rows(c, 1))
-                .and_then(|v| tasks.get(v[*r] as usize).cloned())
-            {
-                ep.metadata.insert(META_TASK.into(), task);
+        if let Some(&(_, bi, r)) = rows.first() {
+            let b = &batches[bi];
+            if let Some(task) = b.task.as_ref().and_then(|v| tasks.get(v[r] as usize)) {
+                ep.metadata.insert(META_TASK.into(), task.clone());
             }
-            if let Some(s) = b
-                .column_by_name("nestdex.success")
-                .and_then(|c| numeric_rows(c, 1))
-            {
-                ep.success = match s[*r] as i64 {
+            if let Some(s) = &b.success {
+                ep.success = match s[r] as i64 {
                     1 => Some(true),
                     0 => Some(false),
                     _ => None,
