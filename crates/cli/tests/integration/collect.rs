@@ -217,9 +217,10 @@ fn collect_then_train_then_roll_out_on_the_stub() {
     // on disk and readable, the episode in progress saved up to its last step with an
     // operator-stop event and the `interrupted` outcome. The signal is sent once the first
     // episode is on disk; if it lands between two episodes, no episode is in progress, so the
-    // run is repeated (at most three times) until one is interrupted mid-way.
+    // run is repeated (at most eight times: under load a signal can miss several times) until
+    // one is interrupted mid-way.
     let mut mid_episode = false;
-    for attempt in 0..3 {
+    for attempt in 0..8 {
         let out = root.join(format!("sigint-{attempt}"));
         let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_nestdex"))
             .args([
@@ -243,7 +244,7 @@ fn collect_then_train_then_roll_out_on_the_stub() {
             assert!(std::time::Instant::now() < deadline, "no episode recorded");
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
-        std::thread::sleep(std::time::Duration::from_millis(37 * (attempt + 1)));
+        std::thread::sleep(std::time::Duration::from_millis(37 * (attempt % 3 + 1)));
         let status = std::process::Command::new("kill")
             .args(["-INT", &child.id().to_string()])
             .status()
@@ -292,7 +293,7 @@ fn collect_then_train_then_roll_out_on_the_stub() {
         }
         assert_eq!(summary["interrupted"], 0, "{v}");
     }
-    assert!(mid_episode, "three signals, none landed in an episode");
+    assert!(mid_episode, "eight signals, none landed in an episode");
 
     // Train a tiny outer policy on them and roll it out.
     let outer = root.join("outer");
