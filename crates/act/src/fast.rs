@@ -6,8 +6,9 @@
 use std::collections::HashMap;
 
 use candle_core::Tensor;
-use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
+// faer's product, then `vzeroupper` (see `nestdex_nn::matmul_f32`).
+use nestdex_nn::matmul_f32 as matmul;
 
 use crate::config::InnerConfig;
 use crate::error::{Error, Result};

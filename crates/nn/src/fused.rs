@@ -1,6 +1,7 @@
 //! Fused CPU kernels with hand-written backward passes for the transformer's element-wise
 //! pieces: a scaled softmax over the last dimension, ReLU, and layer normalisation's
-//! standardisation.
+//! standardisation; and whole pieces of a layer as one operation each ([`linear`],
+//! [`attention`], [`layer_norm`]: see their module's notes).
 //!
 //! candle differentiates these as chains of primitive operations: its softmax takes the row
 //! maximum (whose backward compares every element with it), divides by the row sum (whose
@@ -10,6 +11,10 @@
 //! backward pass (`docs/benchmarks.md`). Each kernel here is one custom operation forwards and
 //! one backwards. They run on contiguous f32 CPU tensors; anything else (another device, another
 //! dtype) takes candle's composite path, with the same values.
+
+mod blocks;
+
+pub use blocks::{attention, layer_norm, linear};
 
 use candle_core::{
     CpuStorage, CustomOp1, CustomOp2, CustomOp3, D, DType, Layout, Result, Shape, Tensor,

@@ -61,17 +61,7 @@ impl Dense {
 
 impl Module for Dense {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let dims = x.dims().to_vec();
-        let Some((&in_dim, lead)) = dims.split_last() else {
-            return Err(candle_core::Error::Msg("dense layer on a scalar".into()));
-        };
-        let n: usize = lead.iter().product();
-        let out_dim = self.weight.dim(0)?;
-        let y = x.reshape((n, in_dim))?.matmul(&self.weight.t()?)?;
-        let y = (y + rows(&self.bias, n)?)?;
-        let mut shape = lead.to_vec();
-        shape.push(out_dim);
-        y.reshape(shape)
+        crate::fused::linear(x, &self.weight, &self.bias)
     }
 }
 
@@ -93,26 +83,19 @@ impl LayerNorm {
         })
     }
 
-    /// Normalises `x`; `train` selects the differentiable form.
+    /// Normalises `x`; `train` selects the differentiable form (on the CPU in f32 both are one
+    /// fused operation, [`crate::fused::layer_norm`]).
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        if !train {
+        let cpu_f32 = x.device().is_cpu() && x.dtype() == DType::F32;
+        if !train && !cpu_f32 {
             return ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, self.eps);
         }
-        let dims = x.dims().to_vec();
-        let Some((&d, lead)) = dims.split_last() else {
-            return Err(candle_core::Error::Msg("layer norm on a scalar".into()));
-        };
-        let n: usize = lead.iter().product();
-        let x2 = x.reshape((n, d))?;
-        let x2 = if x2.dtype() == DType::F32 {
-            x2
-        } else {
-            x2.to_dtype(DType::F32)?
-        };
-        // Standardised rows (one fused kernel each way on the CPU), then γ and β as rows.
-        let xhat = crate::fused::standardize(&x2.contiguous()?, f64::from(self.eps))?;
-        let y = ((xhat * rows(&self.weight, n)?)? + rows(&self.bias, n)?)?;
-        y.to_dtype(x.dtype())?.reshape(dims)
+        crate::fused::layer_norm(
+            &x.contiguous()?,
+            &self.weight,
+            &self.bias,
+            f64::from(self.eps),
+        )
     }
 }
 
@@ -155,14 +138,9 @@ impl MultiHeadAttention {
         })
     }
 
-    fn split(&self, x: &Tensor) -> Result<Tensor> {
-        let (b, t, _) = x.dims3()?;
-        x.reshape((b, t, self.heads, self.head_dim))?
-            .transpose(1, 2)?
-            .contiguous()
-    }
-
-    /// Attention of `query` [B, Tq, D] over `key` and `value` [B, Tk, D].
+    /// Attention of `query` [B, Tq, D] over `key` and `value` [B, Tk, D]. On the CPU in f32,
+    /// and whenever `train` is set, the heads are one fused operation
+    /// ([`crate::fused::attention`]); otherwise candle's fused inference softmax.
     pub fn forward_t(
         &self,
         query: &Tensor,
@@ -170,18 +148,26 @@ impl MultiHeadAttention {
         value: &Tensor,
         train: bool,
     ) -> Result<Tensor> {
-        let (b, tq, d) = query.dims3()?;
-        let q = self.split(&self.q.forward(query)?)?;
-        let k = self.split(&self.k.forward(key)?)?;
-        let v = self.split(&self.v.forward(value)?)?;
-        let scale = 1.0 / (self.head_dim as f64).sqrt();
-        let attn = if train {
-            // The scale folded into one fused softmax kernel each way.
-            crate::fused::scaled_softmax(&q.matmul(&k.t()?)?, scale)?
+        let q = self.q.forward(query)?;
+        let k = self.k.forward(key)?;
+        let v = self.v.forward(value)?;
+        let cpu_f32 = q.device().is_cpu() && q.dtype() == DType::F32;
+        let out = if train || cpu_f32 {
+            crate::fused::attention(&q, &k, &v, self.heads)?
         } else {
-            softmax_t(&(q.matmul(&k.t()?)? * scale)?, false)?
+            let (b, tq, d) = q.dims3()?;
+            let split = |x: &Tensor| -> Result<Tensor> {
+                let (b, t, _) = x.dims3()?;
+                x.reshape((b, t, self.heads, self.head_dim))?
+                    .transpose(1, 2)?
+                    .contiguous()
+            };
+            let scale = 1.0 / (self.head_dim as f64).sqrt();
+            let attn = softmax_t(&(split(&q)?.matmul(&split(&k)?.t()?)? * scale)?, false)?;
+            attn.matmul(&split(&v)?)?
+                .transpose(1, 2)?
+                .reshape((b, tq, d))?
         };
-        let out = attn.matmul(&v)?.transpose(1, 2)?.reshape((b, tq, d))?;
         self.o.forward(&out)
     }
 }

@@ -35,6 +35,7 @@ mod checkpoint;
 mod device;
 mod error;
 pub mod fused;
+mod gemm;
 mod init;
 mod layers;
 mod manifest;
@@ -48,6 +49,7 @@ pub use checkpoint::{
 };
 pub use device::{parse_device, with_threads};
 pub use error::{Error, Result};
+pub use gemm::{clear_upper_registers, matmul_f32};
 pub use init::{SplitMix64, init_values, seeded_builder};
 pub use layers::{
     DecoderLayer, Dense, EncoderLayer, FeedForward, LayerNorm, MultiHeadAttention, rows,
