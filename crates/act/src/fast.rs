@@ -8,6 +8,7 @@ use std::collections::HashMap;
 use candle_core::Tensor;
 use faer::{Accum, MatMut, MatRef, Par};
 // faer's product, then `vzeroupper` (see `nestdex_nn::matmul_f32`).
+use nestdex_nn::fused::exp_neg;
 use nestdex_nn::matmul_f32 as matmul;
 
 use crate::config::InnerConfig;
@@ -317,25 +318,6 @@ impl FastInner {
     }
 }
 
-/// e^x for x ≤ 0 (softmax arguments after subtracting the row maximum), branch-free and
-/// vectorisable: 2^(x·log₂e) split into the nearest integer power and a degree-6 Taylor
-/// polynomial for the fraction in [−½, ½] (relative error below 2e-6, mostly from rounding
-/// x·log₂e in f32). Arguments below −87 give
-/// about 2^−126, never a subnormal — libm's expf takes a slow path for subnormal results, which
-/// made it most of the forward time when attention scores spread widely.
-#[inline]
-fn exp_neg(x: f32) -> f32 {
-    let t = (x * std::f32::consts::LOG2_E).max(-125.5);
-    let i = t.round();
-    let f = t - i;
-    let p = 1.0
-        + f * (std::f32::consts::LN_2
-            + f * (0.240_226_5
-                + f * (0.055_504_11
-                    + f * (0.009_618_129 + f * (0.001_333_355_8 + f * 0.000_154_035_3)))));
-    f32::from_bits(((i as i32 + 127) as u32) << 23) * p
-}
-
 fn add_into(dst: &mut [f32], a: &[f32], b: &[f32]) {
     for ((d, x), y) in dst.iter_mut().zip(a).zip(b) {
         *d = x + y;
@@ -421,25 +403,4 @@ fn attention(
         );
     }
     linear(&sc.o, tq, &a.o, &mut sc.tmp, par);
-}
-
-#[cfg(test)]
-mod tests {
-    use super::exp_neg;
-
-    #[test]
-    fn exp_neg_is_accurate_and_never_subnormal() {
-        for k in 0..2000 {
-            let x = -(k as f32) * 0.05;
-            let (a, b) = (exp_neg(x), x.exp());
-            if b > 1e-30 {
-                assert!(
-                    ((a - b) / b).abs() < 2e-7 * (1.0 + x.abs()),
-                    "x = {x}: {a} vs {b}"
-                );
-            }
-            assert!(a.is_normal());
-        }
-        assert_eq!(exp_neg(0.0), 1.0);
-    }
 }

@@ -474,7 +474,7 @@ pub fn save_checkpoint<C: Serialize>(
         crate::inner::MODEL_FILE,
         &nestdex_nn::varmap_tensors(varmap),
     )?;
-    let (state, _) = opt.state();
+    let (state, _) = opt.state()?;
     w.tensors(OPTIMIZER_FILE, &state)?;
     for (name, s) in stats {
         w.json(name, s)?;

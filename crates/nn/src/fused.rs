@@ -16,6 +16,37 @@ mod blocks;
 
 pub use blocks::{attention, layer_norm, linear};
 
+/// e^x for x ≤ 0 (softmax arguments after subtracting the row maximum), branch-free, with no
+/// library call, so loops over it vectorise: 2^(x·log₂e) split into the nearest integer power
+/// and a degree-6 Taylor polynomial for the fraction in [−½, ½] (relative error below 2e-6,
+/// mostly from rounding x·log₂e in f32). Arguments below −87 give about 2^−126, never a
+/// subnormal.
+#[inline]
+pub fn exp_neg(x: f32) -> f32 {
+    // Adding and subtracting 1.5 · 2²³ rounds to the nearest integer (|t| < 2²²) without the
+    // `roundf` call that `f32::round` is on x86-64's baseline instruction set.
+    const ROUND: f32 = 12_582_912.0;
+    let t = (x * std::f32::consts::LOG2_E).max(-125.5);
+    let i = (t + ROUND) - ROUND;
+    let f = t - i;
+    let p = 1.0
+        + f * (std::f32::consts::LN_2
+            + f * (0.240_226_5
+                + f * (0.055_504_11
+                    + f * (0.009_618_129 + f * (0.001_333_355_8 + f * 0.000_154_035_3)))));
+    f32::from_bits(((i as i32 + 127) as u32) << 23) * p
+}
+
+/// softmax(scale · x) of one row in place, with [`exp_neg`].
+pub(crate) fn softmax_row_scaled(row: &mut [f32], scale: f32) {
+    let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    for v in row.iter_mut() {
+        *v = exp_neg((*v - max) * scale);
+    }
+    let inv = 1.0 / row.iter().sum::<f32>();
+    row.iter_mut().for_each(|v| *v *= inv);
+}
+
 use candle_core::{
     CpuStorage, CustomOp1, CustomOp2, CustomOp3, D, DType, Layout, Result, Shape, Tensor,
 };
@@ -87,16 +118,8 @@ impl CustomOp1 for ScaledSoftmax {
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
         map_rows("softmax", [(storage, layout)], |yr, [xr]| {
-            let max = xr.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
-            let mut sum = 0f32;
-            for (o, &v) in yr.iter_mut().zip(xr) {
-                *o = ((v - max) * self.scale).exp();
-                sum += *o;
-            }
-            let inv = 1.0 / sum;
-            for o in yr.iter_mut() {
-                *o *= inv;
-            }
+            yr.copy_from_slice(xr);
+            softmax_row_scaled(yr, self.scale);
         })
     }
 
@@ -389,6 +412,35 @@ mod tests {
             .to_vec1()
             .unwrap();
         assert!(a.iter().zip(&b).all(|(a, b)| (a - b).abs() < 1e-6));
+    }
+
+    #[test]
+    fn exp_neg_is_accurate_and_never_subnormal() {
+        for k in 0..4000 {
+            let x = -(k as f32) * 0.05;
+            let (a, b) = (exp_neg(x), x.exp());
+            if b > 1e-30 {
+                assert!(
+                    ((a - b) / b).abs() < 2e-7 * (1.0 + x.abs()),
+                    "x = {x}: {a} vs {b}"
+                );
+            }
+            assert!(a.is_normal(), "x = {x}: {a}");
+        }
+        assert_eq!(exp_neg(0.0), 1.0);
+        // Halfway cases of the rounding and the far tail.
+        for x in [
+            -0.5 * std::f32::consts::LN_2,
+            -1.5 * std::f32::consts::LN_2,
+            -1e4,
+            f32::MIN,
+        ] {
+            let (a, b) = (exp_neg(x), x.exp());
+            assert!(
+                a.is_normal() && (b < 1e-30 || ((a - b) / b).abs() < 2e-6),
+                "{x}: {a} vs {b}"
+            );
+        }
     }
 
     #[test]

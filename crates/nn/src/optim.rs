@@ -3,7 +3,9 @@
 
 use std::collections::HashMap;
 
-use candle_core::{Result, Tensor, Var, backprop::GradStore};
+use candle_core::{
+    CpuStorage, DType, InplaceOp2, InplaceOp3, Layout, Result, Tensor, Var, backprop::GradStore,
+};
 use candle_nn::VarMap;
 use serde::{Deserialize, Serialize};
 
@@ -140,15 +142,20 @@ impl AdamW {
     }
 
     /// One update from the gradients of `grads` (parameters without a gradient are skipped).
+    ///
+    /// On contiguous f32 CPU tensors the moments and the parameter are updated in place, three
+    /// passes per parameter tensor and no allocation ([`InPlace`]); elsewhere with candle's
+    /// element-wise operations. Both compute the same update (a test checks it).
     pub fn step(&mut self, grads: &GradStore) -> Result<StepInfo> {
+        self.step_with(grads, true)
+    }
+
+    /// [`AdamW::step`], with the in-place kernels allowed or not (the tests compare the two).
+    fn step_with(&mut self, grads: &GradStore, in_place: bool) -> Result<StepInfo> {
         let mut sq = 0.0f64;
         for (_, var) in &self.params {
             if let Some(g) = grads.get(var.as_tensor()) {
-                sq += g
-                    .sqr()?
-                    .sum_all()?
-                    .to_dtype(candle_core::DType::F64)?
-                    .to_scalar::<f64>()?;
+                sq += squared_norm(g)?;
             }
         }
         let norm = sq.sqrt();
@@ -166,10 +173,31 @@ impl AdamW {
         let t = self.step as i32;
         let bc1 = 1.0 - c.beta1.powi(t);
         let bc2 = 1.0 - c.beta2.powi(t);
+        let kernel = InPlace {
+            beta1: c.beta1 as f32,
+            beta2: c.beta2 as f32,
+            scale: scale as f32,
+            lr: self.lr as f32,
+            decay: (1.0 - self.lr * c.weight_decay) as f32,
+            bc1: bc1 as f32,
+            bc2: bc2 as f32,
+            eps: c.eps as f32,
+        };
         for (i, (_, var)) in self.params.iter().enumerate() {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
+            let w = var.as_tensor();
+            if in_place
+                && [w, g, &self.m[i], &self.v[i]]
+                    .iter()
+                    .all(|t| t.device().is_cpu() && t.dtype() == DType::F32 && t.is_contiguous())
+            {
+                self.m[i].inplace_op2(g, &FirstMoment(kernel))?;
+                self.v[i].inplace_op2(g, &SecondMoment(kernel))?;
+                w.inplace_op3(&self.m[i], &self.v[i], &kernel)?;
+                continue;
+            }
             // Gradients carry the graph they were computed through (back to this step's
             // activations); moments built from them would keep every step's graph alive, so
             // training memory would grow with the step count. Detach first.
@@ -179,7 +207,6 @@ impl AdamW {
             let v = ((&self.v[i] * c.beta2)? + (g.sqr()? * (1.0 - c.beta2))?)?;
             let m_hat = (&m / bc1)?;
             let v_hat = (&v / bc2)?;
-            let w = var.as_tensor();
             let decayed = (w * (1.0 - self.lr * c.weight_decay))?;
             let update = (m_hat / (v_hat.sqrt()? + c.eps)?)?;
             var.set(&(decayed - (update * self.lr)?)?)?;
@@ -193,13 +220,14 @@ impl AdamW {
     }
 
     /// The optimiser state as named tensors (`m/<param>`, `v/<param>`) plus the step count.
-    pub fn state(&self) -> (HashMap<String, Tensor>, usize) {
+    pub fn state(&self) -> Result<(HashMap<String, Tensor>, usize)> {
         let mut out = HashMap::new();
         for (i, (name, _)) in self.params.iter().enumerate() {
-            out.insert(format!("m/{name}"), self.m[i].clone());
-            out.insert(format!("v/{name}"), self.v[i].clone());
+            // Copies: the step updates the moments in place.
+            out.insert(format!("m/{name}"), self.m[i].copy()?);
+            out.insert(format!("v/{name}"), self.v[i].copy()?);
         }
-        (out, self.step)
+        Ok((out, self.step))
     }
 
     /// Restores a state written by [`AdamW::state`]; a missing or mis-shaped moment is an error
@@ -220,12 +248,143 @@ impl AdamW {
                         var.as_tensor().shape()
                     )));
                 }
+                // A copy of its own: the step updates the moments in place.
                 *slot = t
                     .to_device(var.as_tensor().device())?
-                    .to_dtype(var.as_tensor().dtype())?;
+                    .to_dtype(var.as_tensor().dtype())?
+                    .copy()?;
             }
         }
         self.step = step;
+        Ok(())
+    }
+}
+
+/// Σ g² over a gradient, in f64 (one pass on a contiguous f32 CPU tensor).
+fn squared_norm(g: &Tensor) -> Result<f64> {
+    if g.device().is_cpu() && g.dtype() == DType::F32 && g.is_contiguous() {
+        let (storage, layout) = g.storage_and_layout();
+        if let (candle_core::Storage::Cpu(CpuStorage::F32(data)), Some((a, b))) =
+            (&*storage, layout.contiguous_offsets())
+        {
+            return Ok(data[a..b]
+                .iter()
+                .map(|&x| f64::from(x) * f64::from(x))
+                .sum());
+        }
+    }
+    g.sqr()?.sum_all()?.to_dtype(DType::F64)?.to_scalar::<f64>()
+}
+
+/// One AdamW step's constants, and the in-place parameter update
+/// `w ← w·(1 − lr·wd) − lr · (m / bc1) / (sqrt(v / bc2) + eps)` from the updated moments.
+#[derive(Clone, Copy, Debug)]
+struct InPlace {
+    beta1: f32,
+    beta2: f32,
+    /// Clipping factor applied to the gradient.
+    scale: f32,
+    lr: f32,
+    /// 1 − lr · weight decay.
+    decay: f32,
+    bc1: f32,
+    bc2: f32,
+    eps: f32,
+}
+
+/// `m ← β₁ m + (1 − β₁) s g` in place.
+struct FirstMoment(InPlace);
+
+/// `v ← β₂ v + (1 − β₂) (s g)²` in place.
+struct SecondMoment(InPlace);
+
+fn slices<'a>(
+    what: &str,
+    dst: &'a mut CpuStorage,
+    dl: &Layout,
+    srcs: [(&'a CpuStorage, &Layout); 2],
+) -> Result<(&'a mut [f32], [&'a [f32]; 2])> {
+    let bad =
+        || candle_core::Error::Msg(format!("{what}: contiguous f32 tensors of one size only"));
+    let (CpuStorage::F32(d), Some((a, b))) = (dst, dl.contiguous_offsets()) else {
+        return Err(bad());
+    };
+    let d = &mut d[a..b];
+    let mut out: [&[f32]; 2] = [&[]; 2];
+    for (slot, (s, l)) in out.iter_mut().zip(srcs) {
+        let (CpuStorage::F32(s), Some((a, b))) = (s, l.contiguous_offsets()) else {
+            return Err(bad());
+        };
+        if b - a != d.len() {
+            return Err(bad());
+        }
+        *slot = &s[a..b];
+    }
+    Ok((d, out))
+}
+
+impl InplaceOp2 for FirstMoment {
+    fn name(&self) -> &'static str {
+        "nestdex-adamw-first-moment"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &mut CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<()> {
+        let (m, [g, _]) = slices("adamw", s1, l1, [(s2, l2), (s2, l2)])?;
+        let (b, k) = (self.0.beta1, (1.0 - self.0.beta1) * self.0.scale);
+        for (m, &g) in m.iter_mut().zip(g) {
+            *m = b * *m + k * g;
+        }
+        Ok(())
+    }
+}
+
+impl InplaceOp2 for SecondMoment {
+    fn name(&self) -> &'static str {
+        "nestdex-adamw-second-moment"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &mut CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<()> {
+        let (v, [g, _]) = slices("adamw", s1, l1, [(s2, l2), (s2, l2)])?;
+        let (b, k, s) = (self.0.beta2, 1.0 - self.0.beta2, self.0.scale);
+        for (v, &g) in v.iter_mut().zip(g) {
+            let g = s * g;
+            *v = b * *v + k * g * g;
+        }
+        Ok(())
+    }
+}
+
+impl InplaceOp3 for InPlace {
+    fn name(&self) -> &'static str {
+        "nestdex-adamw-update"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &mut CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<()> {
+        let (w, [m, v]) = slices("adamw", s1, l1, [(s2, l2), (s3, l3)])?;
+        for ((w, &m), &v) in w.iter_mut().zip(m).zip(v) {
+            let update = (m / self.bc1) / ((v / self.bc2).sqrt() + self.eps);
+            *w = *w * self.decay - update * self.lr;
+        }
         Ok(())
     }
 }
@@ -310,10 +469,91 @@ mod tests {
             assert!(tracked.track_op());
             grads.insert(&w, tracked);
             opt.step(&grads).unwrap();
-            for (name, t) in opt.state().0 {
+            for (name, t) in opt.state().unwrap().0 {
                 assert!(!t.track_op(), "{name} tracks the graph");
             }
         }
+    }
+
+    /// The in-place kernels and candle's element-wise operations give the same parameters and
+    /// moments over several steps with decay, bias correction and clipping all active, and the
+    /// state handed out is a copy that later steps do not change.
+    #[test]
+    fn in_place_step_matches_the_composite_one() {
+        let dev = Device::Cpu;
+        let cfg = AdamWConfig {
+            lr: 0.05,
+            weight_decay: 0.1,
+            clip_norm: Some(2.0),
+            ..Default::default()
+        };
+        let build = || {
+            let vm = VarMap::new();
+            let w = vm
+                .get((2, 3), "w", candle_nn::Init::Const(0.3), DType::F32, &dev)
+                .unwrap();
+            let b = vm
+                .get(3, "b", candle_nn::Init::Const(-0.2), DType::F32, &dev)
+                .unwrap();
+            (AdamW::new(&vm, cfg).unwrap(), w, b)
+        };
+        let (mut fast, wf, bf) = build();
+        let (mut slow, ws, bs) = build();
+        let x = Tensor::new(&[[1f32, -2.0], [0.5, 3.0], [-1.5, 0.25]], &dev).unwrap();
+        let loss = |w: &Tensor, b: &Tensor| {
+            (x.matmul(w)
+                .unwrap()
+                .broadcast_add(b)
+                .unwrap()
+                .sin()
+                .unwrap()
+                * 4.0)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+        };
+        let mut kept = None;
+        let mut clipped = 0;
+        for step in 0..6 {
+            let a = fast
+                .step_with(&loss(&wf, &bf).backward().unwrap(), true)
+                .unwrap();
+            let b = slow
+                .step_with(&loss(&ws, &bs).backward().unwrap(), false)
+                .unwrap();
+            assert!((a.grad_norm - b.grad_norm).abs() < 1e-4 * b.grad_norm);
+            clipped += usize::from(a.clipped);
+            if step == 1 {
+                kept = Some(fast.state().unwrap().0["m/w"].to_vec2::<f32>().unwrap());
+                assert_eq!(
+                    fast.state().unwrap().0["m/w"].to_vec2::<f32>().unwrap(),
+                    kept.clone().unwrap()
+                );
+            }
+        }
+        assert!(clipped > 0, "clipping never engaged");
+        for (f, s) in [(&wf, &ws), (&bf, &bs)] {
+            let d = (f - s)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap();
+            assert!(d.to_scalar::<f32>().unwrap() < 1e-5, "{d}");
+        }
+        let (sf, _) = fast.state().unwrap();
+        let (ss, _) = slow.state().unwrap();
+        for key in ["m/w", "v/w", "m/b", "v/b"] {
+            let d = (&sf[key] - &ss[key])
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap();
+            assert!(d.to_scalar::<f32>().unwrap() < 1e-5, "{key}");
+        }
+        // The state taken at step 2 did not follow the later in-place updates.
+        assert_ne!(sf["m/w"].to_vec2::<f32>().unwrap(), kept.unwrap());
     }
 
     #[test]
@@ -335,7 +575,7 @@ mod tests {
         let loss = (&w * 100.0).unwrap().sum_all().unwrap();
         let info = opt.step(&loss.backward().unwrap()).unwrap();
         assert!(info.clipped && (info.grad_norm - 100.0).abs() < 1e-4);
-        let (state, step) = opt.state();
+        let (state, step) = opt.state().unwrap();
         assert_eq!(step, 1);
         // With β1 = 0 the first moment is the clipped gradient, 1.0.
         assert_eq!(state["m/w"].to_vec1::<f32>().unwrap(), vec![1.0]);

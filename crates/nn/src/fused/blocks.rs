@@ -223,18 +223,6 @@ impl Dims {
     }
 }
 
-/// Row `i`'s softmax in place.
-fn softmax_row(row: &mut [f32]) {
-    let m = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let mut sum = 0f32;
-    for v in row.iter_mut() {
-        *v = (*v - m).exp();
-        sum += *v;
-    }
-    let inv = 1.0 / sum;
-    row.iter_mut().for_each(|v| *v *= inv);
-}
-
 impl CustomOp3 for Attention {
     fn name(&self) -> &'static str {
         "nestdex-attention"
@@ -270,9 +258,10 @@ impl CustomOp3 for Attention {
                     false,
                     qb.subcols(cols, hd),
                     kb.subcols(cols, hd).transpose(),
-                    self.scale,
+                    1.0,
                 );
-                p.chunks_exact_mut(tk).for_each(softmax_row);
+                p.chunks_exact_mut(tk)
+                    .for_each(|row| super::softmax_row_scaled(row, self.scale));
                 gemm(
                     rm_mut(ob, tq, d).subcols_mut(cols, hd),
                     false,
