@@ -533,12 +533,7 @@ mod tests {
         }
         assert!(clipped > 0, "clipping never engaged");
         for (f, s) in [(&wf, &ws), (&bf, &bs)] {
-            let d = (f - s)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap();
+            let d = (f - s).unwrap().abs().unwrap().max_all().unwrap();
             assert!(d.to_scalar::<f32>().unwrap() < 1e-5, "{d}");
         }
         let (sf, _) = fast.state().unwrap();
