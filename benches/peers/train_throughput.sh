@@ -6,7 +6,11 @@
 #   pip install torch numpy
 #   cargo build --release -p nestdex-act --example train_throughput
 #   benches/peers/train_throughput.sh > /tmp/tp.jsonl
+#   python3 benches/peers/train_throughput_table.py /tmp/tp.jsonl
+# REPEATS (default 3) runs each row's three measurements that many times, alternating, so a
+# drift in the machine's speed lands on both sides; the table script takes the median ratio.
 set -euo pipefail
+repeats=${REPEATS:-3}
 cd "$(dirname "$0")/../.."
 bin=target/release/examples/train_throughput
 peer=benches/peers/train_throughput.py
@@ -15,11 +19,13 @@ for threads in 1 2; do
     for shape in "outer 20 30" "outer 100 30" "inner 30 10"; do
         set -- $shape
         model=$1 horizon=$2 steps=$3
-        python3 "$peer" --model "$model" --horizon "$horizon" --threads "$threads" \
-            --steps "$steps" --warmup 3 --json | sed 's/^{/{"malloc": "default", /'
-        GLIBC_TUNABLES=$kept python3 "$peer" --model "$model" --horizon "$horizon" \
-            --threads "$threads" --steps "$steps" --warmup 3 --json |
-            sed 's/^{/{"malloc": "kept", /'
-        RAYON_NUM_THREADS=$threads CANDLE_NUM_THREADS=1 "$bin" "$model" "$horizon" "$steps"
+        for _ in $(seq "$repeats"); do
+            python3 "$peer" --model "$model" --horizon "$horizon" --threads "$threads" \
+                --steps "$steps" --warmup 3 --json | sed 's/^{/{"malloc": "default", /'
+            GLIBC_TUNABLES=$kept python3 "$peer" --model "$model" --horizon "$horizon" \
+                --threads "$threads" --steps "$steps" --warmup 3 --json |
+                sed 's/^{/{"malloc": "kept", /'
+            RAYON_NUM_THREADS=$threads CANDLE_NUM_THREADS=1 "$bin" "$model" "$horizon" "$steps"
+        done
     done
 done
