@@ -4,7 +4,8 @@
 //! initialisation (candle's CPU generator cannot be seeded, so runs would not repeat),
 //! transformer blocks whose training path is differentiable (candle 0.11's fused `layer_norm`
 //! and `softmax_last_dim` have no backward pass) and whose inference path uses the fused
-//! kernels, AdamW with global-norm gradient clipping and resumable state, learning-rate
+//! kernels — on the CPU a fully connected layer, multi-head attention and an affine layer norm
+//! are one operation each way ([`fused`]) over faer products ([`matmul_f32`]) —, AdamW with global-norm gradient clipping and resumable state, learning-rate
 //! schedules, atomic checkpoint files, device selection (CUDA behind the `cuda` feature) and a
 //! progress bar.
 //!
