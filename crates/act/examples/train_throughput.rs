@@ -9,14 +9,25 @@
 //! ```
 //! Arguments: `outer H STEPS` or `inner H STEPS` (H: the chunk horizon; inner uses h = H).
 //! Prints one JSON line: samples/s, ms per step, parameter count.
+//!
+//! `infer PRESET H CALLS` instead measures the outer policy's inference step on one thread (an
+//! H-VAE trained for one epoch and a policy for one step on the same synthetic data, `PRESET`
+//! `tiny` or `small`): `OuterPolicy::predict_raw` with a new camera frame each call (conv
+//! encoder + transformer) and with the frame of the previous call (cached image tokens), and
+//! the H-VAE decode of one latent row (the executed one) and of all H rows; medians and p99 in
+//! milliseconds over `CALLS` calls each.
+//! ```sh
+//! RAYON_NUM_THREADS=1 cargo run --release -p nestdex-act --example train_throughput -- infer small 100 300
+//! ```
 
 use std::time::Instant;
 
 use candle_core::Device;
 use nestdex_act::{
-    InnerTraining, OuterOptions, OuterTraining, Preset, SkillInfo, StateFeatures, TrainConfig,
-    train_inner, train_outer,
+    InnerTraining, OuterOptions, OuterPolicy, OuterTraining, Preset, SkillInfo, StateFeatures,
+    TrainConfig, train_inner, train_outer,
 };
+use nestdex_core::{ActionCodec, ImageView};
 use nestdex_data::{
     CameraDescription, CameraFrames, DatasetDescription, Episode, PairDescription, PairRecord,
     Signal,
@@ -114,6 +125,13 @@ fn main() {
         };
     }
     let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("infer") {
+        let preset = Preset::named(args.get(2).map_or("small", String::as_str)).expect("preset");
+        let horizon = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(100);
+        let calls = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(300);
+        nestdex_nn::with_threads(1, || infer(&preset, horizon, calls)).expect("one thread");
+        return;
+    }
     let model = args.get(1).map_or("outer", String::as_str).to_string();
     let horizon: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(100);
     let steps: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(30);
@@ -201,5 +219,105 @@ fn main() {
         std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into()),
         1000.0 * per_step,
         batch as f64 / per_step
+    );
+}
+
+/// Median and 99th percentile of `ms`.
+fn median_p99(mut ms: Vec<f64>) -> (f64, f64) {
+    ms.sort_by(f64::total_cmp);
+    let at = |q: f64| ms[((ms.len() - 1) as f64 * q).round() as usize];
+    (at(0.5), at(0.99))
+}
+
+/// The `infer` mode (see the module notes).
+fn infer(preset: &Preset, horizon: usize, calls: usize) {
+    let dev = Device::Cpu;
+    let root = std::env::temp_dir().join(format!("nestdex-infer-{}", std::process::id()));
+    let (desc, episodes) = outer_data(20, 300);
+    let commands: Vec<f64> = episodes
+        .iter()
+        .flat_map(|e| {
+            e.pairs[0]
+                .hand_command
+                .as_ref()
+                .map_or(&[][..], |s| s.as_slice())
+                .to_vec()
+        })
+        .collect();
+    let hvae_config = nestdex_hvae::HvaeConfig {
+        epochs: 1,
+        ..Default::default()
+    };
+    let (hvae, _) = nestdex_hvae::Hvae::train(&commands, &hvae_config, &dev, false).expect("H-VAE");
+    let train = TrainConfig {
+        steps: 1,
+        batch: 4,
+        warmup: 0,
+        ..preset.outer_train.clone()
+    };
+    let out = root.join("outer");
+    train_outer(
+        &episodes,
+        &OuterTraining {
+            description: &desc,
+            codec: Some(&hvae),
+            transformer: &preset.transformer,
+            horizon,
+            train: &train,
+            options: &OuterOptions::default(),
+            device: &dev,
+            out: &out,
+            progress: false,
+        },
+    )
+    .expect("outer training");
+    let policy = OuterPolicy::load(&out, &dev).expect("outer policy");
+    let state: Vec<f64> = (0..54).map(|i| 0.1 * noise(i)).collect();
+    let frames: Vec<Vec<u8>> = (0..2)
+        .map(|f| {
+            (0..64 * 64 * 3)
+                .map(|i| ((noise(f * 7 + i) + 1.0) * 127.0) as u8)
+                .collect()
+        })
+        .collect();
+    let view = |k: usize| ImageView {
+        width: 64,
+        height: 64,
+        rgb: &frames[k % 2],
+    };
+    let time = |f: &mut dyn FnMut(usize)| -> (f64, f64) {
+        for k in 0..10 {
+            f(k);
+        }
+        median_p99(
+            (0..calls)
+                .map(|k| {
+                    let t = Instant::now();
+                    f(k);
+                    t.elapsed().as_secs_f64() * 1e3
+                })
+                .collect(),
+        )
+    };
+    let mut chunk = Vec::new();
+    let new_frame = time(&mut |k| chunk = policy.predict_raw(&state, &[view(k)]).expect("predict"));
+    let cached = time(&mut |_| chunk = policy.predict_raw(&state, &[view(0)]).expect("predict"));
+    // The hand latents of each row follow its 7 arm commands.
+    let per_row = chunk.len() / horizon;
+    let latents: Vec<f64> = chunk
+        .chunks_exact(per_row)
+        .flat_map(|r| r[7..7 + hvae.latent_dim()].iter().map(|&v| f64::from(v)))
+        .collect();
+    let mut hand = vec![0.0; horizon * hvae.command_dim()];
+    let (dl, dc) = (hvae.latent_dim(), hvae.command_dim());
+    let one = time(&mut |_| {
+        hvae.decode_rows(&latents[..dl], &mut hand[..dc])
+            .expect("decode")
+    });
+    let all = time(&mut |_| hvae.decode_rows(&latents, &mut hand).expect("decode"));
+    let _ = std::fs::remove_dir_all(&root);
+    println!(
+        "{{\"impl\": \"nestdex\", \"mode\": \"infer\", \"preset\": \"{}\", \"horizon\": {horizon}, \"threads\": 1, \"calls\": {calls}, \"predict_new_frame_ms\": [{:.3}, {:.3}], \"predict_cached_frame_ms\": [{:.3}, {:.3}], \"decode_one_row_ms\": [{:.4}, {:.4}], \"decode_all_rows_ms\": [{:.4}, {:.4}], \"note\": \"[median, p99]\"}}",
+        preset.name, new_frame.0, new_frame.1, cached.0, cached.1, one.0, one.1, all.0, all.1
     );
 }

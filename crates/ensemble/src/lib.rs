@@ -76,6 +76,8 @@ pub struct TemporalEnsembler {
     head: usize,
     /// Number of rows from `head` that hold at least one prediction.
     covered: usize,
+    /// Whether this CPU has AVX2 and FMA (the folding loop then uses them).
+    fma: bool,
 }
 
 impl TemporalEnsembler {
@@ -113,6 +115,7 @@ impl TemporalEnsembler {
             counts: vec![0; horizon],
             head: 0,
             covered: 0,
+            fma: has_fma(),
         })
     }
 
@@ -164,22 +167,7 @@ impl Ensembler for TemporalEnsembler {
             let n_rows = rows.len() / d;
             let means = &mut self.means[slot0 * d..(slot0 + n_rows) * d];
             let counts = &mut self.counts[slot0..slot0 + n_rows];
-            for ((row, x), count) in means
-                .chunks_exact_mut(d)
-                .zip(rows.chunks_exact(d))
-                .zip(counts)
-            {
-                let n = *count;
-                if n == 0 {
-                    row.copy_from_slice(x);
-                } else {
-                    let g = self.gains[n];
-                    for (mean, &v) in row.iter_mut().zip(x) {
-                        *mean += g * (v - *mean);
-                    }
-                }
-                *count = n + 1;
-            }
+            fold_rows(means, counts, rows, &self.gains, d, self.fma);
         }
         self.covered = self.horizon;
         Ok(())
@@ -208,6 +196,81 @@ impl Ensembler for TemporalEnsembler {
 
     fn is_empty(&self) -> bool {
         self.covered == 0
+    }
+}
+
+/// Whether the CPU has AVX2 and FMA.
+fn has_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Folds chunk rows `rows` (`d` values each) into the running means: a row's first prediction
+/// is copied, the n-th moves the mean by `gains[n]` of its difference. With `fma` (the CPU has
+/// AVX2 and FMA, checked by the caller) the same loop runs compiled for those instructions,
+/// the fold as one fused multiply-add (one rounding instead of two).
+fn fold_rows(
+    means: &mut [f64],
+    counts: &mut [usize],
+    rows: &[f64],
+    gains: &[f64],
+    d: usize,
+    fma: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if fma {
+        #[allow(unsafe_code)]
+        // SAFETY: `fma` is true only when `has_fma` detected AVX2 and FMA on this CPU, the
+        // target features `fold_rows_fma` is compiled for.
+        unsafe {
+            fold_rows_fma(means, counts, rows, gains, d)
+        };
+        return;
+    }
+    let _ = fma;
+    for ((row, x), count) in means
+        .chunks_exact_mut(d)
+        .zip(rows.chunks_exact(d))
+        .zip(counts)
+    {
+        let n = *count;
+        if n == 0 {
+            row.copy_from_slice(x);
+        } else {
+            let g = gains[n];
+            for (mean, &v) in row.iter_mut().zip(x) {
+                *mean += g * (v - *mean);
+            }
+        }
+        *count = n + 1;
+    }
+}
+
+/// [`fold_rows`] compiled for AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn fold_rows_fma(means: &mut [f64], counts: &mut [usize], rows: &[f64], gains: &[f64], d: usize) {
+    for ((row, x), count) in means
+        .chunks_exact_mut(d)
+        .zip(rows.chunks_exact(d))
+        .zip(counts)
+    {
+        let n = *count;
+        if n == 0 {
+            row.copy_from_slice(x);
+        } else {
+            let g = gains[n];
+            for (mean, &v) in row.iter_mut().zip(x) {
+                *mean = g.mul_add(v - *mean, *mean);
+            }
+        }
+        *count = n + 1;
     }
 }
 
@@ -358,6 +421,40 @@ mod tests {
             }
         }
         c
+    }
+
+    /// The AVX2/FMA loop and the portable one fold the same values (to rounding), and both copy
+    /// a row's first prediction exactly.
+    #[test]
+    fn both_folding_loops_agree() {
+        let (h, d) = (7, 5);
+        let gains: Vec<f64> = (0..h).map(|n| 1.0 / (n as f64 + 1.5)).collect();
+        let rows: Vec<f64> = (0..h * d).map(|i| (i as f64 * 0.37).sin() * 3.0).collect();
+        let start: Vec<f64> = (0..h * d).map(|i| (i as f64 * 0.11).cos()).collect();
+        let counts0: Vec<usize> = (0..h).map(|r| r % 4).collect();
+        let run = |fma: bool| {
+            let (mut means, mut counts) = (start.clone(), counts0.clone());
+            fold_rows(&mut means, &mut counts, &rows, &gains, d, fma);
+            (means, counts)
+        };
+        let (a, ca) = run(false);
+        let (b, cb) = run(has_fma());
+        assert_eq!(ca, cb);
+        assert_eq!(ca, counts0.iter().map(|c| c + 1).collect::<Vec<_>>());
+        for (r, count) in counts0.iter().enumerate() {
+            for j in 0..d {
+                let i = r * d + j;
+                let want = if *count == 0 {
+                    rows[i]
+                } else {
+                    start[i] + gains[*count] * (rows[i] - start[i])
+                };
+                assert!((a[i] - want).abs() < 1e-12 && (b[i] - want).abs() < 1e-12);
+                if *count == 0 {
+                    assert_eq!(b[i], rows[i]);
+                }
+            }
+        }
     }
 
     #[test]
