@@ -16,7 +16,8 @@ use crate::error::{Error, Result};
 
 #[derive(Clone, Debug)]
 struct Lin {
-    /// Row-major [out × in] (candle's layout).
+    /// The weight transposed, row-major [in × out]: faer then multiplies without repacking it
+    /// on every call (candle stores [out × in]).
     w: Vec<f32>,
     b: Vec<f32>,
     inp: usize,
@@ -74,7 +75,12 @@ fn take(t: &HashMap<String, Tensor>, name: &str, len: usize) -> Result<Vec<f32>>
 
 fn lin(t: &HashMap<String, Tensor>, p: &str, inp: usize, out: usize) -> Result<Lin> {
     Ok(Lin {
-        w: take(t, &format!("{p}.weight"), inp * out)?,
+        w: {
+            let w = take(t, &format!("{p}.weight"), inp * out)?;
+            (0..inp * out)
+                .map(|k| w[(k % out) * inp + k / out])
+                .collect()
+        },
         b: take(t, &format!("{p}.bias"), out)?,
         inp,
         out,
@@ -114,7 +120,7 @@ fn linear(x: &[f32], rows: usize, l: &Lin, out: &mut [f32], par: Par) {
         rm_mut(&mut out[..rows * l.out], rows, l.out),
         Accum::Add,
         rm(&x[..rows * l.inp], rows, l.inp),
-        rm(&l.w, l.out, l.inp).transpose(),
+        rm(&l.w, l.inp, l.out),
         1.0f32,
         par,
     );

@@ -56,6 +56,17 @@ impl Core {
         })
     }
 
+    /// Freezes every fully connected layer for inference (`nestdex_nn::Dense::freeze`).
+    fn freeze(&mut self) -> Result<()> {
+        for l in &mut self.encoder {
+            l.freeze()?;
+        }
+        for l in &mut self.decoder {
+            l.freeze()?;
+        }
+        Ok(())
+    }
+
     /// tokens [B, T, D] with positions [T, D] → decoder output [B, H, D].
     fn forward_t(&self, tokens: &Tensor, pos: &Tensor, train: bool) -> Result<Tensor> {
         let mut x = tokens.clone();
@@ -103,6 +114,14 @@ impl InnerModel {
     /// The configuration.
     pub fn config(&self) -> &InnerConfig {
         &self.config
+    }
+
+    /// Prepares the network for inference only (`nestdex_nn::Dense::freeze` on every fully
+    /// connected layer): the same outputs, faster at batch 1, and no longer trainable.
+    pub fn freeze(&mut self) -> Result<()> {
+        self.input.freeze()?;
+        self.core.freeze()?;
+        self.head.freeze()
     }
 
     /// obs [B, h, 2·dof] → chunk [B, H_in, dof]; `train` selects the differentiable path.
@@ -172,6 +191,16 @@ impl OuterModel {
     /// The configuration.
     pub fn config(&self) -> &OuterConfig {
         &self.config
+    }
+
+    /// Prepares the network for inference only (`nestdex_nn::Dense::freeze` on every fully
+    /// connected layer; the conv encoder is unchanged): the same outputs, faster at batch 1,
+    /// and no longer trainable.
+    pub fn freeze(&mut self) -> Result<()> {
+        self.image_proj.freeze()?;
+        self.state_proj.freeze()?;
+        self.core.freeze()?;
+        self.head.freeze()
     }
 
     /// Image tokens `[B, cameras · N, C]` from pixels `[B, cameras, 3, H, W]`.

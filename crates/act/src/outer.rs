@@ -1036,7 +1036,9 @@ impl OuterPolicy {
             &ck.verified_path(ACTION_STATS_FILE)?,
             c.pairs * c.action_dim,
         )?;
-        let (model, _) = crate::inner::load_weights(dir, device, |vb| OuterModel::new(c, vb))?;
+        let (mut model, _) = crate::inner::load_weights(dir, device, |vb| OuterModel::new(c, vb))?;
+        // A loaded policy only runs: its layers keep their weights transposed for faer.
+        model.freeze()?;
         Ok(OuterPolicy {
             model,
             checkpoint,

@@ -14,7 +14,7 @@
 
 mod blocks;
 
-pub use blocks::{attention, layer_norm, linear};
+pub use blocks::{attention, layer_norm, linear, linear_transposed};
 
 /// e^x for x ≤ 0 (softmax arguments after subtracting the row maximum), branch-free, with no
 /// library call, so loops over it vectorise: 2^(x·log₂e) split into the nearest integer power

@@ -32,6 +32,8 @@ pub fn rows(row: &Tensor, n: usize) -> Result<Tensor> {
 pub struct Dense {
     weight: Tensor,
     bias: Tensor,
+    /// A frozen layer's detached copy of the weight transposed, `[in, out]` ([`Dense::freeze`]).
+    frozen: Option<Tensor>,
 }
 
 impl Dense {
@@ -45,6 +47,7 @@ impl Dense {
         Ok(Dense {
             weight: l.weight().clone(),
             bias,
+            frozen: None,
         })
     }
 
@@ -57,11 +60,28 @@ impl Dense {
     pub fn bias(&self) -> &Tensor {
         &self.bias
     }
+
+    /// Prepares the layer for inference only: keeps a detached, contiguous copy of the weight
+    /// transposed (`[in, out]`), which faer multiplies without repacking the weight on every
+    /// call (at batch 1 the repacking was a quarter of the outer policy's inference step,
+    /// `docs/benchmarks.md`). From then on the forward pass no longer reaches the weight
+    /// variable: a frozen layer does not train, and later changes to the weight are not seen.
+    /// Only on the CPU in f32 (elsewhere a no-op).
+    pub fn freeze(&mut self) -> Result<()> {
+        let w = &self.weight;
+        if w.device().is_cpu() && w.dtype() == DType::F32 {
+            self.frozen = Some(w.t()?.contiguous()?.detach());
+        }
+        Ok(())
+    }
 }
 
 impl Module for Dense {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        crate::fused::linear(x, &self.weight, &self.bias)
+        match &self.frozen {
+            Some(wt) => crate::fused::linear_transposed(x, wt, &self.bias),
+            None => crate::fused::linear(x, &self.weight, &self.bias),
+        }
     }
 }
 
@@ -138,6 +158,14 @@ impl MultiHeadAttention {
         })
     }
 
+    /// Freezes the four projections for inference ([`Dense::freeze`]).
+    pub fn freeze(&mut self) -> Result<()> {
+        for l in [&mut self.q, &mut self.k, &mut self.v, &mut self.o] {
+            l.freeze()?;
+        }
+        Ok(())
+    }
+
     /// Attention of `query` [B, Tq, D] over `key` and `value` [B, Tk, D]. On the CPU in f32,
     /// and whenever `train` is set, the heads are one fused operation
     /// ([`crate::fused::attention`]); otherwise candle's fused inference softmax.
@@ -188,6 +216,12 @@ impl FeedForward {
         })
     }
 
+    /// Freezes both layers for inference ([`Dense::freeze`]).
+    pub fn freeze(&mut self) -> Result<()> {
+        self.l1.freeze()?;
+        self.l2.freeze()
+    }
+
     /// Applies the block.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         self.l2.forward(&crate::fused::relu(&self.l1.forward(x)?)?)
@@ -227,6 +261,12 @@ impl EncoderLayer {
         })
     }
 
+    /// Freezes the layer's fully connected parts for inference ([`Dense::freeze`]).
+    pub fn freeze(&mut self) -> Result<()> {
+        self.attn.freeze()?;
+        self.ff.freeze()
+    }
+
     /// x ← norm1(x + attn(x + pos, x + pos, x)); x ← norm2(x + ff(x)).
     pub fn forward_t(&self, x: &Tensor, pos: Option<&Tensor>, train: bool) -> Result<Tensor> {
         let qk = add_pos(x, pos)?;
@@ -260,6 +300,13 @@ impl DecoderLayer {
             norm2: LayerNorm::new(dim, vb.pp("norm2"))?,
             norm3: LayerNorm::new(dim, vb.pp("norm3"))?,
         })
+    }
+
+    /// Freezes the layer's fully connected parts for inference ([`Dense::freeze`]).
+    pub fn freeze(&mut self) -> Result<()> {
+        self.self_attn.freeze()?;
+        self.cross_attn.freeze()?;
+        self.ff.freeze()
     }
 
     /// One decoder step over `tgt` [B, Tq, D] with query positions `query_pos` and the encoder
@@ -417,6 +464,35 @@ mod tests {
             r.to_vec2::<f32>().unwrap()[2],
             gamma.to_vec1::<f32>().unwrap()
         );
+    }
+
+    /// A frozen layer computes what it computed before freezing, and its weight no longer
+    /// receives a gradient.
+    #[test]
+    fn frozen_layers_compute_the_same() {
+        let dev = Device::Cpu;
+        let vm = VarMap::new();
+        let vb = seeded_builder(&vm, 11, DType::F32, &dev);
+        let mut enc = EncoderLayer::new(16, 4, 32, vb.pp("enc")).unwrap();
+        let mut dec = DecoderLayer::new(16, 4, 32, vb.pp("dec")).unwrap();
+        let x = Tensor::randn(0f32, 1.0, (2, 5, 16), &dev).unwrap();
+        let q = Tensor::randn(0f32, 1.0, (2, 3, 16), &dev).unwrap();
+        let pos = sinusoidal(5, 16, &dev).unwrap();
+        let before = (
+            enc.forward_t(&x, Some(&pos), false).unwrap(),
+            dec.forward_t(&q, None, &x, Some(&pos), false).unwrap(),
+        );
+        enc.freeze().unwrap();
+        dec.freeze().unwrap();
+        let after = (
+            enc.forward_t(&x, Some(&pos), false).unwrap(),
+            dec.forward_t(&q, None, &x, Some(&pos), false).unwrap(),
+        );
+        assert!(max_diff(&before.0, &after.0) < 1e-5);
+        assert!(max_diff(&before.1, &after.1) < 1e-5);
+        let grads = after.0.sum_all().unwrap().backward().unwrap();
+        let w = vm.data().lock().unwrap()["enc.ff.linear1.weight"].clone();
+        assert!(grads.get(w.as_tensor()).is_none());
     }
 
     #[test]

@@ -69,8 +69,29 @@ fn tensor(data: Vec<f32>, shape: &Shape, like: &Tensor) -> Result<Tensor> {
 // ---------------------------------------------------------------------------------------------
 // y = x Wᵀ + b over the last dimension.
 
+/// `y = x Wᵀ + b`; `transposed`: the weight operand is Wᵀ, `[in, out]` (a frozen layer's
+/// copy, whose product faer runs without repacking the weight on every call).
 #[derive(Clone, Copy, Debug)]
-struct Linear;
+struct Linear {
+    transposed: bool,
+}
+
+impl Linear {
+    /// (out, in) of the weight operand.
+    fn dims(&self, w: &Shape) -> Result<(usize, usize)> {
+        let (a, b) = w.dims2()?;
+        Ok(if self.transposed { (b, a) } else { (a, b) })
+    }
+
+    /// The weight as the `[in, out]` right-hand factor of `x · Wᵀ`.
+    fn rhs<'a>(&self, w: &'a [f32], out: usize, inp: usize) -> MatRef<'a, f32> {
+        if self.transposed {
+            rm(w, inp, out)
+        } else {
+            rm(w, out, inp).transpose()
+        }
+    }
+}
 
 impl CustomOp3 for Linear {
     fn name(&self) -> &'static str {
@@ -91,7 +112,7 @@ impl CustomOp3 for Linear {
             cpu_f32("linear", s2, l2)?,
             cpu_f32("linear", s3, l3)?,
         );
-        let (out, inp) = l2.shape().dims2()?;
+        let (out, inp) = self.dims(l2.shape())?;
         let x_dims = l1.shape().dims();
         if x_dims.last() != Some(&inp) || b.len() != out {
             return Err(err(format!(
@@ -108,7 +129,7 @@ impl CustomOp3 for Linear {
             rm_mut(&mut y, n, out),
             true,
             rm(x, n, inp),
-            rm(w, out, inp).transpose(),
+            self.rhs(w, out, inp),
             1.0,
         );
         let mut dims = x_dims.to_vec();
@@ -128,7 +149,7 @@ impl CustomOp3 for Linear {
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let g = grad.contiguous()?;
-        let (out, inp) = w.dims2()?;
+        let (out, inp) = self.dims(w.shape())?;
         let (dx, dw, db) = with_data("linear backward", [x, w, &g], |[x, w, g]| {
             let n = x.len() / inp;
             let mut dx = vec![0f32; n * inp];
@@ -136,17 +157,28 @@ impl CustomOp3 for Linear {
                 rm_mut(&mut dx, n, inp),
                 false,
                 rm(g, n, out),
-                rm(w, out, inp),
+                self.rhs(w, out, inp).transpose(),
                 1.0,
             );
+            // dW = gᵀ x, [out, in]; for a transposed operand its transpose xᵀ g, [in, out].
             let mut dw = vec![0f32; out * inp];
-            gemm(
-                rm_mut(&mut dw, out, inp),
-                false,
-                rm(g, n, out).transpose(),
-                rm(x, n, inp),
-                1.0,
-            );
+            if self.transposed {
+                gemm(
+                    rm_mut(&mut dw, inp, out),
+                    false,
+                    rm(x, n, inp).transpose(),
+                    rm(g, n, out),
+                    1.0,
+                );
+            } else {
+                gemm(
+                    rm_mut(&mut dw, out, inp),
+                    false,
+                    rm(g, n, out).transpose(),
+                    rm(x, n, inp),
+                    1.0,
+                );
+            }
             let mut db = vec![0f32; out];
             for row in g.chunks_exact(out) {
                 for (s, v) in db.iter_mut().zip(row) {
@@ -167,23 +199,40 @@ impl CustomOp3 for Linear {
 /// `[out]`, differentiable. One fused operation each way on contiguous f32 CPU tensors;
 /// otherwise candle's composite (a flattened product plus the bias as rows, see [`crate::rows`]).
 pub fn linear(x: &Tensor, weight: &Tensor, bias: &Tensor) -> Result<Tensor> {
+    linear_any(x, weight, bias, false)
+}
+
+/// [`linear`] with the weight given transposed, `weight_t` `[in, out]` (what a frozen layer
+/// keeps for inference: faer then multiplies without repacking the weight on every call).
+pub fn linear_transposed(x: &Tensor, weight_t: &Tensor, bias: &Tensor) -> Result<Tensor> {
+    linear_any(x, weight_t, bias, true)
+}
+
+fn linear_any(x: &Tensor, weight: &Tensor, bias: &Tensor, transposed: bool) -> Result<Tensor> {
     let dims = x.dims().to_vec();
     let Some((&in_dim, lead)) = dims.split_last() else {
         return Err(err("linear layer on a scalar".into()));
     };
-    let (out_dim, w_in) = weight.dims2()?;
+    let op = Linear { transposed };
+    let (out_dim, w_in) = op.dims(weight.shape())?;
     if w_in != in_dim || bias.dims() != [out_dim] {
         return Err(err(format!(
-            "linear: input {dims:?}, weight {:?}, bias {:?}",
+            "linear: input {dims:?}, weight {:?}{}, bias {:?}",
             weight.dims(),
+            if transposed { " (transposed)" } else { "" },
             bias.dims()
         )));
     }
     if fusable(&[x, weight, bias]) {
-        return x.apply_op3(weight, bias, Linear);
+        return x.apply_op3(weight, bias, op);
     }
     let n: usize = lead.iter().product();
-    let y = x.reshape((n, in_dim))?.matmul(&weight.t()?)?;
+    let wt = if transposed {
+        weight.clone()
+    } else {
+        weight.t()?
+    };
+    let y = x.reshape((n, in_dim))?.matmul(&wt)?;
     let y = (y + crate::rows(bias, n)?)?;
     let mut shape = lead.to_vec();
     shape.push(out_dim);
@@ -599,6 +648,18 @@ mod tests {
         same_as_candle(
             &vars,
             |t| linear(&t[0], &t[1], &t[2]).unwrap(),
+            |t| {
+                t[0].broadcast_matmul(&t[1].t().unwrap())
+                    .unwrap()
+                    .broadcast_add(&t[2])
+                    .unwrap()
+            },
+        );
+        // The transposed-weight form: the same values and gradients (its weight gradient
+        // transposed).
+        same_as_candle(
+            &vars,
+            |t| linear_transposed(&t[0], &t[1].t().unwrap().contiguous().unwrap(), &t[2]).unwrap(),
             |t| {
                 t[0].broadcast_matmul(&t[1].t().unwrap())
                     .unwrap()
