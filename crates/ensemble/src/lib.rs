@@ -233,7 +233,24 @@ fn fold_rows(
         };
         return;
     }
+    #[cfg(not(target_arch = "x86_64"))]
     let _ = fma;
+    fold_rows_with(means, counts, rows, gains, d, |mean, v, g| {
+        mean + g * (v - mean)
+    });
+}
+
+/// The loop of [`fold_rows`], with `fold(mean, x, g)` the new mean; inlined into each caller,
+/// so it is compiled for the caller's target features.
+#[inline(always)]
+fn fold_rows_with(
+    means: &mut [f64],
+    counts: &mut [usize],
+    rows: &[f64],
+    gains: &[f64],
+    d: usize,
+    fold: impl Fn(f64, f64, f64) -> f64,
+) {
     for ((row, x), count) in means
         .chunks_exact_mut(d)
         .zip(rows.chunks_exact(d))
@@ -245,7 +262,7 @@ fn fold_rows(
         } else {
             let g = gains[n];
             for (mean, &v) in row.iter_mut().zip(x) {
-                *mean += g * (v - *mean);
+                *mean = fold(*mean, v, g);
             }
         }
         *count = n + 1;
@@ -256,22 +273,9 @@ fn fold_rows(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn fold_rows_fma(means: &mut [f64], counts: &mut [usize], rows: &[f64], gains: &[f64], d: usize) {
-    for ((row, x), count) in means
-        .chunks_exact_mut(d)
-        .zip(rows.chunks_exact(d))
-        .zip(counts)
-    {
-        let n = *count;
-        if n == 0 {
-            row.copy_from_slice(x);
-        } else {
-            let g = gains[n];
-            for (mean, &v) in row.iter_mut().zip(x) {
-                *mean = g.mul_add(v - *mean, *mean);
-            }
-        }
-        *count = n + 1;
-    }
+    fold_rows_with(means, counts, rows, gains, d, |mean, v, g| {
+        g.mul_add(v - mean, mean)
+    });
 }
 
 /// The "closed loop, no ensemble" baseline: each `next` after an `add` executes row 0 of the

@@ -298,19 +298,20 @@ struct FirstMoment(InPlace);
 /// `v ← β₂ v + (1 − β₂) (s g)²` in place.
 struct SecondMoment(InPlace);
 
-fn slices<'a>(
+/// The destination's and the sources' f32 data, all contiguous and of one length.
+fn slices<'a, const N: usize>(
     what: &str,
     dst: &'a mut CpuStorage,
     dl: &Layout,
-    srcs: [(&'a CpuStorage, &Layout); 2],
-) -> Result<(&'a mut [f32], [&'a [f32]; 2])> {
+    srcs: [(&'a CpuStorage, &Layout); N],
+) -> Result<(&'a mut [f32], [&'a [f32]; N])> {
     let bad =
         || candle_core::Error::Msg(format!("{what}: contiguous f32 tensors of one size only"));
     let (CpuStorage::F32(d), Some((a, b))) = (dst, dl.contiguous_offsets()) else {
         return Err(bad());
     };
     let d = &mut d[a..b];
-    let mut out: [&[f32]; 2] = [&[]; 2];
+    let mut out: [&[f32]; N] = [&[]; N];
     for (slot, (s, l)) in out.iter_mut().zip(srcs) {
         let (CpuStorage::F32(s), Some((a, b))) = (s, l.contiguous_offsets()) else {
             return Err(bad());
@@ -335,7 +336,7 @@ impl InplaceOp2 for FirstMoment {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<()> {
-        let (m, [g, _]) = slices("adamw", s1, l1, [(s2, l2), (s2, l2)])?;
+        let (m, [g]) = slices("adamw", s1, l1, [(s2, l2)])?;
         let (b, k) = (self.0.beta1, (1.0 - self.0.beta1) * self.0.scale);
         for (m, &g) in m.iter_mut().zip(g) {
             *m = b * *m + k * g;
@@ -356,7 +357,7 @@ impl InplaceOp2 for SecondMoment {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<()> {
-        let (v, [g, _]) = slices("adamw", s1, l1, [(s2, l2), (s2, l2)])?;
+        let (v, [g]) = slices("adamw", s1, l1, [(s2, l2)])?;
         let (b, k, s) = (self.0.beta2, 1.0 - self.0.beta2, self.0.scale);
         for (v, &g) in v.iter_mut().zip(g) {
             let g = s * g;
