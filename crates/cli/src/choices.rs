@@ -120,6 +120,29 @@ pub enum StateFeaturesChoice {
     ArmPositions,
 }
 
+/// The simulated person's hand, the same for `skill-demos` and `collect --hand operator`.
+#[derive(clap::Args, Clone, Copy, Debug)]
+pub struct HumanArgs {
+    /// Finger wander of the simulated person (std. dev., fraction of the closure range).
+    #[arg(long, default_value_t = 0.02)]
+    hand_noise: f64,
+    /// Whether the simulated person sees finger contact (on/off; 150–250 ms reaction time).
+    #[arg(long, default_value = "on", action = clap::ArgAction::Set,
+          value_parser = clap::builder::BoolishValueParser::new())]
+    contact_cue: bool,
+}
+
+impl HumanArgs {
+    /// The model the libraries take.
+    pub fn model(&self) -> nestdex_paper::drive::OperatorModel {
+        let (hand_noise, contact_cue) = (self.hand_noise, self.contact_cue);
+        nestdex_paper::drive::OperatorModel {
+            hand_noise,
+            contact_cue,
+        }
+    }
+}
+
 // The unit test lives outside src/ (the binary's sources are argument parsing and printing).
 #[cfg(test)]
 #[path = "../tests/unit/choices.rs"]

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use clap::Args;
 
 use crate::choices::{
-    EnsembleChoice, HandChoice, PlatformChoice, SelectorChoice, VlmApiChoice, name,
+    EnsembleChoice, HandChoice, HumanArgs, PlatformChoice, SelectorChoice, VlmApiChoice, name,
 };
 use nestdex_hardware::inject::{FaultSpec, FaultyFactory};
 use nestdex_paper::drive::{CollectSpec, RunOptions, SelectorSpec, collect};
@@ -58,7 +58,7 @@ impl RunCommon {
             hand_step_limit: self.hand_step_limit,
             device: self.device.clone(),
             quiet: self.quiet,
-            stop: Some(crate::interrupt::stop_flag()),
+            stop: Some(nestdex_paper::interrupt::stop_flag()),
         }
     }
 }
@@ -83,9 +83,9 @@ pub struct CollectArgs {
     /// What drives the hand: `skills` (the copilot) or `operator` (direct retargeting).
     #[arg(long, value_enum, default_value = "skills")]
     hand: HandChoice,
-    /// With `--hand operator`: the finger wander (std. dev., fraction of the closure range).
-    #[arg(long, default_value_t = 0.1)]
-    hand_noise: f64,
+    /// With `--hand operator`: the operator's hand.
+    #[command(flatten)]
+    human: HumanArgs,
     /// With `--hand skills`: `temporal` (Eq. 2) or `first` (the first action of each chunk).
     #[arg(long, value_enum, default_value = "temporal")]
     ensemble: EnsembleChoice,
@@ -218,7 +218,7 @@ impl CollectArgs {
             out: self.out.clone(),
             until: self.until,
             hand: name(&self.hand),
-            hand_noise: self.hand_noise,
+            operator: self.human.model(),
             ensemble: name(&self.ensemble),
             stop_on_fault: self.stop_on_fault,
             selector: match self.selector {

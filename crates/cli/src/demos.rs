@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::choices::{SkillChoice, name};
+use crate::choices::{HumanArgs, SkillChoice, name};
 use nestdex_nn::CountProgress;
 use nestdex_sim::demo_set::{SkillDemosSpec, write_skill_demos};
 
@@ -37,6 +37,9 @@ pub struct SkillDemosArgs {
     /// The dataset directory to create (it must not hold a dataset yet).
     #[arg(long)]
     out: PathBuf,
+    /// The demonstrator's hand.
+    #[command(flatten)]
+    human: HumanArgs,
     /// Hide the progress bar.
     #[arg(long)]
     quiet: bool,
@@ -52,6 +55,7 @@ pub fn skill_demos_cmd(a: SkillDemosArgs) -> CliResult<Output> {
             demos: a.demos,
             seed: a.seed,
             out: a.out,
+            human: nestdex_sim::platform::human_model(&a.human.model()),
         },
         &mut |demo| bar.inc(demo.object.name()),
     )?;

@@ -16,6 +16,8 @@ use crate::{CliResult, InProcess, Output};
 pub enum ExperimentCommand {
     /// Q1: collection success and time per success, copilot vs direct retargeting (20 attempts).
     Q1(RunArgs),
+    /// Q1 in each cell of the plan's sweep over the simulated person (after its stages).
+    Q1Sweep(RunArgs),
     /// Q2/Q3: outer-policy success over the rollouts (Table III's three rows).
     Q2q3(RunArgs),
     /// Q4: fixed-command replay vs closed loop without / with temporal ensembling on the bottle
@@ -91,11 +93,19 @@ pub struct Q4Args {
 
 /// Runs `nestdex experiment …`.
 pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
-    let stop = || Some(crate::interrupt::stop_flag());
+    let stop = || Some(nestdex_paper::interrupt::stop_flag());
     Ok(match cmd {
         ExperimentCommand::Q1(a) => {
             let layout = Layout { root: a.run };
             Output::of(&experiment::q1(&layout, &layout.read_plan()?, &SimTasks)?)
+        }
+        ExperimentCommand::Q1Sweep(a) => {
+            let layout = Layout { root: a.run };
+            Output::of(&experiment::q1_sweep(
+                &layout,
+                &layout.read_plan()?,
+                &SimTasks,
+            )?)
         }
         ExperimentCommand::Q2q3(a) => {
             let layout = Layout { root: a.run };

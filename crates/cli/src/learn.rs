@@ -230,7 +230,7 @@ impl CommonTrain {
             quiet: self.quiet,
             save_every: self.save_every,
             fresh: self.fresh,
-            stop: Some(crate::interrupt::stop_flag()),
+            stop: Some(nestdex_paper::interrupt::stop_flag()),
         }
     }
 }
@@ -268,7 +268,7 @@ impl TrainHvaeArgs {
             device: self.device.clone(),
             quiet: self.quiet,
             fresh: self.fresh,
-            stop: Some(crate::interrupt::stop_flag()),
+            stop: Some(nestdex_paper::interrupt::stop_flag()),
         }
     }
 }

@@ -10,7 +10,6 @@ mod collect;
 mod demos;
 mod embed;
 mod experiment;
-mod interrupt;
 mod jerk;
 mod learn;
 mod pipeline;
@@ -175,7 +174,7 @@ fn main() {
     // instead of being returned to the kernel and faulted in again (nestdex_nn::memory).
     nestdex_nn::reuse_freed_buffers();
     let runs = trains || matches!(cli.command, Command::Collect(_) | Command::Rollout(_));
-    if runs && let Err(e) = interrupt::install() {
+    if runs && let Err(e) = nestdex_paper::interrupt::install() {
         eprintln!("warning: Ctrl-C cannot be handled cleanly here ({e})");
     }
     if trains && std::env::var_os("CANDLE_NUM_THREADS").is_none() {
@@ -195,7 +194,7 @@ fn main() {
                 out.text
             };
             print_line(&text);
-            if let Some(code) = interrupt::exit_code() {
+            if let Some(code) = nestdex_paper::interrupt::exit_code() {
                 eprintln!("interrupted: saved what was complete");
                 std::process::exit(code);
             }
@@ -207,7 +206,7 @@ fn main() {
                 print_line(&serde_json::json!({ "error": msg }).to_string());
             }
             eprintln!("error: {msg}");
-            std::process::exit(interrupt::exit_code().unwrap_or(e.exit_code()));
+            std::process::exit(nestdex_paper::interrupt::exit_code().unwrap_or(e.exit_code()));
         }
     }
 }

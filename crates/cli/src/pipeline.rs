@@ -49,7 +49,7 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
         seed: a.seed,
         fresh: a.fresh,
         quiet: a.quiet,
-        stop: Some(crate::interrupt::stop_flag()),
+        stop: Some(nestdex_paper::interrupt::stop_flag()),
     };
     Ok(if a.seeds == 1 {
         Output::of(&pipeline::run(&spec, &SimTasks, &mut InProcess)?)

@@ -115,6 +115,11 @@ enum Direction {
 ///   prediction from the abandoned rollout reaches a command after forward motion resumes;
 /// * no change: re-send buffer\[r\] (never the measured position, which would release a grasp).
 ///
+/// A [live](ChunkPolicy::live) policy (an operator's own hand) is also queried on every cycle
+/// that does not move forward, at the current index, and its chunk's first row replaces
+/// buffer\[r\] before it is sent, so the command follows the live source while the index holds
+/// or reverses (a failed query leaves the row as it was).
+///
 /// The buffer starts as \[start posture\], so `buffer_len() == index() + 1` always. Arrival at r = 0
 /// (start-up or a full reversal) is reported once as [`Event::Reselect`]; only at r = 0 does
 /// [`select`](Self::select) accept another skill, which clears the ensembler and starts a new
@@ -412,6 +417,9 @@ impl<P: ChunkPolicy, E: Ensembler> ClutchExecutor<P, E> {
         } else {
             Event::Hold
         };
+        if event != Event::Forward && self.slots[self.active].policy.live() {
+            self.requery()?;
+        }
         Ok(Step {
             command: self.current_command(),
             event,
@@ -422,14 +430,30 @@ impl<P: ChunkPolicy, E: Ensembler> ClutchExecutor<P, E> {
         })
     }
 
-    fn forward(&mut self) -> Result<()> {
+    /// Queries the active policy at the current index into its chunk; returns the slot.
+    fn query(&mut self) -> Result<usize> {
         let k = self.active;
-        let slot = &mut self.slots[k];
-        let chunk = &mut self.chunks[k];
         let obs = Observation::proprio(&self.history).at(ExecIndex(self.index));
-        slot.policy.predict(&obs, chunk)?;
+        self.slots[k].policy.predict(&obs, &mut self.chunks[k])?;
         self.policy_queries += 1;
-        slot.ensembler.add(chunk)?;
+        Ok(k)
+    }
+
+    /// A live policy's command at the current index: its chunk's first row replaces the
+    /// buffer's current row (r and the buffer's length unchanged).
+    fn requery(&mut self) -> Result<()> {
+        let k = self.query()?;
+        let row = self.chunks[k].row(0);
+        check_finite("live policy command", row)?;
+        let start = self.index * self.dof;
+        self.buffer[start..start + self.dof].copy_from_slice(row);
+        Ok(())
+    }
+
+    fn forward(&mut self) -> Result<()> {
+        let k = self.query()?;
+        let slot = &mut self.slots[k];
+        slot.ensembler.add(&self.chunks[k])?;
         let start = self.buffer.len();
         self.buffer.resize(start + self.dof, 0.0);
         if let Err(e) = slot.ensembler.next(&mut self.buffer[start..]) {

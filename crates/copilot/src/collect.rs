@@ -195,11 +195,10 @@ pub trait Platform: DeviceFactory + TaskJudge<Self::Arm, Self::Hand> {
         }
     }
     /// The operator's own hand retargeted onto the robot hand, one chunk policy per skill:
-    /// what drives the hands in the direct-teleoperation baseline (`hand_noise`: a simulated
-    /// operator's finger wander, as a fraction of the closure range). `None` (the default):
-    /// the platform has no such hand.
-    fn operator_hands(&self, hand_noise: f64) -> Option<Box<dyn OperatorHands>> {
-        let _ = hand_noise;
+    /// what drives the hands in the direct-teleoperation baseline (`model`: how a simulated
+    /// operator's hand behaves). `None` (the default): the platform has no such hand.
+    fn operator_hands(&self, model: &OperatorModel) -> Option<Box<dyn OperatorHands>> {
+        let _ = model;
         None
     }
     /// The current episode's scene as it was drawn, in numbers the robot's sensors do not
@@ -221,6 +220,28 @@ pub trait OperatorHands {
     fn hand(&self, slot: &OperatorHand<'_>) -> Result<Box<dyn ChunkPolicy>, BoxError>;
 }
 
+/// How a simulated person's hand behaves, for a platform that simulates one (the skill
+/// demonstrator and the direct-retargeting operator share it): the settings a collection passes
+/// to [`Platform::operator_hands`].
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OperatorModel {
+    /// Finger wander: standard deviation of each finger's closure, as a fraction of the
+    /// closure range, advanced every control cycle.
+    pub hand_noise: f64,
+    /// Whether the person sees the robot's fingers touch the object (after a reaction time).
+    pub contact_cue: bool,
+}
+
+impl Default for OperatorModel {
+    /// Hand noise 0.02, contact cue on.
+    fn default() -> Self {
+        OperatorModel {
+            hand_noise: 0.02,
+            contact_cue: true,
+        }
+    }
+}
+
 /// Which skill slot an [`OperatorHands`] hand drives.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct OperatorHand<'a> {
@@ -228,6 +249,8 @@ pub struct OperatorHand<'a> {
     pub skill: &'a str,
     /// Its index in the manifest.
     pub index: usize,
+    /// The arm–hand pair it drives.
+    pub pair: usize,
     /// The episode's seed (the operator's variation between episodes).
     pub seed: u64,
     /// The skill's T_max (execution indices of a full closure).
@@ -307,8 +330,8 @@ impl<P: Platform> Platform for FaultyFactory<P> {
     fn arm_map(&self, pair: usize) -> LeaderFollowerMap {
         self.inner().arm_map(pair)
     }
-    fn operator_hands(&self, hand_noise: f64) -> Option<Box<dyn OperatorHands>> {
-        self.inner().operator_hands(hand_noise)
+    fn operator_hands(&self, model: &OperatorModel) -> Option<Box<dyn OperatorHands>> {
+        self.inner().operator_hands(model)
     }
     fn scene_state(&self) -> Option<Vec<f64>> {
         self.inner().scene_state()

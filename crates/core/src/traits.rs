@@ -128,6 +128,14 @@ pub trait ChunkPolicy {
     fn predict(&mut self, obs: &Observation<'_>, out: &mut ActionChunk) -> Result<()>;
     /// Forgets any internal state (called when a new episode or skill starts).
     fn reset(&mut self) {}
+    /// Whether the policy is a live command source that must be queried on every control
+    /// cycle, not only when the execution index moves forward (an operator's own hand
+    /// retargeted onto the robot: it trembles and reacts while the index holds or reverses).
+    /// The clutch executor then sends the first row of a chunk predicted at the current index
+    /// each cycle. `false` (the default) for learned policies and replays.
+    fn live(&self) -> bool {
+        false
+    }
 }
 
 impl<P: ChunkPolicy + ?Sized> ChunkPolicy for &mut P {
@@ -143,6 +151,9 @@ impl<P: ChunkPolicy + ?Sized> ChunkPolicy for &mut P {
     fn reset(&mut self) {
         (**self).reset()
     }
+    fn live(&self) -> bool {
+        (**self).live()
+    }
 }
 
 impl<P: ChunkPolicy + ?Sized> ChunkPolicy for Box<P> {
@@ -157,6 +168,9 @@ impl<P: ChunkPolicy + ?Sized> ChunkPolicy for Box<P> {
     }
     fn reset(&mut self) {
         (**self).reset()
+    }
+    fn live(&self) -> bool {
+        (**self).live()
     }
 }
 

@@ -3,6 +3,7 @@
 //! selector, the progress bar, and [`collect`] (`nestdex collect`) over
 //! [`nestdex_copilot::run_copilot`].
 
+pub use nestdex_copilot::OperatorModel;
 use std::path::{Path, PathBuf};
 
 use nestdex_act::InnerPolicy;
@@ -93,8 +94,9 @@ pub struct CollectSpec {
     /// What drives the hand: `skills` (the copilot) or `operator` (the direct-retargeting
     /// baseline).
     pub hand: String,
-    /// With `operator`: the operator's finger wander (fraction of the closure range).
-    pub hand_noise: f64,
+    /// With `operator`: how the simulated operator's hand behaves (finger wander, contact
+    /// cue).
+    pub operator: OperatorModel,
     /// With `skills`: `temporal` (Eq. 2) or `first`.
     pub ensemble: String,
     /// Stop collecting after an attempt that ended on a fault.
@@ -176,9 +178,14 @@ impl Skills<'_> {
     }
 }
 
-/// The skill slots of one pair for `drive`: the manifest's policies (or a replay, or the
+/// The skill slots of pair `pair` for `drive`: the manifest's policies (or a replay, or the
 /// retargeted operator) with their ensemblers; `seed` seeds the operator's hand.
-pub fn slots_for(drive: &HandDrive<'_>, skills: &Skills<'_>, seed: u64) -> Result<Vec<Slot>> {
+pub fn slots_for(
+    drive: &HandDrive<'_>,
+    skills: &Skills<'_>,
+    pair: usize,
+    seed: u64,
+) -> Result<Vec<Slot>> {
     let mut slots = Vec::new();
     for (i, s) in skills.manifest.skills.iter().enumerate() {
         let policy = skills.load(i)?;
@@ -202,6 +209,7 @@ pub fn slots_for(drive: &HandDrive<'_>, skills: &Skills<'_>, seed: u64) -> Resul
                     .hand(&OperatorHand {
                         skill: &s.name,
                         index: i,
+                        pair,
                         seed,
                         t_max: spec.t_max,
                         horizon: h,
@@ -405,10 +413,10 @@ impl CollectDriver for Driver<'_, '_> {
     fn slots(
         &mut self,
         _episode: usize,
-        _pair: usize,
+        pair: usize,
         seed: u64,
     ) -> std::result::Result<Vec<Slot>, BoxError> {
-        Ok(slots_for(self.drive, self.skills, seed)?)
+        Ok(slots_for(self.drive, self.skills, pair, seed)?)
     }
     fn selector(
         &mut self,
@@ -537,7 +545,7 @@ pub fn collect<P: Platform>(mut platform: P, a: CollectSpec) -> Result<Collected
             }
         })?;
     let operator = match a.hand.as_str() {
-        "operator" => Some(platform.operator_hands(a.hand_noise).ok_or_else(|| {
+        "operator" => Some(platform.operator_hands(&a.operator).ok_or_else(|| {
             Error::Usage(format!(
                 "--hand operator: task {} has no operator hand on this platform",
                 platform.task()

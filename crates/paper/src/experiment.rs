@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use crate::rollout::RolloutOutcome;
 use nestdex_act::HeldOutLoss;
 use nestdex_clutch::{ClutchExecutor, ClutchMap, ExecutorConfig, ReplayPolicy, SkillSlot};
-use nestdex_copilot::{Platform, Tasks};
+use nestdex_copilot::{OperatorModel, Platform, Tasks};
 use nestdex_core::{Blocking, ChunkPolicy, ClutchReading, ImageView, SelectionService, SkillId};
 use nestdex_data::{Dataset, Episode};
 use nestdex_ensemble::EnsembleMode;
@@ -221,12 +221,10 @@ pub struct Q1Task {
     pub fisher_p: Option<f64>,
 }
 
-/// Q1: collection success and time per successful demonstration, copilot vs the
-/// direct-retargeting baseline.
-pub fn q1<T: Tasks>(layout: &Layout, plan: &Plan, tasks: &T) -> Result<Section<Q1>> {
-    let mut md = String::from(
-        "## Q1: collection (Table II)\n\nFirst 20 attempts of each collection. Time per successful demonstration = (sum of the attempts' durations + the recorded time of the skill demonstrations the task needs) / successes; the baseline needs no skill demonstrations.\n\n| task | method | attempts | successes | skill-demo time (s) | time per success (s) |\n|---|---|---:|---:|---:|---:|\n",
-    );
+/// Q1's rows of a run laid out as `layout` (the main run, or one cell of Q1's sweep), and its
+/// table's rows in markdown.
+fn q1_rows<T: Tasks>(layout: &Layout, plan: &Plan, tasks: &T) -> Result<(Vec<Q1Task>, String)> {
+    let mut md = String::new();
     let mut rows = Vec::new();
     for task in &plan.tasks {
         let skills = task_skills(tasks, task, plan.seed)?;
@@ -282,6 +280,17 @@ pub fn q1<T: Tasks>(layout: &Layout, plan: &Plan, tasks: &T) -> Result<Section<Q
             fisher_p: p,
         });
     }
+    Ok((rows, md))
+}
+
+/// Q1: collection success and time per successful demonstration, copilot vs the
+/// direct-retargeting baseline.
+pub fn q1<T: Tasks>(layout: &Layout, plan: &Plan, tasks: &T) -> Result<Section<Q1>> {
+    let mut md = String::from(
+        "## Q1: collection (Table II)\n\nFirst 20 attempts of each collection. Time per successful demonstration = (sum of the attempts' durations + the recorded time of the skill demonstrations the task needs) / successes; the baseline needs no skill demonstrations.\n\n| task | method | attempts | successes | skill-demo time (s) | time per success (s) |\n|---|---|---:|---:|---:|---:|\n",
+    );
+    let (rows, table) = q1_rows(layout, plan, tasks)?;
+    md.push_str(&table);
     md.push_str("\nFisher's exact p (copilot vs baseline success): ");
     md.push_str(
         &rows
@@ -291,7 +300,7 @@ pub fn q1<T: Tasks>(layout: &Layout, plan: &Plan, tasks: &T) -> Result<Section<Q
             .join(", "),
     );
     md.push_str(".\n\n*Paper (hardware, Table II):* the copilot succeeded in 100 % of attempts on all six tasks; AnyTeleop in 0 %, 50 %, 30 %, 75 %, 0 % and 0 %, with 1.28–3.36× the copilot's time per success where it succeeded.\n\n");
-    md.push_str(&q1_notes(&rows, plan.hand_noise));
+    md.push_str(&q1_notes(&rows, &plan.human));
     md.push('\n');
     Ok(Section {
         figures: Q1 {
@@ -1311,10 +1320,144 @@ fn q4_markdown(
     md
 }
 
+/// Q1's sweep ([`q1_sweep`]): Q1 in every cell.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q1Sweep {
+    /// Attempts counted per method and cell ([`Q1_ATTEMPTS`]).
+    pub attempts_per_method: usize,
+    /// One cell per simulated person, in the plan's order.
+    pub cells: Vec<Q1Cell>,
+}
+
+/// One cell of Q1's sweep: the simulated person and Q1's rows with it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q1Cell {
+    /// The simulated person of both methods.
+    pub human: OperatorModel,
+    /// Whether the cell is the main run's (its collections are Q1's).
+    pub main_run: bool,
+    /// One row per task.
+    pub tasks: Vec<Q1Task>,
+}
+
+/// Q1 as a sweep over the simulated person (hand noise × contact cue): in every cell the skill
+/// demonstrations and inner policies were made with that person and both methods collected on
+/// the same scenes. A table per task, and `experiments/q1-sweep/success.png` (success against
+/// hand noise, one line per method and cue).
+pub fn q1_sweep<T: Tasks>(layout: &Layout, plan: &Plan, tasks: &T) -> Result<Section<Q1Sweep>> {
+    let mut cells = Vec::new();
+    for human in &plan.q1_sweep {
+        let main_run = *human == plan.human;
+        let cell = if main_run {
+            layout.clone()
+        } else {
+            layout.q1_cell(human)
+        };
+        let (rows, _) = q1_rows(&cell, plan, tasks)?;
+        cells.push(Q1Cell {
+            human: *human,
+            main_run,
+            tasks: rows,
+        });
+    }
+    let figures = Q1Sweep {
+        attempts_per_method: Q1_ATTEMPTS,
+        cells,
+    };
+    let mut markdown = q1_sweep_markdown(&figures, plan);
+    let dir = layout.experiment("q1-sweep");
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| Error::Failed(format!("creating {}: {e}", dir.display())))?;
+    let mut written = Vec::new();
+    for task in &plan.tasks {
+        let mut series = Vec::new();
+        for cue in [true, false] {
+            for (method, baseline) in [("copilot", false), ("baseline", true)] {
+                let points: Vec<(f64, f64)> = figures
+                    .cells
+                    .iter()
+                    .filter(|c| c.human.contact_cue == cue)
+                    .filter_map(|c| {
+                        let row = c.tasks.iter().find(|r| &r.task == task)?;
+                        let s = if baseline {
+                            &row.baseline
+                        } else {
+                            &row.copilot
+                        };
+                        Some((c.human.hand_noise, s.rate))
+                    })
+                    .collect();
+                if !points.is_empty() {
+                    let cue = if cue { "cue on" } else { "cue off" };
+                    series.push(Series {
+                        name: format!("{method}, {cue}"),
+                        points,
+                    });
+                }
+            }
+        }
+        let panel = Panel {
+            title: task.clone(),
+            x_label: "hand noise (fraction of the closure range)".into(),
+            y_label: "success rate".into(),
+            kind: PanelKind::Lines(series),
+            vlines: Vec::new(),
+        };
+        let path = dir.join(format!("success-{task}.png"));
+        stacked(
+            &path,
+            "Q1: collection success against the simulated person",
+            vec![panel],
+            &mut written,
+        )?;
+    }
+    if !written.is_empty() {
+        markdown.push_str(&format!(
+            "\nPlots: {}.\n",
+            written
+                .iter()
+                .map(|w| format!("`{w}`"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    Section { figures, markdown }.save(layout, "q1-sweep")
+}
+
+/// Q1's sweep as tables: per task, one row per cell.
+fn q1_sweep_markdown(f: &Q1Sweep, plan: &Plan) -> String {
+    let mut md = format!(
+        "## Q1 over the simulated person\n\nEach cell makes the skill demonstrations and inner policies again with its simulated person (the same person drives the baseline's hand) and collects with both methods on the same scenes (seed {}); first {} attempts per method. Hand noise: the standard deviation of each finger's closure wander (fraction of the closure range); contact cue: whether the person sees a finger touch the object (after a 150–250 ms reaction time). The main run's cell is marked *.\n",
+        plan.seed, f.attempts_per_method
+    );
+    for task in &plan.tasks {
+        md.push_str(&format!(
+            "\n**{task}**\n\n| hand noise | contact cue | copilot successes | copilot time per success (s) | baseline successes | baseline time per success (s) | Fisher p |\n|---:|---|---:|---:|---:|---:|---:|\n"
+        ));
+        for c in &f.cells {
+            let Some(r) = c.tasks.iter().find(|r| &r.task == task) else {
+                continue;
+            };
+            md.push_str(&format!(
+                "| {:.2}{} | {} | {} | {} | {} | {} | {} |\n",
+                c.human.hand_noise,
+                if c.main_run { " *" } else { "" },
+                if c.human.contact_cue { "on" } else { "off" },
+                frac(r.copilot.successes, r.copilot.trials),
+                fmt_opt(r.copilot.time_per_success_s, 2),
+                frac(r.baseline.successes, r.baseline.trials),
+                fmt_opt(r.baseline.time_per_success_s, 2),
+                fmt_p(r.fisher_p),
+            ));
+        }
+    }
+    md
+}
+
 /// The measured outcome of Q1 in words: the simulated operator's setting, then on which tasks
 /// the baseline succeeded less often than the copilot and on which as often or more. States
 /// what was measured only.
-fn q1_notes(rows: &[Q1Task], hand_noise: f64) -> String {
+fn q1_notes(rows: &[Q1Task], human: &OperatorModel) -> String {
     let named = |keep: &dyn Fn(&Q1Task) -> bool| -> Vec<String> {
         rows.iter()
             .filter(|r| keep(r))
@@ -1324,7 +1467,13 @@ fn q1_notes(rows: &[Q1Task], hand_noise: f64) -> String {
     let lower = named(&|r| r.baseline.rate < r.copilot.rate);
     let equal = named(&|r| r.baseline.rate >= r.copilot.rate);
     let mut md = format!(
-        "*In the simulator:* the simulated operator closes the hand as its clutch intent says and cannot feel contact; its finger wander is {hand_noise:.2} of the closure range. "
+        "*In the simulator:* one simulated person for both methods (the skill demonstrator and the baseline's operator, `docs/simulator.md`): finger wander {:.2} of the closure range, advanced every cycle; contact cue {}. ",
+        human.hand_noise,
+        if human.contact_cue {
+            "on (a finger's contact seen after a 150–250 ms reaction time)"
+        } else {
+            "off"
+        }
     );
     if !lower.is_empty() {
         md.push_str(&format!(
@@ -2850,13 +2999,14 @@ pub fn report<T: Tasks>(layout: &Layout, tasks: &T) -> Result<Reported> {
     md.push_str(&s23.markdown);
     md.push('\n');
     results.insert("q2q3".into(), value("q2q3", &s23.figures)?);
-    for name in ["autonomy", "q4", "q4-perturbation", "q5", "q6"] {
+    for name in ["q1-sweep", "autonomy", "q4", "q4-perturbation", "q5", "q6"] {
         match read_section(layout, name)? {
             Some((j, m)) => {
                 md.push_str(&m);
                 md.push('\n');
                 results.insert(name.into(), j);
             }
+            None if name == "q1-sweep" => md.push_str("## Q1 over the simulated person\n\nNot run: the plan has no sweep (`nestdex experiment q1-sweep --run DIR` after its stages).\n\n"),
             None if name == "q6" => md.push_str("## Q6: skill selection\n\nNot run: it needs the two-stage or bimanual task (`nestdex pipeline --full`).\n\n"),
             None if name == "autonomy" => md.push_str("## Autonomy diagnostics\n\nNot run (outside the pipeline's budget): `nestdex experiment autonomy-diagnostics --run DIR`.\n\n"),
             None if name == "q4-perturbation" => md.push_str("## Q4 under scene perturbations\n\nNot run (outside the pipeline's budget): `nestdex experiment q4-perturbation --run DIR`.\n\n"),
@@ -3105,13 +3255,13 @@ mod tests {
             fisher_p: None,
         };
         // Opposite outcomes: the baseline behind, then level.
-        let behind = q1_notes(&[row("bottle-grasp", 1.0, 0.4)], 0.1);
+        let behind = q1_notes(&[row("bottle-grasp", 1.0, 0.4)], &OperatorModel::default());
         assert!(
             behind.contains("less often than the copilot on bottle-grasp"),
             "{behind}"
         );
         assert!(!behind.contains("as often as"), "{behind}");
-        let level = q1_notes(&[row("bottle-grasp", 1.0, 1.0)], 0.1);
+        let level = q1_notes(&[row("bottle-grasp", 1.0, 1.0)], &OperatorModel::default());
         assert!(
             level.contains("as often as the copilot or more on bottle-grasp"),
             "{level}"

@@ -8,6 +8,7 @@ use nestdex_copilot::{Platform, Tasks};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+use crate::drive::OperatorModel;
 use crate::{Error, Result, fail};
 
 /// Sizes of one pipeline run.
@@ -46,8 +47,39 @@ pub struct Plan {
     pub rollouts: usize,
     /// Adjudicated trials per Q4 condition.
     pub q4_trials: usize,
-    /// The baseline operator's finger wander.
-    pub hand_noise: f64,
+    /// The simulated person of both collection methods: the skill demonstrator and the
+    /// direct-retargeting operator (finger wander, contact cue).
+    pub human: OperatorModel,
+    /// Q1's sweep over the simulated person: for each model but [`Plan::human`] (whose cell is
+    /// the main run) the skill demonstrations and inner policies are made again with it and
+    /// both methods collect every task.
+    pub q1_sweep: Vec<OperatorModel>,
+}
+
+/// Hand noise levels of Q1's sweep (default and `--full` plans), each with the contact cue on
+/// and off.
+pub const Q1_SWEEP_NOISE: [f64; 4] = [0.0, 0.02, 0.05, 0.1];
+
+/// The models of Q1's sweep: every noise level of `noise` with the contact cue on, then off.
+pub fn q1_sweep(noise: &[f64]) -> Vec<OperatorModel> {
+    [true, false]
+        .iter()
+        .flat_map(|&contact_cue| {
+            noise.iter().map(move |&hand_noise| OperatorModel {
+                hand_noise,
+                contact_cue,
+            })
+        })
+        .collect()
+}
+
+/// The directory and stage-name part of a Q1 sweep cell: `noise-0.05-cue-on`.
+pub fn q1_cell_name(human: &OperatorModel) -> String {
+    format!(
+        "noise-{:.2}-cue-{}",
+        human.hand_noise,
+        if human.contact_cue { "on" } else { "off" }
+    )
 }
 
 impl Plan {
@@ -111,7 +143,15 @@ impl Plan {
                 eval_every: 10,
                 rollouts: 2,
                 q4_trials: 3,
-                hand_noise: 0.1,
+                human: OperatorModel::default(),
+                // The main run's person and one other: the sweep's machinery at test cost.
+                q1_sweep: vec![
+                    OperatorModel::default(),
+                    OperatorModel {
+                        hand_noise: 0.1,
+                        contact_cue: false,
+                    },
+                ],
             }
         } else {
             Plan {
@@ -131,7 +171,8 @@ impl Plan {
                 eval_every: 50,
                 rollouts: 20,
                 q4_trials: 10,
-                hand_noise: 0.1,
+                human: OperatorModel::default(),
+                q1_sweep: q1_sweep(&Q1_SWEEP_NOISE),
             }
         })
     }
@@ -245,6 +286,13 @@ impl Layout {
     pub fn stage(&self, name: &str) -> PathBuf {
         self.root.join("stages").join(format!("{name}.json"))
     }
+    /// The run of Q1's sweep cell for the simulated person `human` (its skill demonstrations,
+    /// inner policies, skills manifest and collections, laid out as a run's).
+    pub fn q1_cell(&self, human: &OperatorModel) -> Layout {
+        Layout {
+            root: self.root.join("q1-sweep").join(q1_cell_name(human)),
+        }
+    }
     /// The directory of experiment `name`.
     pub fn experiment(&self, name: &str) -> PathBuf {
         self.root.join("experiments").join(name)
@@ -297,4 +345,24 @@ pub fn peak_memory_mib() -> Option<f64> {
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_sweep_crosses_every_noise_level_with_the_cue_on_and_off() {
+        let cells = q1_sweep(&Q1_SWEEP_NOISE);
+        assert_eq!(cells.len(), 8);
+        assert!(cells[..4].iter().all(|c| c.contact_cue));
+        assert!(cells[4..].iter().all(|c| !c.contact_cue));
+        let noise: Vec<f64> = cells[4..].iter().map(|c| c.hand_noise).collect();
+        assert_eq!(noise, Q1_SWEEP_NOISE);
+        // The plan's own person is one of the cells (its cell is the main run).
+        assert!(cells.contains(&OperatorModel::default()));
+        let names: std::collections::BTreeSet<String> = cells.iter().map(q1_cell_name).collect();
+        assert_eq!(names.len(), 8);
+        assert_eq!(q1_cell_name(&cells[6]), "noise-0.05-cue-off");
+    }
 }

@@ -45,6 +45,7 @@
 
 pub mod drive;
 pub mod experiment;
+pub mod interrupt;
 pub mod layout;
 pub mod pipeline;
 pub mod platforms;

@@ -15,6 +15,7 @@ use nestdex_core::StopFlag;
 use serde::Serialize;
 use serde_json::{Value, json};
 
+use crate::drive::OperatorModel;
 use crate::layout::{
     HELD_OUT_SEED_OFFSET, Layout, Plan, ROLLOUT_SEED_OFFSET, Variant, path_str, peak_memory_mib,
     write_json,
@@ -239,103 +240,11 @@ pub fn run<T: nestdex_copilot::Tasks>(
     let seed = s(plan.seed);
 
     // 1–2. Skill demonstrations and one inner policy per skill.
-    let mut manifest = Vec::new();
-    for skill in &plan.skills {
-        let demos = layout.demos(skill);
-        r.stage(
-            &format!("skill-demos-{skill}"),
-            vec![
-                s("skill-demos"),
-                s("--skill"),
-                s(skill),
-                s("--demos"),
-                s(plan.demos),
-                s("--seed"),
-                seed.clone(),
-                s("--out"),
-                path_str(&demos),
-            ],
-            std::slice::from_ref(&demos),
-        )?;
-        let (preset, steps, h, hh) = &plan.inner;
-        let train_inner = |out: &PathBuf, history: usize, horizon: usize| {
-            vec![
-                s("train-inner"),
-                s("--dataset"),
-                path_str(&demos),
-                s("--skill"),
-                s(skill),
-                s("--out"),
-                path_str(out),
-                s("--preset"),
-                s(preset),
-                s("--steps"),
-                s(steps),
-                s("--history"),
-                s(history),
-                s("--horizon"),
-                s(horizon),
-                s("--seed"),
-                seed.clone(),
-            ]
-        };
-        let inner = layout.inner(skill);
-        r.stage(
-            &format!("train-inner-{skill}"),
-            train_inner(&inner, *h, *hh),
-            std::slice::from_ref(&inner),
-        )?;
-        // Q4 compares the grasp policy's ensembling at the plan's horizon and a short one.
-        let short = crate::layout::Q4_SHORT_HORIZON;
-        if skill == "grasp" && (*h, *hh) != (short, short) {
-            let inner_short = layout.inner_at(skill, short);
-            r.stage(
-                &format!("train-inner-{skill}-h{short}"),
-                train_inner(&inner_short, short, short),
-                std::slice::from_ref(&inner_short),
-            )?;
-        }
-        manifest.push(json!({
-            "name": skill,
-            "description": skill_description(skill),
-            // Relative to the manifest (the run directory can be moved).
-            "checkpoint": format!("policies/inner/{skill}"),
-        }));
-    }
-    write_json(&layout.skills(), &json!({ "skills": manifest }))?;
+    skills_stages(&mut r, &plan, &layout, &plan.human, "", true)?;
 
     // 3–6 per task: collection (copilot and baseline), H-VAE, outer policies, rollouts.
     for task in &plan.tasks {
-        let mut successes = [0u64; 2];
-        for (i, baseline) in [false, true].into_iter().enumerate() {
-            let out = layout.collection(task, baseline);
-            let mut args = vec![
-                s("collect"),
-                s("--task"),
-                s(task),
-                s("--skills"),
-                path_str(&layout.skills()),
-                s("--until"),
-                s(plan.successes),
-                s("--episodes"),
-                s(plan.attempts),
-                s("--seed"),
-                seed.clone(),
-                s("--out"),
-                path_str(&out),
-            ];
-            if baseline {
-                args.extend([
-                    s("--hand"),
-                    s("operator"),
-                    s("--hand-noise"),
-                    s(plan.hand_noise),
-                ]);
-            }
-            let name = if baseline { "baseline" } else { "collect" };
-            let v = r.stage(&format!("{name}-{task}"), args, std::slice::from_ref(&out))?;
-            successes[i] = v["summary"]["successes"].as_u64().unwrap_or(0);
-        }
+        let successes = collection_stages(&mut r, &plan, &layout, task, &plan.human, "")?;
         let held_out = layout.held_out(task);
         r.stage(
             &format!("held-out-{task}"),
@@ -418,7 +327,9 @@ pub fn run<T: nestdex_copilot::Tasks>(
         }
     }
 
-    // 7. The experiments that run trials of their own, then the report.
+    // 7. Q1's sweep over the simulated person, the experiments that run trials of their own,
+    // then the report.
+    q1_sweep_stages(&mut r, &plan, &layout)?;
     let run_dir = path_str(&a.out);
     r.stage(
         "experiment-q4",
@@ -432,6 +343,13 @@ pub fn run<T: nestdex_copilot::Tasks>(
         ],
         &[layout.experiment("q4")],
     )?;
+    if plan.q1_sweep.len() > 1 {
+        r.stage(
+            "experiment-q1-sweep",
+            vec![s("experiment"), s("q1-sweep"), s("--run"), run_dir.clone()],
+            &[layout.experiment("q1-sweep")],
+        )?;
+    }
     r.stage(
         "experiment-q5",
         vec![s("experiment"), s("q5"), s("--run"), run_dir.clone()],
@@ -479,6 +397,159 @@ pub fn run<T: nestdex_copilot::Tasks>(
             .map_err(|e| Error::Failed(format!("the report stage's result: {e}")))?,
         report_text: report.text,
     })
+}
+
+/// A command-line value.
+fn on_off(v: bool) -> String {
+    if v { "on" } else { "off" }.to_string()
+}
+
+/// The human-model flags of `skill-demos` and `collect --hand operator`.
+fn human_args(human: &OperatorModel) -> [String; 4] {
+    [
+        s("--hand-noise"),
+        s(human.hand_noise),
+        s("--contact-cue"),
+        on_off(human.contact_cue),
+    ]
+}
+
+/// Stages 1–2 into `layout`: each skill's demonstrations by the simulated person `human` and
+/// its inner policy (and, when `q4_horizon`, the grasp policy at Q4's short horizon), then the
+/// skills manifest. Stage names start with `prefix`.
+fn skills_stages(
+    r: &mut Runner<'_>,
+    plan: &Plan,
+    layout: &Layout,
+    human: &OperatorModel,
+    prefix: &str,
+    q4_horizon: bool,
+) -> Result<()> {
+    let seed = s(plan.seed);
+    let mut manifest = Vec::new();
+    for skill in &plan.skills {
+        let demos = layout.demos(skill);
+        let mut args = vec![
+            s("skill-demos"),
+            s("--skill"),
+            s(skill),
+            s("--demos"),
+            s(plan.demos),
+            s("--seed"),
+            seed.clone(),
+            s("--out"),
+            path_str(&demos),
+        ];
+        args.extend(human_args(human));
+        r.stage(
+            &format!("{prefix}skill-demos-{skill}"),
+            args,
+            std::slice::from_ref(&demos),
+        )?;
+        let (preset, steps, h, hh) = &plan.inner;
+        let train_inner = |out: &PathBuf, history: usize, horizon: usize| {
+            vec![
+                s("train-inner"),
+                s("--dataset"),
+                path_str(&demos),
+                s("--skill"),
+                s(skill),
+                s("--out"),
+                path_str(out),
+                s("--preset"),
+                s(preset),
+                s("--steps"),
+                s(steps),
+                s("--history"),
+                s(history),
+                s("--horizon"),
+                s(horizon),
+                s("--seed"),
+                seed.clone(),
+            ]
+        };
+        let inner = layout.inner(skill);
+        r.stage(
+            &format!("{prefix}train-inner-{skill}"),
+            train_inner(&inner, *h, *hh),
+            std::slice::from_ref(&inner),
+        )?;
+        // Q4 compares the grasp policy's ensembling at the plan's horizon and a short one.
+        let short = crate::layout::Q4_SHORT_HORIZON;
+        if q4_horizon && skill == "grasp" && (*h, *hh) != (short, short) {
+            let inner_short = layout.inner_at(skill, short);
+            r.stage(
+                &format!("{prefix}train-inner-{skill}-h{short}"),
+                train_inner(&inner_short, short, short),
+                std::slice::from_ref(&inner_short),
+            )?;
+        }
+        manifest.push(json!({
+            "name": skill,
+            "description": skill_description(skill),
+            // Relative to the manifest (the run directory can be moved).
+            "checkpoint": format!("policies/inner/{skill}"),
+        }));
+    }
+    write_json(&layout.skills(), &json!({ "skills": manifest }))
+}
+
+/// Q1's two collections of `task` into `layout` (the copilot with `layout`'s skills, and the
+/// direct-retargeting baseline with the simulated person `human`); returns their successes.
+fn collection_stages(
+    r: &mut Runner<'_>,
+    plan: &Plan,
+    layout: &Layout,
+    task: &str,
+    human: &OperatorModel,
+    prefix: &str,
+) -> Result<[u64; 2]> {
+    let mut successes = [0u64; 2];
+    for (i, baseline) in [false, true].into_iter().enumerate() {
+        let out = layout.collection(task, baseline);
+        let mut args = vec![
+            s("collect"),
+            s("--task"),
+            s(task),
+            s("--skills"),
+            path_str(&layout.skills()),
+            s("--until"),
+            s(plan.successes),
+            s("--episodes"),
+            s(plan.attempts),
+            s("--seed"),
+            s(plan.seed),
+            s("--out"),
+            path_str(&out),
+        ];
+        if baseline {
+            args.extend([s("--hand"), s("operator")]);
+            args.extend(human_args(human));
+        }
+        let name = if baseline { "baseline" } else { "collect" };
+        let v = r.stage(
+            &format!("{prefix}{name}-{task}"),
+            args,
+            std::slice::from_ref(&out),
+        )?;
+        successes[i] = v["summary"]["successes"].as_u64().unwrap_or(0);
+    }
+    Ok(successes)
+}
+
+/// Q1's sweep: for each of the plan's human models but its own (whose cell is the main run's),
+/// the skill demonstrations and inner policies made again with that person and both
+/// collections of every task, in [`Layout::q1_cell`].
+fn q1_sweep_stages(r: &mut Runner<'_>, plan: &Plan, layout: &Layout) -> Result<()> {
+    for human in plan.q1_sweep.iter().filter(|h| **h != plan.human) {
+        let cell = layout.q1_cell(human);
+        let prefix = format!("q1-{}-", crate::layout::q1_cell_name(human));
+        skills_stages(r, plan, &cell, human, &prefix, false)?;
+        for task in &plan.tasks {
+            collection_stages(r, plan, &cell, task, human, &prefix)?;
+        }
+    }
+    Ok(())
 }
 
 /// One stage's wall time in this invocation.

@@ -10,6 +10,7 @@ use nestdex_kinematics::robots;
 use serde::Serialize;
 
 use crate::demos::{DemoError, HAND_DOF, SkillDemo, SkillDemoConfig, skill_demo};
+use crate::hand_model::HumanModel;
 use crate::human::HumanSkill;
 use crate::objects::ObjectKind;
 
@@ -26,6 +27,8 @@ pub struct SkillDemosSpec {
     pub seed: u64,
     /// The dataset directory to create (it must not hold a dataset yet).
     pub out: PathBuf,
+    /// The demonstrator's hand (contact cue, reaction time, finger wander).
+    pub human: HumanModel,
 }
 
 /// Metadata key of an episode's skill (what `train-inner --skill` selects on).
@@ -154,6 +157,7 @@ pub fn write_skill_demos(
     let mut config = SkillDemoConfig::new(skill, objects.clone());
     config.demos = a.demos;
     config.seed = a.seed;
+    config.human = a.human;
     config.validate()?;
 
     let hand_joints: Vec<String> = robots::hand().dof_names().map(str::to_string).collect();
@@ -175,7 +179,7 @@ pub fn write_skill_demos(
             "size_variation": config.size_variation,
             "hold_s": config.hold_s,
             "squeeze": config.squeeze,
-            "contact_threshold_n": config.contact_threshold_n,
+            "human": config.human,
         }),
     );
     let dir = a.out.display().to_string();
@@ -287,6 +291,7 @@ mod tests {
             demos,
             seed: 4,
             out,
+            human: HumanModel::default(),
         }
     }
 

@@ -9,12 +9,15 @@
 //!
 //! # The demonstrator
 //!
-//! A human stops closing a finger once it meets the object and squeezes by an object-dependent
-//! amount. Each finger's closure follows the human pace `timing.closure(t)` until that finger of
-//! the robot hand touches the object (its normal force [`World::finger_force`] exceeds
-//! [`SkillDemoConfig::contact_threshold_n`]); from then on it keeps following the pace but never
-//! goes past the closure it had at first contact plus the object's [`Squeeze`] margin. The other
-//! fingers keep closing. The margins are gentle for the fragile paper cup (crushed above 9 N of
+//! A human stops closing a finger once they see it meet the object and squeezes by an
+//! object-dependent amount. The demonstrator is the project's one model of a person's hand
+//! ([`crate::hand_model`], [`SkillDemoConfig::human`]), the same the direct-retargeting operator
+//! of [`crate::teleop`] uses: each finger's intended closure follows the human pace
+//! `timing.closure(t)`; once the person sees that finger of the robot hand touch the object (its
+//! normal force [`World::finger_force`] above [`HumanModel::contact_threshold_n`], seen one
+//! reaction time later), it goes no further than the closure it had at the touch plus the
+//! object's [`Squeeze`] margin; every finger's closure wanders by the model's hand noise. The
+//! other fingers keep closing. The margins are gentle for the fragile paper cup (crushed above 9 N of
 //! total normal force) and firm for the heavy bottle, so it stays in the hand when lifted.
 //!
 //! # Squeeze margins ([`Squeeze::default`])
@@ -22,6 +25,8 @@
 //! In closure units (0 open … 1 the skill's fully closed pose). Measured over 20 grasp demos per
 //! object (seed 0, default jitter and size variation; total normal force at the end of the demo,
 //! then an 8 cm lift held for 6 s):
+//!
+//! Measured with an immediate, noise-free demonstrator (reaction time 0, hand noise 0):
 //!
 //! | object | margin | why | final force | lifted |
 //! |---|---:|---|---:|---:|
@@ -37,7 +42,7 @@
 //! # One control step (100 Hz)
 //!
 //! 1. read the hand ([`World::read_hand`]) and record q, effort and the time;
-//! 2. per-finger closure (above) → [`HumanSkill::pose`] → [`HumanTiming::apply_tremor`] →
+//! 2. per-finger closure ([`HandController::step`], above) → [`HumanSkill::pose`] → [`HumanTiming::apply_tremor`] →
 //!    [`HumanHand::landmarks`] (already in the retargeter's hand frame);
 //! 3. retarget with [`VectorRetargeter::solve`], warm-started from (and smoothed towards) the
 //!    previous solution, with α = 1.05 / size, the per-demonstrator calibration that makes
@@ -66,6 +71,7 @@ use nestdex_retarget::landmarks::key_vectors;
 use nestdex_retarget::{RetargetConfig, VectorRetargeter};
 use serde::{Deserialize, Serialize};
 
+use crate::hand_model::{HandController, HumanModel};
 use crate::human::{HumanHand, HumanSkill, HumanTiming};
 use crate::objects::ObjectKind;
 use crate::rng::Rng;
@@ -170,15 +176,16 @@ pub struct SkillDemoConfig {
     pub hold_s: f64,
     /// Per-object squeeze margins.
     pub squeeze: Squeeze,
-    /// A finger touches the object once its normal force exceeds this (N).
-    pub contact_threshold_n: f64,
+    /// The demonstrator's hand: contact cue, reaction time, finger wander (the contact
+    /// threshold also decides [`SkillDemo::contact_s`]).
+    pub human: HumanModel,
     /// The simulated world's settings (its rate is the recording rate).
     pub world: WorldConfig,
 }
 
 impl SkillDemoConfig {
     /// `skill` on `objects` with the defaults: 10 demos, seed 0, 1 cm jitter, ±5 % object size,
-    /// 1 s hold, [`Squeeze::default`], 0.2 N contact threshold, [`WorldConfig::default`].
+    /// 1 s hold, [`Squeeze::default`], [`HumanModel::default`], [`WorldConfig::default`].
     pub fn new(skill: HumanSkill, objects: Vec<ObjectKind>) -> Self {
         SkillDemoConfig {
             skill,
@@ -189,7 +196,7 @@ impl SkillDemoConfig {
             size_variation: 0.05,
             hold_s: 1.0,
             squeeze: Squeeze::default(),
-            contact_threshold_n: 0.2,
+            human: HumanModel::default(),
             world: WorldConfig::default(),
         }
     }
@@ -211,7 +218,6 @@ impl SkillDemoConfig {
             ("jitter_m", self.jitter_m),
             ("size_variation", self.size_variation),
             ("hold_s", self.hold_s),
-            ("contact_threshold_n", self.contact_threshold_n),
             ("squeeze.scallion", self.squeeze.scallion),
             ("squeeze.bottle", self.squeeze.bottle),
             ("squeeze.radish", self.squeeze.radish),
@@ -221,6 +227,9 @@ impl SkillDemoConfig {
                 return Err(bad(what, v));
             }
         }
+        self.human
+            .validate()
+            .map_err(|e| DemoError::Config(e.to_string()))?;
         if self.size_variation >= 0.5 {
             return Err(DemoError::Config(format!(
                 "size_variation must be below 0.5, got {}",
@@ -384,8 +393,8 @@ pub fn skill_demo_with_world(config: &SkillDemoConfig, index: usize) -> Result<(
         crushed: false,
         mean_retarget_error: 0.0,
     };
-    // Per-finger closure cap: none until the finger touches, then contact closure + margin.
-    let mut cap = [f64::INFINITY; 5];
+    let mut hand = HandController::new(&config.human, margin, rate, world_seed)
+        .map_err(|e| setup(e.to_string()))?;
     let (mut q, mut e) = ([0.0; HAND_DOF], [0.0; HAND_DOF]);
     for step in 0..steps {
         let fail = |message: String| DemoError::Step {
@@ -399,19 +408,15 @@ pub fn skill_demo_with_world(config: &SkillDemoConfig, index: usize) -> Result<(
         demo.q.push(q);
         demo.effort.push(e);
 
-        let pace = timing.closure(t);
-        let mut closure = [0.0; 5];
-        for f in 0..5 {
-            // The closure it had reached before this step (when it met the object).
-            let previous = demo.closure.last().map_or(0.0, |c: &[f64; 5]| c[f]);
-            let touching = world.finger_force(0, f) > config.contact_threshold_n;
-            if touching && demo.contact_s[f].is_none() {
+        let mut touching = [false; 5];
+        for (f, touch) in touching.iter_mut().enumerate() {
+            *touch = world.finger_force(0, f) > config.human.contact_threshold_n;
+            if *touch && demo.contact_s[f].is_none() {
                 demo.contact_s[f] = Some(t);
                 demo.contact[f] = true;
-                cap[f] = cap[f].min((previous + margin).min(1.0));
             }
-            closure[f] = pace[f].min(cap[f]);
         }
+        let closure = hand.step(timing.closure(t), touching);
         demo.closure.push(closure);
 
         let pose = timing.apply_tremor(&config.skill.pose(closure), t);

@@ -504,6 +504,15 @@ impl Tremor {
         self.joints.map(|c| c.at(t))
     }
 
+    /// `pose` with the joint-angle offsets at time `t` added.
+    pub fn apply(&self, pose: &HandPose, t: f64) -> HandPose {
+        let mut a = pose.to_array();
+        for (v, o) in a.iter_mut().zip(self.joint_offsets(t)) {
+            *v += o;
+        }
+        HandPose::from_array(&a)
+    }
+
     /// Wrist displacement at time `t` (m).
     pub fn wrist_offset(&self, t: f64) -> Vector3<f64> {
         Vector3::new(
@@ -612,11 +621,7 @@ impl HumanTiming {
 
     /// `pose` with the tremor's joint offsets at time `t` added.
     pub fn apply_tremor(&self, pose: &HandPose, t: f64) -> HandPose {
-        let mut a = pose.to_array();
-        for (v, o) in a.iter_mut().zip(self.tremor.joint_offsets(t)) {
-            *v += o;
-        }
-        HandPose::from_array(&a)
+        self.tremor.apply(pose, t)
     }
 
     /// The demonstrator's pose of `skill` at time `t` when nothing stops the fingers: the

@@ -19,6 +19,8 @@
 //!   shared [`world::World`];
 //! * [`scene`]: grasp poses, inverse kinematics placement ([`ik`]), ready-made scenes;
 //! * [`human`]: a parametric human hand for synthetic skill demonstrations;
+//! * [`hand_model`]: one model of the person's hand (contact cue after a reaction time, finger
+//!   wander) for both the skill demonstrator and the direct-retargeting operator;
 //! * [`demos`]: the synthetic hand-skill demonstrations D_in (a contact-aware human demonstrator
 //!   retargeted onto the simulated hand; its measured positions and efforts recorded);
 //! * [`operator`]: the scripted operator (leader-arm waypoints by IK, clutch profiles with
@@ -58,6 +60,7 @@ pub mod demos;
 pub mod devices;
 pub mod geometry;
 pub mod hand;
+pub mod hand_model;
 pub mod human;
 pub mod ik;
 pub mod objects;

@@ -22,9 +22,6 @@ pub struct OperatorStyle {
     /// Probability that a clutch ramp partly reverses (back by 15–30 % of its travel) before
     /// going on.
     pub reversal_probability: f64,
-    /// Operator hand noise: the standard deviation (as a fraction of each joint's closure) of
-    /// the operator's own finger posture, for the direct-teleoperation baseline.
-    pub hand_noise: f64,
 }
 
 impl Default for OperatorStyle {
@@ -34,7 +31,6 @@ impl Default for OperatorStyle {
             position_noise_m: 0.002,
             hesitation_probability: 0.3,
             reversal_probability: 0.2,
-            hand_noise: 0.1,
         }
     }
 }
@@ -47,7 +43,6 @@ impl OperatorStyle {
             position_noise_m: 0.0,
             hesitation_probability: 0.0,
             reversal_probability: 0.0,
-            hand_noise: 0.0,
         }
     }
 }

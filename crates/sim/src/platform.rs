@@ -4,7 +4,7 @@
 //! success check ([`Judge`]) is the [`TaskJudge`], with its [`Diagnosis`] of every episode.
 //!
 //! ```
-//! use nestdex_copilot::{OperatorHands, Platform, TaskJudge, Tasks};
+//! use nestdex_copilot::{OperatorHands, OperatorModel, Platform, TaskJudge, Tasks};
 //! use nestdex_hardware::DeviceFactory;
 //! use nestdex_sim::platform::SimPlatform;
 //!
@@ -24,7 +24,7 @@
 use std::sync::{Arc, Mutex};
 
 use nestdex_copilot::collect::{Diagnosis as RunDiagnosis, Measure};
-use nestdex_copilot::{OperatorHands, Platform, TaskJudge, Tasks};
+use nestdex_copilot::{OperatorHands, OperatorModel, Platform, TaskJudge, Tasks};
 use nestdex_data::{CameraDescription, DatasetDescription, PairDescription};
 use nestdex_hardware::stub::{ScriptedClutch, ScriptedLeader};
 use nestdex_hardware::{DeviceFactory, OperatorPairs, PairDevices, RobotPair, RobotPairs};
@@ -32,9 +32,10 @@ use nestdex_kinematics::robots;
 
 use crate::camera::CameraConfig;
 use crate::devices::{SharedWorld, SimArm, SimCamera, SimHand};
+use crate::hand_model::HumanModel;
 use crate::operator::{OperatorScript, OperatorStyle};
 use crate::tasks::{Diagnosis, Judge, ScenePerturbation, TaskInstance, TaskKind};
-use crate::teleop::RetargetedOperators;
+use crate::teleop::{CurrentWorld, RetargetedOperators};
 use crate::world::WorldConfig;
 
 /// A task name the simulator does not know.
@@ -54,6 +55,7 @@ pub struct SimPlatform {
     scene_seeds: Vec<u64>,
     style: OperatorStyle,
     world: Option<SharedWorld>,
+    current: CurrentWorld,
     judge: Option<Judge>,
     perturb: ScenePerturbation,
     scene_state: Option<Vec<f64>>,
@@ -72,6 +74,7 @@ impl SimPlatform {
             scene_seeds: Vec::new(),
             style: OperatorStyle::default(),
             world: None,
+            current: CurrentWorld::default(),
             judge: None,
             perturb: ScenePerturbation::default(),
             scene_state: None,
@@ -138,6 +141,9 @@ impl SimPlatform {
         );
         let world = Arc::new(Mutex::new(instance.world));
         self.world = Some(world.clone());
+        if let Ok(mut current) = self.current.lock() {
+            *current = Some(world.clone());
+        }
         (world, instance.scripts)
     }
 }
@@ -273,8 +279,24 @@ impl Platform for SimPlatform {
         }
     }
 
-    fn operator_hands(&self, hand_noise: f64) -> Option<Box<dyn OperatorHands>> {
-        Some(Box::new(RetargetedOperators { noise: hand_noise }))
+    /// The retargeted operator of [`crate::teleop`] with the simulator's [`HumanModel`] (its
+    /// reaction time and contact threshold at their defaults, `model`'s noise and cue), seeing
+    /// the contacts of the episode the platform draws next.
+    fn operator_hands(&self, model: &OperatorModel) -> Option<Box<dyn OperatorHands>> {
+        Some(Box::new(RetargetedOperators {
+            model: human_model(model),
+            world: self.current.clone(),
+        }))
+    }
+}
+
+/// The simulator's [`HumanModel`] for a collection's [`OperatorModel`]: its hand noise and
+/// contact cue, the reaction time and contact threshold at their defaults.
+pub fn human_model(model: &OperatorModel) -> HumanModel {
+    HumanModel {
+        hand_noise: model.hand_noise,
+        contact_cue: model.contact_cue,
+        ..HumanModel::default()
     }
 }
 

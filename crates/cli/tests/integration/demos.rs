@@ -39,7 +39,9 @@ fn skill_demos_writes_a_grasp_dataset_of_measured_positions_and_efforts() {
     assert_eq!(v["demos"], 4);
     assert_eq!(v["skill"], "grasp");
     assert_eq!(v["out"], o);
-    assert_eq!(v["crushed"], 0);
+    // The default simulated person reacts to contact after 150–250 ms: the paper cup (demo 3
+    // of the four objects in turn) does not survive the overshoot (docs/simulator.md).
+    assert_eq!(v["crushed"], 1, "{v}");
     assert_eq!(v["objects"].as_array().unwrap().len(), 4);
     let mean = v["mean_length"].as_f64().unwrap();
     assert!((230.0..=340.0).contains(&mean), "{v}");
@@ -88,9 +90,14 @@ fn skill_demos_writes_a_grasp_dataset_of_measured_positions_and_efforts() {
             }
         }
         assert!(p.hand_effort.as_slice().iter().all(|e| e.is_finite()));
-        // The hand closed on the object: effort well above free motion at the end.
+        // The hand closed on the object: effort well above free motion at the end (a crushed
+        // cup no longer resists).
         let effort = |r: usize| p.hand_effort.row(r).iter().map(|e| e.abs()).sum::<f64>();
-        assert!(effort(t - 1) > 2.0 * effort(2), "{i} ({object})");
+        let crushed = ep.metadata.get("crushed").map(String::as_str) == Some("true");
+        assert_eq!(crushed, object == "cup", "{i} ({object})");
+        if !crushed {
+            assert!(effort(t - 1) > 2.0 * effort(2), "{i} ({object})");
+        }
     }
     assert!((total as f64 / 4.0 - mean).abs() < 1e-9);
 

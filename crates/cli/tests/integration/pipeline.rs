@@ -86,6 +86,38 @@ fn quick_pipeline_runs_end_to_end_and_resumes() {
         (num(&c["time_per_success_s"]) - total / ok as f64).abs() < 1e-9,
         "{c}"
     );
+    // Q1's sweep: the main run's cell is Q1 itself; the other cell made its own skill demos
+    // with its person (recorded in the dataset) and collected with both methods.
+    let cells = r["q1-sweep"]["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 2, "{cells:?}");
+    assert_eq!(cells[0]["main_run"], true);
+    assert_eq!(cells[0]["tasks"][0], *q1);
+    assert_eq!(cells[1]["main_run"], false);
+    assert_eq!(cells[1]["human"]["hand_noise"], 0.1);
+    assert_eq!(cells[1]["human"]["contact_cue"], false);
+    let other = &cells[1]["tasks"][0];
+    for method in ["copilot", "baseline"] {
+        let trials = other[method]["trials"].as_u64().unwrap();
+        assert!((3..=6).contains(&trials), "{other}");
+    }
+    let cell = root.join("q1-sweep/noise-0.10-cue-off");
+    let demos = Dataset::open(cell.join("datasets/skill-demos/grasp")).unwrap();
+    let person = &demos.description().meta["generator"]["human"];
+    assert_eq!(person["hand_noise"], 0.1, "{person}");
+    assert_eq!(person["contact_cue"], false, "{person}");
+    let baseline = Dataset::open(cell.join("datasets/bottle-grasp/baseline")).unwrap();
+    assert_eq!(
+        baseline.len() as u64,
+        other["baseline"]["trials"].as_u64().unwrap()
+    );
+    assert!(
+        root.join("experiments/q1-sweep/success-bottle-grasp.png")
+            .exists()
+    );
+    assert!(
+        report.contains("## Q1 over the simulated person"),
+        "{report}"
+    );
     // Q2/Q3: three rows, the first two with two rollouts each.
     let rows = &r["q2q3"]["tasks"][0]["rows"];
     assert_eq!(rows[0]["rollouts"], 2, "{rows}");

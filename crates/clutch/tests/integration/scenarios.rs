@@ -224,3 +224,77 @@ fn construction_checks_the_skills() {
     cfg2.deadband = 1.5;
     assert!(ClutchExecutor::new(cfg2, vec![mk(2, 3)], SkillId(0)).is_err());
 }
+
+/// A live source: every query returns (index, query count) in each row.
+struct LiveSource {
+    queries: usize,
+    live: bool,
+}
+
+impl ChunkPolicy for LiveSource {
+    fn horizon(&self) -> usize {
+        3
+    }
+    fn action_dim(&self) -> usize {
+        2
+    }
+    fn predict(
+        &mut self,
+        obs: &Observation<'_>,
+        out: &mut ActionChunk,
+    ) -> nestdex_core::Result<()> {
+        self.queries += 1;
+        for r in 0..3 {
+            out.row_mut(r)
+                .copy_from_slice(&[obs.index.get() as f64, self.queries as f64]);
+        }
+        Ok(())
+    }
+    fn live(&self) -> bool {
+        self.live
+    }
+}
+
+#[test]
+fn a_live_source_is_requeried_while_the_index_holds_or_reverses() {
+    let run = |live: bool| {
+        let slot = SkillSlot {
+            spec: spec("op", 2, 11, 1, 3, 0.0),
+            policy: LiveSource { queries: 0, live },
+            ensembler: FirstAction::new(3, 2).unwrap(),
+        };
+        let cfg = ExecutorConfig::new(ClutchMap::new(0.0, 1.0).unwrap());
+        let mut ex = ClutchExecutor::new(cfg, vec![slot], SkillId(0)).unwrap();
+        // Start-up, 3 forward steps, 3 holds, 1 backward step.
+        let profile = [0.0, 0.1, 0.2, 0.3, 0.3, 0.3, 0.3, 0.2];
+        profile
+            .iter()
+            .map(|&c| {
+                let s = ex.step(ClutchReading(c), &[0.0, 0.0], &[0.0, 0.0]).unwrap();
+                (s.index.get(), s.event, s.command.to_vec())
+            })
+            .collect::<Vec<_>>()
+    };
+    let live = run(true);
+    let fixed = run(false);
+    let events: Vec<Event> = live.iter().map(|t| t.1).collect();
+    assert_eq!(events, fixed.iter().map(|t| t.1).collect::<Vec<_>>());
+    assert_eq!(&events[4..7], &[Event::Hold; 3]);
+    assert_eq!(events[7], Event::Backward);
+    // Learned-policy semantics: the holds re-send the buffer row, the reversal the row before.
+    assert_eq!(fixed[4].2, fixed[3].2);
+    assert_eq!(fixed[6].2, fixed[3].2);
+    assert_eq!(fixed[7].2, fixed[2].2);
+    // A live source: one query per cycle (start-up cycle included), each cycle's command its
+    // newest chunk's first row made at the current index.
+    for (cycle, (index, _, command)) in live.iter().enumerate() {
+        assert_eq!(command[1], (cycle + 1) as f64, "cycle {cycle}");
+        let made_at = if matches!(events[cycle], Event::Forward) {
+            index - 1
+        } else {
+            *index
+        };
+        assert_eq!(command[0], made_at as f64, "cycle {cycle}");
+    }
+    assert_eq!(live[7].0, 2);
+}

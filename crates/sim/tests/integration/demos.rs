@@ -7,6 +7,7 @@ use nestdex_sim::demos::{
     DemoError, HAND_DOF, MAX_HUMAN_SIZE, MIN_HUMAN_SIZE, SkillDemo, SkillDemoConfig, Squeeze,
     skill_demo, skill_demo_with_world, skill_demos,
 };
+use nestdex_sim::hand_model::HumanModel;
 use nestdex_sim::human::HumanSkill;
 use nestdex_sim::objects::ObjectKind;
 use nestdex_sim::scene::{arm_base, arm_for, palm_ik};
@@ -46,11 +47,49 @@ fn mean_effort(d: &SkillDemo, range: std::ops::Range<usize>) -> f64 {
     range.map(|t| d.total_effort(t)).sum::<f64>() / n
 }
 
+/// The grasp set with the noise-free, instantly reacting demonstrator (the rule the squeeze
+/// margins were measured with; the default human model is tested below).
 fn grasp_config(demos: usize, seed: u64) -> SkillDemoConfig {
     let mut c = SkillDemoConfig::grasp();
     c.demos = demos;
     c.seed = seed;
+    c.human = HumanModel::immediate();
     c
+}
+
+#[test]
+fn the_demonstrator_caps_a_finger_one_reaction_time_after_it_touched() {
+    let mut config = grasp_config(4, 3);
+    config.human = HumanModel {
+        hand_noise: 0.0,
+        reaction_s: [0.2, 0.2],
+        ..HumanModel::default()
+    };
+    let mut overshoots = 0;
+    for i in 0..4 {
+        let d = skill_demo(&config, i).unwrap();
+        let margin = config.squeeze.margin(d.object);
+        // The demo starts at motion onset: its step k is the generator's step k + onset.
+        for f in 0..5 {
+            let Some(tc) = d.contact_s[f] else { continue };
+            let k = (tc * 100.0).round() as usize;
+            let at_contact = if k == 0 { 0.0 } else { d.closure[k - 1][f] };
+            // Seen 20 steps later: from then on never past the touch + margin.
+            let after = d.closure[(k + 20).min(d.len())..].iter().map(|c| c[f]);
+            let most = after.fold(0.0, f64::max);
+            assert!(
+                most <= at_contact + margin + 1e-12,
+                "{most} vs {at_contact}"
+            );
+            // During the reaction time the finger followed the pace past that.
+            let during = d.closure[k..(k + 20).min(d.len())].iter().map(|c| c[f]);
+            overshoots += usize::from(during.fold(0.0, f64::max) > at_contact + margin);
+        }
+    }
+    assert!(
+        overshoots >= 5,
+        "{overshoots} fingers overshot while the person reacted"
+    );
 }
 
 #[test]
@@ -260,9 +299,15 @@ fn demonstrator_hand_sizes_and_objects_spread_over_the_set() {
 #[test]
 #[ignore = "a report (about 10 s in a test build), not a check"]
 fn report_forces_and_lift_per_object() {
+    // NESTDEX_HUMAN=immediate: the noise-free, instantly reacting demonstrator the margins
+    // were measured with; otherwise the default human model.
+    let immediate = std::env::var("NESTDEX_HUMAN").is_ok_and(|v| v == "immediate");
     for kind in ObjectKind::ALL {
         let mut config = SkillDemoConfig::new(HumanSkill::Grasp, vec![kind]);
         config.demos = 20;
+        if immediate {
+            config.human = HumanModel::immediate();
+        }
         let (mut fin, mut peak, mut ratio) = (Vec::new(), Vec::new(), Vec::new());
         let (mut held, mut crushed, mut slip) = (0, 0, 0.0_f64);
         let mut touched = [0; 5];
@@ -335,8 +380,9 @@ fn without_contact_awareness_the_cup_is_crushed() {
     // The same cup demo with a demonstrator who never notices contact closes fully.
     let mut config = SkillDemoConfig::new(HumanSkill::Grasp, vec![ObjectKind::Cup]);
     config.hold_s = 0.5;
+    config.human = HumanModel::immediate();
     let gentle = skill_demo(&config, 0).unwrap();
-    config.contact_threshold_n = 1e9;
+    config.human.contact_cue = false;
     let blind = skill_demo(&config, 0).unwrap();
     eprintln!(
         "cup peak force: contact-aware {:.2} N, blind {:.2} N",
@@ -344,9 +390,10 @@ fn without_contact_awareness_the_cup_is_crushed() {
     );
     assert!(!gentle.crushed && gentle.peak_force < 8.0);
     assert!(blind.crushed && blind.peak_force > 9.0);
-    assert!(blind.contact.iter().all(|c| !c));
+    // It touched the cup (the record says so) but did not see it.
+    assert!(blind.contact.iter().filter(|c| **c).count() >= 3);
     // A firmer squeeze presses harder.
-    config.contact_threshold_n = 0.2;
+    config.human.contact_cue = true;
     config.squeeze = Squeeze {
         cup: 0.03,
         ..Squeeze::default()

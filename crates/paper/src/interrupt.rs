@@ -1,8 +1,10 @@
-//! Ctrl-C (SIGINT) and SIGTERM: the first asks the running loop to stop cleanly — an episode
+//! Ctrl-C (SIGINT) and SIGTERM for a process that runs NestDex's loops (the `nestdex`
+//! command, or a team's own binary): after [`install`], the first asks the running loop to
+//! stop cleanly through [`stop_flag`] — an episode
 //! ends at its current step with the last safe commands sent and is saved with a stop event
 //! and the `interrupted` outcome; training saves its checkpoint at the current step — after
-//! which the command prints its summary and exits 130 (SIGINT) or 143 (SIGTERM). A second
-//! signal exits at once.
+//! which the command prints its summary and exits with [`exit_code`]: 130 (SIGINT) or 143
+//! (SIGTERM). A second signal exits at once.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, OnceLock};
