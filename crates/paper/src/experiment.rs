@@ -1412,14 +1412,12 @@ pub fn q1_sweep<T: Tasks>(layout: &Layout, plan: &Plan, tasks: &T) -> Result<Sec
         )?;
     }
     if !written.is_empty() {
-        markdown.push_str(&format!(
-            "\nPlots: {}.\n",
-            written
-                .iter()
-                .map(|w| format!("`{w}`"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        ));
+        let plots: Vec<String> = plan
+            .tasks
+            .iter()
+            .map(|t| format!("`experiments/q1-sweep/success-{t}.png`"))
+            .collect();
+        markdown.push_str(&format!("\nPlots: {}.\n", plots.join(", ")));
     }
     Section { figures, markdown }.save(layout, "q1-sweep")
 }
