@@ -24,7 +24,8 @@
 //! * [`demos`]: the synthetic hand-skill demonstrations D_in (a contact-aware human demonstrator
 //!   retargeted onto the simulated hand; its measured positions and efforts recorded);
 //! * [`operator`]: the scripted operator (leader-arm waypoints by IK, clutch profiles with
-//!   hesitations and reversals, human-like variability);
+//!   hesitations and reversals, human-like variability); [`reactive`]: the same operator
+//!   re-grasping within an attempt when an object did not come up with the hand;
 //! * [`tasks`]: the tasks (bottle grasp, pick and place, a two-skill task, a bimanual lift), their
 //!   scenes and success checks;
 //! * [`platform`]: [`platform::SimPlatform`] (a task as a `nestdex_copilot::Platform`, with the
@@ -66,6 +67,7 @@ pub mod ik;
 pub mod objects;
 pub mod operator;
 pub mod platform;
+pub mod reactive;
 pub mod rng;
 pub mod scene;
 pub mod tasks;

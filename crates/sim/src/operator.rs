@@ -159,8 +159,24 @@ pub fn script(
     rng: &mut Rng,
     rate_hz: f64,
 ) -> OperatorScript {
+    script_from(ik, base, start, 0.0, segments, style, rng, rate_hz)
+}
+
+/// [`script`] from clutch value `clutch` instead of an open clutch (a script that takes over
+/// mid-episode, as a re-grasp does).
+#[allow(clippy::too_many_arguments)]
+pub fn script_from(
+    ik: &mut Ik,
+    base: &Pose,
+    start: &[f64],
+    clutch: f64,
+    segments: &[Segment],
+    style: &OperatorStyle,
+    rng: &mut Rng,
+    rate_hz: f64,
+) -> OperatorScript {
     let mut q = start.to_vec();
-    let mut c = 0.0;
+    let mut c = clutch;
     let mut out = OperatorScript {
         leader: Vec::new(),
         clutch: Vec::new(),

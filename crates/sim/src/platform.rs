@@ -26,7 +26,6 @@ use std::sync::{Arc, Mutex};
 use nestdex_copilot::collect::{Diagnosis as RunDiagnosis, Measure};
 use nestdex_copilot::{OperatorHands, OperatorModel, Platform, TaskJudge, Tasks};
 use nestdex_data::{CameraDescription, DatasetDescription, PairDescription};
-use nestdex_hardware::stub::{ScriptedClutch, ScriptedLeader};
 use nestdex_hardware::{DeviceFactory, OperatorPairs, PairDevices, RobotPair, RobotPairs};
 use nestdex_kinematics::robots;
 
@@ -34,6 +33,9 @@ use crate::camera::CameraConfig;
 use crate::devices::{SharedWorld, SimArm, SimCamera, SimHand};
 use crate::hand_model::HumanModel;
 use crate::operator::{OperatorScript, OperatorStyle};
+use crate::reactive::{ReactiveClutch, ReactiveLeader, ReactiveScript};
+use crate::scene::arm_base;
+use crate::tasks::OperatorPlan;
 use crate::tasks::{Diagnosis, Judge, ScenePerturbation, TaskInstance, TaskKind};
 use crate::teleop::{CurrentWorld, RetargetedOperators};
 use crate::world::WorldConfig;
@@ -118,7 +120,7 @@ impl SimPlatform {
         Some(judge.diagnose(&w, success))
     }
 
-    fn draw(&mut self, episode: u64) -> (SharedWorld, Vec<OperatorScript>) {
+    fn draw(&mut self, episode: u64) -> (SharedWorld, Vec<OperatorScript>, Vec<OperatorPlan>) {
         let instance = TaskInstance::perturbed(
             self.task,
             self.scene_seed(episode),
@@ -144,26 +146,49 @@ impl SimPlatform {
         if let Ok(mut current) = self.current.lock() {
             *current = Some(world.clone());
         }
-        (world, instance.scripts)
+        (world, instance.scripts, instance.plans)
     }
 }
 
 impl DeviceFactory for SimPlatform {
-    type Leader = ScriptedLeader;
-    type Clutch = ScriptedClutch;
+    type Leader = ReactiveLeader;
+    type Clutch = ReactiveClutch;
     type Arm = SimArm;
     type Hand = SimHand;
     type Camera = SimCamera;
     type Error = std::convert::Infallible;
 
     fn operator_episode(&mut self, episode: u64) -> Result<OperatorPairs<Self>, Self::Error> {
-        let (world, scripts) = self.draw(episode);
+        let (world, scripts, plans) = self.draw(episode);
+        let seed = self.scene_seed(episode);
+        let (style, max_steps) = (self.style, self.task.max_steps());
+        let dof = robots::arm().dof();
         Ok(scripts
             .into_iter()
+            .zip(&plans)
             .enumerate()
-            .map(|(k, s)| PairDevices {
-                leader: ScriptedLeader::new(s.leader),
-                clutch: ScriptedClutch::new(s.clutch),
+            .map(|(k, (s, plan))| {
+                // Multi-skill tasks do not re-grasp (see `reactive`).
+                let mut plan = plan.clone();
+                if self.task.skills().len() > 1 {
+                    plan.picks.clear();
+                }
+                let script = ReactiveScript::new(
+                    world.clone(),
+                    k,
+                    arm_base(k),
+                    s,
+                    &plan,
+                    style,
+                    seed.wrapping_add(k as u64),
+                    WorldConfig::default().rate_hz,
+                    max_steps,
+                );
+                (k, Arc::new(Mutex::new(script)))
+            })
+            .map(|(k, script)| PairDevices {
+                leader: ReactiveLeader::new(script.clone(), k, dof),
+                clutch: ReactiveClutch::new(script, k),
                 arm: SimArm::new(world.clone(), k),
                 hand: SimHand::new(world.clone(), k),
                 camera: SimCamera::new(world.clone(), k, CameraConfig::default()),
@@ -172,7 +197,7 @@ impl DeviceFactory for SimPlatform {
     }
 
     fn robot_episode(&mut self, episode: u64) -> Result<RobotPairs<Self>, Self::Error> {
-        let (world, scripts) = self.draw(episode);
+        let (world, scripts, _) = self.draw(episode);
         Ok((0..scripts.len())
             .map(|k| RobotPair {
                 arm: SimArm::new(world.clone(), k),

@@ -93,6 +93,27 @@ pub struct Stage {
     pub target: Option<usize>,
 }
 
+/// Where a pair's plan picks an object up: the operator checks after this lift that the object
+/// came up with the hand ([`crate::reactive`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pick {
+    /// Index of the plan's "lift" segment of this pick.
+    pub lift_segment: usize,
+    /// The object picked (index in the world).
+    pub object: usize,
+    /// How far the lift raises the palm (m).
+    pub lift_m: f64,
+}
+
+/// One pair's plan: the segments its script was made from and where it picks objects up.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OperatorPlan {
+    /// The segments, in order.
+    pub segments: Vec<Segment>,
+    /// The picks, in order.
+    pub picks: Vec<Pick>,
+}
+
 /// A drawn task: the world, the operator's scripts, the stages.
 pub struct TaskInstance {
     /// Which task.
@@ -101,6 +122,8 @@ pub struct TaskInstance {
     pub world: World,
     /// One script per pair.
     pub scripts: Vec<OperatorScript>,
+    /// One plan per pair (what each script was made from).
+    pub plans: Vec<OperatorPlan>,
     /// The stages, in order.
     pub stages: Vec<Stage>,
 }
@@ -116,7 +139,7 @@ fn object_at(kind: ObjectKind, rng: &mut Rng, x: f64, y: f64, jitter: f64) -> (O
 }
 
 /// Segments that pick `spec` at `pose`: approach, reach, close, settle, lift.
-fn pick(spec: &ObjectSpec, pose: &Pose, lift: f64) -> Vec<Segment> {
+pub(crate) fn pick(spec: &ObjectSpec, pose: &Pose, lift: f64) -> Vec<Segment> {
     let reach = grasp_pose(spec, pose, 0.0);
     let approach = grasp_pose(spec, pose, 0.06);
     let mut up = reach;
@@ -214,12 +237,23 @@ impl TaskInstance {
         let mut targets = Vec::new();
         let mut stages = Vec::new();
         let mut plans: Vec<Vec<Segment>> = vec![Vec::new(); kind.pairs()];
+        let mut picks: Vec<Vec<Pick>> = vec![Vec::new(); kind.pairs()];
+        // Picks `object` (its index in the world) for pair `k`: the plan's pick segments.
+        let mut pick_into =
+            |plan: &mut Vec<Segment>, k: usize, object: usize, segs: Vec<Segment>| {
+                plan.extend(segs);
+                picks[k].push(Pick {
+                    lift_segment: plan.len() - 1,
+                    object,
+                    lift_m: 0.10,
+                });
+            };
         let green = [60, 200, 90];
         let yellow = [230, 200, 60];
         match kind {
             TaskKind::BottleGrasp => {
                 let (spec, pose) = object_at(ObjectKind::Bottle, &mut rng, 0.40, 0.0, jitter);
-                plans[0] = pick(&spec, &pose, 0.10);
+                pick_into(&mut plans[0], 0, 0, pick(&spec, &pose, 0.10));
                 plans[0].push(Segment::new("hold", None, 1.0, 7.0));
                 objects.push(perturb.place(spec, pose));
                 stages.push(Stage {
@@ -232,7 +266,7 @@ impl TaskInstance {
             TaskKind::PickPlace => {
                 let (spec, pose) = object_at(ObjectKind::Radish, &mut rng, 0.40, -0.10, jitter);
                 let target = [0.42, 0.12];
-                plans[0] = pick(&spec, &pose, 0.10);
+                pick_into(&mut plans[0], 0, 0, pick(&spec, &pose, 0.10));
                 plans[0].extend(place(&spec, &pose, target, 0.10));
                 objects.push(perturb.place(spec, pose));
                 targets.push(Target {
@@ -251,9 +285,10 @@ impl TaskInstance {
                 let (radish, rp) = object_at(ObjectKind::Radish, &mut rng, 0.38, -0.12, jitter);
                 let (scallion, sp) = object_at(ObjectKind::Scallion, &mut rng, 0.44, 0.02, jitter);
                 let (ta, tb) = ([0.34, 0.16], [0.48, 0.20]);
-                let mut p = pick(&radish, &rp, 0.10);
+                let mut p = Vec::new();
+                pick_into(&mut p, 0, 0, pick(&radish, &rp, 0.10));
                 p.extend(place(&radish, &rp, ta, 0.10));
-                p.extend(pick(&scallion, &sp, 0.10));
+                pick_into(&mut p, 0, 1, pick(&scallion, &sp, 0.10));
                 p.extend(place(&scallion, &sp, tb, 0.10));
                 plans[0] = p;
                 objects.push(perturb.place(radish, rp));
@@ -285,7 +320,7 @@ impl TaskInstance {
                 for (k, plan) in plans.iter_mut().enumerate() {
                     let y = arm_base(k).pos.y;
                     let (spec, pose) = object_at(ObjectKind::Bottle, &mut rng, 0.40, y, jitter);
-                    *plan = pick(&spec, &pose, 0.10);
+                    pick_into(plan, k, k, pick(&spec, &pose, 0.10));
                     plan.push(Segment::new("hold", None, 1.0, 4.5));
                     objects.push(perturb.place(spec, pose));
                     stages.push(Stage {
@@ -320,10 +355,16 @@ impl TaskInstance {
             });
         }
         let world = World::new(config, pairs, objects, targets, seed);
+        let plans = plans
+            .into_iter()
+            .zip(picks)
+            .map(|(segments, picks)| OperatorPlan { segments, picks })
+            .collect();
         TaskInstance {
             kind,
             world,
             scripts,
+            plans,
             stages,
         }
     }
