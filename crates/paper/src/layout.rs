@@ -48,11 +48,14 @@ pub struct Plan {
     /// Adjudicated trials per Q4 condition.
     pub q4_trials: usize,
     /// The simulated person of both collection methods: the skill demonstrator and the
-    /// direct-retargeting operator (finger wander, contact cue).
+    /// direct-retargeting operator (finger wander, contact cue). (Plans written before it
+    /// existed read the default and are refused as other settings.)
+    #[serde(default)]
     pub human: OperatorModel,
     /// Q1's sweep over the simulated person: for each model but [`Plan::human`] (whose cell is
     /// the main run) the skill demonstrations and inner policies are made again with it and
     /// both methods collect every task.
+    #[serde(default)]
     pub q1_sweep: Vec<OperatorModel>,
 }
 
@@ -364,5 +367,32 @@ mod tests {
         let names: std::collections::BTreeSet<String> = cells.iter().map(q1_cell_name).collect();
         assert_eq!(names.len(), 8);
         assert_eq!(q1_cell_name(&cells[6]), "noise-0.05-cue-off");
+    }
+
+    #[test]
+    fn a_plan_written_before_the_sweep_reads_as_other_settings() {
+        struct Reach;
+        impl Tasks for Reach {
+            type Platform = nestdex_hardware::reach::StubReach;
+            type Error = std::convert::Infallible;
+            fn names(&self) -> Vec<String> {
+                vec!["reach".into()]
+            }
+            fn platform(
+                &self,
+                _: &str,
+                seed: u64,
+            ) -> std::result::Result<Self::Platform, Self::Error> {
+                Ok(crate::platforms::stub("reach", seed).unwrap())
+            }
+        }
+        let plan = Plan::new(false, false, 0, &Reach).unwrap();
+        let mut old = serde_json::to_value(&plan).unwrap();
+        let fields = old.as_object_mut().unwrap();
+        fields.remove("human");
+        fields.remove("q1_sweep");
+        let read: Plan = serde_json::from_value(old).unwrap();
+        assert!(read.q1_sweep.is_empty());
+        assert_ne!(read, plan);
     }
 }
