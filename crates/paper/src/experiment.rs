@@ -1368,7 +1368,7 @@ pub fn q1_sweep<T: Tasks>(layout: &Layout, plan: &Plan, tasks: &T) -> Result<Sec
     let dir = layout.experiment("q1-sweep");
     std::fs::create_dir_all(&dir)
         .map_err(|e| Error::Failed(format!("creating {}: {e}", dir.display())))?;
-    let mut written = Vec::new();
+    let (mut written, mut plots) = (Vec::new(), Vec::new());
     for task in &plan.tasks {
         let mut series = Vec::new();
         for cue in [true, false] {
@@ -1410,13 +1410,9 @@ pub fn q1_sweep<T: Tasks>(layout: &Layout, plan: &Plan, tasks: &T) -> Result<Sec
             vec![panel],
             &mut written,
         )?;
+        plots.push(format!("`experiments/q1-sweep/success-{task}.png`"));
     }
-    if !written.is_empty() {
-        let plots: Vec<String> = plan
-            .tasks
-            .iter()
-            .map(|t| format!("`experiments/q1-sweep/success-{t}.png`"))
-            .collect();
+    if !plots.is_empty() {
         markdown.push_str(&format!("\nPlots: {}.\n", plots.join(", ")));
     }
     Section { figures, markdown }.save(layout, "q1-sweep")

@@ -75,13 +75,24 @@ impl Handle {
                 kind: self.fault.kind.unwrap_or(ErrorKind::Timeout),
             });
         }
-        self.world.lock().map_err(|_| SimError {
-            device,
-            pair: self.pair,
-            message: "the simulation panicked".into(),
-            kind: ErrorKind::Disconnected,
-        })
+        lock_shared(&self.world, device, self.pair, "the simulation panicked")
     }
+}
+
+/// Locks state shared between a pair's devices; a poisoned lock (a panic while it was held) is
+/// device `device`'s disconnect, saying `what`.
+pub(crate) fn lock_shared<'a, T>(
+    m: &'a Mutex<T>,
+    device: &'static str,
+    pair: usize,
+    what: &str,
+) -> Result<MutexGuard<'a, T>, SimError> {
+    m.lock().map_err(|_| SimError {
+        device,
+        pair,
+        message: what.to_string(),
+        kind: ErrorKind::Disconnected,
+    })
 }
 
 fn check_command(

@@ -21,7 +21,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use nestdex_core::ClutchReading;
 use nestdex_hardware::{Clutch, ErrorKind, ErrorType, LeaderArm};
 
-use crate::devices::{SharedWorld, SimError};
+use crate::devices::{SharedWorld, SimError, lock_shared};
 use crate::geometry::Pose;
 use crate::ik::Ik;
 use crate::objects::ObjectSpec;
@@ -194,12 +194,12 @@ impl ReactiveScript {
     }
 
     fn lock(&self) -> Result<MutexGuard<'_, crate::world::World>, SimError> {
-        self.world.lock().map_err(|_| SimError {
-            device: "leader",
-            pair: self.pair,
-            message: "the simulated world is poisoned".into(),
-            kind: ErrorKind::Disconnected,
-        })
+        lock_shared(
+            &self.world,
+            "leader",
+            self.pair,
+            "the simulated world is poisoned",
+        )
     }
 }
 
@@ -207,12 +207,7 @@ impl ReactiveScript {
 pub type SharedScript = Arc<Mutex<ReactiveScript>>;
 
 fn locked(script: &SharedScript, pair: usize) -> Result<MutexGuard<'_, ReactiveScript>, SimError> {
-    script.lock().map_err(|_| SimError {
-        device: "leader",
-        pair,
-        message: "the operator's script is poisoned".into(),
-        kind: ErrorKind::Disconnected,
-    })
+    lock_shared(script, "leader", pair, "the operator's script is poisoned")
 }
 
 /// The leader arm of a [`ReactiveScript`].
