@@ -28,7 +28,8 @@ pub enum ExperimentCommand {
     Q4Perturbation(SweepArgs),
     /// Q5: one grasp policy on the four objects: distances between final commanded postures.
     Q5(RunArgs),
-    /// Q6: the prototype selector choosing skills in the two-stage and bimanual tasks.
+    /// Q6: skill selection and reuse, leave-one-task-out (the prototype selector beside the
+    /// scripted one and the majority floor).
     Q6(RunArgs),
     /// Why autonomy succeeds or fails: outer policies on their training scenes, at several step
     /// counts, loss curves, open-loop replay (merged into the report when present).

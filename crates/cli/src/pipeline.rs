@@ -19,7 +19,7 @@ pub struct PipelineArgs {
     /// Tiny sizes: a few minutes, for a first look and the tests.
     #[arg(long)]
     quick: bool,
-    /// Every task (bottle grasp, pick and place, two-stage, bimanual lift) and Q6.
+    /// Every task (bottle grasp, pick and place, two-stage, bimanual lift), and Q1's sweep on each.
     #[arg(long)]
     full: bool,
     /// Only these tasks (comma-separated) at the plan's sizes, each with its --full stages.

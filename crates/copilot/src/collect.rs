@@ -282,6 +282,12 @@ pub trait Tasks {
     fn names(&self) -> Vec<String>;
     /// The platform of task `task`, its scenes drawn from `seed`.
     fn platform(&self, task: &str, seed: u64) -> Result<Self::Platform, Self::Error>;
+    /// Tasks beyond [`Tasks::names`] that only experiments on skill selection run (for
+    /// example one whose stages return to an earlier skill); [`Tasks::platform`] knows them
+    /// too. Default: none.
+    fn selection_tasks(&self) -> Vec<String> {
+        Vec::new()
+    }
 }
 
 impl<T: Tasks + ?Sized> Tasks for &T {
@@ -292,6 +298,9 @@ impl<T: Tasks + ?Sized> Tasks for &T {
     }
     fn platform(&self, task: &str, seed: u64) -> Result<Self::Platform, Self::Error> {
         (**self).platform(task, seed)
+    }
+    fn selection_tasks(&self) -> Vec<String> {
+        (**self).selection_tasks()
     }
 }
 

@@ -15,7 +15,7 @@ use crate::rollout::RolloutOutcome;
 use nestdex_act::HeldOutLoss;
 use nestdex_clutch::{ClutchExecutor, ClutchMap, ExecutorConfig, ReplayPolicy, SkillSlot};
 use nestdex_copilot::{OperatorModel, Platform, Tasks};
-use nestdex_core::{Blocking, ChunkPolicy, ClutchReading, ImageView, SelectionService, SkillId};
+use nestdex_core::{Blocking, ChunkPolicy, ClutchReading, SelectionService, SkillId};
 use nestdex_data::{Dataset, Episode};
 use nestdex_ensemble::EnsembleMode;
 use nestdex_eval::online::{self, Comparison, Condition, JERK_WINDOWS, Trial, TrialSignals};
@@ -2057,7 +2057,154 @@ pub fn judge_selections(
         .collect()
 }
 
-/// Q6: the prototype selector choosing skills in the two-stage and bimanual tasks.
+/// Selections counted by true skill (row) and chosen skill (column).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(transparent)]
+pub struct Confusion {
+    /// `counts[truth][chosen]`.
+    pub counts: Vec<Vec<u64>>,
+}
+
+impl Confusion {
+    /// An empty matrix over `n` skills.
+    pub fn new(n: usize) -> Self {
+        Confusion {
+            counts: vec![vec![0; n]; n],
+        }
+    }
+
+    /// Counts one selection (out-of-range indices are not counted; returns whether it was).
+    pub fn add(&mut self, truth: usize, chosen: usize) -> bool {
+        match self.counts.get_mut(truth).and_then(|r| r.get_mut(chosen)) {
+            Some(c) => {
+                *c += 1;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Adds every count of `other` (the same skills).
+    pub fn merge(&mut self, other: &Confusion) {
+        for (row, o) in self.counts.iter_mut().zip(&other.counts) {
+            for (c, x) in row.iter_mut().zip(o) {
+                *c += x;
+            }
+        }
+    }
+
+    /// Selections counted.
+    pub fn total(&self) -> u64 {
+        self.counts.iter().flatten().sum()
+    }
+
+    /// Selections whose chosen skill was the true one.
+    pub fn correct(&self) -> u64 {
+        (0..self.counts.len()).map(|i| self.counts[i][i]).sum()
+    }
+
+    /// Selections a selector that always answers `skill` gets right: those whose true skill
+    /// is `skill`.
+    pub fn correct_if_always(&self, skill: usize) -> u64 {
+        self.counts.get(skill).map_or(0, |r| r.iter().sum())
+    }
+}
+
+/// One selector on one task: successes and the judged selections.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SelectorOutcome {
+    /// Episodes run.
+    pub episodes: usize,
+    /// Successful ones.
+    pub successes: u64,
+    /// The judged selections.
+    pub confusion: Confusion,
+    /// Correct selections.
+    pub correct: u64,
+    /// Selections.
+    pub selections: u64,
+    /// Each episode's selections.
+    pub sequences: Vec<SelectionSequence>,
+}
+
+/// Runs `episodes` copilot episodes of `task` (scenes from `seed`) with the selectors
+/// `make` hands out and judges every selection against the task's stage order; `on_episode`
+/// sees each recording.
+#[allow(clippy::too_many_arguments)]
+fn selection_trials<T: Tasks>(
+    tasks: &T,
+    task: &str,
+    seed: u64,
+    episodes: usize,
+    skills: &Skills<'_>,
+    quiet: bool,
+    stop: Option<StopFlag>,
+    label: &str,
+    make: &mut crate::drive::MakeSelector<'_>,
+    on_episode: &mut dyn FnMut(&Episode) -> Result<()>,
+) -> Result<SelectorOutcome> {
+    let names: Vec<String> = skills
+        .manifest
+        .skills
+        .iter()
+        .map(|s| s.name.clone())
+        .collect();
+    let mut platform = platform_of(tasks, task, seed)?;
+    let order: Vec<SkillId> = platform
+        .skill_order()
+        .unwrap_or_default()
+        .iter()
+        .map(|s| skills.manifest.id(s))
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|e| Error::Failed(format!("{task}'s skill order: {e}")))?;
+    let common = sim_common(task, episodes, seed, quiet, stop);
+    let drive = HandDrive::Skills(EnsembleMode::default());
+    let run = CopilotRun {
+        options: &common,
+        skills,
+        drive: &drive,
+        order: &order,
+        stop: StopRule::attempts(episodes),
+        label,
+        realtime: false,
+    };
+    let mut out = SelectorOutcome {
+        episodes,
+        successes: 0,
+        confusion: Confusion::new(names.len()),
+        correct: 0,
+        selections: 0,
+        sequences: Vec::new(),
+    };
+    run_copilot(&mut platform, &run, make, &mut |_, ep, attempt| {
+        out.successes += u64::from(attempt.success());
+        let mut seq = Vec::new();
+        for (pair, step, chosen, truth) in judge_selections(&selections(&ep), &order) {
+            out.confusion.add(truth, chosen);
+            seq.push(Selection {
+                pair,
+                step,
+                chosen: names.get(chosen).cloned(),
+                truth: names.get(truth).cloned(),
+            });
+        }
+        out.sequences.push(SelectionSequence {
+            success: attempt.success(),
+            selections: seq,
+        });
+        on_episode(&ep)
+    })?;
+    out.correct = out.confusion.correct();
+    out.selections = out.confusion.total();
+    Ok(out)
+}
+
+/// Q6: skill selection and reuse, leave-one-task-out. Every task of the plan's Q6 list runs
+/// its episodes with the scripted selector (the upper bound: the true stage every time); the
+/// wrist frames at its selections are the examples of a nearest-prototype selector, which then
+/// runs each task on the same scenes trained on the other tasks' frames only (a task whose
+/// skills do not all appear in the other tasks is not tested). Beside it: the accuracy of
+/// always answering the training frames' most frequent skill (the floor).
 pub fn q6<T: Tasks>(
     layout: &Layout,
     quiet: bool,
@@ -2065,207 +2212,275 @@ pub fn q6<T: Tasks>(
     tasks: &T,
 ) -> Result<Section<Q6>> {
     let plan = layout.read_plan()?;
+    if plan.q6_tasks.is_empty() || plan.q6_episodes == 0 {
+        return fail("Q6: this run's plan has no Q6 tasks (a platform with fewer than two tasks)");
+    }
     let dir = layout.experiment("q6");
-    let manifest = SkillsManifest::load(&layout.skills())
-        .map_err(|e| Error::Failed(format!("skills manifest: {e}")))?;
+    let manifest_path = layout.q6_skills();
+    let manifest = SkillsManifest::load(&manifest_path)
+        .map_err(|e| Error::Failed(format!("Q6's skills manifest: {e}")))?;
     let skill_names: Vec<String> = manifest.skills.iter().map(|s| s.name.clone()).collect();
-    // Examples: the wrist frame each pair saw when the scripted selector chose a skill during
-    // the copilot collections (the chosen skill is the true stage there).
-    let mut selector = PrototypeSelector::new(Thumbnail);
-    let mut examples = vec![0usize; skill_names.len()];
-    for task in &plan.tasks {
-        let (_, eps) = open(&layout.collection(task, false))?;
-        let ok: Vec<Episode> = eps
-            .into_iter()
-            .filter(|e| e.success == Some(true))
-            .take(5)
-            .collect();
-        for (skill, img) in selection_frames(&ok)? {
-            selector
-                .add_example(SkillId(skill), &img.view())
-                .map_err(|e| Error::Failed(format!("prototype example: {e}")))?;
-            if let Some(n) = examples.get_mut(skill) {
-                *n += 1;
-            }
-        }
-    }
-    if selector.examples() == 0 {
-        return fail(
-            "Q6: the copilot collections hold no selection frames to learn prototypes from",
-        );
-    }
-    let shared = std::rc::Rc::new(std::cell::RefCell::new(Some(selector)));
+    let n = skill_names.len();
     let skills = Skills {
         manifest: &manifest,
         device: candle_core::Device::Cpu,
     };
-    let n = skill_names.len();
-    let mut md = String::from(
-        "## Q6: skill selection and reuse (prototype selector)\n\nA nearest-prototype selector (8×8 colour thumbnails of the wrist camera, cosine similarity) chooses the skill at start-up and after each full release; its prototypes are the frames at which the scripted selector chose during the copilot collections. The true skill of a selection is the task's stage order for that pair.\n\n",
-    );
-    let mut tasks_json = Vec::new();
-    let episodes = plan.rollouts.clamp(2, 5);
-    for task in plan
-        .tasks
-        .iter()
-        .filter(|t| *t == "two-stage" || *t == "bimanual-lift")
-    {
-        let mut platform = platform_of(tasks, task, plan.seed.wrapping_add(6000))?;
-        let order: Vec<SkillId> = platform
-            .skill_order()
-            .unwrap_or_default()
-            .iter()
-            .map(|s| manifest.id(s))
-            .collect::<std::result::Result<_, _>>()
-            .map_err(|e| Error::Failed(format!("skill order: {e}")))?;
-        let mut description = nestdex_copilot::Platform::description(&platform);
-        description.skills = skill_names.clone();
-        let out = dir.join(task);
-        let mut ds = Dataset::create(&out, description)
-            .map_err(|e| Error::Failed(format!("creating {}: {e}", out.display())))?;
-        let common = sim_common(
+    let episodes = plan.q6_episodes;
+    let seed = plan.seed.wrapping_add(6000);
+    // 1. The scripted selector on every task; its selection frames.
+    let mut scripted = Vec::new();
+    let mut frames: Vec<Vec<(usize, nestdex_core::RgbImage)>> = Vec::new();
+    for task in &plan.q6_tasks {
+        let mut seen = Vec::new();
+        let out = selection_trials(
+            tasks,
             task,
+            seed,
             episodes,
-            plan.seed.wrapping_add(6000),
+            &skills,
             quiet,
             stop.clone(),
-        );
-        let mut confusion = vec![vec![0u64; n]; n];
-        let mut sequences = Vec::new();
-        let mut successes = 0u64;
-        let holder = shared.clone();
-        let label = format!("q6 {task}");
-        let drive = HandDrive::Skills(EnsembleMode::default());
-        let run = CopilotRun {
-            options: &common,
-            skills: &skills,
-            drive: &drive,
-            order: &order,
-            stop: StopRule::attempts(episodes),
-            label: &label,
-            realtime: false,
-        };
-        run_copilot(
-            &mut platform,
-            &run,
-            &mut |_, _| {
-                let sel = holder
-                    .borrow_mut()
-                    .take()
-                    .ok_or_else(|| Error::Failed("internal: prototype selector in use".into()))?;
-                Ok(Box::new(Returning {
-                    inner: Some(Blocking::new(sel)),
-                    home: holder.clone(),
-                }) as Box<dyn SelectionService>)
+            &format!("q6 {task} scripted"),
+            &mut |order, pairs| Ok(scripted_choices(order, pairs)),
+            &mut |ep| {
+                seen.extend(selection_frames(std::slice::from_ref(ep))?);
+                Ok(())
             },
-            &mut |_, ep, attempt| {
-                successes += u64::from(attempt.success());
-                let mut seq = Vec::new();
-                for (pair, step, chosen, truth) in judge_selections(&selections(&ep), &order) {
-                    if truth < n && chosen < n {
-                        confusion[truth][chosen] += 1;
-                    }
-                    seq.push(Selection {
-                        pair,
-                        step,
-                        chosen: skill_names.get(chosen).cloned(),
-                        truth: skill_names.get(truth).cloned(),
-                    });
+        )?;
+        scripted.push(out);
+        frames.push(seen);
+    }
+    // 2. Each task held out: prototypes from the others' frames.
+    let mut rows = Vec::new();
+    let mut not_tested = Vec::new();
+    let mut pooled = Q6Pooled {
+        prototype: Confusion::new(n),
+        scripted: Confusion::new(n),
+        floor_correct: 0,
+    };
+    for (t, task) in plan.q6_tasks.iter().enumerate() {
+        let mut selector = PrototypeSelector::new(Thumbnail);
+        let mut examples = vec![0usize; n];
+        let mut trained_on = Vec::new();
+        for (o, other) in plan.q6_tasks.iter().enumerate() {
+            if o == t || frames[o].is_empty() {
+                continue;
+            }
+            trained_on.push(other.clone());
+            for (skill, img) in &frames[o] {
+                selector
+                    .add_example(SkillId(*skill), &img.view())
+                    .map_err(|e| Error::Failed(format!("Q6 prototype example: {e}")))?;
+                if let Some(c) = examples.get_mut(*skill) {
+                    *c += 1;
                 }
-                sequences.push(SelectionSequence {
-                    success: attempt.success(),
-                    selections: seq,
-                });
-                ds.append(&ep)
+            }
+        }
+        let stages = task_skills(tasks, task, seed)?;
+        if let Some(missing) = stages.iter().find(|s| {
+            skill_names
+                .iter()
+                .position(|k| k == *s)
+                .is_none_or(|i| examples[i] == 0)
+        }) {
+            not_tested.push(Q6NotTested {
+                task: task.clone(),
+                missing_skill: missing.clone(),
+            });
+            continue;
+        }
+        // The floor: the skill with the most training frames (the first on a tie).
+        let majority = (0..n)
+            .max_by_key(|&i| (examples[i], std::cmp::Reverse(i)))
+            .unwrap_or(0);
+        let out = dir.join(task);
+        let mut description =
+            nestdex_copilot::Platform::description(&platform_of(tasks, task, seed)?);
+        description.skills = skill_names.clone();
+        let mut ds = Dataset::create(&out, description)
+            .map_err(|e| Error::Failed(format!("creating {}: {e}", out.display())))?;
+        let prototype = selection_trials(
+            tasks,
+            task,
+            seed,
+            episodes,
+            &skills,
+            quiet,
+            stop.clone(),
+            &format!("q6 {task} prototype"),
+            &mut |_, _| Ok(Box::new(Blocking::new(selector.clone())) as Box<dyn SelectionService>),
+            &mut |ep| {
+                ds.append(ep)
                     .map(|_| ())
                     .map_err(|e| Error::Failed(format!("recording into {}: {e}", out.display())))
             },
         )?;
-        let total: u64 = confusion.iter().flatten().sum();
-        let correct: u64 = (0..n).map(|i| confusion[i][i]).sum();
-        md.push_str(&format!(
-            "**{task}** ({episodes} episodes, {successes} successful): {} selections correct.\n\n| true \\ chosen | {} |\n|---|{}\n",
-            frac(correct, total),
-            skill_names.join(" | "),
-            "---:|".repeat(n)
-        ));
-        for (i, row) in confusion.iter().enumerate() {
-            md.push_str(&format!(
-                "| {} | {} |\n",
-                skill_names[i],
-                row.iter()
-                    .map(|c| c.to_string())
-                    .collect::<Vec<_>>()
-                    .join(" | ")
-            ));
-        }
-        if let Some(first) = sequences.first() {
-            let seq: Vec<String> = first
-                .selections
-                .iter()
-                .map(|s| {
-                    format!(
-                        "pair {} → {} (true {})",
-                        s.pair,
-                        s.chosen.as_deref().unwrap_or("?"),
-                        s.truth.as_deref().unwrap_or("?")
-                    )
-                })
-                .collect();
-            md.push_str(&format!(
-                "\nFirst episode's sequence: {}.\n\n",
-                seq.join(", ")
-            ));
-        }
-        tasks_json.push(Q6Task {
+        let floor_correct = prototype.confusion.correct_if_always(majority);
+        pooled.prototype.merge(&prototype.confusion);
+        pooled.scripted.merge(&scripted[t].confusion);
+        pooled.floor_correct += floor_correct;
+        rows.push(Q6Task {
             task: task.clone(),
-            episodes,
-            successes,
-            confusion,
-            skills: skill_names.clone(),
-            sequences,
-            correct,
-            selections: total,
+            stages,
+            trained_on,
+            examples_per_skill: examples,
+            majority_skill: skill_names[majority].clone(),
+            floor_correct,
+            prototype,
+            scripted: scripted[t].clone(),
         });
     }
-    Section {
-        figures: Q6 {
-            examples_per_skill: examples,
-            tasks: tasks_json,
-        },
-        markdown: md,
-    }
-    .save(layout, "q6")
+    let figures = Q6 {
+        skills: skill_names,
+        episodes,
+        seed,
+        tasks: rows,
+        not_tested,
+        pooled,
+    };
+    let markdown = q6_markdown(&figures);
+    Section { figures, markdown }.save(layout, "q6")
 }
 
-/// Q6's figures: the prototype selector's choices per task.
+/// Q6's section: one row per held-out task, the pooled confusion matrix, and the reuse task's
+/// first sequence.
+fn q6_markdown(q: &Q6) -> String {
+    let mut md = format!(
+        "## Q6: skill selection and reuse (leave-one-task-out)\n\nA nearest-prototype selector (8×8 colour thumbnails of the wrist camera, cosine similarity) chooses the skill at start-up and after each full release. For each task it is trained only on the frames at which the scripted selector chose during the other tasks' episodes, and runs {} episodes of the held-out task on the same scenes (seed {}) as the scripted selector, which picks the true stage every time (the upper bound). A selection's true skill is the task's stage order for that pair. Floor: always answering the training frames' most frequent skill.\n\n| held-out task | stages | trained on | prototype correct | floor | scripted correct | successes, prototype | successes, scripted |\n|---|---|---|---:|---:|---:|---:|---:|\n",
+        q.episodes, q.seed
+    );
+    for t in &q.tasks {
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {} ({}) | {} | {} | {} |\n",
+            t.task,
+            t.stages.join(" → "),
+            t.trained_on.join(", "),
+            frac(t.prototype.correct, t.prototype.selections),
+            frac(t.floor_correct, t.prototype.selections),
+            t.majority_skill,
+            frac(t.scripted.correct, t.scripted.selections),
+            frac(t.prototype.successes, t.prototype.episodes as u64),
+            frac(t.scripted.successes, t.scripted.episodes as u64),
+        ));
+    }
+    for nt in &q.not_tested {
+        md.push_str(&format!(
+            "| {} | not tested: no other task uses {} | | | | | | |\n",
+            nt.task, nt.missing_skill
+        ));
+    }
+    let p = &q.pooled;
+    md.push_str(&format!(
+        "\nPooled over the held-out tasks: prototype {} correct, floor {}, scripted {}.\n\n| true \\ chosen (prototype, pooled) | {} |\n|---|{}\n",
+        frac(p.prototype.correct(), p.prototype.total()),
+        frac(p.floor_correct, p.prototype.total()),
+        frac(p.scripted.correct(), p.scripted.total()),
+        q.skills.join(" | "),
+        "---:|".repeat(q.skills.len())
+    ));
+    for (i, row) in p.prototype.counts.iter().enumerate() {
+        md.push_str(&format!(
+            "| {} | {} |\n",
+            q.skills[i],
+            row.iter()
+                .map(|c| c.to_string())
+                .collect::<Vec<_>>()
+                .join(" | ")
+        ));
+    }
+    // The first held-out task that returns to an earlier skill: its first episode's choices.
+    let reuse = q.tasks.iter().find(|t| {
+        t.stages
+            .iter()
+            .enumerate()
+            .any(|(i, s)| t.stages[..i].contains(s) && t.stages[i - 1] != *s)
+    });
+    if let Some(t) = reuse
+        && let Some(first) = t.prototype.sequences.first()
+    {
+        let seq: Vec<String> = first
+            .selections
+            .iter()
+            .map(|s| {
+                format!(
+                    "{} (true {})",
+                    s.chosen.as_deref().unwrap_or("?"),
+                    s.truth.as_deref().unwrap_or("?")
+                )
+            })
+            .collect();
+        md.push_str(&format!(
+            "\nReuse ({}, {}): the prototype selector's choices in its first episode ({}): {}.\n",
+            t.task,
+            t.stages.join(" → "),
+            if first.success {
+                "successful"
+            } else {
+                "failed"
+            },
+            seq.join(", ")
+        ));
+    }
+    md.push('\n');
+    md
+}
+
+/// Q6's figures ([`q6`]).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Q6 {
-    /// Prototype examples per skill.
-    pub examples_per_skill: Vec<usize>,
-    /// One entry per multi-skill task.
+    /// The skills, in the confusion matrices' order (Q6's manifest).
+    pub skills: Vec<String>,
+    /// Episodes per task and selector.
+    pub episodes: usize,
+    /// The scenes' seed (both selectors play the same scenes).
+    pub seed: u64,
+    /// One entry per held-out task.
     pub tasks: Vec<Q6Task>,
+    /// Tasks not tested: a skill of theirs appears in no other task.
+    pub not_tested: Vec<Q6NotTested>,
+    /// Pooled over the held-out tasks.
+    pub pooled: Q6Pooled,
 }
 
-/// Q6 on one task.
+/// Q6 on one held-out task.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Q6Task {
     /// The task.
     pub task: String,
-    /// Episodes run.
-    pub episodes: usize,
-    /// Successful ones.
-    pub successes: u64,
-    /// Selections counted by true skill (row) and chosen skill (column).
-    pub confusion: Vec<Vec<u64>>,
-    /// The skills, in the confusion matrix's order.
-    pub skills: Vec<String>,
-    /// Each episode's selections.
-    pub sequences: Vec<SelectionSequence>,
-    /// Correct selections.
-    pub correct: u64,
-    /// Selections.
-    pub selections: u64,
+    /// Its stages' skills, in order.
+    pub stages: Vec<String>,
+    /// The tasks whose frames trained the prototype selector.
+    pub trained_on: Vec<String>,
+    /// Training frames per skill.
+    pub examples_per_skill: Vec<usize>,
+    /// The training frames' most frequent skill (the floor's answer).
+    pub majority_skill: String,
+    /// Selections the floor gets right on this task's prototype episodes.
+    pub floor_correct: u64,
+    /// The prototype selector, trained without this task.
+    pub prototype: SelectorOutcome,
+    /// The scripted selector on the same scenes.
+    pub scripted: SelectorOutcome,
+}
+
+/// A task Q6 could not hold out.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q6NotTested {
+    /// The task.
+    pub task: String,
+    /// A skill of it that no other task uses.
+    pub missing_skill: String,
+}
+
+/// Q6 pooled over the held-out tasks.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q6Pooled {
+    /// The prototype selector's selections.
+    pub prototype: Confusion,
+    /// The scripted selector's.
+    pub scripted: Confusion,
+    /// Selections the floor gets right.
+    pub floor_correct: u64,
 }
 
 /// One episode's selections.
@@ -2289,36 +2504,6 @@ pub struct Selection {
     /// The true skill.
     #[serde(rename = "true")]
     pub truth: Option<String>,
-}
-
-/// A selection service that hands its selector back to `home` when dropped (one prototype
-/// selector serves every episode).
-struct Returning<S: nestdex_core::SkillSelector> {
-    inner: Option<Blocking<S>>,
-    home: std::rc::Rc<std::cell::RefCell<Option<S>>>,
-}
-
-impl<S: nestdex_core::SkillSelector> SelectionService for Returning<S> {
-    fn begin(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> nestdex_core::Result<()> {
-        match &mut self.inner {
-            Some(b) => b.begin(image, descriptions),
-            None => Err(nestdex_core::Error::Config("selector gone".into())),
-        }
-    }
-    fn poll(&mut self) -> nestdex_core::Result<Option<SkillId>> {
-        match &mut self.inner {
-            Some(b) => b.poll(),
-            None => Err(nestdex_core::Error::Config("selector gone".into())),
-        }
-    }
-}
-
-impl<S: nestdex_core::SkillSelector> Drop for Returning<S> {
-    fn drop(&mut self) {
-        if let Some(b) = self.inner.take() {
-            *self.home.borrow_mut() = Some(b.selector);
-        }
-    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -3001,7 +3186,7 @@ pub fn report<T: Tasks>(layout: &Layout, tasks: &T) -> Result<Reported> {
                 results.insert(name.into(), j);
             }
             None if name == "q1-sweep" => md.push_str("## Q1 over the simulated person\n\nNot run: the plan has no sweep (`nestdex experiment q1-sweep --run DIR` after its stages).\n\n"),
-            None if name == "q6" => md.push_str("## Q6: skill selection\n\nNot run: it needs the two-stage or bimanual task (`nestdex pipeline --full`).\n\n"),
+            None if name == "q6" => md.push_str("## Q6: skill selection\n\nNot run: the plan has no Q6 tasks (`nestdex experiment q6 --run DIR` after its stages).\n\n"),
             None if name == "autonomy" => md.push_str("## Autonomy diagnostics\n\nNot run (outside the pipeline's budget): `nestdex experiment autonomy-diagnostics --run DIR`.\n\n"),
             None if name == "q4-perturbation" => md.push_str("## Q4 under scene perturbations\n\nNot run (outside the pipeline's budget): `nestdex experiment q4-perturbation --run DIR`.\n\n"),
             None => md.push_str(&format!("## {}\n\nNot run yet (`nestdex experiment {name} --run DIR`).\n\n", name.to_uppercase())),
@@ -3372,6 +3557,30 @@ mod tests {
         assert_eq!(firsts, vec![0.0, 20.0, 30.0, 60.0]);
         assert_eq!(rows[3][1], 61.0);
         assert!(replay_rows(&ep, 5).is_err());
+    }
+
+    #[test]
+    fn a_selector_that_always_answers_skill_0_fills_column_0_by_true_stage() {
+        // The three-stage order (grasp, pinch, grasp) on one pair, two episodes of four
+        // selections (the fourth after the order ran out: its truth is the last stage).
+        let order = [SkillId(0), SkillId(1), SkillId(0)];
+        let mut c = Confusion::new(2);
+        for _ in 0..2 {
+            let sel = [(0, 1, 0), (0, 900, 0), (0, 1800, 0), (0, 2700, 0)];
+            for (_, _, chosen, truth) in judge_selections(&sel, &order) {
+                assert!(c.add(truth, chosen));
+            }
+        }
+        assert_eq!(c.counts, vec![vec![6, 0], vec![2, 0]]);
+        assert_eq!((c.correct(), c.total()), (6, 8));
+        // The floor: always grasp is right 6 times, always pinch twice.
+        assert_eq!((c.correct_if_always(0), c.correct_if_always(1)), (6, 2));
+        assert!(!c.add(2, 0) && !c.add(0, 2));
+        let mut pooled = Confusion::new(2);
+        pooled.merge(&c);
+        pooled.merge(&c);
+        assert_eq!(pooled.counts, vec![vec![12, 0], vec![4, 0]]);
+        assert_eq!(serde_json::to_value(&c).unwrap(), json!([[6, 0], [2, 0]]));
     }
 
     #[test]

@@ -57,6 +57,17 @@ pub struct Plan {
     /// both methods collect every task.
     #[serde(default)]
     pub q1_sweep: Vec<OperatorModel>,
+    /// Q6's tasks, tested leave-one-task-out: every task of the catalogue and its selection
+    /// tasks ([`Tasks::selection_tasks`]; empty when there are fewer than two: Q6 is not run).
+    #[serde(default)]
+    pub q6_tasks: Vec<String>,
+    /// Skills Q6's tasks use beyond [`Plan::skills`]: trained with the plan's skills into
+    /// Q6's manifest ([`Layout::q6_skills`]), never used by the other stages.
+    #[serde(default)]
+    pub q6_skills: Vec<String>,
+    /// Q6's episodes per task and selector.
+    #[serde(default)]
+    pub q6_episodes: usize,
 }
 
 /// Hand noise levels of Q1's sweep (default and `--full` plans), each with the contact cue on
@@ -118,17 +129,29 @@ impl Plan {
         } else if !full {
             tasks.truncate(1);
         }
-        let mut skills: Vec<String> = Vec::new();
-        for t in &tasks {
-            let platform = catalog
-                .platform(t, seed)
-                .map_err(|e| Error::Usage(e.to_string()))?;
-            for s in platform.skill_order().unwrap_or_default() {
-                if !skills.contains(&s) {
-                    skills.push(s);
+        let skills_of = |tasks: &[String], skills: &mut Vec<String>| -> Result<()> {
+            for t in tasks {
+                let platform = catalog
+                    .platform(t, seed)
+                    .map_err(|e| Error::Usage(e.to_string()))?;
+                for s in platform.skill_order().unwrap_or_default() {
+                    if !skills.contains(&s) {
+                        skills.push(s);
+                    }
                 }
             }
+            Ok(())
+        };
+        let mut skills: Vec<String> = Vec::new();
+        skills_of(&tasks, &mut skills)?;
+        let mut q6_tasks = catalog.names();
+        q6_tasks.extend(catalog.selection_tasks());
+        if q6_tasks.len() < 2 {
+            q6_tasks.clear();
         }
+        let mut q6_skills = skills.clone();
+        skills_of(&q6_tasks, &mut q6_skills)?;
+        q6_skills.drain(..skills.len());
         Ok(if quick {
             Plan {
                 mode: if full { "quick-full" } else { "quick" }.into(),
@@ -155,6 +178,9 @@ impl Plan {
                         contact_cue: false,
                     },
                 ],
+                q6_tasks,
+                q6_skills,
+                q6_episodes: 1,
             }
         } else {
             Plan {
@@ -176,10 +202,16 @@ impl Plan {
                 q4_trials: 10,
                 human: OperatorModel::default(),
                 q1_sweep: q1_sweep(&Q1_SWEEP_NOISE),
+                q6_tasks,
+                q6_skills,
+                q6_episodes: Q6_EPISODES,
             }
         })
     }
 }
+
+/// Q6's episodes per task and selector in the default and `--full` plans.
+pub const Q6_EPISODES: usize = 10;
 
 /// The default plan's cap on outer-policy training steps (batch 16).
 const OUTER_STEP_CAP: usize = 1200;
@@ -259,6 +291,10 @@ impl Layout {
     /// The skills manifest.
     pub fn skills(&self) -> PathBuf {
         self.root.join("skills.json")
+    }
+    /// Q6's skills manifest: the plan's skills and Q6's own ([`Plan::q6_skills`]).
+    pub fn q6_skills(&self) -> PathBuf {
+        self.root.join("skills-q6.json")
     }
     /// Copilot (`baseline` false) or baseline collection of `task`.
     pub fn collection(&self, task: &str, baseline: bool) -> PathBuf {

@@ -30,7 +30,7 @@ pub struct PipelineSpec {
     pub out: PathBuf,
     /// Tiny sizes: a few minutes, for a first look and the tests.
     pub quick: bool,
-    /// Every task and Q6.
+    /// Every task (and Q1's sweep on each).
     pub full: bool,
     /// Only these tasks, by name, at the plan's sizes (empty: the plan's tasks: the first, or
     /// every one under `full`): each task gets the stages and sizes it gets in a run of every
@@ -355,11 +355,8 @@ pub fn run<T: nestdex_copilot::Tasks>(
         vec![s("experiment"), s("q5"), s("--run"), run_dir.clone()],
         &[layout.experiment("q5")],
     )?;
-    if plan
-        .tasks
-        .iter()
-        .any(|t| t == "two-stage" || t == "bimanual-lift")
-    {
+    if plan.q6_episodes > 0 && !plan.q6_tasks.is_empty() {
+        q6_skills_stages(&mut r, &plan, &layout)?;
         r.stage(
             "experiment-q6",
             vec![s("experiment"), s("q6"), s("--run"), run_dir.clone()],
@@ -425,73 +422,112 @@ fn skills_stages(
     prefix: &str,
     q4_horizon: bool,
 ) -> Result<()> {
-    let seed = s(plan.seed);
     let mut manifest = Vec::new();
     for skill in &plan.skills {
-        let demos = layout.demos(skill);
-        let mut args = vec![
-            s("skill-demos"),
-            s("--skill"),
-            s(skill),
-            s("--demos"),
-            s(plan.demos),
-            s("--seed"),
-            seed.clone(),
-            s("--out"),
-            path_str(&demos),
-        ];
-        args.extend(human_args(human));
-        r.stage(
-            &format!("{prefix}skill-demos-{skill}"),
-            args,
-            std::slice::from_ref(&demos),
-        )?;
-        let (preset, steps, h, hh) = &plan.inner;
-        let train_inner = |out: &PathBuf, history: usize, horizon: usize| {
-            vec![
-                s("train-inner"),
-                s("--dataset"),
-                path_str(&demos),
-                s("--skill"),
-                s(skill),
-                s("--out"),
-                path_str(out),
-                s("--preset"),
-                s(preset),
-                s("--steps"),
-                s(steps),
-                s("--history"),
-                s(history),
-                s("--horizon"),
-                s(horizon),
-                s("--seed"),
-                seed.clone(),
-            ]
-        };
-        let inner = layout.inner(skill);
-        r.stage(
-            &format!("{prefix}train-inner-{skill}"),
-            train_inner(&inner, *h, *hh),
-            std::slice::from_ref(&inner),
-        )?;
-        // Q4 compares the grasp policy's ensembling at the plan's horizon and a short one.
-        let short = crate::layout::Q4_SHORT_HORIZON;
-        if q4_horizon && skill == "grasp" && (*h, *hh) != (short, short) {
-            let inner_short = layout.inner_at(skill, short);
-            r.stage(
-                &format!("{prefix}train-inner-{skill}-h{short}"),
-                train_inner(&inner_short, short, short),
-                std::slice::from_ref(&inner_short),
-            )?;
-        }
-        manifest.push(json!({
-            "name": skill,
-            "description": skill_description(skill),
-            // Relative to the manifest (the run directory can be moved).
-            "checkpoint": format!("policies/inner/{skill}"),
-        }));
+        manifest.push(skill_stages(
+            r, plan, layout, human, prefix, skill, q4_horizon,
+        )?);
     }
     write_json(&layout.skills(), &json!({ "skills": manifest }))
+}
+
+/// Q6's skills into `layout` (by the plan's person) and Q6's manifest: the plan's skills, then
+/// Q6's own.
+fn q6_skills_stages(r: &mut Runner<'_>, plan: &Plan, layout: &Layout) -> Result<()> {
+    let mut manifest: Vec<Value> = plan.skills.iter().map(|s| manifest_entry(s)).collect();
+    for skill in &plan.q6_skills {
+        manifest.push(skill_stages(
+            r,
+            plan,
+            layout,
+            &plan.human,
+            "",
+            skill,
+            false,
+        )?);
+    }
+    write_json(&layout.q6_skills(), &json!({ "skills": manifest }))
+}
+
+/// A skill's manifest entry in a run directory.
+fn manifest_entry(skill: &str) -> Value {
+    json!({
+        "name": skill,
+        "description": skill_description(skill),
+        // Relative to the manifest (the run directory can be moved).
+        "checkpoint": format!("policies/inner/{skill}"),
+    })
+}
+
+/// One skill's demonstrations and inner policy (see [`skills_stages`]); returns its manifest
+/// entry.
+fn skill_stages(
+    r: &mut Runner<'_>,
+    plan: &Plan,
+    layout: &Layout,
+    human: &OperatorModel,
+    prefix: &str,
+    skill: &str,
+    q4_horizon: bool,
+) -> Result<Value> {
+    let seed = s(plan.seed);
+    let demos = layout.demos(skill);
+    let mut args = vec![
+        s("skill-demos"),
+        s("--skill"),
+        s(skill),
+        s("--demos"),
+        s(plan.demos),
+        s("--seed"),
+        seed.clone(),
+        s("--out"),
+        path_str(&demos),
+    ];
+    args.extend(human_args(human));
+    r.stage(
+        &format!("{prefix}skill-demos-{skill}"),
+        args,
+        std::slice::from_ref(&demos),
+    )?;
+    let (preset, steps, h, hh) = &plan.inner;
+    let train_inner = |out: &PathBuf, history: usize, horizon: usize| {
+        vec![
+            s("train-inner"),
+            s("--dataset"),
+            path_str(&demos),
+            s("--skill"),
+            s(skill),
+            s("--out"),
+            path_str(out),
+            s("--preset"),
+            s(preset),
+            s("--steps"),
+            s(steps),
+            s("--history"),
+            s(history),
+            s("--horizon"),
+            s(horizon),
+            s("--seed"),
+            seed.clone(),
+        ]
+    };
+    let inner = layout.inner(skill);
+    r.stage(
+        &format!("{prefix}train-inner-{skill}"),
+        train_inner(&inner, *h, *hh),
+        std::slice::from_ref(&inner),
+    )?;
+    // Q4 compares the grasp policy's ensembling at the plan's horizon and a short one.
+    let short = crate::layout::Q4_SHORT_HORIZON;
+    if q4_horizon && skill == "grasp" && (*h, *hh) != (short, short) {
+        let inner_short = layout.inner_at(skill, short);
+        r.stage(
+            &format!("{prefix}train-inner-{skill}-h{short}"),
+            train_inner(&inner_short, short, short),
+            std::slice::from_ref(&inner_short),
+        )?;
+    }
+    Ok(manifest_entry(skill))
 }
 
 /// Q1's two collections of `task` into `layout` (the copilot with `layout`'s skills, and the

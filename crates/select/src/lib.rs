@@ -198,6 +198,7 @@ impl SkillSelector for ScriptedSelector {
 
 /// Nearest labelled example: each skill has example embeddings (mean-pooled image tokens); the
 /// query image's embedding is compared by cosine similarity and the closest example's skill wins.
+#[derive(Clone, Debug)]
 pub struct PrototypeSelector<E> {
     encoder: E,
     examples: Vec<(SkillId, Vec<f32>)>,
@@ -276,6 +277,7 @@ impl<E: ImageEncoder> SkillSelector for PrototypeSelector<E> {
 
 /// A thumbnail image encoder for the prototype selector: the image average-pooled to 8 × 8
 /// RGB cells, centred and scaled to unit length, as one 192-D token (nothing to train).
+#[derive(Clone, Copy, Debug, Default)]
 pub struct Thumbnail;
 
 /// Cells per side of [`Thumbnail`].

@@ -89,7 +89,11 @@ impl SimPlatform {
             Some(t) => Ok(SimPlatform::new(t, seed)),
             None => Err(UnknownTask {
                 name: task.to_string(),
-                known: TaskKind::ALL.iter().map(|t| t.name()).collect(),
+                known: TaskKind::ALL
+                    .iter()
+                    .chain(&TaskKind::SELECTION)
+                    .map(|t| t.name())
+                    .collect(),
             }),
         }
     }
@@ -325,13 +329,17 @@ pub fn human_model(model: &OperatorModel) -> HumanModel {
     }
 }
 
-/// The simulator's tasks ([`TaskKind::ALL`]) as [`Tasks`]: each name's [`SimPlatform`].
+/// The simulator's tasks ([`TaskKind::ALL`], and [`TaskKind::SELECTION`] as the selection
+/// tasks) as [`Tasks`]: each name's [`SimPlatform`].
 ///
 /// ```
 /// use nestdex_copilot::{Platform, Tasks};
 /// use nestdex_sim::platform::SimTasks;
 ///
 /// assert_eq!(SimTasks.names(), ["bottle-grasp", "pick-place", "two-stage", "bimanual-lift"]);
+/// assert_eq!(SimTasks.selection_tasks(), ["three-stage"]);
+/// let reuse = SimTasks.platform("three-stage", 3).unwrap();
+/// assert_eq!(reuse.skill_order().unwrap(), ["grasp", "pinch", "grasp"]);
 /// let p = SimTasks.platform("two-stage", 3).unwrap();
 /// assert_eq!(p.skill_order().unwrap(), ["grasp", "pinch"]);
 /// assert!(SimTasks.platform("juggle", 3).is_err());
@@ -347,5 +355,11 @@ impl Tasks for SimTasks {
     }
     fn platform(&self, task: &str, seed: u64) -> Result<SimPlatform, UnknownTask> {
         SimPlatform::named(task, seed)
+    }
+    fn selection_tasks(&self) -> Vec<String> {
+        TaskKind::SELECTION
+            .iter()
+            .map(|t| t.name().to_string())
+            .collect()
     }
 }

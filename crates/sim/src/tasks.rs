@@ -7,6 +7,11 @@
 //! | `pick-place` | 1 | grasp | the radish lifted ≥ 3 cm, carried and released to rest inside the target disc |
 //! | `two-stage` | 1 | grasp, pinch | the radish (grasp) and then the scallion (pinch) each placed in its target disc |
 //! | `bimanual-lift` | 2 | grasp (each) | both bottles lifted ≥ 3 cm and held together for 3 s |
+//! | `three-stage` | 1 | grasp, pinch, grasp | the two-stage task, then a second radish (grasp again) placed in a third target |
+//!
+//! The three-stage task returns to an earlier skill (A → B → A): it tests skill reuse and
+//! selection ([`TaskKind::SELECTION`]) and is not one of the paper's Table I tasks
+//! ([`TaskKind::ALL`]).
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -30,6 +35,9 @@ pub enum TaskKind {
     TwoStage,
     /// Two arm–hand pairs each lift a bottle and hold it.
     BimanualLift,
+    /// Three stages that return to the first skill: radish (grasp), scallion (pinch), then a
+    /// second radish (grasp again), each into its own target.
+    ThreeStage,
 }
 
 impl TaskKind {
@@ -41,6 +49,10 @@ impl TaskKind {
         TaskKind::BimanualLift,
     ];
 
+    /// Tasks beyond Table I's that test skill selection and reuse: a task whose stages return
+    /// to an earlier skill.
+    pub const SELECTION: [TaskKind; 1] = [TaskKind::ThreeStage];
+
     /// The task's name on the command line.
     pub fn name(self) -> &'static str {
         match self {
@@ -48,12 +60,16 @@ impl TaskKind {
             TaskKind::PickPlace => "pick-place",
             TaskKind::TwoStage => "two-stage",
             TaskKind::BimanualLift => "bimanual-lift",
+            TaskKind::ThreeStage => "three-stage",
         }
     }
 
-    /// The task called `name`.
+    /// The task called `name` (one of [`TaskKind::ALL`] or [`TaskKind::SELECTION`]).
     pub fn named(name: &str) -> Option<TaskKind> {
-        TaskKind::ALL.into_iter().find(|t| t.name() == name)
+        TaskKind::ALL
+            .into_iter()
+            .chain(TaskKind::SELECTION)
+            .find(|t| t.name() == name)
     }
 
     /// Arm–hand pairs.
@@ -65,6 +81,7 @@ impl TaskKind {
     pub fn skills(self) -> &'static [&'static str] {
         match self {
             TaskKind::TwoStage => &["grasp", "pinch"],
+            TaskKind::ThreeStage => &["grasp", "pinch", "grasp"],
             _ => &["grasp"],
         }
     }
@@ -76,6 +93,7 @@ impl TaskKind {
             TaskKind::PickPlace => 2200,
             TaskKind::TwoStage => 4200,
             TaskKind::BimanualLift => 1700,
+            TaskKind::ThreeStage => 6000,
         }
     }
 }
@@ -264,7 +282,7 @@ impl TaskInstance {
                 });
             }
             TaskKind::PickPlace => {
-                let (spec, pose) = object_at(ObjectKind::Radish, &mut rng, 0.40, -0.10, jitter);
+                let (spec, pose) = object_at(ObjectKind::Radish, &mut rng, 0.46, -0.18, jitter);
                 let target = [0.42, 0.12];
                 pick_into(&mut plans[0], 0, 0, pick(&spec, &pose, 0.10));
                 plans[0].extend(place(&spec, &pose, target, 0.10));
@@ -281,8 +299,8 @@ impl TaskInstance {
                     target: Some(0),
                 });
             }
-            TaskKind::TwoStage => {
-                let (radish, rp) = object_at(ObjectKind::Radish, &mut rng, 0.38, -0.12, jitter);
+            TaskKind::TwoStage | TaskKind::ThreeStage => {
+                let (radish, rp) = object_at(ObjectKind::Radish, &mut rng, 0.46, -0.18, jitter);
                 let (scallion, sp) = object_at(ObjectKind::Scallion, &mut rng, 0.44, 0.02, jitter);
                 let (ta, tb) = ([0.34, 0.16], [0.48, 0.20]);
                 let mut p = Vec::new();
@@ -290,31 +308,34 @@ impl TaskInstance {
                 p.extend(place(&radish, &rp, ta, 0.10));
                 pick_into(&mut p, 0, 1, pick(&scallion, &sp, 0.10));
                 p.extend(place(&scallion, &sp, tb, 0.10));
-                plans[0] = p;
                 objects.push(perturb.place(radish, rp));
                 objects.push(perturb.place(scallion, sp));
-                targets.push(Target {
-                    centre: ta,
-                    radius: 0.06,
-                    colour: green,
-                });
-                targets.push(Target {
-                    centre: tb,
-                    radius: 0.06,
-                    colour: yellow,
-                });
-                stages.push(Stage {
-                    object: 0,
-                    pair: 0,
-                    skill: 0,
-                    target: Some(0),
-                });
-                stages.push(Stage {
-                    object: 1,
-                    pair: 0,
-                    skill: 1,
-                    target: Some(1),
-                });
+                let mut placed = vec![(ta, green), (tb, yellow)];
+                if kind == TaskKind::ThreeStage {
+                    // The second radish, beyond the first, into a target between the first
+                    // two: the grasp skill again.
+                    let (second, rp2) =
+                        object_at(ObjectKind::Radish, &mut rng, 0.46, -0.18, jitter);
+                    let tc = [0.42, 0.06];
+                    pick_into(&mut p, 0, 2, pick(&second, &rp2, 0.10));
+                    p.extend(place(&second, &rp2, tc, 0.10));
+                    objects.push(perturb.place(second, rp2));
+                    placed.push((tc, [90, 140, 230]));
+                }
+                plans[0] = p;
+                for (k, (centre, colour)) in placed.into_iter().enumerate() {
+                    targets.push(Target {
+                        centre,
+                        radius: 0.06,
+                        colour,
+                    });
+                    stages.push(Stage {
+                        object: k,
+                        pair: 0,
+                        skill: k,
+                        target: Some(k),
+                    });
+                }
             }
             TaskKind::BimanualLift => {
                 for (k, plan) in plans.iter_mut().enumerate() {
@@ -414,7 +435,7 @@ impl Judge {
                 let held_s = (step - since) as f64 / rate;
                 (held_s >= 5.5 && o.is_held() && o.lift() >= 0.03).then_some(true)
             }
-            TaskKind::PickPlace | TaskKind::TwoStage => {
+            TaskKind::PickPlace | TaskKind::TwoStage | TaskKind::ThreeStage => {
                 let mut all = true;
                 for s in &self.stages {
                     let o = &objects[s.object];
@@ -549,7 +570,10 @@ impl Judge {
             None
         } else {
             let staged = || self.stages.iter().map(|s| &objects[s.object]);
-            let placing = matches!(self.kind, TaskKind::PickPlace | TaskKind::TwoStage);
+            let placing = matches!(
+                self.kind,
+                TaskKind::PickPlace | TaskKind::TwoStage | TaskKind::ThreeStage
+            );
             Some(if staged().any(|o| o.crushed) {
                 FailureMode::Crushed
             } else if staged().any(|o| o.dropped) {

@@ -173,6 +173,69 @@ fn quick_pipeline_runs_end_to_end_and_resumes() {
         );
     }
 
+    // Q6, leave-one-task-out on every task and the three-stage reuse task: each held-out
+    // task's prototype selector was trained on the other tasks only, its confusion matrix
+    // holds every judged selection, the scripted selector is always right, and the reuse task
+    // has the stages grasp, pinch, grasp.
+    let q6 = &r["q6"];
+    assert_eq!(q6["skills"], serde_json::json!(["grasp", "pinch"]), "{q6}");
+    let held: Vec<&Value> = q6["tasks"].as_array().unwrap().iter().collect();
+    // A task is held out unless a skill of it appears in no other task's selections (at
+    // quick sizes an episode can fail before its pinch stage): every task is one or the other.
+    let mut names: Vec<&str> = held.iter().map(|t| t["task"].as_str().unwrap()).collect();
+    for nt in q6["not_tested"].as_array().unwrap() {
+        assert_eq!(nt["missing_skill"], "pinch", "{q6}");
+        names.push(nt["task"].as_str().unwrap());
+    }
+    names.sort_unstable();
+    assert_eq!(
+        names,
+        [
+            "bimanual-lift",
+            "bottle-grasp",
+            "pick-place",
+            "three-stage",
+            "two-stage"
+        ],
+        "{q6}"
+    );
+    for t in &held {
+        let trained: Vec<&str> = t["trained_on"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_str().unwrap())
+            .collect();
+        assert!(
+            !trained.contains(&t["task"].as_str().unwrap()) && trained.len() == 4,
+            "{t}"
+        );
+        for who in ["prototype", "scripted"] {
+            let o = &t[who];
+            let total: u64 = o["confusion"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .flat_map(|r| r.as_array().unwrap())
+                .map(|c| c.as_u64().unwrap())
+                .sum();
+            assert_eq!(total, o["selections"].as_u64().unwrap(), "{o}");
+            // Every episode selects at start-up at least.
+            assert!(total >= o["episodes"].as_u64().unwrap(), "{o}");
+        }
+        assert_eq!(t["scripted"]["correct"], t["scripted"]["selections"], "{t}");
+        assert!(
+            t["floor_correct"].as_u64().unwrap() <= t["prototype"]["selections"].as_u64().unwrap()
+        );
+    }
+    let reuse = held.iter().find(|t| t["task"] == "three-stage").unwrap();
+    assert_eq!(
+        reuse["stages"],
+        serde_json::json!(["grasp", "pinch", "grasp"])
+    );
+    assert!(report.contains("## Q6: skill selection and reuse (leave-one-task-out)"));
+    assert!(root.join("experiments/q6/three-stage").exists());
+
     // Held-out demonstrations, measured during outer training; rollouts on scenes neither the
     // collection nor the held-out demonstrations played (recorded seeds, asserted disjoint).
     let seeds = |dir: &str| -> Vec<u64> {

@@ -124,6 +124,18 @@ fn the_two_stage_task_needs_both_objects_placed() {
 }
 
 #[test]
+fn the_three_stage_task_returns_to_the_first_skill_and_needs_all_three_placed() {
+    assert_eq!(TaskKind::ThreeStage.skills(), ["grasp", "pinch", "grasp"]);
+    let (ok, step, d) = run(TaskKind::ThreeStage, 3, &[0.5, 0.5, 0.5]);
+    assert_eq!(ok, Some(true), "step {step} {d:?}");
+    // Success waits for the third object: on the same scene and operator the two-stage task
+    // (the first two stages) succeeds at least 8 s earlier.
+    let (two, two_step, _) = run(TaskKind::TwoStage, 3, &[0.5, 0.5]);
+    assert_eq!(two, Some(true));
+    assert!(step > two_step + 800, "{step} vs {two_step}");
+}
+
+#[test]
 fn the_bimanual_lift_needs_both_hands() {
     let (ok, step, _) = run(TaskKind::BimanualLift, 4, &[0.5]);
     assert_eq!(ok, Some(true), "step {step}");
@@ -131,7 +143,7 @@ fn the_bimanual_lift_needs_both_hands() {
 
 #[test]
 fn task_names_round_trip() {
-    for t in TaskKind::ALL {
+    for t in TaskKind::ALL.into_iter().chain(TaskKind::SELECTION) {
         assert_eq!(TaskKind::named(t.name()), Some(t));
     }
     assert_eq!(TaskKind::named("juggle"), None);
@@ -176,7 +188,7 @@ fn the_scene_state_is_the_drawn_placement() {
         "{moved:?} {plain:?}"
     );
     // Every object of a task with several has its four values.
-    for task in TaskKind::ALL {
+    for task in TaskKind::ALL.into_iter().chain(TaskKind::SELECTION) {
         let mut platform = SimPlatform::new(task, 7);
         platform.robot_episode(0).unwrap();
         let s = platform.scene_state().unwrap();
