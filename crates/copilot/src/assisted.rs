@@ -743,7 +743,7 @@ where
                 ps.frame.image.height,
                 &ps.frame.image.rgb,
             )
-            .and_then(|img| self.selector.begin(&img, &descs))
+            .and_then(|img| self.selector.begin_for(k, &img, &descs))
             .map_err(|e| pair_stage_fault(at, k, FaultSource::Selector, "skill selection", &e))?;
             st.serving = Some(k);
         }

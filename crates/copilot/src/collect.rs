@@ -210,6 +210,26 @@ pub trait Platform: DeviceFactory + TaskJudge<Self::Arm, Self::Hand> {
     fn scene_state(&self) -> Option<Vec<f64>> {
         None
     }
+    /// The simulated operator's side of skill selection ([`OperatorIntent`]): what it means to
+    /// do and what it is shown. `None` (the default): the operator is a person (or nobody).
+    fn operator_intent(&self) -> Option<std::sync::Arc<dyn OperatorIntent>> {
+        None
+    }
+}
+
+/// A simulated operator's side of skill selection: the skill it means to use on each pair at
+/// this moment (its task stage), and the selection it is shown — the paper's operator sees
+/// which inner policy the selector activated and, when it is the wrong one, fully releases the
+/// clutch again to reselect. A scripted selector answers [`OperatorIntent::intended`] (right by
+/// construction, also after the operator repeats a stage), and an experiment judges a learned
+/// selector's choices against it. Shared with the devices of the current episode, so both
+/// methods take `&self`.
+pub trait OperatorIntent: Send + Sync {
+    /// The skill (by name) pair `pair`'s operator means to use now; `None` when it has none
+    /// (no episode running, or the pair is unknown).
+    fn intended(&self, pair: usize) -> Option<String>;
+    /// The selector activated skill `skill` (by name) on pair `pair` just now.
+    fn shown(&self, pair: usize, skill: &str);
 }
 
 /// The operator's own hand as the robot hand's command source (the direct-teleoperation
@@ -344,6 +364,9 @@ impl<P: Platform> Platform for FaultyFactory<P> {
     }
     fn scene_state(&self) -> Option<Vec<f64>> {
         self.inner().scene_state()
+    }
+    fn operator_intent(&self) -> Option<std::sync::Arc<dyn OperatorIntent>> {
+        self.inner().operator_intent()
     }
 }
 

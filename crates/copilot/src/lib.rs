@@ -87,9 +87,9 @@ mod record;
 pub use assisted::{ControlSession, Copilot, CopilotConfig, PairDevices, PairSetup, StepStatus};
 pub use autonomous::{AutoSetup, Autonomous, AutonomousConfig, RobotPair};
 pub use collect::{
-    Attempt, CollectDriver, Diagnosis, OperatorHand, OperatorHands, OperatorModel, Platform,
-    RolloutDriver, RunError, RunSpec, StepLimits, StopRule, Summary, TaskJudge, Tasks, run_copilot,
-    run_rollouts,
+    Attempt, CollectDriver, Diagnosis, OperatorHand, OperatorHands, OperatorIntent, OperatorModel,
+    Platform, RolloutDriver, RunError, RunSpec, StepLimits, StopRule, Summary, TaskJudge, Tasks,
+    run_copilot, run_rollouts,
 };
 pub use fault::{Fault, FaultCounts, FaultPolicy, FaultSource};
 pub use record::{

@@ -391,6 +391,19 @@ pub trait SelectionService {
     /// Starts a selection. Starting while one is pending replaces it (the old answer is
     /// discarded).
     fn begin(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> Result<()>;
+    /// [`begin`](Self::begin) for arm–hand pair `pair` (the control loop starts every
+    /// request this way; the answer still comes through [`poll`](Self::poll)). The default
+    /// ignores the pair: a selector that answers per pair, or that reports its selections to
+    /// someone who watches a pair, overrides it.
+    fn begin_for(
+        &mut self,
+        pair: usize,
+        image: &ImageView<'_>,
+        descriptions: &[&str],
+    ) -> Result<()> {
+        let _ = pair;
+        self.begin(image, descriptions)
+    }
     /// `Ok(None)` while the answer is pending, `Ok(Some(id))` once (the request is then done),
     /// or the error that ended the request. Polling with no request started is a
     /// [`Error::State`] error.
@@ -401,6 +414,14 @@ impl<S: SelectionService + ?Sized> SelectionService for Box<S> {
     fn begin(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> Result<()> {
         (**self).begin(image, descriptions)
     }
+    fn begin_for(
+        &mut self,
+        pair: usize,
+        image: &ImageView<'_>,
+        descriptions: &[&str],
+    ) -> Result<()> {
+        (**self).begin_for(pair, image, descriptions)
+    }
     fn poll(&mut self) -> Result<Option<SkillId>> {
         (**self).poll()
     }
@@ -409,6 +430,14 @@ impl<S: SelectionService + ?Sized> SelectionService for Box<S> {
 impl<S: SelectionService + ?Sized> SelectionService for &mut S {
     fn begin(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> Result<()> {
         (**self).begin(image, descriptions)
+    }
+    fn begin_for(
+        &mut self,
+        pair: usize,
+        image: &ImageView<'_>,
+        descriptions: &[&str],
+    ) -> Result<()> {
+        (**self).begin_for(pair, image, descriptions)
     }
     fn poll(&mut self) -> Result<Option<SkillId>> {
         (**self).poll()

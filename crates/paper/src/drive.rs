@@ -9,15 +9,18 @@ use std::path::{Path, PathBuf};
 use nestdex_act::InnerPolicy;
 use nestdex_clutch::{ReplayPolicy, SkillSlot};
 use nestdex_copilot::{
-    Attempt, CollectDriver, CopilotConfig, OperatorHand, OperatorHands, Platform, RunSpec,
-    StepLimits, StopRule, Summary,
+    Attempt, CollectDriver, CopilotConfig, OperatorHand, OperatorHands, OperatorIntent, Platform,
+    RunSpec, StepLimits, StopRule, Summary,
 };
-use nestdex_core::{Blocking, BoxError, ChunkPolicy, RgbImage, SelectionService, SkillId};
+use nestdex_core::{
+    Blocking, BoxError, ChunkPolicy, ImageView, RgbImage, SelectionService, SkillId,
+};
 use nestdex_data::{Dataset, DatasetDescription, Episode, EventKind};
 use nestdex_ensemble::{AnyEnsembler, EnsembleMode};
 use nestdex_nn::CountProgress;
 use nestdex_select::{PrototypeSelector, ScriptedSelector, SkillsManifest, Thumbnail, VlmConfig};
 use serde::Serialize;
+use std::sync::Arc;
 
 use crate::{Error, Result, err, fail, usage};
 
@@ -232,9 +235,12 @@ pub fn slots_for(
     Ok(slots)
 }
 
-/// The scripted selector's choices for `pairs` pairs: the stage order for each pair in turn
-/// (every pair selects at start-up and after each full release), then the last skill again.
-pub fn scripted_choices(order: &[SkillId], pairs: usize) -> Box<dyn SelectionService> {
+/// The scripted selector of an episode: with the platform's [`OperatorIntent`], the skill the
+/// operator means on the pair asking (right by construction, also when the operator repeats a
+/// stage); without one, the stage order for each pair in turn (every pair selects at start-up
+/// and after each full release), then the last skill again.
+pub fn scripted_choices(setup: &SelectionSetup<'_>) -> Box<dyn SelectionService> {
+    let (order, pairs) = (setup.order, setup.pairs);
     let mut choices: Vec<SkillId> = order
         .iter()
         .flat_map(|id| std::iter::repeat_n(*id, pairs))
@@ -243,7 +249,126 @@ pub fn scripted_choices(order: &[SkillId], pairs: usize) -> Box<dyn SelectionSer
         *order.last().unwrap_or(&SkillId(0)),
         8 * pairs,
     ));
-    Box::new(Blocking::new(ScriptedSelector::new(choices)))
+    let counted = Blocking::new(ScriptedSelector::new(choices));
+    match &setup.intent {
+        Some(intent) => Box::new(IntendedSkill {
+            intent: intent.clone(),
+            names: setup.skills.to_vec(),
+            counted,
+            answer: None,
+        }),
+        None => Box::new(counted),
+    }
+}
+
+/// The scripted selector over an [`OperatorIntent`] (see [`scripted_choices`]); a pair whose
+/// intent is unknown (or names no manifest skill) gets the counted order's next choice.
+struct IntendedSkill {
+    intent: Arc<dyn OperatorIntent>,
+    names: Vec<String>,
+    counted: Blocking<ScriptedSelector>,
+    answer: Option<SkillId>,
+}
+
+impl SelectionService for IntendedSkill {
+    fn begin(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> nestdex_core::Result<()> {
+        self.answer = None;
+        self.counted.begin(image, descriptions)
+    }
+    fn begin_for(
+        &mut self,
+        pair: usize,
+        image: &ImageView<'_>,
+        descriptions: &[&str],
+    ) -> nestdex_core::Result<()> {
+        let meant = self
+            .intent
+            .intended(pair)
+            .and_then(|s| self.names.iter().position(|n| *n == s));
+        match meant {
+            Some(i) => {
+                self.answer = Some(SkillId(i));
+                Ok(())
+            }
+            None => self.begin(image, descriptions),
+        }
+    }
+    fn poll(&mut self) -> nestdex_core::Result<Option<SkillId>> {
+        match self.answer.take() {
+            Some(id) => Ok(Some(id)),
+            None => self.counted.poll(),
+        }
+    }
+}
+
+/// What a selector's episode hands the selection service maker: the stage order, the pairs,
+/// the manifest's skill names and the platform's simulated operator, if it has one.
+pub struct SelectionSetup<'a> {
+    /// The skills' stage order.
+    pub order: &'a [SkillId],
+    /// Arm–hand pairs.
+    pub pairs: usize,
+    /// The manifest's skill names (a [`SkillId`] indexes them).
+    pub skills: &'a [String],
+    /// The platform's simulated operator ([`Platform::operator_intent`]).
+    pub intent: Option<Arc<dyn OperatorIntent>>,
+}
+
+/// Episode metadata: the skill the operator meant at each selection, in the order of the
+/// episode's reselection events, comma-separated (an empty entry where it was not known);
+/// recorded when the platform has an [`OperatorIntent`].
+pub const META_SELECTION_INTENTS: &str = "selection_intents";
+
+/// Every selection service of a run, watched: the operator is shown each answer
+/// ([`OperatorIntent::shown`]: a wrong one makes a simulated operator reselect) and what it
+/// meant when the request began is logged for the recording.
+struct Watched {
+    inner: Box<dyn SelectionService>,
+    intent: Arc<dyn OperatorIntent>,
+    names: Vec<String>,
+    asking: Option<(usize, Option<String>)>,
+    log: std::rc::Rc<std::cell::RefCell<Vec<Option<String>>>>,
+}
+
+impl SelectionService for Watched {
+    fn begin(&mut self, image: &ImageView<'_>, descriptions: &[&str]) -> nestdex_core::Result<()> {
+        self.begin_for(0, image, descriptions)
+    }
+    fn begin_for(
+        &mut self,
+        pair: usize,
+        image: &ImageView<'_>,
+        descriptions: &[&str],
+    ) -> nestdex_core::Result<()> {
+        self.asking = Some((pair, self.intent.intended(pair)));
+        self.inner.begin_for(pair, image, descriptions)
+    }
+    fn poll(&mut self) -> nestdex_core::Result<Option<SkillId>> {
+        let answer = self.inner.poll()?;
+        if let (Some(id), Some((pair, meant))) = (answer, &self.asking) {
+            if let Some(name) = self.names.get(id.0) {
+                self.intent.shown(*pair, name);
+            }
+            self.log.borrow_mut().push(meant.clone());
+            self.asking = None;
+        }
+        Ok(answer)
+    }
+}
+
+/// The operator's intended skill (an index into `skills`) at each selection of `ep`, from its
+/// [`META_SELECTION_INTENTS`] (`None` when the recording has none; an entry is `None` where
+/// the intent was unknown or names no skill of `skills`).
+pub fn selection_intents(ep: &Episode, skills: &[String]) -> Option<Vec<Option<usize>>> {
+    let text = ep.metadata.get(META_SELECTION_INTENTS)?;
+    if text.is_empty() {
+        return Some(Vec::new());
+    }
+    Some(
+        text.split(',')
+            .map(|s| skills.iter().position(|n| n == s))
+            .collect(),
+    )
 }
 
 /// The selections of a recorded episode: (pair, step, chosen skill index), from its
@@ -337,11 +462,11 @@ fn selector_maker(
 ) -> Result<Box<MakeSelector<'static>>> {
     Ok(match spec {
         SelectorSpec::Scripted => {
-            Box::new(|order: &[SkillId], pairs: usize| Ok(scripted_choices(order, pairs)))
+            Box::new(|setup: &SelectionSetup<'_>| Ok(scripted_choices(setup)))
         }
         SelectorSpec::Prototype { examples } => {
             let examples = prototype_examples(examples, manifest)?;
-            Box::new(move |_: &[SkillId], _: usize| {
+            Box::new(move |_: &SelectionSetup<'_>| {
                 let mut sel = PrototypeSelector::new(Thumbnail);
                 for (id, img) in &examples {
                     sel.add_example(*id, &img.view())
@@ -360,7 +485,7 @@ fn vlm_maker(config: &VlmConfig) -> Result<Box<MakeSelector<'static>>> {
         .validate()
         .map_err(|e| Error::Usage(format!("--vlm-*: {e}")))?;
     let config = config.clone();
-    Ok(Box::new(move |_: &[SkillId], _: usize| {
+    Ok(Box::new(move |_: &SelectionSetup<'_>| {
         let vlm = nestdex_select::VlmSelector::new(config.clone())
             .map_err(|e| Error::Usage(format!("vision-language selector: {e}")))?;
         let bg = nestdex_select::BackgroundSelector::new(vlm)
@@ -374,8 +499,9 @@ fn vlm_maker(_config: &VlmConfig) -> Result<Box<MakeSelector<'static>>> {
     usage("--selector vlm: this build has no HTTP client (build with the vlm feature)")
 }
 
-/// Makes an episode's skill selector from the stage order and the number of pairs.
-pub type MakeSelector<'a> = dyn FnMut(&[SkillId], usize) -> Result<Box<dyn SelectionService>> + 'a;
+/// Makes an episode's skill selection service ([`SelectionSetup`]).
+pub type MakeSelector<'a> =
+    dyn FnMut(&SelectionSetup<'_>) -> Result<Box<dyn SelectionService>> + 'a;
 
 /// One copilot-style run: its settings, what drives the hands, the stage order, when it stops
 /// and the progress bar's label.
@@ -407,6 +533,10 @@ struct Driver<'a, 'b> {
     on_episode: &'a mut dyn FnMut(usize, Episode, &Attempt) -> Result<()>,
     bar: Bar,
     successes: usize,
+    intent: Option<Arc<dyn OperatorIntent>>,
+    names: Vec<String>,
+    /// The current episode's intended skill per selection (with an intent).
+    log: std::rc::Rc<std::cell::RefCell<Vec<Option<String>>>>,
 }
 
 impl CollectDriver for Driver<'_, '_> {
@@ -423,7 +553,24 @@ impl CollectDriver for Driver<'_, '_> {
         order: &[SkillId],
         pairs: usize,
     ) -> std::result::Result<Box<dyn SelectionService>, BoxError> {
-        Ok((self.selector)(order, pairs)?)
+        let setup = SelectionSetup {
+            order,
+            pairs,
+            skills: &self.names,
+            intent: self.intent.clone(),
+        };
+        let inner = (self.selector)(&setup)?;
+        self.log.borrow_mut().clear();
+        Ok(match &self.intent {
+            Some(intent) => Box::new(Watched {
+                inner,
+                intent: intent.clone(),
+                names: self.names.clone(),
+                asking: None,
+                log: self.log.clone(),
+            }),
+            None => inner,
+        })
     }
     fn episode(
         &mut self,
@@ -431,7 +578,17 @@ impl CollectDriver for Driver<'_, '_> {
         recording: Option<Episode>,
         attempt: &Attempt,
     ) -> std::result::Result<(), BoxError> {
-        if let Some(ep) = recording {
+        if let Some(mut ep) = recording {
+            if self.intent.is_some() {
+                let meant: Vec<String> = self
+                    .log
+                    .borrow()
+                    .iter()
+                    .map(|m| m.clone().unwrap_or_default())
+                    .collect();
+                ep.metadata
+                    .insert(META_SELECTION_INTENTS.into(), meant.join(","));
+            }
             (self.on_episode)(e, ep, attempt)?;
         }
         self.successes += usize::from(attempt.success());
@@ -456,8 +613,10 @@ pub fn run_spec(c: &RunOptions, stop: StopRule) -> RunSpec {
 
 /// Runs copilot-style episodes on `platform` until `stop`
 /// ([`nestdex_copilot::run_copilot`]), handing each recording (labelled with the task) to
-/// `on_episode` as soon as it ends. `selector` makes each episode's skill selector from the
-/// stage order and the number of pairs.
+/// `on_episode` as soon as it ends. `selector` makes each episode's skill selector
+/// ([`SelectionSetup`]). On a platform with a simulated operator ([`Platform::operator_intent`])
+/// the operator is shown every selection, and each recording notes what it meant at each
+/// ([`META_SELECTION_INTENTS`]).
 pub fn run_copilot<P: Platform>(
     platform: &mut P,
     run: &CopilotRun<'_>,
@@ -480,6 +639,14 @@ pub fn run_copilot<P: Platform>(
         on_episode,
         bar: Bar::new(label, stop.attempts, !c.quiet),
         successes: 0,
+        intent: platform.operator_intent(),
+        names: skills
+            .manifest
+            .skills
+            .iter()
+            .map(|s| s.name.clone())
+            .collect(),
+        log: Default::default(),
     };
     nestdex_copilot::run_copilot(
         platform,
@@ -656,5 +823,101 @@ pub fn parse_ensemble(name: &str) -> Result<EnsembleMode> {
         other => usage(format!(
             "unknown --ensemble '{other}' (known: temporal, first)"
         )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Mutex;
+
+    /// An operator that means `meant[pair]` and notes what it is shown.
+    struct Person {
+        meant: Vec<Option<String>>,
+        shown: Mutex<Vec<(usize, String)>>,
+    }
+
+    impl OperatorIntent for Person {
+        fn intended(&self, pair: usize) -> Option<String> {
+            self.meant.get(pair).cloned().flatten()
+        }
+        fn shown(&self, pair: usize, skill: &str) {
+            self.shown.lock().unwrap().push((pair, skill.to_string()));
+        }
+    }
+
+    fn ask(sel: &mut dyn SelectionService, pair: usize) -> SkillId {
+        let px = vec![0u8; 3 * 4];
+        let img = ImageView::new(2, 2, &px).unwrap();
+        sel.begin_for(pair, &img, &["grasp", "pinch"]).unwrap();
+        sel.poll().unwrap().unwrap()
+    }
+
+    #[test]
+    fn the_scripted_selector_answers_what_the_operator_means_and_counts_without_it() {
+        let names = ["grasp".to_string(), "pinch".to_string()];
+        let person = Arc::new(Person {
+            meant: vec![Some("pinch".into()), None],
+            shown: Mutex::new(Vec::new()),
+        });
+        let order = [SkillId(0), SkillId(1)];
+        let setup = |intent: Option<Arc<dyn OperatorIntent>>| SelectionSetup {
+            order: &order,
+            pairs: 1,
+            skills: &names,
+            intent,
+        };
+        let mut with = scripted_choices(&setup(Some(person.clone())));
+        // Pair 0 means pinch (against the order's grasp first), every time it asks; pair 1's
+        // intent is unknown: the counted order, which the answers above did not use up.
+        assert_eq!(ask(&mut *with, 0), SkillId(1));
+        assert_eq!(ask(&mut *with, 0), SkillId(1));
+        assert_eq!(ask(&mut *with, 1), SkillId(0));
+        assert_eq!(ask(&mut *with, 1), SkillId(1));
+        let mut without = scripted_choices(&setup(None));
+        let counted: Vec<SkillId> = (0..3).map(|_| ask(&mut *without, 0)).collect();
+        assert_eq!(counted, [SkillId(0), SkillId(1), SkillId(1)]);
+    }
+
+    #[test]
+    fn a_watched_selector_shows_each_answer_and_logs_what_was_meant() {
+        let names = vec!["grasp".to_string(), "pinch".to_string()];
+        let person = Arc::new(Person {
+            meant: vec![Some("grasp".into()), Some("pinch".into())],
+            shown: Mutex::new(Vec::new()),
+        });
+        let log = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
+        let mut watched = Watched {
+            // Always answers skill 0.
+            inner: Box::new(Blocking::new(ScriptedSelector::new(vec![SkillId(0); 3]))),
+            intent: person.clone(),
+            names,
+            asking: None,
+            log: log.clone(),
+        };
+        assert_eq!(ask(&mut watched, 0), SkillId(0));
+        assert_eq!(ask(&mut watched, 1), SkillId(0));
+        assert_eq!(
+            *person.shown.lock().unwrap(),
+            [(0, "grasp".to_string()), (1, "grasp".to_string())]
+        );
+        assert_eq!(
+            *log.borrow(),
+            [Some("grasp".to_string()), Some("pinch".to_string())]
+        );
+        // Recorded as the episode's metadata and read back against the manifest's names.
+        let tiny = || {
+            let sig = nestdex_data::Signal::from_fn(2, 1, |_, _| 0.0);
+            Episode::skill_demo(vec![0.0, 0.01], sig.clone(), sig)
+        };
+        let mut ep = tiny();
+        ep.metadata
+            .insert(META_SELECTION_INTENTS.into(), "grasp,pinch,,lift".into());
+        let skills = ["grasp".to_string(), "pinch".to_string()];
+        assert_eq!(
+            selection_intents(&ep, &skills),
+            Some(vec![Some(0), Some(1), None, None])
+        );
+        assert_eq!(selection_intents(&tiny(), &skills), None);
     }
 }

@@ -28,7 +28,7 @@ use serde_json::{Value, json};
 
 use crate::drive::{
     CopilotRun, HandDrive, RunOptions, Skills, run_copilot, scripted_choices, selection_frames,
-    selections,
+    selection_intents, selections,
 };
 use crate::layout::{Layout, Plan, Variant, path_str, peak_memory_mib, write_atomic, write_json};
 use crate::{CommandRunner, Error, Result, fail, usage};
@@ -1049,7 +1049,7 @@ pub fn q4_trials<P: Platform>(
         run_copilot(
             &mut platform,
             &run,
-            &mut |order, pairs| Ok(scripted_choices(order, pairs)),
+            &mut |setup| Ok(scripted_choices(setup)),
             &mut |_, ep, attempt| {
                 ds.append(&ep)
                     .map_err(|e| Error::Failed(format!("recording into {}: {e}", out.display())))?;
@@ -2123,6 +2123,9 @@ pub struct SelectorOutcome {
     pub correct: u64,
     /// Selections.
     pub selections: u64,
+    /// Selections that came right after a wrong one on the same pair (the operator
+    /// reselecting).
+    pub after_wrong: u64,
     /// Each episode's selections.
     pub sequences: Vec<SelectionSequence>,
 }
@@ -2174,13 +2177,27 @@ fn selection_trials<T: Tasks>(
         confusion: Confusion::new(names.len()),
         correct: 0,
         selections: 0,
+        after_wrong: 0,
         sequences: Vec::new(),
     };
     run_copilot(&mut platform, &run, make, &mut |_, ep, attempt| {
+        let mut wrong = BTreeMap::<usize, bool>::new();
         out.successes += u64::from(attempt.success());
         let mut seq = Vec::new();
-        for (pair, step, chosen, truth) in judge_selections(&selections(&ep), &order) {
+        // The operator's recorded intent where the platform has one, else the stage order.
+        let meant = selection_intents(&ep, &names);
+        for (i, (pair, step, chosen, counted)) in judge_selections(&selections(&ep), &order)
+            .into_iter()
+            .enumerate()
+        {
+            let truth = meant
+                .as_ref()
+                .and_then(|m| m.get(i).copied().flatten())
+                .unwrap_or(counted);
             out.confusion.add(truth, chosen);
+            if wrong.insert(pair, truth != chosen) == Some(true) {
+                out.after_wrong += 1;
+            }
             seq.push(Selection {
                 pair,
                 step,
@@ -2241,7 +2258,7 @@ pub fn q6<T: Tasks>(
             quiet,
             stop.clone(),
             &format!("q6 {task} scripted"),
-            &mut |order, pairs| Ok(scripted_choices(order, pairs)),
+            &mut |setup| Ok(scripted_choices(setup)),
             &mut |ep| {
                 seen.extend(selection_frames(std::slice::from_ref(ep))?);
                 Ok(())
@@ -2308,7 +2325,7 @@ pub fn q6<T: Tasks>(
             quiet,
             stop.clone(),
             &format!("q6 {task} prototype"),
-            &mut |_, _| Ok(Box::new(Blocking::new(selector.clone())) as Box<dyn SelectionService>),
+            &mut |_| Ok(Box::new(Blocking::new(selector.clone())) as Box<dyn SelectionService>),
             &mut |ep| {
                 ds.append(ep)
                     .map(|_| ())
@@ -2346,12 +2363,12 @@ pub fn q6<T: Tasks>(
 /// first sequence.
 fn q6_markdown(q: &Q6) -> String {
     let mut md = format!(
-        "## Q6: skill selection and reuse (leave-one-task-out)\n\nA nearest-prototype selector (8×8 colour thumbnails of the wrist camera, cosine similarity) chooses the skill at start-up and after each full release. For each task it is trained only on the frames at which the scripted selector chose during the other tasks' episodes, and runs {} episodes of the held-out task on the same scenes (seed {}) as the scripted selector, which picks the true stage every time (the upper bound). A selection's true skill is the task's stage order for that pair. Floor: always answering the training frames' most frequent skill.\n\n| held-out task | stages | trained on | prototype correct | floor | scripted correct | successes, prototype | successes, scripted |\n|---|---|---|---:|---:|---:|---:|---:|\n",
+        "## Q6: skill selection and reuse (leave-one-task-out)\n\nA nearest-prototype selector (8×8 colour thumbnails of the wrist camera, cosine similarity) chooses the skill at start-up and after each full release. For each task it is trained only on the frames at which the scripted selector chose during the other tasks' episodes, and runs {} episodes of the held-out task on the same scenes (seed {}) as the scripted selector, which answers the skill the operator means (the upper bound). A selection's true skill is the one the simulated operator meant at that moment (its current stage, recorded with each episode; the stage order where a platform records none). When shown a skill other than the one it means, the operator squeezes and fully releases the clutch to reselect (up to three times per stage). Floor: always answering the training frames' most frequent skill.\n\n| held-out task | stages | trained on | prototype correct | floor | scripted correct | reselections after a wrong one | successes, prototype | successes, scripted |\n|---|---|---|---:|---:|---:|---:|---:|---:|\n",
         q.episodes, q.seed
     );
     for t in &q.tasks {
         md.push_str(&format!(
-            "| {} | {} | {} | {} | {} ({}) | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} ({}) | {} | {} | {} | {} |\n",
             t.task,
             t.stages.join(" → "),
             t.trained_on.join(", "),
@@ -2359,13 +2376,14 @@ fn q6_markdown(q: &Q6) -> String {
             frac(t.floor_correct, t.prototype.selections),
             t.majority_skill,
             frac(t.scripted.correct, t.scripted.selections),
+            t.prototype.after_wrong,
             frac(t.prototype.successes, t.prototype.episodes as u64),
             frac(t.scripted.successes, t.scripted.episodes as u64),
         ));
     }
     for nt in &q.not_tested {
         md.push_str(&format!(
-            "| {} | not tested: no other task uses {} | | | | | | |\n",
+            "| {} | not tested: no other task uses {} | | | | | | | |\n",
             nt.task, nt.missing_skill
         ));
     }

@@ -24,7 +24,7 @@
 use std::sync::{Arc, Mutex};
 
 use nestdex_copilot::collect::{Diagnosis as RunDiagnosis, Measure};
-use nestdex_copilot::{OperatorHands, OperatorModel, Platform, TaskJudge, Tasks};
+use nestdex_copilot::{OperatorHands, OperatorIntent, OperatorModel, Platform, TaskJudge, Tasks};
 use nestdex_data::{CameraDescription, DatasetDescription, PairDescription};
 use nestdex_hardware::{DeviceFactory, OperatorPairs, PairDevices, RobotPair, RobotPairs};
 use nestdex_kinematics::robots;
@@ -33,7 +33,7 @@ use crate::camera::CameraConfig;
 use crate::devices::{SharedWorld, SimArm, SimCamera, SimHand};
 use crate::hand_model::HumanModel;
 use crate::operator::{OperatorScript, OperatorStyle};
-use crate::reactive::{ReactiveClutch, ReactiveLeader, ReactiveScript};
+use crate::reactive::{ReactiveClutch, ReactiveLeader, ReactiveScript, SharedScript};
 use crate::scene::arm_base;
 use crate::tasks::OperatorPlan;
 use crate::tasks::{Diagnosis, Judge, ScenePerturbation, TaskInstance, TaskKind};
@@ -61,6 +61,48 @@ pub struct SimPlatform {
     judge: Option<Judge>,
     perturb: ScenePerturbation,
     scene_state: Option<Vec<f64>>,
+    intent: Arc<SimIntent>,
+}
+
+/// The scripted operator's side of skill selection ([`OperatorIntent`]) over the current
+/// episode's [`ReactiveScript`]s: what each pair's operator means to use, and the selections it
+/// is shown (a wrong one makes it reselect).
+#[derive(Default)]
+pub struct SimIntent {
+    scripts: Mutex<Vec<SharedScript>>,
+}
+
+impl SimIntent {
+    fn script(&self, pair: usize) -> Option<SharedScript> {
+        self.scripts.lock().ok()?.get(pair).cloned()
+    }
+
+    /// Reselections the operators of the current episode have asked for, per pair.
+    pub fn reselects(&self) -> Vec<usize> {
+        let scripts = match self.scripts.lock() {
+            Ok(s) => s.clone(),
+            Err(_) => return Vec::new(),
+        };
+        scripts
+            .iter()
+            .map(|s| s.lock().map_or(0, |s| s.reselects()))
+            .collect()
+    }
+}
+
+impl OperatorIntent for SimIntent {
+    fn intended(&self, pair: usize) -> Option<String> {
+        let script = self.script(pair)?;
+        let s = script.lock().ok()?;
+        s.intended().map(str::to_string)
+    }
+    fn shown(&self, pair: usize, skill: &str) {
+        if let Some(script) = self.script(pair)
+            && let Ok(mut s) = script.lock()
+        {
+            s.shown(skill);
+        }
+    }
 }
 
 /// Values per object of [`SimPlatform`]'s scene state: its position x, y, z (m) and its size
@@ -80,7 +122,14 @@ impl SimPlatform {
             judge: None,
             perturb: ScenePerturbation::default(),
             scene_state: None,
+            intent: Arc::default(),
         }
+    }
+
+    /// The scripted operator's intent over the current episode (what
+    /// [`Platform::operator_intent`] hands out).
+    pub fn intent(&self) -> &SimIntent {
+        &self.intent
     }
 
     /// The simulator running the task named `task` (see [`TaskKind::named`]).
@@ -167,29 +216,30 @@ impl DeviceFactory for SimPlatform {
         let seed = self.scene_seed(episode);
         let (style, max_steps) = (self.style, self.task.max_steps());
         let dof = robots::arm().dof();
-        Ok(scripts
+        let shared: Vec<SharedScript> = scripts
             .into_iter()
             .zip(&plans)
             .enumerate()
             .map(|(k, (s, plan))| {
-                // Multi-skill tasks do not re-grasp (see `reactive`).
-                let mut plan = plan.clone();
-                if self.task.skills().len() > 1 {
-                    plan.picks.clear();
-                }
-                let script = ReactiveScript::new(
+                Arc::new(Mutex::new(ReactiveScript::new(
                     world.clone(),
                     k,
                     arm_base(k),
                     s,
-                    &plan,
+                    plan,
                     style,
                     seed.wrapping_add(k as u64),
                     WorldConfig::default().rate_hz,
                     max_steps,
-                );
-                (k, Arc::new(Mutex::new(script)))
+                )))
             })
+            .collect();
+        if let Ok(mut current) = self.intent.scripts.lock() {
+            current.clone_from(&shared);
+        }
+        Ok(shared
+            .into_iter()
+            .enumerate()
             .map(|(k, script)| PairDevices {
                 leader: ReactiveLeader::new(script.clone(), k, dof),
                 clutch: ReactiveClutch::new(script, k),
@@ -202,6 +252,9 @@ impl DeviceFactory for SimPlatform {
 
     fn robot_episode(&mut self, episode: u64) -> Result<RobotPairs<Self>, Self::Error> {
         let (world, scripts, _) = self.draw(episode);
+        if let Ok(mut current) = self.intent.scripts.lock() {
+            current.clear();
+        }
         Ok((0..scripts.len())
             .map(|k| RobotPair {
                 arm: SimArm::new(world.clone(), k),
@@ -260,6 +313,11 @@ impl Platform for SimPlatform {
     /// [`SCENE_STATE_PER_OBJECT`] values, its position and its size scale.
     fn scene_state(&self) -> Option<Vec<f64>> {
         self.scene_state.clone()
+    }
+
+    /// The scripted operator's intent over the current episode ([`SimIntent`]).
+    fn operator_intent(&self) -> Option<Arc<dyn OperatorIntent>> {
+        Some(self.intent.clone())
     }
 
     fn description(&self) -> DatasetDescription {

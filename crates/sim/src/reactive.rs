@@ -8,9 +8,16 @@
 //!
 //! Time: the operator re-grasps only when the nominal duration of the release, the new pick and
 //! the rest of its plan fits in the attempt's step limit — on the bottle grasp (18 s, a 7 s hold
-//! planned after the lift) it never does. Only single-skill tasks re-grasp: the scripted
-//! selector's choices are the stages in order, so on the two-stage task a re-grasp's extra full
-//! release would be answered with the next stage's skill.
+//! planned after the lift) it never does. Every task re-grasps, the multi-skill ones too: the
+//! scripted selector answers the skill the operator means ([`ReactiveScript::intended`]), which
+//! a re-grasp's extra full release leaves at the repeated stage's.
+//!
+//! Selection: the operator means to use each pick's skill from the full release before that
+//! pick on ([`ReactiveScript::intended`]; a re-grasp repeats the stage, so the skill too). When
+//! it is shown a selection ([`ReactiveScript::shown`]) other than the skill it means, it
+//! reacts one look later with a short squeeze and a full release of the clutch (the paper's
+//! reselection path) while its arm waits, up to [`MAX_RESELECTS`] times per pick; the rest of
+//! its script is delayed by that much.
 //!
 //! [`ReactiveLeader`] and [`ReactiveClutch`] are the two leader-side devices of one pair over
 //! one shared [`ReactiveScript`]; the control cycle is the simulated world's step count, so both
@@ -30,12 +37,23 @@ use crate::rng::Rng;
 use crate::scene::palm_ik;
 use crate::tasks::{OperatorPlan, pick};
 
+/// Segments of one pick (approach, reach, close, settle, lift: [`pick`]).
+const PICK_SEGMENTS: usize = 5;
+
 /// How long after a lift ends the operator judges it (s).
 pub const LOOK_AFTER_LIFT_S: f64 = 0.3;
 /// The object counts as lifted with the hand when it is held and at least this far up (m).
 pub const LIFTED_M: f64 = 0.01;
 /// Duration of the re-grasp's full release (s).
 pub const RELEASE_S: f64 = 1.0;
+/// How long after a wrong selection is shown the operator starts reselecting (s).
+pub const RESELECT_LOOK_S: f64 = 0.3;
+/// The reselecting squeeze: the clutch rises to this, then fully releases.
+pub const RESELECT_SQUEEZE: f64 = 0.3;
+/// The squeeze's rise and its release each last this long (s).
+pub const RESELECT_RAMP_S: f64 = 0.4;
+/// Reselections the operator asks for at most per pick.
+pub const MAX_RESELECTS: usize = 3;
 
 /// A check of one pick: at `step`, is the object of the plan's pick `pick` up in the hand?
 #[derive(Clone, Copy, Debug)]
@@ -59,6 +77,21 @@ pub struct ReactiveScript {
     clutch: Vec<f64>,
     watches: Vec<Watch>,
     regrasps: usize,
+    /// From which cycle on the operator means each pick's skill: (cycle, pick), in order.
+    intents: Vec<(usize, usize)>,
+    /// Reselections asked for, per pick.
+    reselects: Vec<usize>,
+}
+
+/// The cycle from which pick `pick` of `plan` is intended in a script with `phases`: the start
+/// of the last full release ("release" segment) before the pick's approach, or `first` when
+/// there is none.
+fn intent_start(phases: &[(usize, &'static str)], approach: usize, first: usize) -> usize {
+    phases[..approach.min(phases.len())]
+        .iter()
+        .rev()
+        .find(|(_, label)| *label == "release")
+        .map_or(first, |(at, _)| *at)
 }
 
 /// The cycle at which the lift in segment `lift` of a script ending at `len` has been judged:
@@ -93,6 +126,20 @@ impl ReactiveScript {
                 pick,
             })
             .collect();
+        let intents = plan
+            .picks
+            .iter()
+            .enumerate()
+            .map(|(k, p)| {
+                let approach = p.lift_segment.saturating_sub(PICK_SEGMENTS - 1);
+                let at = if k == 0 {
+                    0
+                } else {
+                    intent_start(&script.phases, approach, 0)
+                };
+                (at, k)
+            })
+            .collect();
         ReactiveScript {
             world,
             pair,
@@ -107,7 +154,80 @@ impl ReactiveScript {
             clutch: script.clutch,
             watches,
             regrasps: 0,
+            intents,
+            reselects: vec![0; plan.picks.len()],
         }
+    }
+
+    /// The skill the operator means to use at cycle `cycle` (its current pick's), if its plan
+    /// picks anything.
+    fn intended_at(&self, cycle: usize) -> Option<(usize, &'static str)> {
+        let k = self
+            .intents
+            .iter()
+            .rev()
+            .find(|(at, _)| *at <= cycle)
+            .or(self.intents.first())
+            .map(|(_, k)| *k)?;
+        Some((k, self.plan.picks[k].skill))
+    }
+
+    /// The skill the operator means to use now (at the world's current cycle).
+    pub fn intended(&self) -> Option<&'static str> {
+        let cycle = self.lock().ok()?.steps() as usize;
+        self.intended_at(cycle).map(|(_, s)| s)
+    }
+
+    /// Reselections the operator has asked for so far (all picks).
+    pub fn reselects(&self) -> usize {
+        self.reselects.iter().sum()
+    }
+
+    /// The selector activated `skill` now: when it is not the skill the operator means and the
+    /// pick has reselections left, the operator squeezes and fully releases the clutch
+    /// [`RESELECT_LOOK_S`] later, holding the arm meanwhile; the rest of the script (and its
+    /// checks) moves later by as long. Returns whether it will.
+    pub fn shown(&mut self, skill: &str) -> bool {
+        let Ok(cycle) = self.lock().map(|w| w.steps() as usize) else {
+            return false;
+        };
+        let Some((k, meant)) = self.intended_at(cycle) else {
+            return false;
+        };
+        if meant == skill || self.reselects[k] >= MAX_RESELECTS {
+            return false;
+        }
+        let at = cycle + (RESELECT_LOOK_S * self.rate_hz).round() as usize;
+        let ramp = ((RESELECT_RAMP_S * self.rate_hz).round() as usize).max(1);
+        let n = 2 * ramp;
+        if at >= self.leader.len().min(self.clutch.len()) || self.leader.len() + n > self.max_steps
+        {
+            return false;
+        }
+        let start = self.clutch[at];
+        let peak = start.max(RESELECT_SQUEEZE);
+        let squeeze = (1..=n).map(|i| {
+            if i <= ramp {
+                start + (peak - start) * i as f64 / ramp as f64
+            } else {
+                peak * (n - i) as f64 / ramp as f64
+            }
+        });
+        self.clutch.splice(at..at, squeeze);
+        let row = self.leader[at].clone();
+        self.leader.splice(at..at, std::iter::repeat_n(row, n));
+        for w in &mut self.watches {
+            if w.step >= at {
+                w.step += n;
+            }
+        }
+        for (c, _) in &mut self.intents {
+            if *c >= at {
+                *c += n;
+            }
+        }
+        self.reselects[k] += 1;
+        true
     }
 
     /// Re-grasps made so far.
@@ -172,6 +292,15 @@ impl ReactiveScript {
             &mut self.rng,
             self.rate_hz,
         );
+        // The operator means this pick's skill again from the release on, the later picks'
+        // from the releases before them.
+        self.intents.retain(|(at, _)| *at < cycle);
+        self.intents.push((cycle, k));
+        for (i, p) in self.plan.picks.iter().enumerate().skip(k + 1) {
+            let approach = (p.lift_segment + offset).saturating_sub(PICK_SEGMENTS - 1);
+            self.intents
+                .push((cycle + intent_start(&new.phases, approach, 0), i));
+        }
         // This pick is judged again after its new lift, the later ones after theirs.
         self.watches.clear();
         for (i, p) in self.plan.picks.iter().enumerate().skip(k) {
@@ -282,8 +411,10 @@ impl Clutch for ReactiveClutch {
 
 #[cfg(test)]
 mod tests {
+    use nestdex_copilot::{OperatorIntent, Platform};
     use nestdex_hardware::{Clutch, DeviceFactory, DexterousHand, FollowerArm, LeaderArm};
 
+    use super::{MAX_RESELECTS, RESELECT_LOOK_S, RESELECT_RAMP_S, RESELECT_SQUEEZE};
     use crate::platform::SimPlatform;
     use crate::scene::{closing_command, open_hand};
 
@@ -305,6 +436,90 @@ mod tests {
         }
         let regrasps = d.leader.regrasps();
         (clutch, regrasps, leader)
+    }
+
+    /// Plays the operator of `task` episode 0 with a hand closing with the clutch, calling
+    /// `at(cycle, intent)` before each cycle: the clutch readings and the intended skills.
+    fn play_with(
+        task: &str,
+        cycles: usize,
+        mut at: impl FnMut(usize, &dyn OperatorIntent),
+    ) -> (Vec<f64>, Vec<String>) {
+        let mut sim = SimPlatform::named(task, 3).unwrap();
+        let intent = sim.operator_intent().unwrap();
+        let mut pairs = sim.operator_episode(0).unwrap();
+        let d = &mut pairs[0];
+        let mut q = vec![0.0; d.leader.dof()];
+        let (mut clutch, mut meant) = (Vec::new(), Vec::new());
+        for cycle in 0..cycles {
+            at(cycle, &*intent);
+            meant.push(intent.intended(0).unwrap_or_default());
+            d.leader.read_positions(&mut q).unwrap();
+            let c = d.clutch.read().unwrap().0;
+            d.arm.command(&q).unwrap();
+            d.hand.command(&closing_command(c.clamp(0.0, 1.0))).unwrap();
+            clutch.push(c);
+        }
+        (clutch, meant)
+    }
+
+    #[test]
+    fn the_operator_means_each_stages_skill_from_the_release_before_it() {
+        let (clutch, meant) = play_with("two-stage", 4200, |_, _| {});
+        let switch = meant.iter().position(|m| m == "pinch").unwrap();
+        assert!(meant[..switch].iter().all(|m| m == "grasp"));
+        assert!(meant[switch..].iter().all(|m| m == "pinch"));
+        // The switch is where the first placement's release begins: the clutch was closed
+        // there and reaches 0 (the reselection) only after it.
+        assert!(clutch[switch] > 0.9, "{}", clutch[switch]);
+        let zero = switch + clutch[switch..].iter().position(|&c| c <= 1e-9).unwrap();
+        assert!(zero > switch + 50, "{switch} {zero}");
+    }
+
+    #[test]
+    fn a_wrong_selection_makes_the_operator_squeeze_and_release_then_play_on_later() {
+        let (plain, _) = play_with("pick-place", 1500, |_, _| {});
+        let mut answers = Vec::new();
+        let (clutch, _) = play_with("pick-place", 1500, |cycle, intent| {
+            if cycle == 5 {
+                // The right skill changes nothing; the wrong one is reacted to.
+                intent.shown(0, "grasp");
+                intent.shown(0, "pinch");
+            }
+            if cycle == 200 {
+                answers.push(intent.intended(0));
+            }
+        });
+        assert_eq!(answers, [Some("grasp".to_string())]);
+        let look = (RESELECT_LOOK_S * 100.0).round() as usize;
+        let n = 2 * (RESELECT_RAMP_S * 100.0).round() as usize;
+        assert_eq!(clutch[..5 + look], plain[..5 + look]);
+        let squeeze = &clutch[5 + look..5 + look + n];
+        let peak = squeeze.iter().cloned().fold(0.0, f64::max);
+        assert!((peak - RESELECT_SQUEEZE).abs() < 1e-9, "{peak}");
+        assert!(squeeze.last().unwrap().abs() < 1e-9);
+        // Then the plan, delayed by the squeeze.
+        assert_eq!(clutch[5 + look + n..], plain[5 + look..1500 - n]);
+    }
+
+    #[test]
+    fn the_operator_reselects_at_most_three_times_per_pick() {
+        let mut sim = SimPlatform::named("pick-place", 3).unwrap();
+        let intent = sim.operator_intent().unwrap();
+        let _pairs = sim.operator_episode(0).unwrap();
+        let made: Vec<bool> = (0..5)
+            .map(|_| {
+                let before = sim_reselects(&sim);
+                intent.shown(0, "pinch");
+                sim_reselects(&sim) > before
+            })
+            .collect();
+        assert_eq!(made, [true, true, true, false, false]);
+        assert_eq!(MAX_RESELECTS, 3);
+    }
+
+    fn sim_reselects(sim: &SimPlatform) -> usize {
+        sim.intent().reselects().iter().sum()
     }
 
     #[test]

@@ -121,6 +121,9 @@ pub struct Pick {
     pub object: usize,
     /// How far the lift raises the palm (m).
     pub lift_m: f64,
+    /// The skill this stage uses (one of [`TaskKind::skills`]): what the operator means to use
+    /// from the release before this pick on.
+    pub skill: &'static str,
 }
 
 /// One pair's plan: the segments its script was made from and where it picks objects up.
@@ -257,13 +260,15 @@ impl TaskInstance {
         let mut plans: Vec<Vec<Segment>> = vec![Vec::new(); kind.pairs()];
         let mut picks: Vec<Vec<Pick>> = vec![Vec::new(); kind.pairs()];
         // Picks `object` (its index in the world) for pair `k`: the plan's pick segments.
+        // Picks `object` with the task's stage `stage` skill.
         let mut pick_into =
-            |plan: &mut Vec<Segment>, k: usize, object: usize, segs: Vec<Segment>| {
+            |plan: &mut Vec<Segment>, k: usize, object: usize, stage: usize, segs: Vec<Segment>| {
                 plan.extend(segs);
                 picks[k].push(Pick {
                     lift_segment: plan.len() - 1,
                     object,
                     lift_m: 0.10,
+                    skill: kind.skills()[stage],
                 });
             };
         let green = [60, 200, 90];
@@ -271,7 +276,7 @@ impl TaskInstance {
         match kind {
             TaskKind::BottleGrasp => {
                 let (spec, pose) = object_at(ObjectKind::Bottle, &mut rng, 0.40, 0.0, jitter);
-                pick_into(&mut plans[0], 0, 0, pick(&spec, &pose, 0.10));
+                pick_into(&mut plans[0], 0, 0, 0, pick(&spec, &pose, 0.10));
                 plans[0].push(Segment::new("hold", None, 1.0, 7.0));
                 objects.push(perturb.place(spec, pose));
                 stages.push(Stage {
@@ -284,7 +289,7 @@ impl TaskInstance {
             TaskKind::PickPlace => {
                 let (spec, pose) = object_at(ObjectKind::Radish, &mut rng, 0.46, -0.18, jitter);
                 let target = [0.42, 0.12];
-                pick_into(&mut plans[0], 0, 0, pick(&spec, &pose, 0.10));
+                pick_into(&mut plans[0], 0, 0, 0, pick(&spec, &pose, 0.10));
                 plans[0].extend(place(&spec, &pose, target, 0.10));
                 objects.push(perturb.place(spec, pose));
                 targets.push(Target {
@@ -304,9 +309,9 @@ impl TaskInstance {
                 let (scallion, sp) = object_at(ObjectKind::Scallion, &mut rng, 0.44, 0.02, jitter);
                 let (ta, tb) = ([0.34, 0.16], [0.48, 0.20]);
                 let mut p = Vec::new();
-                pick_into(&mut p, 0, 0, pick(&radish, &rp, 0.10));
+                pick_into(&mut p, 0, 0, 0, pick(&radish, &rp, 0.10));
                 p.extend(place(&radish, &rp, ta, 0.10));
-                pick_into(&mut p, 0, 1, pick(&scallion, &sp, 0.10));
+                pick_into(&mut p, 0, 1, 1, pick(&scallion, &sp, 0.10));
                 p.extend(place(&scallion, &sp, tb, 0.10));
                 objects.push(perturb.place(radish, rp));
                 objects.push(perturb.place(scallion, sp));
@@ -317,7 +322,7 @@ impl TaskInstance {
                     let (second, rp2) =
                         object_at(ObjectKind::Radish, &mut rng, 0.46, -0.18, jitter);
                     let tc = [0.42, 0.06];
-                    pick_into(&mut p, 0, 2, pick(&second, &rp2, 0.10));
+                    pick_into(&mut p, 0, 2, 2, pick(&second, &rp2, 0.10));
                     p.extend(place(&second, &rp2, tc, 0.10));
                     objects.push(perturb.place(second, rp2));
                     placed.push((tc, [90, 140, 230]));
@@ -341,7 +346,7 @@ impl TaskInstance {
                 for (k, plan) in plans.iter_mut().enumerate() {
                     let y = arm_base(k).pos.y;
                     let (spec, pose) = object_at(ObjectKind::Bottle, &mut rng, 0.40, y, jitter);
-                    pick_into(plan, k, k, pick(&spec, &pose, 0.10));
+                    pick_into(plan, k, k, 0, pick(&spec, &pose, 0.10));
                     plan.push(Segment::new("hold", None, 1.0, 4.5));
                     objects.push(perturb.place(spec, pose));
                     stages.push(Stage {
