@@ -3,6 +3,7 @@
 //! choice passes on to the library by its name.
 
 use clap::ValueEnum;
+use nestdex_select::{VlmConfig, VlmProtocol};
 
 /// The name a choice is written with on the command line (what the library takes).
 pub fn name<T: ValueEnum>(v: &T) -> String {
@@ -65,6 +66,32 @@ pub enum VlmApiChoice {
     Openai,
     /// Ollama's `/api/chat`.
     Ollama,
+}
+
+/// A vision-language model server (`collect --selector vlm`, `experiment q6`).
+#[derive(clap::Args, Clone, Debug)]
+pub struct VlmArgs {
+    /// The vision-language model server's root URL (for example http://127.0.0.1:8000).
+    #[arg(long, requires = "vlm_model")]
+    pub vlm_url: Option<String>,
+    /// The model name the server knows.
+    #[arg(long, requires = "vlm_url")]
+    pub vlm_model: Option<String>,
+    /// The wire protocol.
+    #[arg(long, value_enum, default_value = "openai")]
+    pub vlm_api: VlmApiChoice,
+}
+
+impl VlmArgs {
+    /// The server (a field not given is empty: the library's check names it).
+    pub fn config(&self) -> VlmConfig {
+        let api = match self.vlm_api {
+            VlmApiChoice::Openai => VlmProtocol::OpenAi,
+            VlmApiChoice::Ollama => VlmProtocol::Ollama,
+        };
+        let url = self.vlm_url.clone().unwrap_or_default();
+        VlmConfig::new(api, url, self.vlm_model.clone().unwrap_or_default())
+    }
 }
 
 /// `skill-demos --skill`.

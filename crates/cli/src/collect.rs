@@ -7,13 +7,12 @@ use std::path::PathBuf;
 use clap::Args;
 
 use crate::choices::{
-    EnsembleChoice, HandChoice, HumanArgs, PlatformChoice, SelectorChoice, VlmApiChoice, name,
+    EnsembleChoice, HandChoice, HumanArgs, PlatformChoice, SelectorChoice, VlmArgs, name,
 };
 use nestdex_hardware::inject::{FaultSpec, FaultyFactory};
 use nestdex_paper::drive::{CollectSpec, RunOptions, SelectorSpec, collect};
 use nestdex_paper::platforms::{self as platform, PlatformKind, check_platform};
 use nestdex_paper::rollout::{RolloutSpec, roll_out};
-use nestdex_select::{VlmConfig, VlmProtocol};
 use nestdex_sim::platform::SimPlatform;
 
 use crate::{CliResult, Output, usage};
@@ -102,15 +101,9 @@ pub struct CollectArgs {
     /// With `--selector prototype`: a collection whose successes' selection frames are used.
     #[arg(long, required_if_eq("selector", "prototype"))]
     prototypes: Option<PathBuf>,
-    /// With `--selector vlm`: the server's root URL (for example http://127.0.0.1:8000).
-    #[arg(long, required_if_eq("selector", "vlm"))]
-    vlm_url: Option<String>,
-    /// With `--selector vlm`: the model name the server knows.
-    #[arg(long, required_if_eq("selector", "vlm"))]
-    vlm_model: Option<String>,
-    /// With `--selector vlm`: the wire protocol.
-    #[arg(long, value_enum, default_value = "openai")]
-    vlm_api: VlmApiChoice,
+    /// With `--selector vlm`: the server.
+    #[command(flatten)]
+    vlm: VlmArgs,
 }
 
 /// Arguments of `nestdex rollout`.
@@ -226,14 +219,7 @@ impl CollectArgs {
                 SelectorChoice::Prototype => SelectorSpec::Prototype {
                     examples: self.prototypes.clone().unwrap_or_default(),
                 },
-                SelectorChoice::Vlm => SelectorSpec::Vlm(VlmConfig::new(
-                    match self.vlm_api {
-                        VlmApiChoice::Openai => VlmProtocol::OpenAi,
-                        VlmApiChoice::Ollama => VlmProtocol::Ollama,
-                    },
-                    self.vlm_url.clone().unwrap_or_default(),
-                    self.vlm_model.clone().unwrap_or_default(),
-                )),
+                SelectorChoice::Vlm => SelectorSpec::Vlm(self.vlm.config()),
             },
         }
     }

@@ -29,8 +29,8 @@ pub enum ExperimentCommand {
     /// Q5: one grasp policy on the four objects: distances between final commanded postures.
     Q5(RunArgs),
     /// Q6: skill selection and reuse, leave-one-task-out (the prototype selector beside the
-    /// scripted one and the majority floor).
-    Q6(RunArgs),
+    /// scripted one and the majority floor; with --vlm-url, a vision-language model too).
+    Q6(Q6Args),
     /// Why autonomy succeeds or fails: outer policies on their training scenes, at several step
     /// counts, loss curves, open-loop replay (merged into the report when present).
     AutonomyDiagnostics(DiagnosticsArgs),
@@ -62,6 +62,16 @@ pub struct SweepArgs {
     /// Adjudicated trials per condition and perturbation.
     #[arg(long, default_value_t = 10)]
     trials: usize,
+}
+
+/// Arguments of `nestdex experiment q6`.
+#[derive(Args, Debug)]
+pub struct Q6Args {
+    #[command(flatten)]
+    run: RunArgs,
+    /// A vision-language model server that chooses too (in real time).
+    #[command(flatten)]
+    vlm: crate::choices::VlmArgs,
 }
 
 /// A pipeline run directory.
@@ -145,10 +155,11 @@ pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
             &mut SimGraspBench,
         )?),
         ExperimentCommand::Q6(a) => Output::of(&experiment::q6(
-            &Layout { root: a.run },
-            a.quiet,
+            &Layout { root: a.run.run },
+            a.run.quiet,
             stop(),
             &SimTasks,
+            a.vlm.vlm_url.is_some().then(|| a.vlm.config()).as_ref(),
         )?),
         ExperimentCommand::AutonomyDiagnostics(a) => Output::of(&experiment::autonomy_diagnostics(
             &Layout { root: a.run.run },

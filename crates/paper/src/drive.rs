@@ -456,7 +456,7 @@ fn prototype_examples(dir: &Path, manifest: &SkillsManifest) -> Result<Vec<(Skil
 }
 
 /// Makes each episode's selection service for `spec` (checked and loaded once, here).
-fn selector_maker(
+pub fn selector_maker(
     spec: &SelectorSpec,
     manifest: &SkillsManifest,
 ) -> Result<Box<MakeSelector<'static>>> {
@@ -483,7 +483,7 @@ fn selector_maker(
 fn vlm_maker(config: &VlmConfig) -> Result<Box<MakeSelector<'static>>> {
     config
         .validate()
-        .map_err(|e| Error::Usage(format!("--vlm-*: {e}")))?;
+        .map_err(|e| Error::Usage(format!("--vlm-url / --vlm-model: {e}")))?;
     let config = config.clone();
     Ok(Box::new(move |_: &SelectionSetup<'_>| {
         let vlm = nestdex_select::VlmSelector::new(config.clone())
@@ -735,6 +735,8 @@ pub fn collect<P: Platform>(mut platform: P, a: CollectSpec) -> Result<Collected
     };
     let mut description = platform.description();
     description.skills = manifest.skills.iter().map(|s| s.name.clone()).collect();
+    // The selector's settings are checked (and its examples loaded) before anything is written.
+    let mut make_selector = selector_maker(&a.selector, &manifest)?;
     let mut ds = open_or_create(&a.out, description.clone())?;
     let out = a.out.display().to_string();
     let stop = StopRule {
@@ -752,7 +754,6 @@ pub fn collect<P: Platform>(mut platform: P, a: CollectSpec) -> Result<Collected
         label: "collect",
         realtime: matches!(a.selector, SelectorSpec::Vlm(_)),
     };
-    let mut make_selector = selector_maker(&a.selector, &manifest)?;
     let results = run_copilot(
         &mut platform,
         &run,

@@ -2126,6 +2126,8 @@ pub struct SelectorOutcome {
     /// Selections that came right after a wrong one on the same pair (the operator
     /// reselecting).
     pub after_wrong: u64,
+    /// The failed episodes by the platform's diagnosis (`slipped`, …; `undiagnosed`).
+    pub failures: BTreeMap<String, u64>,
     /// Each episode's selections.
     pub sequences: Vec<SelectionSequence>,
 }
@@ -2143,6 +2145,7 @@ fn selection_trials<T: Tasks>(
     quiet: bool,
     stop: Option<StopFlag>,
     label: &str,
+    realtime: bool,
     make: &mut crate::drive::MakeSelector<'_>,
     on_episode: &mut dyn FnMut(&Episode) -> Result<()>,
 ) -> Result<SelectorOutcome> {
@@ -2169,7 +2172,7 @@ fn selection_trials<T: Tasks>(
         order: &order,
         stop: StopRule::attempts(episodes),
         label,
-        realtime: false,
+        realtime,
     };
     let mut out = SelectorOutcome {
         episodes,
@@ -2178,9 +2181,17 @@ fn selection_trials<T: Tasks>(
         correct: 0,
         selections: 0,
         after_wrong: 0,
+        failures: BTreeMap::new(),
         sequences: Vec::new(),
     };
     run_copilot(&mut platform, &run, make, &mut |_, ep, attempt| {
+        if !attempt.success() {
+            let mode = ep
+                .metadata
+                .get(crate::platforms::META_FAILURE)
+                .map_or("undiagnosed", String::as_str);
+            *out.failures.entry(mode.to_string()).or_insert(0) += 1;
+        }
         let mut wrong = BTreeMap::<usize, bool>::new();
         out.successes += u64::from(attempt.success());
         let mut seq = Vec::new();
@@ -2221,12 +2232,15 @@ fn selection_trials<T: Tasks>(
 /// wrist frames at its selections are the examples of a nearest-prototype selector, which then
 /// runs each task on the same scenes trained on the other tasks' frames only (a task whose
 /// skills do not all appear in the other tasks is not tested). Beside it: the accuracy of
-/// always answering the training frames' most frequent skill (the floor).
+/// always answering the training frames' most frequent skill (the floor). With `vlm`, a
+/// vision-language model server, the same tasks and scenes run once more with it choosing (in
+/// real time: the simulated world waits for its answers as a robot would).
 pub fn q6<T: Tasks>(
     layout: &Layout,
     quiet: bool,
     stop: Option<StopFlag>,
     tasks: &T,
+    vlm: Option<&nestdex_select::VlmConfig>,
 ) -> Result<Section<Q6>> {
     let plan = layout.read_plan()?;
     if plan.q6_tasks.is_empty() || plan.q6_episodes == 0 {
@@ -2238,6 +2252,11 @@ pub fn q6<T: Tasks>(
         .map_err(|e| Error::Failed(format!("Q6's skills manifest: {e}")))?;
     let skill_names: Vec<String> = manifest.skills.iter().map(|s| s.name.clone()).collect();
     let n = skill_names.len();
+    // A rerun replaces the earlier one's recordings.
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir)
+            .map_err(|e| Error::Failed(format!("removing {}: {e}", dir.display())))?;
+    }
     let skills = Skills {
         manifest: &manifest,
         device: candle_core::Device::Cpu,
@@ -2258,6 +2277,7 @@ pub fn q6<T: Tasks>(
             quiet,
             stop.clone(),
             &format!("q6 {task} scripted"),
+            false,
             &mut |setup| Ok(scripted_choices(setup)),
             &mut |ep| {
                 seen.extend(selection_frames(std::slice::from_ref(ep))?);
@@ -2325,6 +2345,7 @@ pub fn q6<T: Tasks>(
             quiet,
             stop.clone(),
             &format!("q6 {task} prototype"),
+            false,
             &mut |_| Ok(Box::new(Blocking::new(selector.clone())) as Box<dyn SelectionService>),
             &mut |ep| {
                 ds.append(ep)
@@ -2347,6 +2368,44 @@ pub fn q6<T: Tasks>(
             scripted: scripted[t].clone(),
         });
     }
+    // 3. A vision-language model, where one was named: every task, no training.
+    let vlm = match vlm {
+        None => None,
+        Some(config) => {
+            let mut make = crate::drive::selector_maker(
+                &crate::drive::SelectorSpec::Vlm(config.clone()),
+                &manifest,
+            )?;
+            let mut pooled = Confusion::new(n);
+            let mut per_task = Vec::new();
+            for task in &plan.q6_tasks {
+                let out = selection_trials(
+                    tasks,
+                    task,
+                    seed,
+                    episodes,
+                    &skills,
+                    quiet,
+                    stop.clone(),
+                    &format!("q6 {task} vlm"),
+                    true,
+                    &mut *make,
+                    &mut |_| Ok(()),
+                )?;
+                pooled.merge(&out.confusion);
+                per_task.push(Q6VlmTask {
+                    task: task.clone(),
+                    outcome: out,
+                });
+            }
+            Some(Q6Vlm {
+                url: config.base_url.clone(),
+                model: config.model.clone(),
+                tasks: per_task,
+                pooled,
+            })
+        }
+    };
     let figures = Q6 {
         skills: skill_names,
         episodes,
@@ -2354,6 +2413,7 @@ pub fn q6<T: Tasks>(
         tasks: rows,
         not_tested,
         pooled,
+        vlm,
     };
     let markdown = q6_markdown(&figures);
     Section { figures, markdown }.save(layout, "q6")
@@ -2387,6 +2447,19 @@ fn q6_markdown(q: &Q6) -> String {
             nt.task, nt.missing_skill
         ));
     }
+    let counts = |f: &BTreeMap<String, u64>| {
+        let parts: Vec<String> = f.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        parts.join(", ")
+    };
+    md.push_str("\n| held-out task | failures, prototype | failures, scripted |\n|---|---|---|\n");
+    for t in &q.tasks {
+        md.push_str(&format!(
+            "| {} | {} | {} |\n",
+            t.task,
+            counts(&t.prototype.failures),
+            counts(&t.scripted.failures)
+        ));
+    }
     let p = &q.pooled;
     md.push_str(&format!(
         "\nPooled over the held-out tasks: prototype {} correct, floor {}, scripted {}.\n\n| true \\ chosen (prototype, pooled) | {} |\n|---|{}\n",
@@ -2405,6 +2478,24 @@ fn q6_markdown(q: &Q6) -> String {
                 .collect::<Vec<_>>()
                 .join(" | ")
         ));
+    }
+    if let Some(v) = &q.vlm {
+        md.push_str(&format!(
+            "\nA vision-language model ({} at {}) choosing on the same scenes, no training: {} selections correct.\n\n| task | correct | reselections after a wrong one | successes |\n|---|---:|---:|---:|\n",
+            v.model,
+            v.url,
+            frac(v.pooled.correct(), v.pooled.total())
+        ));
+        for t in &v.tasks {
+            let o = &t.outcome;
+            md.push_str(&format!(
+                "| {} | {} | {} | {} |\n",
+                t.task,
+                frac(o.correct, o.selections),
+                o.after_wrong,
+                frac(o.successes, o.episodes as u64)
+            ));
+        }
     }
     // The first held-out task that returns to an earlier skill: its first episode's choices.
     let reuse = q.tasks.iter().find(|t| {
@@ -2458,6 +2549,32 @@ pub struct Q6 {
     pub not_tested: Vec<Q6NotTested>,
     /// Pooled over the held-out tasks.
     pub pooled: Q6Pooled,
+    /// A vision-language model's selections on every task, where one was asked.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub vlm: Option<Q6Vlm>,
+}
+
+/// Q6 with a vision-language model choosing.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q6Vlm {
+    /// The server's root URL.
+    pub url: String,
+    /// The model.
+    pub model: String,
+    /// Per task.
+    pub tasks: Vec<Q6VlmTask>,
+    /// Its selections pooled over the tasks.
+    pub pooled: Confusion,
+}
+
+/// A vision-language model on one task.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Q6VlmTask {
+    /// The task.
+    pub task: String,
+    /// How it went.
+    #[serde(flatten)]
+    pub outcome: SelectorOutcome,
 }
 
 /// Q6 on one held-out task.

@@ -15,8 +15,8 @@
 //! Selection: the operator means to use each pick's skill from the full release before that
 //! pick on ([`ReactiveScript::intended`]; a re-grasp repeats the stage, so the skill too). When
 //! it is shown a selection ([`ReactiveScript::shown`]) other than the skill it means, it
-//! reacts one look later with a short squeeze and a full release of the clutch (the paper's
-//! reselection path) while its arm waits, up to [`MAX_RESELECTS`] times per pick; the rest of
+//! reacts one look later with a squeeze (held 1 s, so the new skill's index advances) and a
+//! full release of the clutch (the paper's reselection path) while its arm waits, up to [`MAX_RESELECTS`] times per pick; the rest of
 //! its script is delayed by that much.
 //!
 //! [`ReactiveLeader`] and [`ReactiveClutch`] are the two leader-side devices of one pair over
@@ -51,7 +51,11 @@ pub const RESELECT_LOOK_S: f64 = 0.3;
 /// The reselecting squeeze: the clutch rises to this, then fully releases.
 pub const RESELECT_SQUEEZE: f64 = 0.3;
 /// The squeeze's rise and its release each last this long (s).
-pub const RESELECT_RAMP_S: f64 = 0.4;
+pub const RESELECT_RAMP_S: f64 = 0.5;
+/// The squeeze is held this long between its rise and its release (s): long enough for the
+/// new skill's start posture to be reached and its index to advance (the copilot holds forward
+/// execution until then).
+pub const RESELECT_HOLD_S: f64 = 1.0;
 /// Reselections the operator asks for at most per pick.
 pub const MAX_RESELECTS: usize = 3;
 
@@ -199,7 +203,8 @@ impl ReactiveScript {
         }
         let at = cycle + (RESELECT_LOOK_S * self.rate_hz).round() as usize;
         let ramp = ((RESELECT_RAMP_S * self.rate_hz).round() as usize).max(1);
-        let n = 2 * ramp;
+        let hold = (RESELECT_HOLD_S * self.rate_hz).round() as usize;
+        let n = 2 * ramp + hold;
         if at >= self.leader.len().min(self.clutch.len()) || self.leader.len() + n > self.max_steps
         {
             return false;
@@ -209,6 +214,8 @@ impl ReactiveScript {
         let squeeze = (1..=n).map(|i| {
             if i <= ramp {
                 start + (peak - start) * i as f64 / ramp as f64
+            } else if i <= ramp + hold {
+                peak
             } else {
                 peak * (n - i) as f64 / ramp as f64
             }
@@ -414,7 +421,9 @@ mod tests {
     use nestdex_copilot::{OperatorIntent, Platform};
     use nestdex_hardware::{Clutch, DeviceFactory, DexterousHand, FollowerArm, LeaderArm};
 
-    use super::{MAX_RESELECTS, RESELECT_LOOK_S, RESELECT_RAMP_S, RESELECT_SQUEEZE};
+    use super::{
+        MAX_RESELECTS, RESELECT_HOLD_S, RESELECT_LOOK_S, RESELECT_RAMP_S, RESELECT_SQUEEZE,
+    };
     use crate::platform::SimPlatform;
     use crate::scene::{closing_command, open_hand};
 
@@ -492,7 +501,8 @@ mod tests {
         });
         assert_eq!(answers, [Some("grasp".to_string())]);
         let look = (RESELECT_LOOK_S * 100.0).round() as usize;
-        let n = 2 * (RESELECT_RAMP_S * 100.0).round() as usize;
+        let n = 2 * (RESELECT_RAMP_S * 100.0).round() as usize
+            + (RESELECT_HOLD_S * 100.0).round() as usize;
         assert_eq!(clutch[..5 + look], plain[..5 + look]);
         let squeeze = &clutch[5 + look..5 + look + n];
         let peak = squeeze.iter().cloned().fold(0.0, f64::max);

@@ -516,57 +516,6 @@ fn bad_run_arguments_are_refused_by_flag_before_anything_runs() {
     assert!(e.contains("--episodes 0"), "{e}");
 }
 
-/// A one-thread HTTP server answering every request with the chat-completions body of an
-/// OpenAI-compatible server (vLLM's shape) whose message is `answer`; returns its address and
-/// the request bodies it saw. Stops after `max` requests or 30 s.
-fn chat_server(
-    answer: &'static str,
-    max: usize,
-) -> (
-    std::net::SocketAddr,
-    std::sync::Arc<std::sync::Mutex<Vec<String>>>,
-) {
-    use std::io::{BufRead, BufReader, Read, Write};
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-    let addr = listener.local_addr().unwrap();
-    let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-    let log = std::sync::Arc::clone(&seen);
-    std::thread::spawn(move || {
-        for stream in listener.incoming().take(max) {
-            let Ok(mut stream) = stream else { return };
-            let _ = stream.set_read_timeout(Some(std::time::Duration::from_secs(30)));
-            let mut reader = BufReader::new(stream.try_clone().unwrap());
-            let mut length = 0usize;
-            loop {
-                let mut line = String::new();
-                if reader.read_line(&mut line).unwrap_or(0) == 0 || line == "\r\n" {
-                    break;
-                }
-                if let Some(v) = line.to_ascii_lowercase().strip_prefix("content-length:") {
-                    length = v.trim().parse().unwrap_or(0);
-                }
-            }
-            let mut body = vec![0u8; length];
-            let _ = reader.read_exact(&mut body);
-            log.lock()
-                .unwrap()
-                .push(String::from_utf8_lossy(&body).into_owned());
-            let reply = serde_json::json!({
-                "id": "chatcmpl-1", "object": "chat.completion", "created": 0, "model": "test-vlm",
-                "choices": [{ "index": 0, "finish_reason": "stop",
-                              "message": { "role": "assistant", "content": answer } }],
-            })
-            .to_string();
-            let _ = write!(
-                stream,
-                "HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{reply}",
-                reply.len()
-            );
-        }
-    });
-    (addr, seen)
-}
-
 #[test]
 fn the_selector_in_the_loop_is_the_one_asked_for() {
     let root = std::env::temp_dir().join(format!("nestdex-cli-select-{}", std::process::id()));
@@ -619,7 +568,7 @@ fn the_selector_in_the_loop_is_the_one_asked_for() {
     assert_eq!(first_choice(&scripted), 0.0);
 
     // A vision-language model that answers "1" (pinch), asked on its own thread.
-    let (addr, seen) = chat_server("1", 20);
+    let (addr, seen) = common::chat_server("1", 20);
     let url = format!("http://{addr}");
     let vlm = root.join("vlm");
     let (code, v, err) = collect_reach(

@@ -7,6 +7,20 @@ use crate::common;
 use nestdex_data::Dataset;
 use serde_json::Value;
 
+/// Copies directory `from` into `to`, recursively.
+fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let target = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &target);
+        } else {
+            std::fs::copy(e.path(), target).unwrap();
+        }
+    }
+}
+
 fn num(v: &Value) -> f64 {
     v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
 }
@@ -235,6 +249,45 @@ fn quick_pipeline_runs_end_to_end_and_resumes() {
     );
     assert!(report.contains("## Q6: skill selection and reuse (leave-one-task-out)"));
     assert!(root.join("experiments/q6/three-stage").exists());
+
+    // Q6 with a vision-language model choosing too: a local server whose every answer is "0"
+    // (the grasp), on two tasks of a copy of the run, in real time.
+    let vlm_run = std::env::temp_dir().join(format!("nestdex-q6-vlm-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&vlm_run);
+    copy_dir(
+        &root.join("policies/inner"),
+        &vlm_run.join("policies/inner"),
+    );
+    std::fs::copy(root.join("skills-q6.json"), vlm_run.join("skills-q6.json")).unwrap();
+    let mut plan: Value =
+        serde_json::from_str(&std::fs::read_to_string(root.join("plan.json")).unwrap()).unwrap();
+    plan["q6_tasks"] = serde_json::json!(["bottle-grasp", "pick-place"]);
+    std::fs::write(vlm_run.join("plan.json"), plan.to_string()).unwrap();
+    let (addr, seen) = common::chat_server("0", 50);
+    let url = format!("http://{addr}");
+    let (code, q, err) = common::run_json(&[
+        "experiment",
+        "q6",
+        "--run",
+        vlm_run.to_str().unwrap(),
+        "--vlm-url",
+        &url,
+        "--vlm-model",
+        "test-vlm",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v = &q["vlm"];
+    assert_eq!(v["model"], "test-vlm", "{q}");
+    assert_eq!(v["tasks"].as_array().unwrap().len(), 2, "{v}");
+    let pooled: Vec<Vec<u64>> = serde_json::from_value(v["pooled"].clone()).unwrap();
+    assert!(
+        pooled[0][0] >= 2 && pooled[0][1] == 0 && pooled[1][1] == 0,
+        "{v}"
+    );
+    assert!(!seen.lock().unwrap().is_empty());
+    let _ = std::fs::remove_dir_all(&vlm_run);
 
     // Held-out demonstrations, measured during outer training; rollouts on scenes neither the
     // collection nor the held-out demonstrations played (recorded seeds, asserted disjoint).
