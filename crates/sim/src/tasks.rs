@@ -287,7 +287,7 @@ impl TaskInstance {
                 });
             }
             TaskKind::PickPlace => {
-                let (spec, pose) = object_at(ObjectKind::Radish, &mut rng, 0.46, -0.18, jitter);
+                let (spec, pose) = object_at(ObjectKind::Radish, &mut rng, 0.40, -0.10, jitter);
                 let target = [0.42, 0.12];
                 pick_into(&mut plans[0], 0, 0, 0, pick(&spec, &pose, 0.10));
                 plans[0].extend(place(&spec, &pose, target, 0.10));
@@ -305,7 +305,7 @@ impl TaskInstance {
                 });
             }
             TaskKind::TwoStage | TaskKind::ThreeStage => {
-                let (radish, rp) = object_at(ObjectKind::Radish, &mut rng, 0.46, -0.18, jitter);
+                let (radish, rp) = object_at(ObjectKind::Radish, &mut rng, 0.38, -0.12, jitter);
                 let (scallion, sp) = object_at(ObjectKind::Scallion, &mut rng, 0.44, 0.02, jitter);
                 let (ta, tb) = ([0.34, 0.16], [0.48, 0.20]);
                 let mut p = Vec::new();

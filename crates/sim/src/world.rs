@@ -114,7 +114,8 @@ pub struct SceneObject {
     pub support: Support,
     /// Crushed (a fragile object squeezed above its crush force).
     pub crushed: bool,
-    /// Dropped: it was lifted in a hand by more than 1 cm and then fell free.
+    /// Dropped: it was lifted in a hand by more than 1 cm and then fell free from more than
+    /// 1 cm up (a placement, let go just above the table, is not a drop).
     pub dropped: bool,
     /// Sum of the hands' contact normal forces at the last substep (N).
     pub normal_force: f64,
@@ -754,6 +755,11 @@ impl World {
                     mut slip_speed,
                 } => {
                     if obj.normal_force == 0.0 {
+                        // Let go of more than 1 cm up, after a lift of more than 1 cm: a drop
+                        // (a placement lets go just above the table).
+                        if obj.max_lift > 0.01 && obj.lift() > 0.01 {
+                            obj.dropped = true;
+                        }
                         Support::Falling {
                             vz: obj.vel.z.min(0.0),
                         }
@@ -796,9 +802,6 @@ impl World {
             let held = matches!(obj.support, Support::Held { .. }) && lifted;
             if held {
                 obj.max_lift = obj.max_lift.max(obj.lift());
-            }
-            if matches!(obj.support, Support::Falling { .. }) && obj.max_lift > 0.01 {
-                obj.dropped = true;
             }
             obj.held_by = match obj.support {
                 Support::Held { pair, .. } if held => Some(pair),

@@ -249,3 +249,28 @@ fn the_wrist_camera_sees_the_object_and_changes_as_the_arm_moves() {
     let changed = before.iter().zip(&after).filter(|(x, y)| x != y).count();
     assert!(changed > 1000, "{changed} bytes changed");
 }
+
+#[test]
+fn letting_go_high_is_a_drop_and_letting_go_just_above_the_table_is_a_placement() {
+    // Lifted 8 cm, then the palm lowered by `lower` and the hand opened.
+    let let_go = |lower: f64| {
+        let scene = GraspScene::new(ObjectKind::Radish, 2, 0.0, 0.0);
+        let mut w = scene.world(WorldConfig::default(), 2);
+        close(&mut w, 0.5);
+        lift(&mut w, 0.08, 300);
+        assert!(w.objects()[0].lift() > 0.07, "{}", w.objects()[0].lift());
+        lift(&mut w, -lower, 300);
+        let held_at = w.objects()[0].lift();
+        w.pair_mut(0).hand.command.copy_from_slice(&open_hand());
+        for _ in 0..200 {
+            w.step();
+        }
+        let r = &w.objects()[0];
+        assert!(!r.is_held() && r.lift().abs() < 2e-3, "{r:?}");
+        (r.dropped, held_at)
+    };
+    let (dropped, at) = let_go(0.0);
+    assert!(dropped && at > 0.07, "{at}");
+    let (placed_dropped, at) = let_go(0.075);
+    assert!(!placed_dropped && at < 0.01, "{at}");
+}
