@@ -3626,6 +3626,85 @@ mod tests {
     }
 
     #[test]
+    fn q6_prose_states_the_counts_whichever_way_the_selector_does() {
+        let outcome = |chosen: usize, successes: u64| {
+            let mut confusion = Confusion::new(2);
+            // Three-stage truths: grasp, pinch, grasp.
+            for truth in [0, 1, 0] {
+                confusion.add(truth, chosen);
+            }
+            SelectorOutcome {
+                episodes: 1,
+                successes,
+                correct: confusion.correct(),
+                selections: confusion.total(),
+                after_wrong: 0,
+                failures: BTreeMap::new(),
+                confusion,
+                sequences: vec![SelectionSequence {
+                    success: successes > 0,
+                    selections: vec![Selection {
+                        pair: 0,
+                        step: 0,
+                        chosen: Some(["grasp", "pinch"][chosen].into()),
+                        truth: Some("grasp".into()),
+                    }],
+                }],
+            }
+        };
+        let q6 = |chosen: usize| {
+            let prototype = outcome(chosen, u64::from(chosen == 0));
+            let mut pooled = Q6Pooled {
+                prototype: Confusion::new(2),
+                scripted: Confusion::new(2),
+                floor_correct: 2,
+            };
+            pooled.prototype.merge(&prototype.confusion);
+            Q6 {
+                skills: vec!["grasp".into(), "pinch".into()],
+                episodes: 1,
+                seed: 6000,
+                tasks: vec![Q6Task {
+                    task: "three-stage".into(),
+                    stages: vec!["grasp".into(), "pinch".into(), "grasp".into()],
+                    trained_on: vec!["two-stage".into()],
+                    examples_per_skill: vec![3, 1],
+                    majority_skill: "grasp".into(),
+                    floor_correct: 2,
+                    prototype,
+                    scripted: outcome(0, 1),
+                }],
+                not_tested: vec![],
+                pooled,
+                vlm: None,
+            }
+        };
+        // Always grasp: right on the two grasp stages; always pinch: right on the pinch only.
+        let grasp = q6_markdown(&q6(0));
+        assert!(grasp.contains("| three-stage | grasp → pinch → grasp | two-stage | 2/3 (67 %) | 2/3 (67 %) (grasp) |"), "{grasp}");
+        assert!(
+            grasp.contains("| grasp | 2 | 0 |\n| pinch | 1 | 0 |"),
+            "{grasp}"
+        );
+        let pinch = q6_markdown(&q6(1));
+        assert!(
+            pinch.contains("| 1/3 (33 %) | 2/3 (67 %) (grasp) |"),
+            "{pinch}"
+        );
+        assert!(
+            pinch.contains("| grasp | 0 | 2 |\n| pinch | 0 | 1 |"),
+            "{pinch}"
+        );
+        assert!(
+            pinch.contains("Reuse (three-stage, grasp → pinch → grasp)"),
+            "{pinch}"
+        );
+        for text in [grasp, pinch] {
+            assert_neutral(&text);
+        }
+    }
+
+    #[test]
     fn a_cubic_closing_has_its_known_jerk_duration_and_effort() {
         let t = measure_trial(&cubic_trial(true), 100.0, 299).unwrap();
         // q = (t/3)³ has jerk 6/27 everywhere; the order-3 Savitzky–Golay filter is exact on a
