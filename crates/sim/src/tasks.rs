@@ -287,7 +287,7 @@ impl TaskInstance {
                 });
             }
             TaskKind::PickPlace => {
-                let (spec, pose) = object_at(ObjectKind::Radish, &mut rng, 0.40, -0.10, jitter);
+                let (spec, pose) = object_at(ObjectKind::Radish, &mut rng, 0.43, -0.10, jitter);
                 let target = [0.42, 0.12];
                 pick_into(&mut plans[0], 0, 0, 0, pick(&spec, &pose, 0.10));
                 plans[0].extend(place(&spec, &pose, target, 0.10));
@@ -305,8 +305,8 @@ impl TaskInstance {
                 });
             }
             TaskKind::TwoStage | TaskKind::ThreeStage => {
-                let (radish, rp) = object_at(ObjectKind::Radish, &mut rng, 0.38, -0.12, jitter);
-                let (scallion, sp) = object_at(ObjectKind::Scallion, &mut rng, 0.44, 0.02, jitter);
+                let (radish, rp) = object_at(ObjectKind::Radish, &mut rng, 0.45, -0.12, jitter);
+                let (scallion, sp) = object_at(ObjectKind::Scallion, &mut rng, 0.47, 0.02, jitter);
                 let (ta, tb) = ([0.34, 0.16], [0.48, 0.20]);
                 let mut p = Vec::new();
                 pick_into(&mut p, 0, 0, 0, pick(&radish, &rp, 0.10));
@@ -320,7 +320,7 @@ impl TaskInstance {
                     // The second radish, beyond the first, into a target between the first
                     // two: the grasp skill again.
                     let (second, rp2) =
-                        object_at(ObjectKind::Radish, &mut rng, 0.46, -0.18, jitter);
+                        object_at(ObjectKind::Radish, &mut rng, 0.50, -0.22, jitter);
                     let tc = [0.42, 0.06];
                     pick_into(&mut p, 0, 2, 2, pick(&second, &rp2, 0.10));
                     p.extend(place(&second, &rp2, tc, 0.10));

@@ -142,6 +142,29 @@ fn the_bimanual_lift_needs_both_hands() {
 }
 
 #[test]
+fn every_tasks_operator_plan_is_reachable_on_forty_scenes() {
+    // Each waypoint of the scripted operator's plan is solved by the arm's IK to within 2 mm
+    // (an object drawn too close to the robot leaves the palm short of its grasp pose).
+    for kind in TaskKind::ALL.into_iter().chain(TaskKind::SELECTION) {
+        for seed in 0..40 {
+            let task = TaskInstance::new(
+                kind,
+                seed,
+                &OperatorStyle::default(),
+                WorldConfig::default(),
+            );
+            for s in &task.scripts {
+                assert!(
+                    s.ik_error < 2e-3,
+                    "{kind:?} seed {seed}: IK residual {}",
+                    s.ik_error
+                );
+            }
+        }
+    }
+}
+
+#[test]
 fn task_names_round_trip() {
     for t in TaskKind::ALL.into_iter().chain(TaskKind::SELECTION) {
         assert_eq!(TaskKind::named(t.name()), Some(t));
