@@ -173,14 +173,22 @@ fn attempts(dir: &Path, n: usize) -> Result<Vec<Attempt>> {
 /// The failed episodes' diagnosed failure modes, counted: `never_held 3, slipped 1` (episodes
 /// recorded before diagnoses were kept count as `undiagnosed`).
 fn failure_counts(eps: &[Episode]) -> String {
-    let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
+    let mut counts: BTreeMap<String, u64> = BTreeMap::new();
     for e in eps.iter().filter(|e| e.success != Some(true)) {
-        let mode = e
-            .metadata
-            .get(crate::platforms::META_FAILURE)
-            .map_or("undiagnosed", String::as_str);
-        *counts.entry(mode).or_insert(0) += 1;
+        *counts.entry(failure_mode(e).to_string()).or_insert(0) += 1;
     }
+    counts_text(&counts)
+}
+
+/// An episode's diagnosed failure mode (`undiagnosed` when it was recorded without one).
+fn failure_mode(e: &Episode) -> &str {
+    e.metadata
+        .get(crate::platforms::META_FAILURE)
+        .map_or("undiagnosed", String::as_str)
+}
+
+/// Counts as text: `never_held 3, slipped 1`.
+fn counts_text(counts: &BTreeMap<String, u64>) -> String {
     let parts: Vec<String> = counts.iter().map(|(k, n)| format!("{k} {n}")).collect();
     parts.join(", ")
 }
@@ -2186,11 +2194,9 @@ fn selection_trials<T: Tasks>(
     };
     run_copilot(&mut platform, &run, make, &mut |_, ep, attempt| {
         if !attempt.success() {
-            let mode = ep
-                .metadata
-                .get(crate::platforms::META_FAILURE)
-                .map_or("undiagnosed", String::as_str);
-            *out.failures.entry(mode.to_string()).or_insert(0) += 1;
+            *out.failures
+                .entry(failure_mode(&ep).to_string())
+                .or_insert(0) += 1;
         }
         let mut wrong = BTreeMap::<usize, bool>::new();
         out.successes += u64::from(attempt.success());
@@ -2447,17 +2453,13 @@ fn q6_markdown(q: &Q6) -> String {
             nt.task, nt.missing_skill
         ));
     }
-    let counts = |f: &BTreeMap<String, u64>| {
-        let parts: Vec<String> = f.iter().map(|(k, n)| format!("{k} {n}")).collect();
-        parts.join(", ")
-    };
     md.push_str("\n| held-out task | failures, prototype | failures, scripted |\n|---|---|---|\n");
     for t in &q.tasks {
         md.push_str(&format!(
             "| {} | {} | {} |\n",
             t.task,
-            counts(&t.prototype.failures),
-            counts(&t.scripted.failures)
+            counts_text(&t.prototype.failures),
+            counts_text(&t.scripted.failures)
         ));
     }
     let p = &q.pooled;

@@ -16,8 +16,8 @@
 //! pick on ([`ReactiveScript::intended`]; a re-grasp repeats the stage, so the skill too). When
 //! it is shown a selection ([`ReactiveScript::shown`]) other than the skill it means, it
 //! reacts one look later with a squeeze (held 1 s, so the new skill's index advances) and a
-//! full release of the clutch (the paper's reselection path) while its arm waits, up to [`MAX_RESELECTS`] times per pick; the rest of
-//! its script is delayed by that much.
+//! full release of the clutch (the paper's reselection path) while its arm waits, up to
+//! [`MAX_RESELECTS`] times per pick; the rest of its script is delayed by that much.
 //!
 //! [`ReactiveLeader`] and [`ReactiveClutch`] are the two leader-side devices of one pair over
 //! one shared [`ReactiveScript`]; the control cycle is the simulated world's step count, so both
@@ -87,15 +87,15 @@ pub struct ReactiveScript {
     reselects: Vec<usize>,
 }
 
-/// The cycle from which pick `pick` of `plan` is intended in a script with `phases`: the start
-/// of the last full release ("release" segment) before the pick's approach, or `first` when
-/// there is none.
-fn intent_start(phases: &[(usize, &'static str)], approach: usize, first: usize) -> usize {
+/// The cycle (in a script with `phases`) from which the pick whose approach is segment
+/// `approach` is intended: the start of the last full release ("release" segment) before that
+/// approach, or the script's start when there is none.
+fn intent_start(phases: &[(usize, &'static str)], approach: usize) -> usize {
     phases[..approach.min(phases.len())]
         .iter()
         .rev()
         .find(|(_, label)| *label == "release")
-        .map_or(first, |(at, _)| *at)
+        .map_or(0, |(at, _)| *at)
 }
 
 /// The cycle at which the lift in segment `lift` of a script ending at `len` has been judged:
@@ -136,12 +136,7 @@ impl ReactiveScript {
             .enumerate()
             .map(|(k, p)| {
                 let approach = p.lift_segment.saturating_sub(PICK_SEGMENTS - 1);
-                let at = if k == 0 {
-                    0
-                } else {
-                    intent_start(&script.phases, approach, 0)
-                };
-                (at, k)
+                (intent_start(&script.phases, approach), k)
             })
             .collect();
         ReactiveScript {
@@ -306,7 +301,7 @@ impl ReactiveScript {
         for (i, p) in self.plan.picks.iter().enumerate().skip(k + 1) {
             let approach = (p.lift_segment + offset).saturating_sub(PICK_SEGMENTS - 1);
             self.intents
-                .push((cycle + intent_start(&new.phases, approach, 0), i));
+                .push((cycle + intent_start(&new.phases, approach), i));
         }
         // This pick is judged again after its new lift, the later ones after theirs.
         self.watches.clear();
