@@ -131,9 +131,8 @@ pub struct TrainOuterArgs {
     /// Chunk horizon H (paper: 100).
     #[arg(long, default_value_t = 100)]
     horizon: usize,
-    /// A DINOv3 checkpoint directory: the policy sees this frozen encoder's tokens, embedded
-    /// once into the dataset's embedding cache (built or refreshed as needed), instead of
-    /// training its own small encoder.
+    /// A DINOv3 checkpoint directory: the policy reads this frozen encoder's tokens (cached in
+    /// the dataset's embedding cache, built as needed) instead of training its own encoder.
     #[arg(long)]
     encoder: Option<PathBuf>,
     /// The encoder's input size (pixels, square; a multiple of its patch size).
@@ -146,8 +145,7 @@ pub struct TrainOuterArgs {
     /// the measured arm position when the chunk is predicted).
     #[arg(long, value_enum, default_value = "absolute")]
     arm_actions: ArmActionsChoice,
-    /// Held-out demonstrations (a dataset recorded like `--dataset`, its successful episodes):
-    /// their loss is measured during training and reported.
+    /// Held-out demonstrations (recorded like `--dataset`): their loss is measured and reported.
     #[arg(long)]
     held_out: Option<PathBuf>,
     /// Measure the held-out loss every this many steps.
@@ -163,16 +161,14 @@ pub struct TrainOuterArgs {
     /// Keep the checkpoints at these step counts as OUT/steps/N/ (comma-separated).
     #[arg(long, value_delimiter = ',')]
     snapshots: Vec<usize>,
-    /// Random-shift augmentation: shift each training frame by up to this many pixels along
-    /// each axis, edges repeated (0: off; at most 16).
+    /// Random-shift augmentation: up to this many pixels per axis, edges repeated (0: off; ≤ 16)
     #[arg(long, default_value_t = 0)]
     image_shift: usize,
     /// Robot-state features the policy reads: `positions` (arm and hand q), `arm-positions`,
     /// `no-arm-effort` or `all` (arm q, arm effort, hand q, hand effort).
     #[arg(long, value_enum, default_value = "positions")]
     state_features: StateFeaturesChoice,
-    /// Also read each demonstration's privileged scene state (its `scene_state` metadata, the
-    /// simulator's object placements): an oracle policy, for the autonomy diagnostics.
+    /// Also read each demonstration's privileged `scene_state` (object placements): an oracle.
     #[arg(long)]
     scene_state: bool,
     /// Remove the demonstrations' interior pauses (nothing moves for ≥ 0.2 s, motion after).
@@ -186,16 +182,16 @@ pub struct TrainOuterArgs {
 #[derive(Subcommand, Debug)]
 pub enum DatasetCommand {
     /// Episodes, lengths, skills, success labels and size on disk.
-    Info {
-        /// The dataset directory.
-        dir: PathBuf,
-    },
+    Info { dir: PathBuf },
     /// Write it as a new LeRobot v3.0 dataset OUT; --fps must divide the control rate.
     ExportLerobot {
         dir: PathBuf,
         out: PathBuf,
         #[arg(long)]
         fps: Option<f64>,
+        /// Cameras as MP4 videos through the ffmpeg on PATH: av1 (default) or h264.
+        #[arg(long, num_args = 0..=1, default_missing_value = "av1")]
+        video: Option<String>,
     },
     /// Read a LeRobot v3.0 dataset SRC into a new NestDex dataset OUT (docs/data-format.md).
     ImportLerobot {
@@ -203,11 +199,10 @@ pub enum DatasetCommand {
         out: PathBuf,
         #[arg(long, value_enum, default_value = "task-demos")]
         kind: ImportKindChoice,
-        /// Where each pair's signals sit, and the state/action keys (JSON; default: read off
-        /// an export's feature names).
+        /// Where each pair's signals sit, the state/action keys (JSON; default: an export's names).
         #[arg(long)]
         mapping: Option<PathBuf>,
-        /// Image features to keep as cameras (default: every one).
+        /// Image or video features to keep as cameras (default: every one).
         #[arg(long)]
         image: Vec<String>,
         /// Import skill demos that have no efforts with zero efforts.
@@ -318,8 +313,14 @@ pub fn train_outer_cmd(a: TrainOuterArgs) -> CliResult<Output> {
 pub fn dataset_cmd(c: DatasetCommand) -> CliResult<Output> {
     match c {
         DatasetCommand::Info { dir } => Ok(Output::of(&train::dataset_info(&dir)?)),
-        DatasetCommand::ExportLerobot { dir, out, fps } => {
-            Ok(Output::of(&train::export_lerobot(&dir, &out, fps)?))
+        DatasetCommand::ExportLerobot {
+            dir,
+            out,
+            fps,
+            video,
+        } => {
+            let v = video.as_deref();
+            Ok(Output::of(&train::export_lerobot(&dir, &out, fps, v)?))
         }
         DatasetCommand::ImportLerobot {
             src,
@@ -329,8 +330,7 @@ pub fn dataset_cmd(c: DatasetCommand) -> CliResult<Output> {
             image,
             zero_effort,
         } => {
-            let (kind, images) = (name(&kind), image);
-            let s = (src, out, kind, mapping, images, zero_effort);
+            let s = (src, out, name(&kind), mapping, image, zero_effort);
             Ok(Output::of(&train::import_lerobot(&s.into())?))
         }
     }

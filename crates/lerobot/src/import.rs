@@ -25,7 +25,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::{Error, Result, io};
+use crate::{Error, Ffmpeg, Result, io};
 
 /// What the imported episodes are for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -114,6 +114,9 @@ pub struct ImportOptions {
     pub mapping: Option<Mapping>,
     /// Import skill demos without efforts as zero efforts.
     pub zero_effort: bool,
+    /// The decoder for video features (default: the `ffmpeg` on `PATH`, looked for only when
+    /// a video feature is imported).
+    pub ffmpeg: Option<Ffmpeg>,
 }
 
 impl Default for ImportOptions {
@@ -125,6 +128,7 @@ impl Default for ImportOptions {
             image_keys: Vec::new(),
             mapping: None,
             zero_effort: false,
+            ffmpeg: None,
         }
     }
 }
@@ -334,8 +338,10 @@ struct Batch {
     state: Vec<f64>,
     /// The action rows, `action_dim` each (empty for skill demos).
     action: Vec<f64>,
-    /// Per kept camera, each row's image bytes.
+    /// Per kept camera, each row's image bytes (none for a video feature).
     images: Vec<Vec<Vec<u8>>>,
+    /// Each row's timestamp (read when a video feature is imported).
+    timestamp: Option<Vec<f64>>,
     /// Each row's task_index, when the column is there.
     task: Option<Vec<f64>>,
     /// Each row's `nestdex.success`, when the column is there.
@@ -479,27 +485,62 @@ fn import_into(src: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportRep
     for (key, f) in &features {
         let dtype = f.get("dtype").and_then(Value::as_str).unwrap_or("");
         let wanted = opts.image_keys.is_empty() || opts.image_keys.contains(key);
-        if wanted && dtype == "video" && opts.kind == ImportKind::TaskDemos {
-            return Err(bad(
-                &info_path,
-                format!(
-                    "'{key}' is a video feature; decoding videos is not supported yet (give --image for image features only)"
-                ),
-            ));
-        }
-        if wanted && dtype == "image" && opts.kind == ImportKind::TaskDemos {
+        if wanted && (dtype == "image" || dtype == "video") && opts.kind == ImportKind::TaskDemos {
             let fi = feature_info(&info, key).ok_or_else(|| bad(&info_path, key))?;
+            if fi.shape.len() != 3 || !fi.shape.contains(&3) {
+                return Err(bad(
+                    &info_path,
+                    format!(
+                        "'{key}' has shape {:?} (an RGB image is [height, width, 3])",
+                        fi.shape
+                    ),
+                ));
+            }
             let (h, w) = match fi.names.iter().position(|n| n == "height") {
                 Some(0) | None => (fi.shape[0], fi.shape[1]),
                 Some(_) => (fi.shape[1], fi.shape[2]),
             };
-            cameras.push((key.clone(), h, w));
+            let video = (dtype == "video").then(|| {
+                f.get("info")
+                    .and_then(|i| i.get("video.fps"))
+                    .and_then(Value::as_f64)
+                    .unwrap_or(fps)
+            });
+            cameras.push(Camera {
+                key: key.clone(),
+                h,
+                w,
+                video,
+            });
         }
     }
     for k in &opts.image_keys {
-        if !cameras.iter().any(|(c, _, _)| c == k) {
-            return Err(bad(&info_path, format!("no image feature '{k}'")));
+        if !cameras.iter().any(|c| c.key == *k) {
+            return Err(bad(&info_path, format!("no image or video feature '{k}'")));
         }
+    }
+    // Videos: the decoder, and each episode's file and start in it.
+    let mut videos: Vec<BTreeMap<i64, (PathBuf, f64)>> = Vec::new();
+    let ffmpeg = match cameras.iter().find(|c| c.video.is_some()) {
+        None => None,
+        Some(c) => Some(match &opts.ffmpeg {
+            Some(f) => f.clone(),
+            None => Ffmpeg::on_path().map_err(|e| {
+                bad(
+                    &info_path,
+                    format!(
+                        "'{}' is a video feature: {e} (or leave it out with --image)",
+                        c.key
+                    ),
+                )
+            })?,
+        }),
+    };
+    for c in &cameras {
+        videos.push(match c.video {
+            Some(_) => video_files(src, &info, &version, &c.key)?,
+            None => BTreeMap::new(),
+        });
     }
     let cam_name = |k: &str| {
         k.strip_prefix("observation.images.")
@@ -533,10 +574,10 @@ fn import_into(src: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportRep
         skills: Vec::new(),
         cameras: cameras
             .iter()
-            .map(|(k, h, w)| CameraDescription {
-                name: cam_name(k),
-                height: *h,
-                width: *w,
+            .map(|c| CameraDescription {
+                name: cam_name(&c.key),
+                height: c.h,
+                width: c.w,
                 fps,
             })
             .collect(),
@@ -605,12 +646,18 @@ fn import_into(src: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportRep
             };
             let images = cameras
                 .iter()
-                .map(|(key, _, _)| {
-                    b.column_by_name(key)
+                .map(|c| match c.video {
+                    Some(_) => Ok(Vec::new()),
+                    None => b
+                        .column_by_name(&c.key)
                         .and_then(image_bytes)
-                        .ok_or_else(|| bad(path, format!("'{key}' is not an image column")))
+                        .ok_or_else(|| bad(path, format!("'{}' is not an image column", c.key))),
                 })
                 .collect::<Result<Vec<_>>>()?;
+            let timestamp = match cameras.iter().any(|c| c.video.is_some()) {
+                true => Some(values("timestamp", 1)?),
+                false => None,
+            };
             batches.push(Batch {
                 path: path.clone(),
                 state: values(&opts.state_key, state_dim)?,
@@ -619,6 +666,7 @@ fn import_into(src: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportRep
                     ImportKind::SkillDemos => Vec::new(),
                 },
                 images,
+                timestamp,
                 task: b
                     .column_by_name("task_index")
                     .and_then(|c| numeric_rows(c, 1)),
@@ -628,7 +676,7 @@ fn import_into(src: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportRep
             });
         }
     }
-    for rows in episodes.values_mut() {
+    for (&e, rows) in episodes.iter_mut() {
         rows.sort();
         let t_len = rows.len();
         let gather = |get: fn(&Batch) -> &[f64], width: usize| -> Vec<f64> {
@@ -678,12 +726,38 @@ fn import_into(src: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportRep
         let time: Vec<f64> = (0..t_len).map(|t| t as f64 / fps).collect();
         let mut ep = Episode::skill_demo(time, Signal::zeros(t_len, 1), Signal::zeros(t_len, 1));
         ep.pairs = pairs;
-        for (c, (key, h, w)) in cameras.iter().enumerate() {
-            let mut frames = CameraFrames::new(*h, *w);
-            for (t, &(_, bi, r)) in rows.iter().enumerate() {
-                let b = &batches[bi];
-                let what = format!("{} '{key}' row {r}", b.path.display());
-                frames.push(t, &decode_png(&b.images[c][r], *h, *w, &what)?)?;
+        for (c, cam) in cameras.iter().enumerate() {
+            let (key, h, w) = (&cam.key, cam.h, cam.w);
+            let mut frames = CameraFrames::new(h, w);
+            match (cam.video, &ffmpeg) {
+                (Some(vfps), Some(ff)) => {
+                    let (file, from) = videos[c].get(&e).ok_or_else(|| {
+                        bad(
+                            &src.join("meta/episodes"),
+                            format!("episode {e} has no '{key}' video"),
+                        )
+                    })?;
+                    let index: Vec<usize> = rows
+                        .iter()
+                        .map(|&(_, bi, r)| {
+                            let ts = batches[bi].timestamp.as_ref().map_or(0.0, |t| t[r]);
+                            (ts * vfps).round().max(0.0) as usize
+                        })
+                        .collect();
+                    let count = index.iter().max().map_or(0, |m| m + 1);
+                    let rgb = ff.decode(file, (h, w), vfps, *from, count)?;
+                    let len = h * w * 3;
+                    for (t, k) in index.iter().enumerate() {
+                        frames.push(t, &rgb[k * len..(k + 1) * len])?;
+                    }
+                }
+                _ => {
+                    for (t, &(_, bi, r)) in rows.iter().enumerate() {
+                        let b = &batches[bi];
+                        let what = format!("{} '{key}' row {r}", b.path.display());
+                        frames.push(t, &decode_png(&b.images[c][r], h, w, &what)?)?;
+                    }
+                }
             }
             ep.cameras.insert(cam_name(key), frames);
         }
@@ -711,6 +785,129 @@ fn import_into(src: &Path, out: &Path, opts: &ImportOptions) -> Result<ImportRep
         control_rate_hz: fps,
         cameras: desc.cameras.iter().map(|c| c.name.clone()).collect(),
     })
+}
+
+/// A kept camera feature.
+struct Camera {
+    key: String,
+    h: usize,
+    w: usize,
+    /// A video feature's frame rate (`None`: an image feature).
+    video: Option<f64>,
+}
+
+/// `template` (a Python format string such as LeRobot's `video_path`) with `{name}` and
+/// `{name:0Nd}` fields filled from `values`.
+fn fill(template: &str, values: &[(&str, String)]) -> Option<String> {
+    let mut out = String::new();
+    let mut rest = template;
+    while let Some(open) = rest.find('{') {
+        out.push_str(&rest[..open]);
+        let close = rest[open..].find('}')? + open;
+        let field = &rest[open + 1..close];
+        let (name, spec) = field.split_once(':').unwrap_or((field, ""));
+        let value = &values.iter().find(|(k, _)| *k == name)?.1;
+        match spec.strip_prefix('0').and_then(|w| w.strip_suffix('d')) {
+            Some(width) => {
+                let width: usize = width.parse().ok()?;
+                let n: i64 = value.parse().ok()?;
+                out.push_str(&format!("{n:0width$}"));
+            }
+            None if spec.is_empty() => out.push_str(value),
+            None => return None,
+        }
+        rest = &rest[close + 1..];
+    }
+    out.push_str(rest);
+    Some(out)
+}
+
+/// Each episode's video file of feature `key` and the time its first frame is shown at in
+/// it: v3.0 reads `videos/<key>/{chunk_index, file_index, from_timestamp}` from the episodes
+/// tables; v2.1 has one file per episode, starting at 0.
+fn video_files(
+    src: &Path,
+    info: &Value,
+    version: &str,
+    key: &str,
+) -> Result<BTreeMap<i64, (PathBuf, f64)>> {
+    let info_path = src.join("meta/info.json");
+    let template = info
+        .get("video_path")
+        .and_then(Value::as_str)
+        .ok_or_else(|| {
+            bad(
+                &info_path,
+                format!("'{key}' is a video feature and there is no video_path"),
+            )
+        })?;
+    let chunks = info
+        .get("chunks_size")
+        .and_then(Value::as_i64)
+        .unwrap_or(1000)
+        .max(1);
+    let path_of = |fields: &[(&str, String)]| -> Result<PathBuf> {
+        fill(template, fields).map(|p| src.join(p)).ok_or_else(|| {
+            bad(
+                &info_path,
+                format!("video_path '{template}' has a field not known here"),
+            )
+        })
+    };
+    let mut out = BTreeMap::new();
+    if version == "v2.1" {
+        let jsonl = src.join("meta/episodes.jsonl");
+        let text = std::fs::read_to_string(&jsonl).map_err(io(&jsonl))?;
+        for line in text.lines().filter(|l| !l.trim().is_empty()) {
+            let v: Value = serde_json::from_str(line).map_err(|e| bad(&jsonl, e))?;
+            let e = v["episode_index"]
+                .as_i64()
+                .ok_or_else(|| bad(&jsonl, "a line without episode_index"))?;
+            let path = path_of(&[
+                ("video_key", key.to_string()),
+                ("episode_chunk", (e / chunks).to_string()),
+                ("episode_index", e.to_string()),
+            ])?;
+            out.insert(e, (path, 0.0));
+        }
+        return Ok(out);
+    }
+    let dir = src.join("meta/episodes");
+    let mut files = Vec::new();
+    let mut stack = vec![dir.clone()];
+    while let Some(d) = stack.pop() {
+        for f in std::fs::read_dir(&d).map_err(io(&d))? {
+            let f = f.map_err(io(&d))?.path();
+            if f.is_dir() {
+                stack.push(f);
+            } else if f.extension().is_some_and(|x| x == "parquet") {
+                files.push(f);
+            }
+        }
+    }
+    files.sort();
+    for path in &files {
+        for b in read_table(path)? {
+            let col = |name: String| {
+                b.column_by_name(&name)
+                    .and_then(|c| numeric_rows(c, 1))
+                    .ok_or_else(|| bad(path, format!("no numeric column '{name}'")))
+            };
+            let eps = col("episode_index".into())?;
+            let chunk = col(format!("videos/{key}/chunk_index"))?;
+            let file = col(format!("videos/{key}/file_index"))?;
+            let from = col(format!("videos/{key}/from_timestamp"))?;
+            for i in 0..eps.len() {
+                let p = path_of(&[
+                    ("video_key", key.to_string()),
+                    ("chunk_index", (chunk[i] as i64).to_string()),
+                    ("file_index", (file[i] as i64).to_string()),
+                ])?;
+                out.insert(eps[i] as i64, (p, from[i]));
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// Task strings by task_index from `meta/tasks.parquet` (v3.0: pandas' index column, or a

@@ -81,6 +81,7 @@
 pub mod import;
 mod parquet_out;
 mod stats;
+pub mod video;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -91,6 +92,7 @@ use serde_json::{Value, json};
 
 pub use import::{ImportKind, ImportOptions, ImportReport, Mapping, PairMapping, import};
 pub use stats::FeatureStats;
+pub use video::{Ffmpeg, LEROBOT_CRF, VideoCodec};
 
 /// The LeRobot codebase version written.
 pub const CODEBASE_VERSION: &str = "v3.0";
@@ -115,6 +117,21 @@ pub enum Error {
     /// The options or the dataset do not allow an export; the message names why.
     #[error("{0}")]
     Invalid(String),
+    /// A video feature was asked for and no `ffmpeg` is on `PATH`.
+    #[error(
+        "video features need an ffmpeg executable and none is on PATH (install it: `apt install \
+         ffmpeg`, or `pip install imageio-ffmpeg` and link the binary it ships as `ffmpeg` into \
+         a directory on PATH)"
+    )]
+    FfmpegNotFound,
+    /// Encoding or decoding a video file failed.
+    #[error("video {path}: {message}")]
+    Video {
+        /// The video file.
+        path: PathBuf,
+        /// What went wrong (ffmpeg's own message where it gave one).
+        message: String,
+    },
     /// Parquet encoding failed.
     #[error("writing {path}: {message}")]
     Parquet {
@@ -143,6 +160,30 @@ pub struct ExportOptions {
     pub fps: Option<f64>,
     /// `robot_type` in `info.json` (default "nestdex").
     pub robot_type: Option<String>,
+    /// Write the cameras as MP4 video features instead of PNG image features.
+    pub video: Option<VideoExport>,
+}
+
+/// How cameras are written as videos.
+#[derive(Clone, Debug)]
+pub struct VideoExport {
+    /// The codec.
+    pub codec: VideoCodec,
+    /// Constant quality (ffmpeg's `-crf`; lower is closer to the recorded frames).
+    pub crf: u8,
+    /// The encoder.
+    pub ffmpeg: Ffmpeg,
+}
+
+impl VideoExport {
+    /// `codec` at LeRobot's quality ([`LEROBOT_CRF`]) through `ffmpeg`.
+    pub fn new(codec: VideoCodec, ffmpeg: Ffmpeg) -> Self {
+        VideoExport {
+            codec,
+            crf: LEROBOT_CRF,
+            ffmpeg,
+        }
+    }
 }
 
 /// What [`export`] wrote.
@@ -162,6 +203,8 @@ pub struct ExportReport {
     pub features: Vec<String>,
     /// The tasks, by task_index.
     pub tasks: Vec<String>,
+    /// Video files written (one per camera and episode; 0 with image features).
+    pub videos: usize,
 }
 
 /// One feature column of the data files.
@@ -177,6 +220,14 @@ pub(crate) enum Column {
     Image {
         pngs: Vec<Vec<u8>>,
         hist: Box<[[u64; 256]; 3]>,
+    },
+    /// RGB frames for a video file (not a column of the data files), with the same histogram.
+    Video {
+        rgb: Vec<u8>,
+        frames: usize,
+        hist: Box<[[u64; 256]; 3]>,
+        codec: VideoCodec,
+        fps: f64,
     },
 }
 
@@ -264,12 +315,13 @@ fn camera_frame(cam: &CameraFrames, step: usize) -> Option<&[u8]> {
     cam.latest_at(step).and_then(|i| cam.frame(i))
 }
 
-/// Builds the feature columns of one episode (`episode_index` e, global index from `offset`).
+/// Builds the feature columns of one episode (`episode_index` e, global index from `offset`;
+/// cameras as PNG images, or as raw frames for a video file when `video` names a codec).
 fn episode_features(
     ep: &Episode,
     desc: &DatasetDescription,
     steps: &[usize],
-    fps: f64,
+    (fps, video): (f64, Option<VideoCodec>),
     e: usize,
     offset: usize,
     task_index: usize,
@@ -347,7 +399,8 @@ fn episode_features(
                 cam.name
             )));
         };
-        let mut pngs = Vec::with_capacity(n);
+        let mut pngs = Vec::with_capacity(if video.is_some() { 0 } else { n });
+        let mut raw = Vec::new();
         let mut hist = Box::new([[0u64; 256]; 3]);
         for &s in steps {
             let rgb = camera_frame(frames, s).ok_or_else(|| {
@@ -358,14 +411,27 @@ fn episode_features(
                     hist[c][v as usize] += 1;
                 }
             }
-            pngs.push(encode_png(frames.height(), frames.width(), rgb)?);
+            match video {
+                Some(_) => raw.extend_from_slice(rgb),
+                None => pngs.push(encode_png(frames.height(), frames.width(), rgb)?),
+            }
         }
+        let column = match video {
+            Some(codec) => Column::Video {
+                rgb: raw,
+                frames: n,
+                hist,
+                codec,
+                fps,
+            },
+            None => Column::Image { pngs, hist },
+        };
         features.push(Feature {
             name: format!("observation.images.{}", cam.name),
-            dtype: "image",
+            dtype: if video.is_some() { "video" } else { "image" },
             shape: vec![frames.height(), frames.width(), 3],
             names: Some(vec!["height".into(), "width".into(), "channels".into()]),
-            column: Column::Image { pngs, hist },
+            column,
         });
     }
     let pair_names: Vec<String> = desc.pairs.iter().map(|p| p.name.clone()).collect();
@@ -473,9 +539,33 @@ fn scalar_i64(name: &str, values: Vec<i64>) -> Feature {
     }
 }
 
-/// `info.json`'s entry for a feature.
+/// `info.json`'s entry for a feature (a video's with the `info` block LeRobot writes).
 fn feature_json(f: &Feature) -> Value {
-    json!({"dtype": f.dtype, "shape": f.shape, "names": f.names})
+    match &f.column {
+        Column::Video { codec, fps, .. } => json!({
+            "dtype": f.dtype, "shape": f.shape, "names": f.names,
+            "info": {
+                "video.height": f.shape[0],
+                "video.width": f.shape[1],
+                "video.codec": codec.name(),
+                "video.pix_fmt": "yuv420p",
+                "video.is_depth_map": false,
+                "video.fps": fps_value(*fps),
+                "video.channels": 3,
+                "has_audio": false,
+            }
+        }),
+        _ => json!({"dtype": f.dtype, "shape": f.shape, "names": f.names}),
+    }
+}
+
+/// An fps as JSON: an integer when it is one (as LeRobot writes it).
+fn fps_value(fps: f64) -> Value {
+    if fps.fract() == 0.0 {
+        json!(fps as u64)
+    } else {
+        json!(fps)
+    }
 }
 
 /// Exports `dataset` as a LeRobot v3.0 dataset in `out` (which must not exist).
@@ -544,6 +634,7 @@ fn write_all(
     let mut episodes = parquet_out::EpisodeRows::default();
     let mut info_features: Option<Vec<(String, Value)>> = None;
     let mut offset = 0usize;
+    let mut videos = 0usize;
     for e in 0..dataset.len() {
         let ep = dataset.episode(e)?;
         let steps = frame_steps(&ep, desc, stride);
@@ -564,7 +655,8 @@ fn write_all(
                 tasks.len() - 1
             }
         };
-        let features = episode_features(&ep, desc, &steps, fps, e, offset, task_index)?;
+        let codec = opts.video.as_ref().map(|v| v.codec);
+        let features = episode_features(&ep, desc, &steps, (fps, codec), e, offset, task_index)?;
         let spec: Vec<(String, Value)> = features
             .iter()
             .map(|f| (f.name.clone(), feature_json(f)))
@@ -582,6 +674,18 @@ fn write_all(
         let (chunk, file) = (e / CHUNK_SIZE, e % CHUNK_SIZE);
         let path = dir.join(format!("data/chunk-{chunk:03}/file-{file:03}.parquet"));
         parquet_out::write_data(&path, &features, steps.len())?;
+        for f in &features {
+            if let (Column::Video { rgb, frames, .. }, Some(v)) = (&f.column, &opts.video) {
+                let rel = format!("videos/{}/chunk-{chunk:03}/file-{file:03}.mp4", f.name);
+                let size = (f.shape[0], f.shape[1]);
+                let frame_len = size.0 * size.1 * 3;
+                let frames_in = rgb.chunks_exact(frame_len);
+                v.ffmpeg
+                    .encode(&dir.join(&rel), size, fps, (v.codec, v.crf), frames_in)?;
+                episodes.push_video(&f.name, chunk, file, *frames as f64 / fps);
+                videos += 1;
+            }
+        }
         stats.add(&features);
         episodes.push(e, &task, steps.len(), chunk, file, offset);
         offset += steps.len();
@@ -594,10 +698,10 @@ fn write_all(
     for (k, v) in &features {
         fmap.insert(k.clone(), v.clone());
     }
-    let fps_json = if fps.fract() == 0.0 {
-        json!(fps as u64)
-    } else {
-        json!(fps)
+    let fps_json = fps_value(fps);
+    let video_path = match opts.video {
+        Some(_) => json!("videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"),
+        None => Value::Null,
     };
     let info = json!({
         "codebase_version": CODEBASE_VERSION,
@@ -611,7 +715,7 @@ fn write_all(
         "fps": fps_json,
         "splits": {"train": format!("0:{}", dataset.len())},
         "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
-        "video_path": Value::Null,
+        "video_path": video_path,
         "features": Value::Object(fmap),
         "nestdex": {
             "control_rate_hz": desc.control_rate_hz,
@@ -637,6 +741,7 @@ fn write_all(
         stride,
         features: features.into_iter().map(|(k, _)| k).collect(),
         tasks,
+        videos,
     })
 }
 

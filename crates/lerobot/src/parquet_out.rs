@@ -80,6 +80,7 @@ fn column_array(col: &Column) -> Result<(ArrayRef, DataType, Value), String> {
                 json!({"feature": {"dtype": "int64", "_type": "Value"}, "length": width, "_type": "List"}),
             )
         }
+        Column::Video { .. } => return Err("a video feature is not a data column".into()),
         Column::Image { pngs, .. } => {
             let bytes: ArrayRef = Arc::new(BinaryArray::from_iter_values(pngs.iter()));
             let paths: ArrayRef = Arc::new(StringArray::from(vec![None::<&str>; pngs.len()]));
@@ -122,6 +123,9 @@ pub(crate) fn write_data(path: &Path, features: &[Feature], rows: usize) -> Resu
     let mut arrays = Vec::new();
     let mut hf = serde_json::Map::new();
     for f in features {
+        if matches!(f.column, Column::Video { .. }) {
+            continue;
+        }
         let (arr, dt, feature) = column_array(&f.column).map_err(&err)?;
         if arr.len() != rows {
             return Err(err(format!(
@@ -154,6 +158,16 @@ pub(crate) struct EpisodeRows {
     chunk: Vec<i64>,
     file: Vec<i64>,
     from: Vec<i64>,
+    /// Per video feature: each episode's chunk, file, from and to timestamps.
+    videos: Vec<(String, VideoRows)>,
+}
+
+#[derive(Default)]
+struct VideoRows {
+    chunk: Vec<i64>,
+    file: Vec<i64>,
+    from: Vec<f64>,
+    to: Vec<f64>,
 }
 
 impl EpisodeRows {
@@ -173,6 +187,21 @@ impl EpisodeRows {
         self.file.push(file as i64);
         self.from.push(from as i64);
     }
+
+    /// The next episode's video of feature `key`: its own file, starting at 0 s.
+    pub fn push_video(&mut self, key: &str, chunk: usize, file: usize, duration: f64) {
+        let rows = match self.videos.iter().position(|(k, _)| k == key) {
+            Some(i) => &mut self.videos[i].1,
+            None => {
+                self.videos.push((key.to_string(), VideoRows::default()));
+                &mut self.videos.last_mut().expect("just pushed").1
+            }
+        };
+        rows.chunk.push(chunk as i64);
+        rows.file.push(file as i64);
+        rows.from.push(0.0);
+        rows.to.push(duration);
+    }
 }
 
 /// `meta/episodes/chunk-000/file-000.parquet`.
@@ -190,7 +219,7 @@ pub(crate) fn write_episodes(path: &Path, rows: &EpisodeRows) -> Result<()> {
         .map(|(f, l)| f + l)
         .collect();
     let i64s = |v: &[i64]| -> ArrayRef { Arc::new(Int64Array::from(v.to_vec())) };
-    let columns: Vec<(&str, ArrayRef)> = vec![
+    let mut columns: Vec<(String, ArrayRef)> = vec![
         ("episode_index", i64s(&rows.index)),
         ("tasks", Arc::new(tasks.finish())),
         ("length", i64s(&rows.length)),
@@ -200,10 +229,26 @@ pub(crate) fn write_episodes(path: &Path, rows: &EpisodeRows) -> Result<()> {
         ("dataset_to_index", i64s(&to)),
         ("meta/episodes/chunk_index", i64s(&vec![0; n])),
         ("meta/episodes/file_index", i64s(&vec![0; n])),
-    ];
+    ]
+    .into_iter()
+    .map(|(k, a)| (k.to_string(), a))
+    .collect();
+    let f64s = |v: &[f64]| -> ArrayRef { Arc::new(Float64Array::from(v.to_vec())) };
+    for (key, v) in &rows.videos {
+        if v.chunk.len() != n {
+            return Err(pq_err(path)(format!(
+                "{key}: {} video rows for {n} episodes",
+                v.chunk.len()
+            )));
+        }
+        columns.push((format!("videos/{key}/chunk_index"), i64s(&v.chunk)));
+        columns.push((format!("videos/{key}/file_index"), i64s(&v.file)));
+        columns.push((format!("videos/{key}/from_timestamp"), f64s(&v.from)));
+        columns.push((format!("videos/{key}/to_timestamp"), f64s(&v.to)));
+    }
     let fields: Vec<Field> = columns
         .iter()
-        .map(|(name, a)| Field::new(*name, a.data_type().clone(), true))
+        .map(|(name, a)| Field::new(name, a.data_type().clone(), true))
         .collect();
     let arrays = columns.into_iter().map(|(_, a)| a).collect();
     write_batch(path, Arc::new(Schema::new(fields)), arrays)

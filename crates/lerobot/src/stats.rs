@@ -111,6 +111,26 @@ pub(crate) struct Accumulator {
 impl Accumulator {
     pub fn add(&mut self, features: &[Feature]) {
         for f in features {
+            let image = match &f.column {
+                Column::Image { pngs, hist } => Some((hist, pngs.len())),
+                Column::Video { frames, hist, .. } => Some((hist, *frames)),
+                _ => None,
+            };
+            if let Some((hist, count)) = image {
+                let acc = self.features.entry(f.name.clone()).or_insert(Acc::Image {
+                    hist: Box::new([[0; 256]; 3]),
+                    frames: 0,
+                });
+                if let Acc::Image { hist: h, frames } = acc {
+                    for (hc, c) in h.iter_mut().zip(hist.iter()) {
+                        for (a, b) in hc.iter_mut().zip(c) {
+                            *a += b;
+                        }
+                    }
+                    *frames += count as u64;
+                }
+                continue;
+            }
             let (values, width, integer): (Vec<f64>, usize, bool) = match &f.column {
                 Column::F32 { width, values } => {
                     (values.iter().map(|&v| v as f64).collect(), *width, false)
@@ -119,21 +139,7 @@ impl Accumulator {
                 Column::I64 { width, values } => {
                     (values.iter().map(|&v| v as f64).collect(), *width, true)
                 }
-                Column::Image { pngs, hist } => {
-                    let acc = self.features.entry(f.name.clone()).or_insert(Acc::Image {
-                        hist: Box::new([[0; 256]; 3]),
-                        frames: 0,
-                    });
-                    if let Acc::Image { hist: h, frames } = acc {
-                        for (hc, c) in h.iter_mut().zip(hist.iter()) {
-                            for (a, b) in hc.iter_mut().zip(c) {
-                                *a += b;
-                            }
-                        }
-                        *frames += pngs.len() as u64;
-                    }
-                    continue;
-                }
+                Column::Image { .. } | Column::Video { .. } => continue,
             };
             let acc = self.features.entry(f.name.clone()).or_insert(Acc::Values {
                 columns: vec![Vec::new(); width],

@@ -90,6 +90,7 @@ fn every_control_step_at_the_control_rate() {
     let opts = ExportOptions {
         fps: Some(100.0),
         robot_type: Some("sim".into()),
+        video: None,
     };
     let report = export(&ds, &out, &opts).unwrap();
     assert_eq!(report.stride, 1);
@@ -398,4 +399,214 @@ fn a_v21_dataset_imports_like_its_v30_original() {
         assert!(eb.metadata.contains_key("task"));
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The `ffmpeg` on PATH, or `None` with a message (CI sets `NESTDEX_REQUIRE_FFMPEG=1`, so
+/// there a missing ffmpeg fails these tests instead of skipping them).
+fn ffmpeg(test: &str) -> Option<nestdex_lerobot::Ffmpeg> {
+    match nestdex_lerobot::Ffmpeg::on_path() {
+        Ok(f) => Some(f),
+        Err(e) if std::env::var_os("NESTDEX_REQUIRE_FFMPEG").is_some() => {
+            panic!("{test}: {e}")
+        }
+        Err(_) => {
+            eprintln!("{test}: skipped, no ffmpeg on PATH (.ci/run installs one)");
+            None
+        }
+    }
+}
+
+/// Mean and largest absolute difference of two byte images.
+fn pixel_error(a: &[u8], b: &[u8]) -> (f64, u8) {
+    assert_eq!(a.len(), b.len());
+    let d = a.iter().zip(b).map(|(x, y)| x.abs_diff(*y));
+    let (sum, max) = d.fold((0u64, 0u8), |(s, m), v| (s + v as u64, m.max(v)));
+    (sum as f64 / a.len() as f64, max)
+}
+
+/// How the decoded frames compare with the recorded ones.
+#[derive(Debug, Default)]
+struct FrameErrors {
+    /// The largest mean absolute error of a decoded frame against its recorded frame.
+    worst_mean: f64,
+    /// The largest error of any pixel.
+    worst_pixel: u8,
+    /// Interior frames whose decoded image is strictly closest to its own recorded frame
+    /// (not the one before or after), and how many were compared.
+    aligned: (usize, usize),
+}
+
+/// Exports the fixture collection with its camera as a video, checks the layout LeRobot reads
+/// (no image column, the `info` block, each episode's file and span), imports it back (and
+/// once more from LeRobot v2.1's layout of the same files) and compares the frames.
+fn video_round_trip(
+    ff: &nestdex_lerobot::Ffmpeg,
+    codec: nestdex_lerobot::VideoCodec,
+    crf: u8,
+) -> FrameErrors {
+    let dir = scratch(&format!("video-{}-{crf}", codec.name()));
+    let ds = Dataset::open(fixtures().join("collection")).unwrap();
+    let mut video = nestdex_lerobot::VideoExport::new(codec, ff.clone());
+    video.crf = crf;
+    let opts = ExportOptions {
+        video: Some(video),
+        ..Default::default()
+    };
+    let out = dir.join("lerobot");
+    let report = export(&ds, &out, &opts).unwrap();
+    assert_eq!((report.videos, report.fps), (2, 20.0));
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("meta/info.json")).unwrap())
+            .unwrap();
+    let cam = &info["features"]["observation.images.wrist0"];
+    assert_eq!(cam["dtype"], "video", "{cam}");
+    assert_eq!(cam["shape"], serde_json::json!([16, 16, 3]));
+    assert_eq!(cam["info"]["video.codec"], codec.name());
+    assert_eq!(cam["info"]["video.fps"], 20);
+    assert_eq!(
+        info["video_path"],
+        "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
+    );
+    let data = read_parquet(&out.join("data/chunk-000/file-001.parquet"));
+    assert!(
+        data[0]
+            .column_by_name("observation.images.wrist0")
+            .is_none()
+    );
+    let episodes = read_parquet(&out.join("meta/episodes/chunk-000/file-000.parquet"));
+    let col = |name: &str| episodes[0].column_by_name(name).unwrap().clone();
+    let file = col("videos/observation.images.wrist0/file_index");
+    let file = file
+        .as_any()
+        .downcast_ref::<arrow_array::Int64Array>()
+        .unwrap();
+    assert_eq!(file.values().to_vec(), vec![0, 1]);
+    let (to, len) = (
+        col("videos/observation.images.wrist0/to_timestamp"),
+        col("length"),
+    );
+    let to = to
+        .as_any()
+        .downcast_ref::<arrow_array::Float64Array>()
+        .unwrap();
+    let len = len
+        .as_any()
+        .downcast_ref::<arrow_array::Int64Array>()
+        .unwrap();
+    for e in 0..2 {
+        assert_eq!(to.value(e), len.value(e) as f64 / 20.0);
+        assert!(
+            out.join(format!(
+                "videos/observation.images.wrist0/chunk-000/file-{e:03}.mp4"
+            ))
+            .is_file()
+        );
+    }
+    // Back: the same signals as the image export gives, frames within the codec's error.
+    let import = |src: &Path, to: &Path| {
+        let opts = nestdex_lerobot::ImportOptions {
+            ffmpeg: Some(ff.clone()),
+            ..Default::default()
+        };
+        nestdex_lerobot::import(src, to, &opts).unwrap();
+        Dataset::open(to).unwrap()
+    };
+    let back = import(&out, &dir.join("back"));
+    let mut errors = FrameErrors::default();
+    for e in 0..2 {
+        let (a, b) = (ds.episode(e).unwrap(), back.episode(e).unwrap());
+        let s0 = a.cameras["wrist0"].steps()[0];
+        let frames = (a.len() - s0).div_ceil(5);
+        assert_eq!(b.len(), frames, "e{e}");
+        let (ca, cb) = (&a.cameras["wrist0"], &b.cameras["wrist0"]);
+        for t in 0..b.len() {
+            let s = s0 + 5 * t;
+            let f32s = |v: &[f64]| v.iter().map(|&x| x as f32 as f64).collect::<Vec<_>>();
+            assert_eq!(
+                b.pairs[0].hand_q.row(t),
+                f32s(a.pairs[0].hand_q.row(s)).as_slice()
+            );
+            let (fa, fb) = (
+                ca.frame(ca.latest_at(s).unwrap()).unwrap(),
+                cb.frame(cb.latest_at(t).unwrap()).unwrap(),
+            );
+            let (mean, max) = pixel_error(fa, fb);
+            errors.worst_mean = errors.worst_mean.max(mean);
+            errors.worst_pixel = errors.worst_pixel.max(max);
+            if t > 0 && t + 1 < b.len() {
+                let before = ca.frame(ca.latest_at(s - 5).unwrap()).unwrap();
+                let after = ca.frame(ca.latest_at(s + 5).unwrap()).unwrap();
+                let closest = mean < pixel_error(before, fb).0 && mean < pixel_error(after, fb).0;
+                errors.aligned.0 += usize::from(closest);
+                errors.aligned.1 += 1;
+            }
+        }
+    }
+    // The same export in LeRobot v2.1's layout (one file per episode under
+    // videos/chunk-000/<key>/episode_NNNNNN.mp4, episodes.jsonl) gives the same frames.
+    let v21 = dir.join("v21");
+    std::fs::rename(&out, &v21).unwrap();
+    let mut info = info;
+    info["codebase_version"] = "v2.1".into();
+    info["video_path"] =
+        "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4".into();
+    std::fs::write(v21.join("meta/info.json"), info.to_string()).unwrap();
+    let key = "observation.images.wrist0";
+    std::fs::create_dir_all(v21.join(format!("videos/chunk-000/{key}"))).unwrap();
+    let mut jsonl = String::new();
+    for e in 0..2 {
+        std::fs::rename(
+            v21.join(format!("videos/{key}/chunk-000/file-{e:03}.mp4")),
+            v21.join(format!("videos/chunk-000/{key}/episode_{e:06}.mp4")),
+        )
+        .unwrap();
+        jsonl.push_str(&format!(
+            "{{\"episode_index\": {e}, \"length\": {}}}\n",
+            len.value(e)
+        ));
+    }
+    std::fs::write(v21.join("meta/episodes.jsonl"), jsonl).unwrap();
+    std::fs::remove_dir_all(v21.join("meta/episodes")).unwrap();
+    let again = import(&v21, &dir.join("again"));
+    for e in 0..2 {
+        let (b, c) = (back.episode(e).unwrap(), again.episode(e).unwrap());
+        assert_eq!(b.cameras["wrist0"], c.cameras["wrist0"], "e{e}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+    errors
+}
+
+#[test]
+fn cameras_round_trip_as_av1_and_h264_videos() {
+    let Some(ff) = ffmpeg("cameras_round_trip_as_av1_and_h264_videos") else {
+        return;
+    };
+    use nestdex_lerobot::{LEROBOT_CRF, VideoCodec};
+    for codec in [VideoCodec::Av1, VideoCodec::H264] {
+        // Near-lossless: the decoded frames are the ones recorded at their steps (closer to
+        // them than to their neighbours; a frame off by one would be closest to a neighbour),
+        // within yuv420p's halved chroma (the sim's saturated 16 × 16 frames lose most there).
+        let fine = video_round_trip(&ff, codec, 4);
+        eprintln!("{} crf 4: {fine:?}", codec.name());
+        assert!(fine.aligned.1 >= 18, "{fine:?}");
+        assert!(
+            fine.aligned.0 * 10 >= fine.aligned.1 * 9,
+            "{}: {fine:?}",
+            codec.name()
+        );
+        assert!(fine.worst_mean < 6.0, "{}: {fine:?}", codec.name());
+        assert!(
+            fine.worst_mean > 0.0,
+            "a lossy codec gave identical frames: nothing decoded?"
+        );
+        // LeRobot's quality: coarser (on 16 × 16 frames the encoders repeat barely changed
+        // frames), never another picture.
+        let coarse = video_round_trip(&ff, codec, LEROBOT_CRF);
+        eprintln!("{} crf {LEROBOT_CRF}: {coarse:?}", codec.name());
+        assert!(coarse.worst_mean < 16.0, "{}: {coarse:?}", codec.name());
+        assert!(
+            coarse.worst_mean > fine.worst_mean,
+            "{coarse:?} vs {fine:?}"
+        );
+    }
 }

@@ -118,8 +118,8 @@ pub enum Error {
     /// A fault specification does not parse.
     #[error("--inject-faults: {0}")]
     FaultSpec(#[from] nestdex_hardware::inject::FaultSpecError),
-    /// A LeRobot export failed or was refused.
-    #[error("LeRobot export: {0}")]
+    /// A LeRobot export or import failed or was refused.
+    #[error("LeRobot: {0}")]
     Lerobot(#[from] nestdex_lerobot::Error),
 }
 
@@ -130,7 +130,9 @@ impl Error {
         match self {
             Error::Usage(_)
             | Error::FaultSpec(_)
-            | Error::Lerobot(nestdex_lerobot::Error::Invalid(_))
+            | Error::Lerobot(
+                nestdex_lerobot::Error::Invalid(_) | nestdex_lerobot::Error::FfmpegNotFound,
+            )
             | Error::Plot(nestdex_plot::PlotError::NoRerun { .. }) => 2,
             _ => 1,
         }

@@ -547,7 +547,7 @@ impl fmt::Display for LerobotExported {
         write!(
             f,
             "wrote LeRobot {} dataset {}: {} episodes, {} frames at {} fps (every {} control steps), \
-             {} tasks\nfeatures: {}",
+             {} tasks, {} video files\nfeatures: {}",
             nestdex_lerobot::CODEBASE_VERSION,
             r.out.display(),
             r.episodes,
@@ -555,17 +555,33 @@ impl fmt::Display for LerobotExported {
             r.fps,
             r.stride,
             r.tasks.len(),
+            r.videos,
             r.features.join(", ")
         )
     }
 }
 
-/// Exports the dataset in `dir` as a LeRobot v3.0 dataset in `out` ([`nestdex_lerobot::export`]).
-pub fn export_lerobot(dir: &Path, out: &Path, fps: Option<f64>) -> Result<LerobotExported> {
+/// Exports the dataset in `dir` as a LeRobot v3.0 dataset in `out` ([`nestdex_lerobot::export`]);
+/// with `video` (a codec name: `av1` or `h264`) the cameras become MP4 video features encoded
+/// by the `ffmpeg` on `PATH` (looked for before anything is written).
+pub fn export_lerobot(
+    dir: &Path,
+    out: &Path,
+    fps: Option<f64>,
+    video: Option<&str>,
+) -> Result<LerobotExported> {
+    let video = match video {
+        Some(codec) => Some(nestdex_lerobot::VideoExport::new(
+            nestdex_lerobot::VideoCodec::named(codec)?,
+            nestdex_lerobot::Ffmpeg::on_path()?,
+        )),
+        None => None,
+    };
     let ds = Dataset::open(dir).map_err(err(format!("dataset {}", dir.display())))?;
     let opts = nestdex_lerobot::ExportOptions {
         fps,
         robot_type: None,
+        video,
     };
     Ok(LerobotExported(nestdex_lerobot::export(&ds, out, &opts)?))
 }
@@ -648,6 +664,7 @@ pub fn import_lerobot(spec: &LerobotImportSpec) -> Result<LerobotImported> {
         image_keys: spec.images.clone(),
         mapping: mapping.clone(),
         zero_effort: spec.zero_effort,
+        ffmpeg: None,
     };
     Ok(LerobotImported(nestdex_lerobot::import(
         &spec.src, &spec.out, &opts,
