@@ -965,3 +965,36 @@ fn read_tasks(src: &Path) -> Result<Vec<String>> {
     }
     Ok(out.into_values().collect())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::fill;
+
+    #[test]
+    fn path_templates_fill_like_python_format() {
+        let v = |k: &'static str, x: &str| (k, x.to_string());
+        assert_eq!(
+            fill(
+                "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
+                &[
+                    v("video_key", "observation.images.top"),
+                    v("chunk_index", "2"),
+                    v("file_index", "17")
+                ]
+            )
+            .unwrap(),
+            "videos/observation.images.top/chunk-002/file-017.mp4"
+        );
+        assert_eq!(
+            fill(
+                "episode_{episode_index:06d}.mp4",
+                &[v("episode_index", "1234")]
+            )
+            .unwrap(),
+            "episode_001234.mp4"
+        );
+        // A field not given, or a format spec not read here, is no path.
+        assert_eq!(fill("{episode_index}", &[]), None);
+        assert_eq!(fill("{episode_index:>6}", &[v("episode_index", "1")]), None);
+    }
+}

@@ -610,3 +610,163 @@ fn cameras_round_trip_as_av1_and_h264_videos() {
         );
     }
 }
+
+fn unhex(s: &str) -> Vec<u8> {
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
+        .collect()
+}
+
+/// A video dataset LeRobot itself wrote (tests/fixtures/make_lerobot_video.py: two episodes in
+/// one AV1 file, the second starting at 0.45 s): every state and action it put in, and each
+/// frame as LeRobot's own loader decodes it.
+#[test]
+fn a_video_dataset_lerobot_wrote_imports_frame_for_frame() {
+    let Some(ff) = ffmpeg("a_video_dataset_lerobot_wrote_imports_frame_for_frame") else {
+        return;
+    };
+    let dir = scratch("written-video");
+    let mapping: nestdex_lerobot::Mapping = serde_json::from_str(
+        &std::fs::read_to_string(fixtures().join("lerobot_written_mapping.json")).unwrap(),
+    )
+    .unwrap();
+    let expected: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(fixtures().join("lerobot_written_video_expected.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(expected["from_timestamp"][1], 0.45);
+    let src = fixtures().join("lerobot_written_video");
+    let opts = nestdex_lerobot::ImportOptions {
+        mapping: Some(mapping),
+        ffmpeg: Some(ff),
+        ..Default::default()
+    };
+    let report = nestdex_lerobot::import(&src, &dir.join("task"), &opts).unwrap();
+    assert_eq!((report.episodes, report.steps), (2, 15));
+    assert_eq!(report.cameras, vec!["wrist".to_string()]);
+    let ds = Dataset::open(dir.join("task")).unwrap();
+    let (mut vs_lerobot, mut vs_recorded) = (0u8, 0.0f64);
+    for (e, want) in expected["episodes"].as_array().unwrap().iter().enumerate() {
+        let ep = ds.episode(e).unwrap();
+        let state = want["state"].as_array().unwrap();
+        assert_eq!(ep.len(), state.len());
+        let v = |row: &serde_json::Value, i: usize| row[i].as_f64().unwrap() as f32;
+        let hand: Vec<f32> = ep.pairs[0]
+            .hand_q
+            .row(ep.len() - 1)
+            .iter()
+            .map(|&x| x as f32)
+            .collect();
+        let last = &state[ep.len() - 1];
+        assert_eq!(hand, [v(last, 2), v(last, 3), v(last, 4)]);
+        let cam = &ep.cameras["wrist"];
+        for t in 0..ep.len() {
+            let got = cam.frame(cam.latest_at(t).unwrap()).unwrap();
+            let lerobot = unhex(want["decoded"][t].as_str().unwrap());
+            let recorded = unhex(want["image"][t].as_str().unwrap());
+            vs_lerobot = vs_lerobot.max(pixel_error(got, &lerobot).1);
+            vs_recorded = vs_recorded.max(pixel_error(got, &recorded).0);
+        }
+    }
+    eprintln!(
+        "largest pixel difference to LeRobot's decode {vs_lerobot}, largest mean error to the recorded frames {vs_recorded:.2}"
+    );
+    // Both decoders read the same AV1 frames; they differ only in YUV → RGB rounding.
+    assert!(vs_lerobot <= 1, "{vs_lerobot}");
+    assert!(vs_recorded < 8.0, "{vs_recorded}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// LeRobot 0.4.4 read the committed `--video` export (tests/fixtures/check_lerobot.py wrote
+/// `lerobot_check_video.json`): every signal equal, its decoded frames committed. A fresh
+/// export writes the same tables, and nestdex's decoder gives LeRobot's frames.
+#[test]
+fn the_video_export_is_what_lerobot_read() {
+    let Some(ff) = ffmpeg("the_video_export_is_what_lerobot_read") else {
+        return;
+    };
+    let check: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(fixtures().join("lerobot_check_video.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(check["ok"], true);
+    for k in ["observation.state", "action", "timestamp", "nestdex.clutch"] {
+        assert_eq!(check["max_abs_error"][k], 0.0, "{k}");
+    }
+    let key = "observation.images.wrist0";
+    let mean = check["mean_abs_error"][key].as_f64().unwrap();
+    assert!(mean > 0.0 && mean < 0.04, "{mean}");
+    let lerobot: Vec<Vec<u8>> = check["decoded"][key]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|h| unhex(h.as_str().unwrap()))
+        .collect();
+    assert_eq!(lerobot.len(), 24);
+    let dir = scratch("video-check");
+    // nestdex's decoder on the files LeRobot read.
+    let opts = nestdex_lerobot::ImportOptions {
+        ffmpeg: Some(ff.clone()),
+        ..Default::default()
+    };
+    let committed = fixtures().join("export_video");
+    nestdex_lerobot::import(&committed, &dir.join("back"), &opts).unwrap();
+    let decoded = |ds: &Dataset| -> Vec<Vec<u8>> {
+        (0..ds.len())
+            .flat_map(|e| {
+                let ep = ds.episode(e).unwrap();
+                let cam = ep.cameras["wrist0"].clone();
+                (0..ep.len())
+                    .map(|t| cam.frame(cam.latest_at(t).unwrap()).unwrap().to_vec())
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    };
+    let ours = decoded(&Dataset::open(dir.join("back")).unwrap());
+    let worst = ours
+        .iter()
+        .zip(&lerobot)
+        .map(|(a, b)| pixel_error(a, b).1)
+        .max()
+        .unwrap();
+    assert_eq!(ours.len(), lerobot.len());
+    assert!(
+        worst <= 1,
+        "largest difference to LeRobot's decode: {worst}"
+    );
+    // A fresh export of the same collection: the same tables, the same pictures.
+    let out = dir.join("export");
+    let ds = Dataset::open(fixtures().join("collection")).unwrap();
+    let video = nestdex_lerobot::VideoExport::new(nestdex_lerobot::VideoCodec::Av1, ff.clone());
+    let o = ExportOptions {
+        video: Some(video),
+        ..Default::default()
+    };
+    export(&ds, &out, &o).unwrap();
+    let names = files(&committed);
+    assert_eq!(files(&out), names);
+    for name in &names {
+        let (a, b) = (out.join(name), committed.join(name));
+        match name.extension().and_then(|e| e.to_str()) {
+            Some("parquet") => assert_eq!(read_parquet(&a), read_parquet(&b), "{}", name.display()),
+            Some("json") => {
+                let j = |p: &Path| -> serde_json::Value {
+                    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+                };
+                assert_eq!(j(&a), j(&b), "{}", name.display());
+            }
+            _ => {}
+        }
+    }
+    nestdex_lerobot::import(&out, &dir.join("again"), &opts).unwrap();
+    let again = decoded(&Dataset::open(dir.join("again")).unwrap());
+    let mean_change = again
+        .iter()
+        .zip(&ours)
+        .map(|(a, b)| pixel_error(a, b).0)
+        .fold(0.0f64, f64::max);
+    // The same encoder gives the same frames; another ffmpeg build may round differently.
+    assert!(mean_change < 1.0, "{mean_change}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

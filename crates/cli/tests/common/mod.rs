@@ -6,8 +6,14 @@ use std::process::Command;
 
 /// Runs `nestdex ARGS`: (exit status, standard output, standard error).
 pub fn run(args: &[&str]) -> (i32, String, String) {
+    run_env(args, &[])
+}
+
+/// Runs `nestdex ARGS` with these environment variables set.
+pub fn run_env(args: &[&str], env: &[(&str, &str)]) -> (i32, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_nestdex"))
         .args(args)
+        .envs(env.iter().copied())
         .output()
         .expect("run nestdex");
     (
@@ -20,7 +26,12 @@ pub fn run(args: &[&str]) -> (i32, String, String) {
 /// Runs `nestdex ARGS`: (exit status, standard output parsed as one JSON value or `Null`,
 /// standard error).
 pub fn run_json(args: &[&str]) -> (i32, serde_json::Value, String) {
-    let (code, stdout, stderr) = run(args);
+    run_json_env(args, &[])
+}
+
+/// [`run_json`] with these environment variables set.
+pub fn run_json_env(args: &[&str], env: &[(&str, &str)]) -> (i32, serde_json::Value, String) {
+    let (code, stdout, stderr) = run_env(args, env);
     let v = serde_json::from_str(stdout.trim()).unwrap_or(serde_json::Value::Null);
     (code, v, stderr)
 }

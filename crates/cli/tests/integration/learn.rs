@@ -497,6 +497,66 @@ fn dataset_export_lerobot_writes_a_lerobot_dataset_and_refuses_bad_rates() {
     let (code, info, _) = nestdex(&["dataset", "info", b, "--json"]);
     assert_eq!(code, 0);
     assert_eq!(info["episodes"], 2, "{info}");
+    // The same LeRobot dataset as skill demonstrations trains an inner policy.
+    let skill = root.join("skill");
+    let k = skill.to_str().unwrap();
+    let import = [
+        "dataset",
+        "import-lerobot",
+        s,
+        k,
+        "--mapping",
+        m,
+        "--kind",
+        "skill-demos",
+    ];
+    let (code, _, err) = nestdex(&import);
+    assert_eq!(code, 0, "{err}");
+    let policy = root.join("policy");
+    let (code, v, err) = nestdex(&[
+        "train-inner",
+        "--dataset",
+        k,
+        "--skill",
+        "pick",
+        "--out",
+        policy.to_str().unwrap(),
+        "--preset",
+        "tiny",
+        "--steps",
+        "40",
+        "--history",
+        "2",
+        "--horizon",
+        "3",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(
+        (v["steps"].as_u64(), v["demos"].as_u64()),
+        (Some(40), Some(2)),
+        "{v}"
+    );
+    assert!(
+        v["final_loss"].as_f64().unwrap() < v["initial_loss"].as_f64().unwrap(),
+        "{v}"
+    );
+    // --video without an ffmpeg on PATH is refused by name, nothing written.
+    let video = root.join("video");
+    let (code, _, err) = crate::common::run_json_env(
+        &[
+            "dataset",
+            "export-lerobot",
+            collection.to_str().unwrap(),
+            video.to_str().unwrap(),
+            "--video",
+        ],
+        &[("PATH", root.to_str().unwrap())],
+    );
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("ffmpeg") && err.contains("PATH"), "{err}");
+    assert!(!video.exists());
     // Without a mapping its names do not say where the hand is: refused, nothing written.
     let other = root.join("other");
     let (code, _, err) = nestdex(&["dataset", "import-lerobot", s, other.to_str().unwrap()]);
