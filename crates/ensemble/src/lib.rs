@@ -52,7 +52,7 @@
 //!
 //! Both ensemblers preallocate their buffers in `new`; `add`, `next` and `clear` never allocate.
 
-use nestdex_core::{ActionChunk, Ensembler, Error, Result, check_len};
+use nestdex_core::{ActionChunk, Ensembler, Error, Result, check_finite, check_len};
 use serde::{Deserialize, Serialize};
 
 /// ACT's default ensembling coefficient m.
@@ -70,6 +70,9 @@ pub struct TemporalEnsembler {
     gains: Vec<f64>,
     /// Running weighted means, H rows of `dim`, ring-indexed from `head`.
     means: Vec<f64>,
+    /// Where `add` writes the folded means (swapped with `means` once the chunk is known good,
+    /// so a refused chunk leaves the state as it was without a separate checking pass).
+    scratch: Vec<f64>,
     /// Number of predictions folded into each row.
     counts: Vec<usize>,
     /// Ring slot of the next index to execute.
@@ -112,6 +115,7 @@ impl TemporalEnsembler {
             weights,
             gains,
             means: vec![0.0; horizon * dim],
+            scratch: vec![0.0; horizon * dim],
             counts: vec![0; horizon],
             head: 0,
             covered: 0,
@@ -150,7 +154,10 @@ impl Ensembler for TemporalEnsembler {
     }
 
     fn add(&mut self, chunk: &ActionChunk) -> Result<()> {
-        chunk.validate(self.horizon, self.dim)?;
+        if chunk.horizon() != self.horizon || chunk.dim() != self.dim {
+            // The shape error `validate` words.
+            return chunk.validate(self.horizon, self.dim);
+        }
         // Every stored row gets one more prediction; reject before changing anything if a row
         // already holds H (only possible when `add` is called repeatedly without `next`).
         if self.counts[self.head] >= self.horizon {
@@ -161,14 +168,37 @@ impl Ensembler for TemporalEnsembler {
         }
         let d = self.dim;
         // Chunk row j goes to ring slot (head + j) mod H: two contiguous runs, no modulo inside.
+        // The fold reads the means and writes `scratch`, checking every value on the way.
         let split = self.horizon - self.head;
         let (rows_tail, rows_wrap) = chunk.as_slice().split_at(split * d);
+        let mut bad = 0u64;
         for (slot0, rows) in [(self.head, rows_tail), (0, rows_wrap)] {
+            let span = slot0 * d..slot0 * d + rows.len();
             let n_rows = rows.len() / d;
-            let means = &mut self.means[slot0 * d..(slot0 + n_rows) * d];
-            let counts = &mut self.counts[slot0..slot0 + n_rows];
-            fold_rows(means, counts, rows, &self.gains, d, self.fma);
+            bad |= fold_rows(
+                Fold {
+                    means: &self.means[span.clone()],
+                    out: &mut self.scratch[span],
+                    counts: &self.counts[slot0..slot0 + n_rows],
+                    rows,
+                    gains: &self.gains,
+                    d,
+                },
+                self.fma,
+            );
         }
+        if bad != 0 {
+            // A value of the chunk (or a mean it would give) is not finite: name it; the
+            // state is untouched.
+            check_finite("action chunk", chunk.as_slice())?;
+            return Err(Error::NonFinite {
+                what: "temporally ensembled mean".into(),
+                index: self.scratch.iter().position(|v| !v.is_finite()).unwrap_or(0),
+                value: self.scratch.iter().copied().find(|v| !v.is_finite()).unwrap_or(f64::NAN),
+            });
+        }
+        std::mem::swap(&mut self.means, &mut self.scratch);
+        self.counts.iter_mut().for_each(|c| *c += 1);
         self.covered = self.horizon;
         Ok(())
     }
@@ -211,71 +241,148 @@ fn has_fma() -> bool {
     }
 }
 
-/// Folds chunk rows `rows` (`d` values each) into the running means: a row's first prediction
-/// is copied, the n-th moves the mean by `gains[n]` of its difference. With `fma` (the CPU has
-/// AVX2 and FMA, checked by the caller) the same loop runs compiled for those instructions,
-/// the fold as one fused multiply-add (one rounding instead of two).
-fn fold_rows(
-    means: &mut [f64],
-    counts: &mut [usize],
-    rows: &[f64],
-    gains: &[f64],
+/// One run of rows to fold: the means before, where the folded means go, each row's count of
+/// predictions so far, the chunk's rows, the gains and the row width.
+struct Fold<'a> {
+    means: &'a [f64],
+    out: &'a mut [f64],
+    counts: &'a [usize],
+    rows: &'a [f64],
+    gains: &'a [f64],
     d: usize,
-    fma: bool,
-) {
+}
+
+/// Folds chunk rows into the running means (`out` = the new means): a row's first prediction
+/// is copied, the n-th moves the mean by `gains[n]` of its difference. Returns 0 when every
+/// new mean is finite ([`nonfinite_bits`] OR-ed: one pass checks and folds; a non-finite chunk
+/// value always gives a non-finite mean, as the means before are finite). With `fma` (the CPU has AVX2 and
+/// FMA, checked by the caller) the same loop runs compiled for those instructions, the fold as
+/// one fused multiply-add (one rounding instead of two).
+fn fold_rows(f: Fold<'_>, fma: bool) -> u64 {
     #[cfg(target_arch = "x86_64")]
     if fma {
         #[allow(unsafe_code)]
         // SAFETY: `fma` is true only when `has_fma` detected AVX2 and FMA on this CPU, the
         // target features `fold_rows_fma` is compiled for.
-        unsafe {
-            fold_rows_fma(means, counts, rows, gains, d)
-        };
-        return;
+        return unsafe { fold_rows_fma(f) };
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = fma;
-    fold_rows_with(means, counts, rows, gains, d, |mean, v, g| {
-        mean + g * (v - mean)
-    });
+    fold_rows_with(f, |mean, v, g| mean + g * (v - mean))
 }
 
 /// The loop of [`fold_rows`], with `fold(mean, x, g)` the new mean; inlined into each caller,
 /// so it is compiled for the caller's target features.
 #[inline(always)]
-fn fold_rows_with(
-    means: &mut [f64],
-    counts: &mut [usize],
-    rows: &[f64],
-    gains: &[f64],
-    d: usize,
-    fold: impl Fn(f64, f64, f64) -> f64,
-) {
-    for ((row, x), count) in means
+fn fold_rows_with(f: Fold<'_>, fold: impl Fn(f64, f64, f64) -> f64) -> u64 {
+    let d = f.d;
+    let mut bad = 0u64;
+    for (((out, mean), x), &n) in f
+        .out
         .chunks_exact_mut(d)
-        .zip(rows.chunks_exact(d))
-        .zip(counts)
+        .zip(f.means.chunks_exact(d))
+        .zip(f.rows.chunks_exact(d))
+        .zip(f.counts)
     {
-        let n = *count;
         if n == 0 {
-            row.copy_from_slice(x);
+            for (o, &v) in out.iter_mut().zip(x) {
+                *o = v;
+                bad |= nonfinite_bits(v);
+            }
         } else {
-            let g = gains[n];
-            for (mean, &v) in row.iter_mut().zip(x) {
-                *mean = fold(*mean, v, g);
+            let g = f.gains[n];
+            for ((o, &m), &v) in out.iter_mut().zip(mean).zip(x) {
+                let r = fold(m, v, g);
+                *o = r;
+                bad |= nonfinite_bits(r);
             }
         }
-        *count = n + 1;
+    }
+    bad
+}
+
+/// 0 (the bits of +0.0) for a finite `x`, a NaN's bits otherwise: OR-ed over many values, 0
+/// says every one is finite.
+#[inline(always)]
+#[allow(clippy::eq_op)] // x − x is the point: +0 for a finite x, NaN for ±∞ and NaN
+fn nonfinite_bits(x: f64) -> u64 {
+    (x - x).to_bits()
+}
+
+/// [`fold_rows`] with AVX2 and FMA: four values per instruction, the check in a vector
+/// register (LLVM does not keep an OR-reduction of float bits in one by itself).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn fold_rows_fma(f: Fold<'_>) -> u64 {
+    use std::arch::x86_64::{
+        _mm256_castpd_si256, _mm256_fmadd_pd, _mm256_or_pd, _mm256_set1_pd, _mm256_setzero_pd,
+        _mm256_sub_pd, _mm256_testz_si256,
+    };
+    let d = f.d;
+    let mut acc = _mm256_setzero_pd();
+    let mut bad = 0u64;
+    for (((out, mean), x), &n) in f
+        .out
+        .chunks_exact_mut(d)
+        .zip(f.means.chunks_exact(d))
+        .zip(f.rows.chunks_exact(d))
+        .zip(f.counts)
+    {
+        let (o4, o_rest) = out.as_chunks_mut::<4>();
+        let (m4, m_rest) = mean.as_chunks::<4>();
+        let (x4, x_rest) = x.as_chunks::<4>();
+        if n == 0 {
+            for (o, v) in o4.iter_mut().zip(x4) {
+                let v = load(v);
+                store(o, v);
+                acc = _mm256_or_pd(acc, _mm256_sub_pd(v, v));
+            }
+            for (o, &v) in o_rest.iter_mut().zip(x_rest) {
+                *o = v;
+                bad |= nonfinite_bits(v);
+            }
+        } else {
+            let g = f.gains[n];
+            let gv = _mm256_set1_pd(g);
+            for ((o, m), v) in o4.iter_mut().zip(m4).zip(x4) {
+                let (m, v) = (load(m), load(v));
+                let r = _mm256_fmadd_pd(gv, _mm256_sub_pd(v, m), m);
+                store(o, r);
+                acc = _mm256_or_pd(acc, _mm256_sub_pd(r, r));
+            }
+            for ((o, &m), &v) in o_rest.iter_mut().zip(m_rest).zip(x_rest) {
+                let r = g.mul_add(v - m, m);
+                *o = r;
+                bad |= nonfinite_bits(r);
+            }
+        }
+    }
+    let acc = _mm256_castpd_si256(acc);
+    bad | u64::from(_mm256_testz_si256(acc, acc) == 0)
+}
+
+/// Four values from an array (an unaligned AVX load).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn load(a: &[f64; 4]) -> std::arch::x86_64::__m256d {
+    #[allow(unsafe_code)]
+    // SAFETY: `a` is four readable f64; the load has no alignment requirement.
+    unsafe {
+        std::arch::x86_64::_mm256_loadu_pd(a.as_ptr())
     }
 }
 
-/// [`fold_rows`] compiled for AVX2 and FMA.
+/// Four values into an array (an unaligned AVX store).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn fold_rows_fma(means: &mut [f64], counts: &mut [usize], rows: &[f64], gains: &[f64], d: usize) {
-    fold_rows_with(means, counts, rows, gains, d, |mean, v, g| {
-        g.mul_add(v - mean, mean)
-    });
+#[target_feature(enable = "avx2")]
+#[inline]
+fn store(a: &mut [f64; 4], v: std::arch::x86_64::__m256d) {
+    #[allow(unsafe_code)]
+    // SAFETY: `a` is four writable f64; the store has no alignment requirement.
+    unsafe {
+        std::arch::x86_64::_mm256_storeu_pd(a.as_mut_ptr(), v)
+    }
 }
 
 /// The "closed loop, no ensemble" baseline: each `next` after an `add` executes row 0 of the
@@ -436,15 +543,29 @@ mod tests {
         let rows: Vec<f64> = (0..h * d).map(|i| (i as f64 * 0.37).sin() * 3.0).collect();
         let start: Vec<f64> = (0..h * d).map(|i| (i as f64 * 0.11).cos()).collect();
         let counts0: Vec<usize> = (0..h).map(|r| r % 4).collect();
-        let run = |fma: bool| {
-            let (mut means, mut counts) = (start.clone(), counts0.clone());
-            fold_rows(&mut means, &mut counts, &rows, &gains, d, fma);
-            (means, counts)
+        let run = |fma: bool, rows: &[f64]| {
+            let mut out = vec![0.0; h * d];
+            let f = Fold {
+                means: &start,
+                out: &mut out,
+                counts: &counts0,
+                rows,
+                gains: &gains,
+                d,
+            };
+            let bad = fold_rows(f, fma);
+            (out, bad)
         };
-        let (a, ca) = run(false);
-        let (b, cb) = run(has_fma());
-        assert_eq!(ca, cb);
-        assert_eq!(ca, counts0.iter().map(|c| c + 1).collect::<Vec<_>>());
+        let (a, bad_a) = run(false, &rows);
+        let (b, bad_b) = run(has_fma(), &rows);
+        assert_eq!((bad_a, bad_b), (0, 0));
+        // One non-finite value anywhere, in a copied row or a folded one, is reported by both.
+        for (i, x) in [(0, f64::NAN), (2 * d + 3, f64::INFINITY), (h * d - 1, f64::NEG_INFINITY)] {
+            let mut r = rows.clone();
+            r[i] = x;
+            assert_ne!(run(false, &r).1, 0, "{i}");
+            assert_ne!(run(has_fma(), &r).1, 0, "{i}");
+        }
         for (r, count) in counts0.iter().enumerate() {
             for j in 0..d {
                 let i = r * d + j;
@@ -523,6 +644,37 @@ mod tests {
         // Two adds at the same index are allowed up to H predictions per index.
         e.add(&chunk(2, 1, |_, _| 3.0)).unwrap();
         assert!(e.add(&chunk(2, 1, |_, _| 3.0)).is_err());
+    }
+
+    #[test]
+    fn a_refused_chunk_leaves_the_window_as_it_was() {
+        let (h, d) = (5, 3);
+        let good = |k: usize| chunk(h, d, move |i, j| (k * 7 + i * 3 + j) as f64 * 0.1);
+        let mut a = TemporalEnsembler::new(h, d, 0.3).unwrap();
+        let mut b = a.clone();
+        let (mut oa, mut ob) = ([0.0; 3], [0.0; 3]);
+        for k in 0..12 {
+            // A bad chunk at every ring position (the head moves each step): refused, named,
+            // and `a` goes on exactly as `b`, which never saw it.
+            let mut bad = good(k);
+            bad.row_mut(k % h)[k % d] = if k % 2 == 0 { f64::NAN } else { f64::INFINITY };
+            let e = a.add(&bad).unwrap_err().to_string();
+            let index = (k % h) * d + k % d;
+            assert!(e.contains("action chunk") && e.contains(&format!("element {index}")), "{e}");
+            a.add(&good(k)).unwrap();
+            b.add(&good(k)).unwrap();
+            a.next(&mut oa).unwrap();
+            b.next(&mut ob).unwrap();
+            assert_eq!(oa, ob, "k {k}");
+        }
+        // Finite values whose fold overflows are refused too, naming the mean.
+        let mut big = TemporalEnsembler::new(2, 1, 0.0).unwrap();
+        big.add(&chunk(2, 1, |_, _| 1.5e308)).unwrap();
+        let e = big.add(&chunk(2, 1, |_, _| -1.7e308)).unwrap_err().to_string();
+        assert!(e.contains("ensembled mean"), "{e}");
+        let mut out = [0.0];
+        big.next(&mut out).unwrap();
+        assert_eq!(out[0], 1.5e308);
     }
 
     #[test]
