@@ -323,6 +323,14 @@ impl InnerPolicy {
         &self.checkpoint
     }
 
+    /// Threads for the CPU fast path's matrix products (1, the default, is sequential; more
+    /// run them on the rayon pool). No effect off the CPU.
+    pub fn set_inference_threads(&mut self, threads: usize) {
+        if let Some(f) = &mut self.fast {
+            f.set_threads(threads);
+        }
+    }
+
     /// The chunk computed by the candle model (the reference for the fast CPU path).
     pub fn predict_raw_reference(&mut self, history: &[f32]) -> Result<Vec<f32>> {
         let fast = self.fast.take();

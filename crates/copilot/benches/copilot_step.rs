@@ -1,6 +1,9 @@
 //! One copilot control step with the small inner-policy preset (h = H = 30, 20 joints) on the
 //! stub platform, one thread; and the deadline accounting of a 5-minute (30 000-step) episode
-//! of clutch sweeps (forward, hold, full reversal, reselection).
+//! of clutch sweeps (forward, hold, full reversal, reselection), with the loop thread pinned to
+//! the last core (`core_affinity`), against the policy query's median measured just before in
+//! the same process. The load average is printed before and after: on a busy machine the tail
+//! is someone else's.
 
 use std::hint::black_box;
 
@@ -145,18 +148,12 @@ fn bench(c: &mut Criterion) {
     let _ = std::fs::remove_dir_all(&dir);
     // A 5-minute episode: deadline accounting over 30 000 steps.
     let steps = 30_000;
+    let cores = core_affinity::get_core_ids().unwrap_or_default();
+    let pinned = cores
+        .last()
+        .is_some_and(|&c| core_affinity::set_for_current(c));
+    let load = || std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     let mut pilot = copilot(policy(&dir), steps);
-    let r = pilot.run_episode(steps, |_, _| None);
-    let t = &r.timing;
-    let queries = pilot.setups()[0].executor.policy_queries();
-    eprintln!(
-        "copilot 5-minute episode ({} steps, {queries} policy queries, small preset, 1 thread): median {:.3} ms, p99 {:.3} ms, max {:.3} ms, missed deadlines {}",
-        t.steps,
-        t.median_s * 1e3,
-        t.p99_s * 1e3,
-        t.max_s * 1e3,
-        t.missed
-    );
     let mut policy = InnerPolicy::load(&dir, &Device::Cpu).unwrap();
     let mut hist = nestdex_core::ProprioHistory::new(30, 40).unwrap();
     let state = JointState::zeros(20);
@@ -164,6 +161,37 @@ fn bench(c: &mut Criterion) {
         hist.push_parts(&[&state.q, &state.effort]).unwrap();
     }
     let mut chunk = nestdex_core::ActionChunk::zeros(30, 20);
+    // The query's median over 300 calls, on the same pinned thread, just before the episode.
+    let mut query: Vec<f64> = (0..300)
+        .map(|_| {
+            let t0 = std::time::Instant::now();
+            let obs = nestdex_core::Observation::proprio(&hist);
+            policy.predict(black_box(&obs), &mut chunk).unwrap();
+            t0.elapsed().as_secs_f64()
+        })
+        .collect();
+    query.sort_by(f64::total_cmp);
+    let query_median = query[query.len() / 2];
+    let load_before = load();
+    let r = pilot.run_episode(steps, |_, _| None);
+    let t = &r.timing;
+    let queries = pilot.setups()[0].executor.policy_queries();
+    eprintln!(
+        "copilot 5-minute episode ({} steps, {queries} policy queries, small preset, 1 thread, \
+         pinned to the last of {} cores: {pinned}): median {:.3} ms, p99 {:.3} ms, max {:.3} ms, \
+         missed deadlines {}; policy query median {:.3} ms (p99 / query median {:.2}); load \
+         average before {} after {}",
+        t.steps,
+        cores.len(),
+        t.median_s * 1e3,
+        t.p99_s * 1e3,
+        t.max_s * 1e3,
+        t.missed,
+        query_median * 1e3,
+        t.p99_s / query_median,
+        load_before.trim(),
+        load().trim()
+    );
     c.bench_function("inner_policy_query_small_h30_H30", |b| {
         b.iter(|| {
             let obs = nestdex_core::Observation::proprio(&hist);

@@ -193,8 +193,17 @@ impl Ensembler for TemporalEnsembler {
             check_finite("action chunk", chunk.as_slice())?;
             return Err(Error::NonFinite {
                 what: "temporally ensembled mean".into(),
-                index: self.scratch.iter().position(|v| !v.is_finite()).unwrap_or(0),
-                value: self.scratch.iter().copied().find(|v| !v.is_finite()).unwrap_or(f64::NAN),
+                index: self
+                    .scratch
+                    .iter()
+                    .position(|v| !v.is_finite())
+                    .unwrap_or(0),
+                value: self
+                    .scratch
+                    .iter()
+                    .copied()
+                    .find(|v| !v.is_finite())
+                    .unwrap_or(f64::NAN),
             });
         }
         std::mem::swap(&mut self.means, &mut self.scratch);
@@ -560,7 +569,11 @@ mod tests {
         let (b, bad_b) = run(has_fma(), &rows);
         assert_eq!((bad_a, bad_b), (0, 0));
         // One non-finite value anywhere, in a copied row or a folded one, is reported by both.
-        for (i, x) in [(0, f64::NAN), (2 * d + 3, f64::INFINITY), (h * d - 1, f64::NEG_INFINITY)] {
+        for (i, x) in [
+            (0, f64::NAN),
+            (2 * d + 3, f64::INFINITY),
+            (h * d - 1, f64::NEG_INFINITY),
+        ] {
             let mut r = rows.clone();
             r[i] = x;
             assert_ne!(run(false, &r).1, 0, "{i}");
@@ -660,7 +673,10 @@ mod tests {
             bad.row_mut(k % h)[k % d] = if k % 2 == 0 { f64::NAN } else { f64::INFINITY };
             let e = a.add(&bad).unwrap_err().to_string();
             let index = (k % h) * d + k % d;
-            assert!(e.contains("action chunk") && e.contains(&format!("element {index}")), "{e}");
+            assert!(
+                e.contains("action chunk") && e.contains(&format!("element {index}")),
+                "{e}"
+            );
             a.add(&good(k)).unwrap();
             b.add(&good(k)).unwrap();
             a.next(&mut oa).unwrap();
@@ -670,7 +686,10 @@ mod tests {
         // Finite values whose fold overflows are refused too, naming the mean.
         let mut big = TemporalEnsembler::new(2, 1, 0.0).unwrap();
         big.add(&chunk(2, 1, |_, _| 1.5e308)).unwrap();
-        let e = big.add(&chunk(2, 1, |_, _| -1.7e308)).unwrap_err().to_string();
+        let e = big
+            .add(&chunk(2, 1, |_, _| -1.7e308))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("ensembled mean"), "{e}");
         let mut out = [0.0];
         big.next(&mut out).unwrap();

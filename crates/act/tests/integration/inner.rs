@@ -166,6 +166,16 @@ fn overfits_closing_demos_and_replays_them_closed_loop() {
         .map(|(a, b)| (a - b).abs())
         .fold(0.0f32, f32::max);
     assert!(diff < 1e-4, "fast path differs from candle by {diff}");
+    // With two threads the same values.
+    policy.set_inference_threads(2);
+    let two = policy.predict_raw(&flat).unwrap();
+    policy.set_inference_threads(1);
+    let split = two
+        .iter()
+        .zip(&fast)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(split < 1e-6, "two threads differ from one by {split}");
 
     // Save → load gives identical outputs.
     let mut again = InnerPolicy::load(&out, &dev).unwrap();
