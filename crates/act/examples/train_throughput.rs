@@ -302,6 +302,12 @@ fn infer(preset: &Preset, horizon: usize, calls: usize) {
     let mut chunk = Vec::new();
     let new_frame = time(&mut |k| chunk = policy.predict_raw(&state, &[view(k)]).expect("predict"));
     let cached = time(&mut |_| chunk = policy.predict_raw(&state, &[view(0)]).expect("predict"));
+    // The same cached-frame step with the transformer on candle (the reference path).
+    let reference = time(&mut |_| {
+        chunk = policy
+            .predict_raw_reference(&state, &[view(0)])
+            .expect("predict")
+    });
     // The hand latents of each row follow its 7 arm commands.
     let per_row = chunk.len() / horizon;
     let latents: Vec<f64> = chunk
@@ -317,7 +323,17 @@ fn infer(preset: &Preset, horizon: usize, calls: usize) {
     let all = time(&mut |_| hvae.decode_rows(&latents, &mut hand).expect("decode"));
     let _ = std::fs::remove_dir_all(&root);
     println!(
-        "{{\"impl\": \"nestdex\", \"mode\": \"infer\", \"preset\": \"{}\", \"horizon\": {horizon}, \"threads\": 1, \"calls\": {calls}, \"predict_new_frame_ms\": [{:.3}, {:.3}], \"predict_cached_frame_ms\": [{:.3}, {:.3}], \"decode_one_row_ms\": [{:.4}, {:.4}], \"decode_all_rows_ms\": [{:.4}, {:.4}], \"note\": \"[median, p99]\"}}",
-        preset.name, new_frame.0, new_frame.1, cached.0, cached.1, one.0, one.1, all.0, all.1
+        "{{\"impl\": \"nestdex\", \"mode\": \"infer\", \"preset\": \"{}\", \"horizon\": {horizon}, \"threads\": 1, \"calls\": {calls}, \"predict_new_frame_ms\": [{:.3}, {:.3}], \"predict_cached_frame_ms\": [{:.3}, {:.3}], \"candle_cached_frame_ms\": [{:.3}, {:.3}], \"decode_one_row_ms\": [{:.4}, {:.4}], \"decode_all_rows_ms\": [{:.4}, {:.4}], \"note\": \"[median, p99]\"}}",
+        preset.name,
+        new_frame.0,
+        new_frame.1,
+        cached.0,
+        cached.1,
+        reference.0,
+        reference.1,
+        one.0,
+        one.1,
+        all.0,
+        all.1
     );
 }

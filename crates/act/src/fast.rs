@@ -1,7 +1,8 @@
-//! A dedicated f32 inference path for the inner policy's transformer: the same function as
-//! [`InnerModel::forward_t`](crate::InnerModel::forward_t) in inference mode, computed with faer
-//! matrix products into buffers allocated once, with no per-op tensor allocation. At batch 1
-//! and h = H_in = 30 candle spends most of its time outside the arithmetic; this path does not.
+//! A dedicated f32 inference path for the policies' transformers: the same function as
+//! [`InnerModel::forward_t`](crate::InnerModel::forward_t) (and the transformer part of
+//! [`OuterModel::forward_t`](crate::OuterModel::forward_t)) in inference mode, computed with
+//! faer matrix products into buffers allocated once, with no per-op tensor allocation. At
+//! batch 1 candle spends most of its time outside the arithmetic; this path does not.
 
 use std::collections::HashMap;
 
@@ -11,7 +12,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 use nestdex_nn::fused::exp_neg;
 use nestdex_nn::matmul_f32 as matmul;
 
-use crate::config::InnerConfig;
+use crate::config::{InnerConfig, TransformerConfig};
 use crate::error::{Error, Result};
 
 #[derive(Clone, Debug)]
@@ -149,15 +150,19 @@ struct Scratch {
     hid: Vec<f32>,
 }
 
-/// The inner transformer, evaluated without candle.
+/// The transformer core both policies share (encoder layers over `tokens` input rows with
+/// fixed sinusoidal positions, learned queries, decoder layers over the encoder memory),
+/// evaluated without candle: the caller writes the input rows into [`FastCore::input`], runs
+/// it, and reads the decoder output from [`FastCore::output`].
 #[derive(Clone, Debug)]
-pub struct FastInner {
-    cfg: InnerConfig,
-    input: Lin,
+pub(crate) struct FastCore {
+    d: usize,
+    heads: usize,
+    tokens: usize,
+    horizon: usize,
     enc: Vec<Enc>,
     dec: Vec<Dec>,
     query: Vec<f32>,
-    head: Lin,
     pos: Vec<f32>,
     x: Vec<f32>,
     tgt: Vec<f32>,
@@ -167,10 +172,15 @@ pub struct FastInner {
     par: Par,
 }
 
-impl FastInner {
-    /// Copies the weights of an inner model (its checkpoint tensors) into the fast path.
-    pub fn new(cfg: &InnerConfig, t: &HashMap<String, Tensor>) -> Result<Self> {
-        let tc = &cfg.transformer;
+impl FastCore {
+    /// Copies the core's weights (`encoder.layers.*`, `decoder.layers.*`, `query_embed`) for
+    /// `tokens` input rows and `horizon` queries.
+    pub(crate) fn new(
+        tc: &TransformerConfig,
+        tokens: usize,
+        horizon: usize,
+        t: &HashMap<String, Tensor>,
+    ) -> Result<Self> {
         let d = tc.d_model;
         let enc = (0..tc.encoder_layers)
             .map(|i| {
@@ -198,15 +208,17 @@ impl FastInner {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
-        let pos = nestdex_nn::sinusoidal(cfg.history, d, &candle_core::Device::Cpu)?
+        let pos = nestdex_nn::sinusoidal(tokens, d, &candle_core::Device::Cpu)?
             .flatten_all()?
             .to_vec1::<f32>()?;
-        let n = cfg.history.max(cfg.horizon);
+        let n = tokens.max(horizon);
         let buf = |k: usize| vec![0f32; n * k];
-        Ok(FastInner {
-            input: lin(t, "input_proj", 2 * cfg.dof, d)?,
-            head: lin(t, "action_head", d, cfg.dof)?,
-            query: take(t, "query_embed", cfg.horizon * d)?,
+        Ok(FastCore {
+            d,
+            heads: tc.heads,
+            tokens,
+            horizon,
+            query: take(t, "query_embed", horizon * d)?,
             enc,
             dec,
             pos,
@@ -223,37 +235,29 @@ impl FastInner {
                 tmp: buf(d),
                 hid: buf(tc.ff),
             },
-            cfg: cfg.clone(),
             par: Par::Seq,
         })
     }
 
-    /// Uses `threads` threads for the matrix products (1: sequential, the default — at these
-    /// sizes threading rarely pays).
-    pub fn set_threads(&mut self, threads: usize) {
+    fn set_threads(&mut self, threads: usize) {
         self.par = match std::num::NonZeroUsize::new(threads) {
             Some(n) if threads > 1 => Par::Rayon(n),
             _ => Par::Seq,
         };
     }
 
-    /// obs (h × 2·dof, normalised) → chunk (H_in × dof, normalised).
-    pub fn forward(&mut self, obs: &[f32], out: &mut [f32]) -> Result<()> {
-        let c = &self.cfg;
-        let d = c.transformer.d_model;
-        let (th, tq) = (c.history, c.horizon);
-        if obs.len() != th * 2 * c.dof || out.len() != tq * c.dof {
-            return Err(Error::Observation(format!(
-                "fast inference: expected {} observation and {} output values, got {} and {}",
-                th * 2 * c.dof,
-                tq * c.dof,
-                obs.len(),
-                out.len()
-            )));
-        }
-        let par = self.par;
-        let heads = c.transformer.heads;
-        linear(obs, th, &self.input, &mut self.x, par);
+    /// The input rows (`tokens` × d) the next [`run`](Self::run) reads.
+    fn input(&mut self) -> &mut [f32] {
+        &mut self.x[..self.tokens * self.d]
+    }
+
+    /// The decoder output (`horizon` × d) of the last run.
+    fn output(&self) -> &[f32] {
+        &self.tgt[..self.horizon * self.d]
+    }
+
+    fn run(&mut self) {
+        let (d, th, tq, heads, par) = (self.d, self.tokens, self.horizon, self.heads, self.par);
         for l in &self.enc {
             // x ← norm1(x + attn(x + pos, x + pos, x)); x ← norm2(x + ff(x))
             add_into(&mut self.qin[..th * d], &self.x[..th * d], &self.pos);
@@ -319,7 +323,124 @@ impl FastInner {
             feed_forward(&l.ff1, &l.ff2, &self.tgt, tq, &mut self.sc, par);
             residual_norm(&mut self.tgt[..tq * d], &self.sc.tmp[..tq * d], d, &l.n3);
         }
-        linear(&self.tgt, tq, &self.head, out, par);
+    }
+}
+
+/// The inner transformer, evaluated without candle.
+#[derive(Clone, Debug)]
+pub struct FastInner {
+    cfg: InnerConfig,
+    input: Lin,
+    head: Lin,
+    core: FastCore,
+}
+
+impl FastInner {
+    /// Copies the weights of an inner model (its checkpoint tensors) into the fast path.
+    pub fn new(cfg: &InnerConfig, t: &HashMap<String, Tensor>) -> Result<Self> {
+        let d = cfg.transformer.d_model;
+        Ok(FastInner {
+            input: lin(t, "input_proj", 2 * cfg.dof, d)?,
+            head: lin(t, "action_head", d, cfg.dof)?,
+            core: FastCore::new(&cfg.transformer, cfg.history, cfg.horizon, t)?,
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// Uses `threads` threads for the matrix products (1: sequential, the default — at these
+    /// sizes threading rarely pays).
+    pub fn set_threads(&mut self, threads: usize) {
+        self.core.set_threads(threads);
+    }
+
+    /// obs (h × 2·dof, normalised) → chunk (H_in × dof, normalised).
+    pub fn forward(&mut self, obs: &[f32], out: &mut [f32]) -> Result<()> {
+        let c = &self.cfg;
+        let (th, tq) = (c.history, c.horizon);
+        if obs.len() != th * 2 * c.dof || out.len() != tq * c.dof {
+            return Err(Error::Observation(format!(
+                "fast inference: expected {} observation and {} output values, got {} and {}",
+                th * 2 * c.dof,
+                tq * c.dof,
+                obs.len(),
+                out.len()
+            )));
+        }
+        let par = self.core.par;
+        linear(obs, th, &self.input, self.core.input(), par);
+        self.core.run();
+        linear(self.core.output(), tq, &self.head, out, par);
+        Ok(())
+    }
+}
+
+/// The outer policy's projections and transformer, evaluated without candle (its conv encoder,
+/// or a frozen encoder, makes the image tokens): state rows (one per arm–hand pair, plus the
+/// pair's learned embedding) then image rows, as [`OuterModel`](crate::OuterModel) orders them.
+#[derive(Clone, Debug)]
+pub(crate) struct FastOuter {
+    image_proj: Lin,
+    state_proj: Lin,
+    pair_embed: Vec<f32>,
+    head: Lin,
+    pairs: usize,
+    image_rows: usize,
+    core: FastCore,
+}
+
+impl FastOuter {
+    /// Copies an outer model's weights for `image_rows` image tokens.
+    pub(crate) fn new(
+        cfg: &crate::config::OuterConfig,
+        image_rows: usize,
+        t: &HashMap<String, Tensor>,
+    ) -> Result<Self> {
+        let d = cfg.transformer.d_model;
+        let token_dim = cfg
+            .frozen
+            .as_ref()
+            .map_or(cfg.vision.token_dim(), |f| f.dim);
+        Ok(FastOuter {
+            image_proj: lin(t, "image_proj", token_dim, d)?,
+            state_proj: lin(t, "state_proj", cfg.state_dim, d)?,
+            pair_embed: take(t, "pair_embed", cfg.pairs * d)?,
+            head: lin(t, "action_head", d, cfg.pairs * cfg.action_dim)?,
+            pairs: cfg.pairs,
+            image_rows,
+            core: FastCore::new(&cfg.transformer, cfg.pairs + image_rows, cfg.horizon, t)?,
+        })
+    }
+
+    /// (image tokens `image_rows` × token_dim, normalised state `pairs` × state_dim) → the
+    /// normalised chunk (H × pairs · action_dim).
+    pub(crate) fn forward(&mut self, image: &[f32], state: &[f32], out: &mut [f32]) -> Result<()> {
+        let d = self.core.d;
+        let (p, n) = (self.pairs, self.image_rows);
+        if image.len() != n * self.image_proj.inp
+            || state.len() != p * self.state_proj.inp
+            || out.len() != self.core.horizon * self.head.out
+        {
+            return Err(Error::Observation(format!(
+                "fast inference: expected {} image, {} state and {} output values, got {}, {} and {}",
+                n * self.image_proj.inp,
+                p * self.state_proj.inp,
+                self.core.horizon * self.head.out,
+                image.len(),
+                state.len(),
+                out.len()
+            )));
+        }
+        let par = self.core.par;
+        let x = self.core.input();
+        let (xs, xi) = x.split_at_mut(p * d);
+        linear(state, p, &self.state_proj, xs, par);
+        for (v, e) in xs.iter_mut().zip(&self.pair_embed) {
+            *v += e;
+        }
+        linear(image, n, &self.image_proj, xi, par);
+        self.core.run();
+        let tq = self.core.horizon;
+        linear(self.core.output(), tq, &self.head, out, par);
         Ok(())
     }
 }

@@ -952,6 +952,8 @@ pub struct OuterPolicy {
     encoder: Option<std::cell::RefCell<Box<dyn CacheableEncoder>>>,
     /// The last frames seen and their conv-encoder tokens.
     image_cache: std::cell::RefCell<Option<(Vec<u8>, Tensor)>>,
+    /// On the CPU, the transformer runs on the dedicated path (`crate::fast`).
+    fast: Option<std::cell::RefCell<crate::fast::FastOuter>>,
     /// The privileged scene state an oracle policy reads ([`OuterPolicy::set_scene_state`]).
     scene_state: Option<Vec<f32>>,
 }
@@ -1036,9 +1038,20 @@ impl OuterPolicy {
             &ck.verified_path(ACTION_STATS_FILE)?,
             c.pairs * c.action_dim,
         )?;
-        let (mut model, _) = crate::inner::load_weights(dir, device, |vb| OuterModel::new(c, vb))?;
+        let (mut model, tensors) =
+            crate::inner::load_weights(dir, device, |vb| OuterModel::new(c, vb))?;
         // A loaded policy only runs: its layers keep their weights transposed for faer.
         model.freeze()?;
+        let image_rows = c.cameras
+            * c.frozen
+                .as_ref()
+                .map_or(c.vision.token_count(), |f| f.tokens);
+        let fast = match device.is_cpu() {
+            true => Some(std::cell::RefCell::new(crate::fast::FastOuter::new(
+                c, image_rows, &tensors,
+            )?)),
+            false => None,
+        };
         Ok(OuterPolicy {
             model,
             checkpoint,
@@ -1048,6 +1061,7 @@ impl OuterPolicy {
             dir: dir.to_path_buf(),
             encoder: None,
             image_cache: std::cell::RefCell::new(None),
+            fast,
             scene_state: None,
         })
     }
@@ -1092,6 +1106,25 @@ impl OuterPolicy {
         &self,
         state: &[f64],
         frames: &[nestdex_core::ImageView<'_>],
+    ) -> Result<Vec<f32>> {
+        self.predict_raw_with(state, frames, true)
+    }
+
+    /// [`predict_raw`](Self::predict_raw) with the transformer evaluated by candle (the
+    /// reference the dedicated CPU path is checked against).
+    pub fn predict_raw_reference(
+        &self,
+        state: &[f64],
+        frames: &[nestdex_core::ImageView<'_>],
+    ) -> Result<Vec<f32>> {
+        self.predict_raw_with(state, frames, false)
+    }
+
+    fn predict_raw_with(
+        &self,
+        state: &[f64],
+        frames: &[nestdex_core::ImageView<'_>],
+        use_fast: bool,
     ) -> Result<Vec<f32>> {
         let c = &self.checkpoint.model;
         let (arm_dof, hand_dof) = (self.checkpoint.arm_dof, self.checkpoint.hand_dof);
@@ -1181,9 +1214,19 @@ impl OuterPolicy {
                 }
             }
         };
-        let state_t = Tensor::from_vec(st, (1, c.pairs, c.state_dim), &self.device)?;
-        let y = self.model.forward_t(&images, &state_t, false)?;
-        let mut out: Vec<f32> = y.flatten_all()?.to_vec1()?;
+        let mut out: Vec<f32> = match (&self.fast, &images, use_fast) {
+            (Some(fast), ImageInput::Tokens(tokens), true) => {
+                let image: Vec<f32> = tokens.flatten_all()?.to_vec1()?;
+                let mut out = vec![0f32; c.horizon * c.pairs * c.action_dim];
+                fast.borrow_mut().forward(&image, &st, &mut out)?;
+                out
+            }
+            _ => {
+                let state_t = Tensor::from_vec(st, (1, c.pairs, c.state_dim), &self.device)?;
+                let y = self.model.forward_t(&images, &state_t, false)?;
+                y.flatten_all()?.to_vec1()?
+            }
+        };
         for row in out.chunks_exact_mut(c.pairs * c.action_dim) {
             self.a_stats.denormalize_f32(row)?;
             if c.arm_actions == ArmActions::Relative {

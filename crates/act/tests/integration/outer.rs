@@ -191,6 +191,24 @@ fn learns_where_to_go_from_the_image() {
         policy.predict_raw(&[0.0; 54], &views).unwrap(),
         again.predict_raw(&[0.0; 54], &views).unwrap()
     );
+    // The dedicated CPU path computes what the candle model computes.
+    let mut moved = [0.0; 54];
+    moved[14] = 0.3;
+    for px in [image(2), image(22)] {
+        let views = [ImageView::new(S, S, &px).unwrap()];
+        let fast = policy.predict_raw(&moved, &views).unwrap();
+        let reference = policy.predict_raw_reference(&moved, &views).unwrap();
+        assert_eq!(fast.len(), reference.len());
+        let scale = reference.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let diff = fast
+            .iter()
+            .zip(&reference)
+            .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(
+            diff <= 1e-4 * scale.max(1.0),
+            "fast path differs by {diff} (scale {scale})"
+        );
+    }
     // By default the policy reads positions only: efforts leave its chunk unchanged, a joint
     // position does not.
     assert_eq!(

@@ -140,6 +140,13 @@ fn an_outer_policy_trains_on_cached_tokens_and_runs_with_its_encoder() {
     let frame2: Vec<u8> = frame.iter().map(|v| 255 - v).collect();
     let img2 = ImageView::new(40, 40, &frame2).unwrap();
     assert_ne!(policy.predict_raw(&state, &[img2]).unwrap(), chunk);
+    // The dedicated CPU path on the frozen encoder's tokens computes what candle computes.
+    let reference = policy.predict_raw_reference(&state, &[img]).unwrap();
+    let diff = chunk
+        .iter()
+        .zip(&reference)
+        .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+    assert!(diff < 1e-4, "fast path differs by {diff}");
 
     // A cache over other episodes than the training set is refused.
     let err = train_outer_frozen(
