@@ -11,7 +11,11 @@
 //! OUT/meta/tasks.parquet                       task string → task_index
 //! OUT/meta/episodes/chunk-000/file-000.parquet one row per episode (length, data file, frame range)
 //! OUT/data/chunk-CCC/file-FFF.parquet          one file per episode (chunks of 1000 files)
+//! OUT/videos/<camera>/chunk-CCC/file-FFF.mp4   with ExportOptions::video, one per episode
 //! ```
+//!
+//! Video features go through an `ffmpeg` executable ([`video::Ffmpeg`], found on `PATH`),
+//! with LeRobot's own encoder settings (AV1 by default); [`import`] decodes them the same way.
 //!
 //! ## What a LeRobot frame holds
 //!
