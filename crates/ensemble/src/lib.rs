@@ -264,9 +264,10 @@ struct Fold<'a> {
 /// Folds chunk rows into the running means (`out` = the new means): a row's first prediction
 /// is copied, the n-th moves the mean by `gains[n]` of its difference. Returns 0 when every
 /// new mean is finite ([`nonfinite_bits`] OR-ed: one pass checks and folds; a non-finite chunk
-/// value always gives a non-finite mean, as the means before are finite). With `fma` (the CPU has AVX2 and
-/// FMA, checked by the caller) the same loop runs compiled for those instructions, the fold as
-/// one fused multiply-add (one rounding instead of two).
+/// value always gives a non-finite mean, as the means before are finite). With `fma` (the CPU
+/// has AVX2 and FMA, checked by the caller) [`fold_rows_fma`] does it four values per
+/// instruction, the fold as one fused multiply-add (one rounding instead of two); otherwise
+/// the portable loop.
 fn fold_rows(f: Fold<'_>, fma: bool) -> u64 {
     #[cfg(target_arch = "x86_64")]
     if fma {
@@ -277,13 +278,11 @@ fn fold_rows(f: Fold<'_>, fma: bool) -> u64 {
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = fma;
-    fold_rows_with(f, |mean, v, g| mean + g * (v - mean))
+    fold_rows_portable(f)
 }
 
-/// The loop of [`fold_rows`], with `fold(mean, x, g)` the new mean; inlined into each caller,
-/// so it is compiled for the caller's target features.
-#[inline(always)]
-fn fold_rows_with(f: Fold<'_>, fold: impl Fn(f64, f64, f64) -> f64) -> u64 {
+/// The portable loop of [`fold_rows`].
+fn fold_rows_portable(f: Fold<'_>) -> u64 {
     let d = f.d;
     let mut bad = 0u64;
     for (((out, mean), x), &n) in f
@@ -301,7 +300,7 @@ fn fold_rows_with(f: Fold<'_>, fold: impl Fn(f64, f64, f64) -> f64) -> u64 {
         } else {
             let g = f.gains[n];
             for ((o, &m), &v) in out.iter_mut().zip(mean).zip(x) {
-                let r = fold(m, v, g);
+                let r = m + g * (v - m);
                 *o = r;
                 bad |= nonfinite_bits(r);
             }
