@@ -937,6 +937,9 @@ fn train_outer_impl(
     Ok(report)
 }
 
+/// The last frames' bytes, their conv tokens, and the tokens flat (empty without a fast path).
+type ImageCache = Option<(Vec<u8>, Tensor, Vec<f32>)>;
+
 /// A trained outer policy: implements [`ChunkPolicy`] on raw observations — the latest history
 /// entry is the robot state (per pair: arm q, arm effort, hand q, hand effort), `images` one
 /// frame per camera — and returns de-normalised chunks of H × pairs · (arm commands + hand
@@ -950,8 +953,9 @@ pub struct OuterPolicy {
     dir: PathBuf,
     /// The frozen encoder of a policy trained on cached tokens.
     encoder: Option<std::cell::RefCell<Box<dyn CacheableEncoder>>>,
-    /// The last frames seen and their conv-encoder tokens.
-    image_cache: std::cell::RefCell<Option<(Vec<u8>, Tensor)>>,
+    /// The last frames seen and their conv-encoder tokens (as a tensor, and flat for the
+    /// dedicated path when there is one).
+    image_cache: std::cell::RefCell<ImageCache>,
     /// On the CPU, the transformer runs on the dedicated path (`crate::fast`).
     fast: Option<std::cell::RefCell<crate::fast::FastOuter>>,
     /// The privileged scene state an oracle policy reads ([`OuterPolicy::set_scene_state`]).
@@ -1164,7 +1168,22 @@ impl OuterPolicy {
             st.extend_from_slice(scene);
         }
         self.s_stats.normalize_f32(&mut st)?;
-        let images = match (&c.frozen, &self.encoder) {
+        // The transformer: the dedicated CPU path on the flat tokens, or candle's on a tensor.
+        let fast = self.fast.as_ref().filter(|_| use_fast);
+        let run_fast = |fast: &std::cell::RefCell<crate::fast::FastOuter>,
+                        image: &[f32],
+                        st: &[f32]|
+         -> Result<Vec<f32>> {
+            let mut out = vec![0f32; c.horizon * c.pairs * c.action_dim];
+            fast.borrow_mut().forward(image, st, &mut out)?;
+            Ok(out)
+        };
+        let run_candle = |images: ImageInput, st: Vec<f32>| -> Result<Vec<f32>> {
+            let state_t = Tensor::from_vec(st, (1, c.pairs, c.state_dim), &self.device)?;
+            let y = self.model.forward_t(&images, &state_t, false)?;
+            Ok(y.flatten_all()?.to_vec1()?)
+        };
+        let mut out: Vec<f32> = match (&c.frozen, &self.encoder) {
             (Some(f), Some(encoder)) => {
                 let mut encoder = encoder.borrow_mut();
                 let mut data = Vec::with_capacity(frames.len() * f.tokens * f.dim);
@@ -1174,11 +1193,14 @@ impl OuterPolicy {
                         .map_err(|e| Error::Observation(format!("frozen image encoder: {e}")))?;
                     data.extend(tokens.data);
                 }
-                ImageInput::Tokens(Tensor::from_vec(
-                    data,
-                    (1, frames.len() * f.tokens, f.dim),
-                    &self.device,
-                )?)
+                match fast {
+                    Some(fast) => run_fast(fast, &data, &st)?,
+                    None => {
+                        let shape = (1, frames.len() * f.tokens, f.dim);
+                        let tokens = Tensor::from_vec(data, shape, &self.device)?;
+                        run_candle(ImageInput::Tokens(tokens), st)?
+                    }
+                }
             }
             (Some(f), None) => {
                 return Err(Error::Config(format!(
@@ -1188,9 +1210,10 @@ impl OuterPolicy {
             }
             (None, _) => {
                 // The camera runs slower than the control loop: the same frames come back
-                // several steps in a row, and their conv tokens are reused.
+                // several steps in a row, and their conv tokens are reused (flat too, for the
+                // dedicated path, copied out of the tensor once per new frame).
                 let mut cache = self.image_cache.borrow_mut();
-                let same = cache.as_ref().is_some_and(|(bytes, _)| {
+                let same = cache.as_ref().is_some_and(|(bytes, _, _)| {
                     bytes.len() == frames.iter().map(|f| f.rgb.len()).sum::<usize>()
                         && frames
                             .iter()
@@ -1205,26 +1228,20 @@ impl OuterPolicy {
                     let px =
                         nestdex_vision::images_to_tensor(frames, &self.device)?.unsqueeze(0)?;
                     let tokens = self.model.image_tokens(&px)?;
+                    let flat = match self.fast {
+                        Some(_) => tokens.flatten_all()?.to_vec1()?,
+                        None => Vec::new(),
+                    };
                     let bytes = frames.iter().flat_map(|f| f.rgb.iter().copied()).collect();
-                    *cache = Some((bytes, tokens));
+                    *cache = Some((bytes, tokens, flat));
                 }
-                match cache.as_ref() {
-                    Some((_, tokens)) => ImageInput::Tokens(tokens.clone()),
-                    None => return Err(Error::Config("image token cache is empty".into())),
+                let Some((_, tokens, flat)) = cache.as_ref() else {
+                    return Err(Error::Config("image token cache is empty".into()));
+                };
+                match fast {
+                    Some(fast) => run_fast(fast, flat, &st)?,
+                    None => run_candle(ImageInput::Tokens(tokens.clone()), st)?,
                 }
-            }
-        };
-        let mut out: Vec<f32> = match (&self.fast, &images, use_fast) {
-            (Some(fast), ImageInput::Tokens(tokens), true) => {
-                let image: Vec<f32> = tokens.flatten_all()?.to_vec1()?;
-                let mut out = vec![0f32; c.horizon * c.pairs * c.action_dim];
-                fast.borrow_mut().forward(&image, &st, &mut out)?;
-                out
-            }
-            _ => {
-                let state_t = Tensor::from_vec(st, (1, c.pairs, c.state_dim), &self.device)?;
-                let y = self.model.forward_t(&images, &state_t, false)?;
-                y.flatten_all()?.to_vec1()?
             }
         };
         for row in out.chunks_exact_mut(c.pairs * c.action_dim) {

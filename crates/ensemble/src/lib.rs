@@ -191,20 +191,7 @@ impl Ensembler for TemporalEnsembler {
             // A value of the chunk (or a mean it would give) is not finite: name it; the
             // state is untouched.
             check_finite("action chunk", chunk.as_slice())?;
-            return Err(Error::NonFinite {
-                what: "temporally ensembled mean".into(),
-                index: self
-                    .scratch
-                    .iter()
-                    .position(|v| !v.is_finite())
-                    .unwrap_or(0),
-                value: self
-                    .scratch
-                    .iter()
-                    .copied()
-                    .find(|v| !v.is_finite())
-                    .unwrap_or(f64::NAN),
-            });
+            check_finite("temporally ensembled mean", &self.scratch)?;
         }
         std::mem::swap(&mut self.means, &mut self.scratch);
         self.counts.iter_mut().for_each(|c| *c += 1);
