@@ -48,4 +48,4 @@ mod tree;
 
 pub use error::{Error, Result};
 pub use fk::FkState;
-pub use tree::{Actuation, BuildOptions, Dof, Joint, JointKind, KinematicTree};
+pub use tree::{Actuation, BuildOptions, Dof, Inertial, Joint, JointKind, KinematicTree};

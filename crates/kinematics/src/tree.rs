@@ -115,6 +115,38 @@ pub struct KinematicTree {
     root: usize,
     /// For each link, the moving joints from the root down to it (topological order).
     chains: Vec<Vec<usize>>,
+    /// Each link's mass properties, as its URDF `<inertial>` gives them.
+    inertials: Vec<Inertial>,
+}
+
+/// A link's mass properties (URDF `<inertial>`), in the link frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Inertial {
+    /// Mass (kg); 0 for a link without `<inertial>`.
+    pub mass: f64,
+    /// Centre of mass in the link frame (m).
+    pub com: Vector3<f64>,
+    /// Inertia tensor about the centre of mass, in the link frame's axes (kg·m²): the URDF's
+    /// tensor rotated by its `<origin rpy>`.
+    pub inertia: Matrix3<f64>,
+}
+
+impl Inertial {
+    fn from_urdf(i: &urdf_rs::Inertial) -> Self {
+        let rpy = i.origin.rpy.0;
+        let r = Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).into_inner();
+        let t = &i.inertia;
+        let local = Matrix3::new(
+            t.ixx, t.ixy, t.ixz, //
+            t.ixy, t.iyy, t.iyz, //
+            t.ixz, t.iyz, t.izz,
+        );
+        Inertial {
+            mass: i.mass.value,
+            com: Vector3::from(i.origin.xyz.0),
+            inertia: r * local * r.transpose(),
+        }
+    }
 }
 
 impl KinematicTree {
@@ -432,6 +464,11 @@ impl KinematicTree {
             dofs,
             root,
             chains,
+            inertials: robot
+                .links
+                .iter()
+                .map(|l| Inertial::from_urdf(&l.inertial))
+                .collect(),
         })
     }
 
@@ -501,6 +538,11 @@ impl KinematicTree {
     /// Number of links.
     pub fn link_count(&self) -> usize {
         self.link_names.len()
+    }
+
+    /// Link `link`'s mass properties (URDF `<inertial>`; a link without one has mass 0).
+    pub fn inertial(&self, link: usize) -> &Inertial {
+        &self.inertials[link]
     }
 
     /// Link names, by link index.

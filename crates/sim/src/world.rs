@@ -163,59 +163,7 @@ impl Target {
     }
 }
 
-/// A finger or palm capsule of one hand: link index in the hand tree, segment end points in the
-/// link's frame, radius.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct HandCapsule {
-    /// Link index in the hand tree (`None`: the palm, rigid).
-    pub link: Option<usize>,
-    /// Segment start in the link frame.
-    pub a: Vector3<f64>,
-    /// Segment end in the link frame.
-    pub b: Vector3<f64>,
-    /// Radius (m).
-    pub radius: f64,
-}
-
-/// The hand's contact geometry: three capsules per finger (phalanges, radii as the hand
-/// description's collision cylinders) and three across the palm.
-pub fn hand_capsules(hand: &KinematicTree) -> Vec<HandCapsule> {
-    let mut fk = FkState::new(hand);
-    let zero = vec![0.0; hand.dof()];
-    hand.forward_unchecked(&zero, &mut fk);
-    let mut out = Vec::new();
-    for finger in robots::FINGERS {
-        let names = [
-            format!("{finger}_link2"),
-            format!("{finger}_link3"),
-            format!("{finger}_link4"),
-            format!("{finger}_tip"),
-        ];
-        let radii = [0.009, 0.008, 0.0075];
-        for k in 0..3 {
-            // Links are named by the generator; a missing one is a broken hand description.
-            let (Ok(l), Ok(next)) = (hand.link(&names[k]), hand.link(&names[k + 1])) else {
-                continue;
-            };
-            let b = fk.point_in(next, &Vector3::zeros(), l);
-            out.push(HandCapsule {
-                link: Some(l),
-                a: Vector3::zeros(),
-                b,
-                radius: radii[k],
-            });
-        }
-    }
-    for z in [0.025, 0.05, 0.075] {
-        out.push(HandCapsule {
-            link: None,
-            a: Vector3::new(-0.004, -0.035, z),
-            b: Vector3::new(-0.004, 0.03, z),
-            radius: 0.011,
-        });
-    }
-    out
-}
+pub use nestdex_kinematics::robots::{HandCapsule, hand_capsules};
 
 /// One arm–hand pair's simulated state.
 #[derive(Clone, Debug)]

@@ -1,0 +1,308 @@
+//! The hardware traits over one shared [`MjWorld`]: [`MjArm`], [`MjHand`] and [`MjCamera`].
+//!
+//! As on `nestdex-sim`, the world advances one control period when every pair's hand has been
+//! commanded since the last period (the copilot and the autonomous runner command each pair's
+//! arm, then its hand, every step); reads return the state as of the last period. The hand's
+//! position read-out is the motor angle θ, its effort the actuator force τ_s.
+
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use nalgebra::Vector3;
+use nestdex_core::JointState;
+use nestdex_hardware::{Camera, DexterousHand, ErrorKind, ErrorType, FollowerArm, Frame};
+
+use crate::engine::MjWorld;
+use crate::scene::Placement;
+
+/// A MuJoCo device's error.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("MuJoCo {device} of pair {pair}: {message}")]
+pub struct MjDeviceError {
+    /// Which device.
+    pub device: &'static str,
+    /// Which pair.
+    pub pair: usize,
+    /// What happened.
+    pub message: String,
+    /// Its kind.
+    pub kind: ErrorKind,
+}
+
+impl nestdex_hardware::Error for MjDeviceError {
+    fn kind(&self) -> ErrorKind {
+        self.kind
+    }
+}
+
+/// The world and which hands were commanded this period.
+pub struct Shared {
+    /// The world.
+    pub world: MjWorld,
+    commanded: Vec<bool>,
+}
+
+/// A world shared by the device handles.
+pub type SharedMjWorld = Arc<Mutex<Shared>>;
+
+/// Shares `world` between device handles.
+pub fn share(world: MjWorld) -> SharedMjWorld {
+    let n = world.pair_count();
+    Arc::new(Mutex::new(Shared {
+        world,
+        commanded: vec![false; n],
+    }))
+}
+
+fn lock<'a>(
+    w: &'a SharedMjWorld,
+    device: &'static str,
+    pair: usize,
+) -> Result<MutexGuard<'a, Shared>, MjDeviceError> {
+    w.lock().map_err(|_| MjDeviceError {
+        device,
+        pair,
+        message: "the simulation panicked".into(),
+        kind: ErrorKind::Disconnected,
+    })
+}
+
+fn check(device: &'static str, pair: usize, q: &[f64], dof: usize) -> Result<(), MjDeviceError> {
+    let fail = |message: String| MjDeviceError {
+        device,
+        pair,
+        message,
+        kind: ErrorKind::InvalidCommand,
+    };
+    if q.len() != dof {
+        return Err(fail(format!(
+            "command of {} values for {dof} joints",
+            q.len()
+        )));
+    }
+    if let Some(i) = q.iter().position(|v| !v.is_finite()) {
+        return Err(fail(format!("joint {i}'s command is not finite")));
+    }
+    Ok(())
+}
+
+/// Pair `pair`'s arm.
+pub struct MjArm {
+    world: SharedMjWorld,
+    pair: usize,
+    dof: usize,
+}
+
+impl MjArm {
+    /// The arm of pair `pair` (with `dof` joints) in `world`.
+    pub fn new(world: SharedMjWorld, pair: usize, dof: usize) -> Self {
+        MjArm { world, pair, dof }
+    }
+}
+
+impl ErrorType for MjArm {
+    type Error = MjDeviceError;
+}
+
+impl FollowerArm for MjArm {
+    fn dof(&self) -> usize {
+        self.dof
+    }
+    fn command(&mut self, q: &[f64]) -> Result<(), MjDeviceError> {
+        check("arm", self.pair, q, self.dof)?;
+        lock(&self.world, "arm", self.pair)?
+            .world
+            .command_arm(self.pair, q);
+        Ok(())
+    }
+    fn read_state(&mut self, state: &mut JointState) -> Result<(), MjDeviceError> {
+        let s = lock(&self.world, "arm", self.pair)?;
+        state.q.resize(self.dof, 0.0);
+        state.effort.resize(self.dof, 0.0);
+        s.world.arm_positions(self.pair, &mut state.q);
+        state.effort.fill(0.0);
+        Ok(())
+    }
+}
+
+/// Pair `pair`'s hand.
+pub struct MjHand {
+    world: SharedMjWorld,
+    pair: usize,
+    limits: Vec<(f64, f64)>,
+}
+
+impl MjHand {
+    /// The hand of pair `pair` with these joint limits, in `world`.
+    pub fn new(world: SharedMjWorld, pair: usize, limits: Vec<(f64, f64)>) -> Self {
+        MjHand {
+            world,
+            pair,
+            limits,
+        }
+    }
+}
+
+impl ErrorType for MjHand {
+    type Error = MjDeviceError;
+}
+
+impl DexterousHand for MjHand {
+    fn dof(&self) -> usize {
+        self.limits.len()
+    }
+    fn limits(&self) -> &[(f64, f64)] {
+        &self.limits
+    }
+    /// Sets the hand's targets; when every pair's hand has been commanded, runs one control
+    /// period.
+    fn command(&mut self, q: &[f64]) -> Result<(), MjDeviceError> {
+        check("hand", self.pair, q, self.limits.len())?;
+        let mut s = lock(&self.world, "hand", self.pair)?;
+        s.world.command_hand(self.pair, q);
+        s.commanded[self.pair] = true;
+        if s.commanded.iter().all(|c| *c) {
+            s.commanded.fill(false);
+            s.world.step().map_err(|e| MjDeviceError {
+                device: "hand",
+                pair: self.pair,
+                message: e.to_string(),
+                kind: ErrorKind::Other,
+            })?;
+        }
+        Ok(())
+    }
+    fn read_state(&mut self, state: &mut JointState) -> Result<(), MjDeviceError> {
+        let n = self.limits.len();
+        let s = lock(&self.world, "hand", self.pair)?;
+        state.q.resize(n, 0.0);
+        state.effort.resize(n, 0.0);
+        s.world.hand_motor_positions(self.pair, &mut state.q);
+        s.world.hand_efforts(self.pair, &mut state.effort);
+        Ok(())
+    }
+}
+
+/// The wrist camera's settings (those of `nestdex-sim`'s camera).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraSpec {
+    /// Width (pixels).
+    pub width: usize,
+    /// Height (pixels).
+    pub height: usize,
+    /// Horizontal field of view (degrees).
+    pub fov_deg: f64,
+    /// The camera in the palm frame: it looks along its +z, columns along +x, rows along +y.
+    pub pose_in_palm: Placement,
+}
+
+// The embedded simulator's camera colours (sky, table checker), so both platforms' images look
+// alike to a policy.
+const SKY: [f64; 3] = [150.0, 170.0, 190.0];
+const TABLE_A: [f64; 3] = [180.0, 150.0, 110.0];
+const TABLE_B: [f64; 3] = [160.0, 130.0, 95.0];
+
+fn shade(colour: [f64; 3], normal: &Vector3<f64>) -> [f64; 3] {
+    let light = Vector3::new(0.3, 0.25, 1.0).normalize();
+    let k = 0.35 + 0.65 * normal.dot(&light).abs();
+    colour.map(|c| c * k)
+}
+
+impl MjWorld {
+    /// Renders pair `pair`'s wrist camera into `rgb` by casting one ray per pixel with
+    /// `mj_multiRay` (no GL context needed): the table with a 5 cm checker, target discs, objects
+    /// and the fingers, Lambertian-shaded; the palm's capsules (geom group 3) are not drawn.
+    pub fn render(&mut self, pair: usize, camera: &CameraSpec, rgb: &mut Vec<u8>) {
+        let cam = {
+            let palm = self.palm(pair);
+            Placement {
+                rot: palm.rot * camera.pose_in_palm.rot,
+                pos: palm.pos + palm.rot * camera.pose_in_palm.pos,
+            }
+        };
+        let (w, h) = (camera.width, camera.height);
+        let f = 0.5 * w as f64 / (0.5 * camera.fov_deg.to_radians()).tan();
+        let mut dirs = Vec::with_capacity(w * h);
+        for row in 0..h {
+            for col in 0..w {
+                let d = Vector3::new(
+                    (col as f64 + 0.5 - 0.5 * w as f64) / f,
+                    (row as f64 + 0.5 - 0.5 * h as f64) / f,
+                    1.0,
+                )
+                .normalize();
+                let d = cam.rot * d;
+                dirs.push([d.x, d.y, d.z]);
+            }
+        }
+        let mut normals = vec![[0.0; 3]; dirs.len()];
+        let groups = [1u8, 1, 1, 0, 1, 1];
+        let origin = [cam.pos.x, cam.pos.y, cam.pos.z];
+        let (hits, dist) = self.data_mut().multi_ray(
+            &origin,
+            &dirs,
+            Some(&groups),
+            true,
+            None,
+            10.0,
+            Some(&mut normals),
+        );
+        let table = self.table_geom();
+        let rgba = self.model().geom_rgba();
+        rgb.clear();
+        rgb.reserve(w * h * 3);
+        for (i, hit) in hits.iter().enumerate() {
+            let colour = match *hit {
+                None => SKY,
+                Some(g) => {
+                    let n = Vector3::from(normals[i]);
+                    if Some(g) == table {
+                        let p = cam.pos + Vector3::from(dirs[i]) * dist[i];
+                        let checker = ((p.x / 0.05).floor() + (p.y / 0.05).floor()) as i64;
+                        let c = if checker.rem_euclid(2) == 0 {
+                            TABLE_A
+                        } else {
+                            TABLE_B
+                        };
+                        shade(c, &n)
+                    } else {
+                        let c = rgba[g];
+                        shade([c[0], c[1], c[2]].map(|v| f64::from(v) * 255.0), &n)
+                    }
+                }
+            };
+            rgb.extend(colour.iter().map(|c| c.round().clamp(0.0, 255.0) as u8));
+        }
+    }
+}
+
+/// Pair `pair`'s wrist camera: renders the world on every read.
+pub struct MjCamera {
+    world: SharedMjWorld,
+    pair: usize,
+    spec: CameraSpec,
+}
+
+impl MjCamera {
+    /// The camera of pair `pair` in `world`.
+    pub fn new(world: SharedMjWorld, pair: usize, spec: CameraSpec) -> Self {
+        MjCamera { world, pair, spec }
+    }
+}
+
+impl ErrorType for MjCamera {
+    type Error = MjDeviceError;
+}
+
+impl Camera for MjCamera {
+    fn size(&self) -> (usize, usize) {
+        (self.spec.width, self.spec.height)
+    }
+    fn read_frame(&mut self, frame: &mut Frame) -> Result<(), MjDeviceError> {
+        let mut s = lock(&self.world, "camera", self.pair)?;
+        frame.image.width = self.spec.width;
+        frame.image.height = self.spec.height;
+        s.world.render(self.pair, &self.spec, &mut frame.image.rgb);
+        frame.timestamp = s.world.time();
+        Ok(())
+    }
+}

@@ -1,0 +1,320 @@
+//! A running MuJoCo model of a [`SceneSpec`]: commands in, measured positions, efforts and
+//! object poses out, one control period per [`MjWorld::step`].
+
+use std::sync::Arc;
+
+pub use mujoco_rs;
+use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};
+use nalgebra::{Matrix3, Vector3};
+use nestdex_kinematics::KinematicTree;
+use nestdex_kinematics::robots::HandCapsule;
+
+use crate::error::{Error, Result};
+use crate::scene::{Placement, SceneSpec, motor_name, object_body, pair_prefix, write_mjcf};
+
+/// Where one pair's quantities live in the model.
+#[derive(Clone, Debug)]
+struct PairIndex {
+    arm_act: Vec<usize>,
+    arm_qadr: Vec<usize>,
+    hand_act: Vec<usize>,
+    hand_out: Vec<usize>,
+    motor_qadr: Vec<usize>,
+    link_qadr: Vec<usize>,
+    palm_body: usize,
+    hand_geoms: Vec<usize>,
+}
+
+/// Where one object lives in the model.
+#[derive(Clone, Debug)]
+struct ObjectIndex {
+    body: usize,
+    geom: usize,
+}
+
+/// A compiled scene and its state.
+pub struct MjWorld {
+    data: MjData<Arc<MjModel>>,
+    mjcf: String,
+    substeps: usize,
+    pairs: Vec<PairIndex>,
+    objects: Vec<ObjectIndex>,
+    table: Option<usize>,
+    steps: u64,
+}
+
+fn id(model: &MjModel, kind: MjtObjBase, what: &'static str, name: &str) -> Result<usize> {
+    model.name_to_id(kind, name).ok_or_else(|| Error::Missing {
+        kind: what,
+        name: name.to_string(),
+    })
+}
+
+impl MjWorld {
+    /// Writes `spec` as MJCF ([`write_mjcf`]), compiles it and puts every pair at its initial
+    /// joints, motors on their links and command filters at rest. One [`MjWorld::step`] runs
+    /// `substeps` physics steps of `spec.timestep`.
+    pub fn new(
+        spec: &SceneSpec,
+        arm: &KinematicTree,
+        hand: &KinematicTree,
+        capsules: &[HandCapsule],
+        substeps: usize,
+    ) -> Result<Self> {
+        if substeps == 0 {
+            return Err(Error::Scene(
+                "a control period needs at least one substep".into(),
+            ));
+        }
+        let mjcf = write_mjcf(spec, arm, hand, capsules)?;
+        let model = MjModel::from_xml_string(&mjcf).map_err(|e| Error::Compile(e.to_string()))?;
+        let model = Arc::new(model);
+        let mut pairs = Vec::new();
+        for k in 0..spec.pairs.len() {
+            let prefix = pair_prefix(k);
+            let mut p = PairIndex {
+                arm_act: Vec::new(),
+                arm_qadr: Vec::new(),
+                hand_act: Vec::new(),
+                hand_out: Vec::new(),
+                motor_qadr: Vec::new(),
+                link_qadr: Vec::new(),
+                palm_body: id(
+                    &model,
+                    MjtObjBase::mjOBJ_BODY,
+                    "body",
+                    &format!("{prefix}{}", hand.link_names()[hand.root()]),
+                )?,
+                hand_geoms: Vec::new(),
+            };
+            let qadr = |name: &str| -> Result<usize> {
+                let j = id(&model, MjtObjBase::mjOBJ_JOINT, "joint", name)?;
+                Ok(model.jnt_qposadr()[j] as usize)
+            };
+            for name in arm.dof_names() {
+                let full = format!("{prefix}{name}");
+                p.arm_qadr.push(qadr(&full)?);
+                p.arm_act
+                    .push(id(&model, MjtObjBase::mjOBJ_ACTUATOR, "actuator", &full)?);
+            }
+            for name in hand.dof_names() {
+                let motor = motor_name(&prefix, name);
+                p.link_qadr.push(qadr(&format!("{prefix}{name}"))?);
+                p.motor_qadr.push(qadr(&motor)?);
+                let a = id(&model, MjtObjBase::mjOBJ_ACTUATOR, "actuator", &motor)?;
+                p.hand_act.push(a);
+                p.hand_out.push(model.actuator_outadr()[a] as usize);
+            }
+            pairs.push(p);
+        }
+        // Every geom on a hand body (the palm's subtree) belongs to that pair's hand.
+        let body_parent = model.body_parentid();
+        let in_subtree = |mut b: usize, root: usize| loop {
+            if b == root {
+                return true;
+            }
+            if b == 0 {
+                return false;
+            }
+            b = body_parent[b] as usize;
+        };
+        for p in &mut pairs {
+            p.hand_geoms = (0..model.ngeom() as usize)
+                .filter(|&g| in_subtree(model.geom_bodyid()[g] as usize, p.palm_body))
+                .collect();
+        }
+        let mut objects = Vec::new();
+        for o in &spec.objects {
+            let name = object_body(&o.name);
+            objects.push(ObjectIndex {
+                body: id(&model, MjtObjBase::mjOBJ_BODY, "body", &name)?,
+                geom: id(&model, MjtObjBase::mjOBJ_GEOM, "geom", &name)?,
+            });
+        }
+        let table = model.name_to_id(MjtObjBase::mjOBJ_GEOM, "table");
+        let mut data = MjData::new(Arc::clone(&model));
+        for (p, init) in pairs.iter().zip(&spec.pairs) {
+            for (i, &adr) in p.arm_qadr.iter().enumerate() {
+                data.qpos_mut()[adr] = init.arm_q[i];
+                data.ctrl_mut()[p.arm_act[i]] = init.arm_q[i];
+            }
+            let limits = hand.limits();
+            for (j, (&m, &l)) in p.motor_qadr.iter().zip(&p.link_qadr).enumerate() {
+                let q = init.hand_q[j].clamp(limits[j].0, limits[j].1);
+                data.qpos_mut()[m] = q;
+                data.qpos_mut()[l] = q;
+                let a = p.hand_act[j];
+                data.ctrl_mut()[a] = q;
+                let act = model.actuator_actadr()[a];
+                if act >= 0 {
+                    data.act_mut()[act as usize] = q;
+                }
+            }
+        }
+        data.forward();
+        Ok(MjWorld {
+            data,
+            mjcf,
+            substeps,
+            pairs,
+            objects,
+            table,
+            steps: 0,
+        })
+    }
+
+    /// The MJCF document the model was compiled from.
+    pub fn mjcf(&self) -> &str {
+        &self.mjcf
+    }
+
+    /// The compiled model.
+    pub fn model(&self) -> &MjModel {
+        self.data.model()
+    }
+
+    /// The simulation state (for reading anything the accessors here do not).
+    pub fn data(&self) -> &MjData<Arc<MjModel>> {
+        &self.data
+    }
+
+    /// The simulation state, mutably (for what the accessors here do not cover).
+    pub fn data_mut(&mut self) -> &mut MjData<Arc<MjModel>> {
+        &mut self.data
+    }
+
+    /// The table's geom.
+    pub(crate) fn table_geom(&self) -> Option<usize> {
+        self.table
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.data.time()
+    }
+
+    /// Control periods run.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Number of arm–hand pairs.
+    pub fn pair_count(&self) -> usize {
+        self.pairs.len()
+    }
+
+    /// Number of objects.
+    pub fn object_count(&self) -> usize {
+        self.objects.len()
+    }
+
+    /// One control period: `substeps` physics steps. A non-finite state afterwards is an error
+    /// (the state is left as it is).
+    pub fn step(&mut self) -> Result<()> {
+        for _ in 0..self.substeps {
+            self.data.step();
+        }
+        self.steps += 1;
+        if let Some(i) = self.data.qpos().iter().position(|v| !v.is_finite()) {
+            return Err(Error::Diverged {
+                time: self.data.time(),
+                message: format!("qpos[{i}] is not finite"),
+            });
+        }
+        Ok(())
+    }
+
+    fn pair(&self, k: usize) -> &PairIndex {
+        &self.pairs[k]
+    }
+
+    /// Sets pair `k`'s arm joint targets (rad).
+    pub fn command_arm(&mut self, k: usize, q: &[f64]) {
+        let acts = self.pairs[k].arm_act.clone();
+        for (a, v) in acts.iter().zip(q) {
+            self.data.ctrl_mut()[*a] = *v;
+        }
+    }
+
+    /// Sets pair `k`'s hand joint targets (rad; MuJoCo clamps them to the joint ranges).
+    pub fn command_hand(&mut self, k: usize, q: &[f64]) {
+        let acts = self.pairs[k].hand_act.clone();
+        for (a, v) in acts.iter().zip(q) {
+            self.data.ctrl_mut()[*a] = *v;
+        }
+    }
+
+    /// Pair `k`'s arm joint positions.
+    pub fn arm_positions(&self, k: usize, out: &mut [f64]) {
+        let qpos = self.data.qpos();
+        for (o, &a) in out.iter_mut().zip(&self.pair(k).arm_qadr) {
+            *o = qpos[a];
+        }
+    }
+
+    /// Pair `k`'s hand motor angles θ (the position read-out, as `nestdex-sim`'s encoder).
+    pub fn hand_motor_positions(&self, k: usize, out: &mut [f64]) {
+        let qpos = self.data.qpos();
+        for (o, &a) in out.iter_mut().zip(&self.pair(k).motor_qadr) {
+            *o = qpos[a];
+        }
+    }
+
+    /// Pair `k`'s finger-link angles q (the posture the contacts see).
+    pub fn hand_link_positions(&self, k: usize, out: &mut [f64]) {
+        let qpos = self.data.qpos();
+        for (o, &a) in out.iter_mut().zip(&self.pair(k).link_qadr) {
+            *o = qpos[a];
+        }
+    }
+
+    /// Pair `k`'s hand actuator forces τ_s (N·m; the effort read-out).
+    pub fn hand_efforts(&self, k: usize, out: &mut [f64]) {
+        let f = self.data.actuator_force();
+        for (o, &a) in out.iter_mut().zip(&self.pair(k).hand_out) {
+            *o = f[a];
+        }
+    }
+
+    /// Pair `k`'s palm pose in the world.
+    pub fn palm(&self, k: usize) -> Placement {
+        body_pose(&self.data, self.pair(k).palm_body)
+    }
+
+    /// Object `i`'s pose in the world.
+    pub fn object_pose(&self, i: usize) -> Placement {
+        body_pose(&self.data, self.objects[i].body)
+    }
+
+    /// Contacts between pair `k`'s hand and object `i`, and the sum of their normal forces (N).
+    pub fn hand_object_contacts(&self, k: usize, i: usize) -> (usize, f64) {
+        let obj = self.objects[i].geom as i32;
+        let hand = &self.pair(k).hand_geoms;
+        let mut n = 0;
+        let mut force = 0.0;
+        for (c, contact) in self.data.contact().iter().enumerate() {
+            let (g1, g2) = (contact.geom[0], contact.geom[1]);
+            let other = if g1 == obj {
+                g2
+            } else if g2 == obj {
+                g1
+            } else {
+                continue;
+            };
+            if other >= 0 && hand.contains(&(other as usize)) {
+                n += 1;
+                force += self.data.contact_force(c)[0].abs();
+            }
+        }
+        (n, force)
+    }
+}
+
+fn body_pose(data: &MjData<Arc<MjModel>>, body: usize) -> Placement {
+    let p = data.xpos()[body];
+    let m = data.xmat()[body];
+    Placement {
+        rot: Matrix3::from_row_slice(&m),
+        pos: Vector3::new(p[0], p[1], p[2]),
+    }
+}
