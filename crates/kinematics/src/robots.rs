@@ -116,6 +116,7 @@ pub fn hand_capsules(hand: &KinematicTree) -> Vec<HandCapsule> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::FkState;
 
     #[test]
     fn link_inertials_come_from_the_urdf_rotated_into_the_link_frame() {
@@ -134,7 +135,8 @@ mod tests {
         assert!((i.inertia[(1, 1)] - 1.0).abs() < 1e-12);
         assert!((i.inertia[(2, 2)] - 5.0).abs() < 1e-12);
         // A link without <inertial> has none.
-        let t = KinematicTree::from_urdf_str(r#"<robot name="r"><link name="a"/></robot>"#).unwrap();
+        let t =
+            KinematicTree::from_urdf_str(r#"<robot name="r"><link name="a"/></robot>"#).unwrap();
         assert_eq!(t.inertial(0).mass, 0.0);
     }
 
@@ -145,9 +147,12 @@ mod tests {
         assert_eq!(caps.len(), 5 * 3 + 3);
         assert_eq!(caps.iter().filter(|c| c.link.is_none()).count(), 3);
         // Each phalanx capsule ends where the next link starts (a positive length).
-        assert!(caps.iter().filter(|c| c.link.is_some()).all(|c| c.b.norm() > 0.01));
+        assert!(
+            caps.iter()
+                .filter(|c| c.link.is_some())
+                .all(|c| c.b.norm() > 0.01)
+        );
     }
-    use crate::FkState;
 
     #[test]
     fn limits_and_zero_posture_follow_the_joint_limits() {

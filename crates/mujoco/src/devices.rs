@@ -219,6 +219,19 @@ impl MjWorld {
                 pos: palm.pos + palm.rot * camera.pose_in_palm.pos,
             }
         };
+        self.render_from(&cam, camera, true, rgb);
+    }
+
+    /// Renders the scene as a camera at `cam` (world pose; looking along its +z) sees it, at
+    /// `camera`'s size and field of view (its mount is ignored); the palms' capsules are drawn
+    /// unless `hide_palms` (a view of the scene from outside the hand).
+    pub fn render_from(
+        &mut self,
+        cam: &Placement,
+        camera: &CameraSpec,
+        hide_palms: bool,
+        rgb: &mut Vec<u8>,
+    ) {
         let (w, h) = (camera.width, camera.height);
         let f = 0.5 * w as f64 / (0.5 * camera.fov_deg.to_radians()).tan();
         let mut dirs = Vec::with_capacity(w * h);
@@ -235,7 +248,7 @@ impl MjWorld {
             }
         }
         let mut normals = vec![[0.0; 3]; dirs.len()];
-        let groups = [1u8, 1, 1, 0, 1, 1];
+        let groups = [1u8, 1, 1, u8::from(!hide_palms), 1, 1];
         let origin = [cam.pos.x, cam.pos.y, cam.pos.z];
         let (hits, dist) = self.data_mut().multi_ray(
             &origin,

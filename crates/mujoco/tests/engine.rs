@@ -237,3 +237,35 @@ fn the_wrist_camera_sees_what_the_embedded_camera_sees() {
     assert!(blue(&frame.image.rgb) > 200, "{}", blue(&frame.image.rgb));
     assert!(mean < 6.0, "{mean}");
 }
+
+#[test]
+fn a_scene_camera_from_above_sees_the_bottle_top_at_its_centre() {
+    use nalgebra::{Matrix3, Vector3};
+    use nestdex_mujoco::scene::Placement;
+    let (scene, world) = bottle_world(7);
+    let mut mj = mujoco(&world, 20);
+    let b = scene.pose.pos;
+    // 0.3 m above the bottle's top, looking straight down.
+    let cam = Placement {
+        rot: Matrix3::from_columns(&[Vector3::x(), -Vector3::y(), -Vector3::z()]),
+        pos: Vector3::new(b.x, b.y, 0.5),
+    };
+    let spec = CameraSpec {
+        width: 33,
+        height: 33,
+        fov_deg: 40.0,
+        pose_in_palm: Placement::identity(),
+    };
+    let mut rgb = Vec::new();
+    mj.render_from(&cam, &spec, false, &mut rgb);
+    let px = |r: usize, c: usize| &rgb[(r * 33 + c) * 3..(r * 33 + c) * 3 + 3];
+    // The bottle's top faces the camera: its colour, lit at the shading's full normal factor.
+    let (centre, corner) = (px(16, 16), px(0, 0));
+    let expect = [70.0, 130.0, 220.0].map(|c: f64| {
+        let light = Vector3::new(0.3, 0.25, 1.0).normalize();
+        (c * (0.35 + 0.65 * light.z)).round() as u8
+    });
+    assert_eq!(centre, expect);
+    // A corner of the view is the table (1.3 m wide at this distance, no bottle).
+    assert!(corner[0] > corner[2], "{corner:?}");
+}
