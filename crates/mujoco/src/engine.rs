@@ -318,3 +318,111 @@ fn body_pose(data: &MjData<Arc<MjModel>>, body: usize) -> Placement {
         pos: Vector3::new(p[0], p[1], p[2]),
     }
 }
+
+/// A user's hand ([`crate::byo::PreparedHand`]) running alone, fixed where its document puts
+/// it: one control period per [`MjHandModel::step`].
+pub struct MjHandModel {
+    data: MjData<Arc<MjModel>>,
+    qadr: Vec<usize>,
+    act: Vec<usize>,
+    out: Vec<usize>,
+    limits: Vec<(f64, f64)>,
+    substeps: usize,
+}
+
+impl MjHandModel {
+    /// Compiles `hand`; one control period is `period` seconds (a whole number of its time
+    /// steps, at least one). The joints start at 0 clamped into their ranges, commanded there.
+    pub fn new(hand: &crate::byo::PreparedHand, period: f64) -> Result<Self> {
+        let substeps = (period / hand.timestep).round();
+        if !(substeps >= 1.0 && substeps.is_finite()) {
+            return Err(Error::Scene(format!(
+                "a control period of {period} s holds no {} s physics step",
+                hand.timestep
+            )));
+        }
+        let model =
+            MjModel::from_xml_string(&hand.mjcf).map_err(|e| Error::Compile(e.to_string()))?;
+        let model = Arc::new(model);
+        let mut qadr = Vec::new();
+        let mut act = Vec::new();
+        let mut out = Vec::new();
+        let mut limits = Vec::new();
+        for (j, a) in hand.joints.iter().zip(&hand.actuators) {
+            let jid = id(&model, MjtObjBase::mjOBJ_JOINT, "joint", j)?;
+            qadr.push(model.jnt_qposadr()[jid] as usize);
+            let r = model.jnt_range()[jid];
+            limits.push((r[0], r[1]));
+            let aid = id(&model, MjtObjBase::mjOBJ_ACTUATOR, "actuator", a)?;
+            act.push(aid);
+            out.push(model.actuator_outadr()[aid] as usize);
+        }
+        let mut data = MjData::new(Arc::clone(&model));
+        for ((&q, &a), &(lo, hi)) in qadr.iter().zip(&act).zip(&limits) {
+            let v = 0.0f64.clamp(lo, hi);
+            data.qpos_mut()[q] = v;
+            data.ctrl_mut()[a] = v;
+        }
+        data.forward();
+        Ok(MjHandModel {
+            data,
+            qadr,
+            act,
+            out,
+            limits,
+            substeps: substeps as usize,
+        })
+    }
+
+    /// The compiled model.
+    pub fn model(&self) -> &MjModel {
+        self.data.model()
+    }
+
+    /// The joints' ranges, in command order.
+    pub fn limits(&self) -> &[(f64, f64)] {
+        &self.limits
+    }
+
+    /// Contacts MuJoCo found at the last step (the hand's links touching each other).
+    pub fn contact_count(&self) -> usize {
+        self.data.ncon() as usize
+    }
+
+    /// Sets the joint targets (command order).
+    pub fn command(&mut self, q: &[f64]) {
+        for (&a, &v) in self.act.iter().zip(q) {
+            self.data.ctrl_mut()[a] = v;
+        }
+    }
+
+    /// One control period; a non-finite state afterwards is an error.
+    pub fn step(&mut self) -> Result<()> {
+        for _ in 0..self.substeps {
+            self.data.step();
+        }
+        if let Some(i) = self.data.qpos().iter().position(|v| !v.is_finite()) {
+            return Err(Error::Diverged {
+                time: self.data.time(),
+                message: format!("qpos[{i}] is not finite"),
+            });
+        }
+        Ok(())
+    }
+
+    /// Joint positions (command order).
+    pub fn positions(&self, out: &mut [f64]) {
+        let qpos = self.data.qpos();
+        for (o, &a) in out.iter_mut().zip(&self.qadr) {
+            *o = qpos[a];
+        }
+    }
+
+    /// Actuator forces (command order; the effort read-out).
+    pub fn efforts(&self, out: &mut [f64]) {
+        let f = self.data.actuator_force();
+        for (o, &a) in out.iter_mut().zip(&self.out) {
+            *o = f[a];
+        }
+    }
+}

@@ -18,6 +18,18 @@ pub enum Error {
         /// Its name.
         name: String,
     },
+    /// A hand document's mesh file is not there and the mapping gives no substitute geoms.
+    #[error(
+        "MuJoCo hand: mesh '{mesh}' (file {file}) of body '{body}' is missing and the mapping gives body '{body}' no substitute capsules"
+    )]
+    MissingMesh {
+        /// The mesh asset's name.
+        mesh: String,
+        /// Its file.
+        file: String,
+        /// The body whose geom uses it.
+        body: String,
+    },
     /// The simulation became unstable (a non-finite state); MuJoCo's warning, if any.
     #[error("MuJoCo simulation diverged at t = {time:.4} s: {message}")]
     Diverged {

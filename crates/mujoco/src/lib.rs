@@ -7,6 +7,9 @@
 //!
 //! * [`scene`]: a [`scene::SceneSpec`] (pairs, objects, targets, drives) written as MJCF by
 //!   [`scene::write_mjcf`]; pure Rust, no MuJoCo needed;
+//! * [`byo`]: a user's own MJCF hand with a mapping file (joints in command order, servo,
+//!   camera body, capsules standing in for missing meshes), edited by [`byo::prepare`]; [`xml`]
+//!   is the small element tree it edits;
 //! * `engine` (feature `engine`): [`engine::MjWorld`], the compiled scene stepped one control
 //!   period (20 substeps of 0.5 ms at 100 Hz) at a time;
 //! * `devices` (feature `engine`): [`devices::MjArm`], [`devices::MjHand`] and
@@ -65,8 +68,10 @@
 //! assert_eq!(mjcf.matches("<fixed ").count(), hand.dof());
 //! ```
 
+pub mod byo;
 pub mod error;
 pub mod scene;
+pub mod xml;
 
 #[cfg(feature = "engine")]
 pub mod devices;
