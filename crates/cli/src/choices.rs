@@ -26,6 +26,8 @@ pub enum ImportKindChoice {
 pub enum PlatformChoice {
     /// The simulator.
     Sim,
+    /// The simulator's tasks on MuJoCo physics (a build with --features mujoco).
+    Mujoco,
     /// The kinematic stub.
     Stub,
 }

@@ -9,10 +9,11 @@ use clap::Args;
 use crate::choices::{
     EnsembleChoice, HandChoice, HumanArgs, PlatformChoice, SelectorChoice, VlmArgs, name,
 };
-use nestdex_hardware::inject::{FaultSpec, FaultyFactory};
-use nestdex_paper::drive::{CollectSpec, RunOptions, SelectorSpec, collect};
-use nestdex_paper::platforms::{self as platform, PlatformKind, check_platform};
-use nestdex_paper::rollout::{RolloutSpec, roll_out};
+use nestdex_paper::drive::{CollectSpec, RunOptions, SelectorSpec};
+use nestdex_paper::platforms::{self as platform, PlatformJob, PlatformKind, check_platform};
+use nestdex_paper::rollout::RolloutSpec;
+#[cfg(feature = "mujoco")]
+use nestdex_sim::mujoco::MujocoPlatform;
 use nestdex_sim::platform::SimPlatform;
 
 use crate::{CliResult, Output, usage};
@@ -20,7 +21,7 @@ use crate::{CliResult, Output, usage};
 /// Options shared by `collect` and `rollout`.
 #[derive(Args, Debug, Clone)]
 pub struct RunCommon {
-    /// Platform: `sim` (the simulator) or `stub` (the kinematic stub).
+    /// Platform: `sim` (the simulator), `mujoco` (its tasks on MuJoCo) or `stub` (kinematic).
     #[arg(long, value_enum, default_value = "sim")]
     pub(crate) platform: PlatformChoice,
     /// Task name (sim: bottle-grasp, pick-place, two-stage, bimanual-lift; stub: reach).
@@ -151,26 +152,33 @@ pub fn collect_cmd(a: CollectArgs) -> CliResult<Output> {
     if a.until == Some(0) {
         return usage("--until 0: ask for at least one success");
     }
-    let faults = a
-        .inject_faults
-        .as_deref()
-        .map(FaultSpec::parse)
-        .transpose()
-        .map_err(nestdex_paper::Error::from)?;
-    let (task, seed) = (a.common.task.as_str(), a.common.seed);
-    let r = match (check_platform(&name(&a.common.platform))?, faults) {
-        (PlatformKind::Stub, None) => collect(platform::stub(task, seed)?, a.spec()),
-        (PlatformKind::Sim, None) => collect(SimPlatform::named(task, seed)?, a.spec()),
-        (PlatformKind::Stub, Some(f)) => collect(
-            FaultyFactory::new(platform::stub(task, seed)?, f, seed),
-            a.spec(),
-        ),
-        (PlatformKind::Sim, Some(f)) => collect(
-            FaultyFactory::new(SimPlatform::named(task, seed)?, f, seed),
-            a.spec(),
-        ),
-    }?;
-    Ok(Output::of(&r))
+    let faults = a.inject_faults.as_deref();
+    Ok(Output::of(&on_platform(&a.common, faults, &[], a.spec())?))
+}
+
+#[cfg(not(feature = "mujoco"))]
+const NO_MUJOCO: &str = "--platform mujoco: this nestdex was built without MuJoCo (cargo build --features mujoco; docs/simulator.md)";
+
+/// Runs `job` on the platform `common` names (its scenes `scene_seeds` when given), behind
+/// the fault injector when `inject` asks for faults.
+fn on_platform<J: PlatformJob>(
+    common: &RunCommon,
+    inject: Option<&str>,
+    scene_seeds: &[u64],
+    job: J,
+) -> CliResult<J::Out> {
+    let (task, seed) = (common.task.as_str(), common.seed);
+    let sim = || -> CliResult<_> {
+        Ok(SimPlatform::named(task, seed)?.with_scene_seeds(scene_seeds.to_vec()))
+    };
+    Ok(match check_platform(&name(&common.platform))? {
+        PlatformKind::Stub => job.run_with_faults(platform::stub(task, seed)?, inject, seed),
+        PlatformKind::Sim => job.run_with_faults(sim()?, inject, seed),
+        #[cfg(feature = "mujoco")]
+        PlatformKind::Mujoco => job.run_with_faults(MujocoPlatform::new(sim()?), inject, seed),
+        #[cfg(not(feature = "mujoco"))]
+        PlatformKind::Mujoco => return usage(NO_MUJOCO),
+    }?)
 }
 
 /// Runs `nestdex rollout`.
@@ -179,26 +187,13 @@ pub fn rollout_cmd(mut a: RolloutArgs) -> CliResult<Output> {
         a.common.episodes = a.scene_seeds.len();
     }
     a.common.options().validate()?;
-    let (task, seed) = (a.common.task.as_str(), a.common.seed);
-    let faults = a
-        .inject_faults
-        .as_deref()
-        .map(FaultSpec::parse)
-        .transpose()
-        .map_err(nestdex_paper::Error::from)?;
-    let sim = |a: &RolloutArgs| -> CliResult<_> {
-        Ok(SimPlatform::named(task, seed)?.with_scene_seeds(a.scene_seeds.clone()))
-    };
-    let r = match (check_platform(&name(&a.common.platform))?, faults) {
-        (PlatformKind::Stub, None) => roll_out(platform::stub(task, seed)?, a.spec()),
-        (PlatformKind::Sim, None) => roll_out(sim(&a)?, a.spec()),
-        (PlatformKind::Stub, Some(f)) => roll_out(
-            FaultyFactory::new(platform::stub(task, seed)?, f, seed),
-            a.spec(),
-        ),
-        (PlatformKind::Sim, Some(f)) => roll_out(FaultyFactory::new(sim(&a)?, f, seed), a.spec()),
-    }?;
-    Ok(Output::of(&r))
+    let faults = a.inject_faults.as_deref();
+    Ok(Output::of(&on_platform(
+        &a.common,
+        faults,
+        &a.scene_seeds,
+        a.spec(),
+    )?))
 }
 
 impl CollectArgs {

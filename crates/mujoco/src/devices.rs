@@ -34,11 +34,15 @@ impl nestdex_hardware::Error for MjDeviceError {
     }
 }
 
+/// Called with the world after every control period (to mirror its state elsewhere).
+pub type Observer = Box<dyn FnMut(&MjWorld) + Send>;
+
 /// The world and which hands were commanded this period.
 pub struct Shared {
     /// The world.
     pub world: MjWorld,
     commanded: Vec<bool>,
+    observer: Option<Observer>,
 }
 
 /// A world shared by the device handles.
@@ -50,6 +54,17 @@ pub fn share(world: MjWorld) -> SharedMjWorld {
     Arc::new(Mutex::new(Shared {
         world,
         commanded: vec![false; n],
+        observer: None,
+    }))
+}
+
+/// Shares `world` between device handles; `observer` sees it after every control period.
+pub fn share_observed(world: MjWorld, observer: Observer) -> SharedMjWorld {
+    let n = world.pair_count();
+    Arc::new(Mutex::new(Shared {
+        world,
+        commanded: vec![false; n],
+        observer: Some(observer),
     }))
 }
 
@@ -168,6 +183,12 @@ impl DexterousHand for MjHand {
                 message: e.to_string(),
                 kind: ErrorKind::Other,
             })?;
+            let Shared {
+                world, observer, ..
+            } = &mut *s;
+            if let Some(observe) = observer {
+                observe(world);
+            }
         }
         Ok(())
     }

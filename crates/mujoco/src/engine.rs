@@ -310,6 +310,25 @@ impl MjWorld {
     }
 }
 
+impl MjWorld {
+    /// The table's normal force on object `i` (N; 0 when it does not touch the table).
+    pub fn table_force(&self, i: usize) -> f64 {
+        let (Some(table), obj) = (self.table, self.objects[i].geom as i32) else {
+            return 0.0;
+        };
+        let table = table as i32;
+        self.data
+            .contact()
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| {
+                (c.geom[0] == obj && c.geom[1] == table) || (c.geom[1] == obj && c.geom[0] == table)
+            })
+            .map(|(k, _)| self.data.contact_force(k)[0].abs())
+            .sum()
+    }
+}
+
 fn body_pose(data: &MjData<Arc<MjModel>>, body: usize) -> Placement {
     let p = data.xpos()[body];
     let m = data.xmat()[body];

@@ -32,7 +32,8 @@
 //!   retargeted operator's hands of [`teleop`] for the baseline) and [`platform::SimTasks`]
 //!   (every task, a `nestdex_copilot::Tasks`); [`bench`]: [`bench::SimGraspBench`] (Q5's hand
 //!   before one object); [`demo_set`]: the skill demonstrations written as a dataset
-//!   (`nestdex skill-demos`).
+//!   (`nestdex skill-demos`); with the `mujoco` feature, [`mujoco`]: the same tasks on MuJoCo
+//!   physics (`nestdex-mujoco`), their state mirrored back for the judges and the operator.
 //!
 //! `docs/simulator.md` documents the model, its parameters and what it does not model.
 //!
@@ -64,6 +65,8 @@ pub mod hand;
 pub mod hand_model;
 pub mod human;
 pub mod ik;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 pub mod objects;
 pub mod operator;
 pub mod platform;

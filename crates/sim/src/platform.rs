@@ -201,21 +201,13 @@ impl SimPlatform {
         }
         (world, instance.scripts, instance.plans)
     }
-}
 
-impl DeviceFactory for SimPlatform {
-    type Leader = ReactiveLeader;
-    type Clutch = ReactiveClutch;
-    type Arm = SimArm;
-    type Hand = SimHand;
-    type Camera = SimCamera;
-    type Error = std::convert::Infallible;
-
-    fn operator_episode(&mut self, episode: u64) -> Result<OperatorPairs<Self>, Self::Error> {
+    /// Draws operated episode `episode`: its world and each pair's scripted operator (shared by
+    /// the pair's leader and clutch), the operator's intent pointed at them.
+    pub(crate) fn operator_scripts(&mut self, episode: u64) -> (SharedWorld, Vec<SharedScript>) {
         let (world, scripts, plans) = self.draw(episode);
         let seed = self.scene_seed(episode);
         let (style, max_steps) = (self.style, self.task.max_steps());
-        let dof = robots::arm().dof();
         let shared: Vec<SharedScript> = scripts
             .into_iter()
             .zip(&plans)
@@ -237,6 +229,43 @@ impl DeviceFactory for SimPlatform {
         if let Ok(mut current) = self.intent.scripts.lock() {
             current.clone_from(&shared);
         }
+        (world, shared)
+    }
+
+    /// Draws autonomous episode `episode`: its world and its number of pairs.
+    pub(crate) fn robot_world(&mut self, episode: u64) -> (SharedWorld, usize) {
+        let (world, scripts, _) = self.draw(episode);
+        if let Ok(mut current) = self.intent.scripts.lock() {
+            current.clear();
+        }
+        (world, scripts.len())
+    }
+
+    /// The task's verdict after step `step` of the episode drawn last (a failure at the step
+    /// limit).
+    pub(crate) fn judge_step(&mut self, step: usize) -> Option<bool> {
+        let (Some(world), Some(judge)) = (&self.world, &mut self.judge) else {
+            return Some(false);
+        };
+        let verdict = match world.lock() {
+            Ok(w) => judge.judge(&w),
+            Err(_) => Some(false),
+        };
+        verdict.or_else(|| (step + 1 >= self.task.max_steps()).then_some(false))
+    }
+}
+
+impl DeviceFactory for SimPlatform {
+    type Leader = ReactiveLeader;
+    type Clutch = ReactiveClutch;
+    type Arm = SimArm;
+    type Hand = SimHand;
+    type Camera = SimCamera;
+    type Error = std::convert::Infallible;
+
+    fn operator_episode(&mut self, episode: u64) -> Result<OperatorPairs<Self>, Self::Error> {
+        let (world, shared) = self.operator_scripts(episode);
+        let dof = robots::arm().dof();
         Ok(shared
             .into_iter()
             .enumerate()
@@ -251,11 +280,8 @@ impl DeviceFactory for SimPlatform {
     }
 
     fn robot_episode(&mut self, episode: u64) -> Result<RobotPairs<Self>, Self::Error> {
-        let (world, scripts, _) = self.draw(episode);
-        if let Ok(mut current) = self.intent.scripts.lock() {
-            current.clear();
-        }
-        Ok((0..scripts.len())
+        let (world, pairs) = self.robot_world(episode);
+        Ok((0..pairs)
             .map(|k| RobotPair {
                 arm: SimArm::new(world.clone(), k),
                 hand: SimHand::new(world.clone(), k),
@@ -271,14 +297,7 @@ impl DeviceFactory for SimPlatform {
 
 impl TaskJudge<SimArm, SimHand> for SimPlatform {
     fn judge(&mut self, step: usize, _arms: &[&SimArm], _hands: &[&SimHand]) -> Option<bool> {
-        let (Some(world), Some(judge)) = (&self.world, &mut self.judge) else {
-            return Some(false);
-        };
-        let verdict = match world.lock() {
-            Ok(w) => judge.judge(&w),
-            Err(_) => Some(false),
-        };
-        verdict.or_else(|| (step + 1 >= self.task.max_steps()).then_some(false))
+        self.judge_step(step)
     }
 
     fn diagnosis(&self, success: bool) -> Option<RunDiagnosis> {

@@ -229,6 +229,39 @@ pub struct World {
     palm_prev: Vec<Pose>,
 }
 
+/// One pair's state for [`World::mirror`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct MirroredPair {
+    /// Arm joints.
+    pub arm_q: Vec<f64>,
+    /// Hand motor angles θ.
+    pub hand_motor: Vec<f64>,
+    /// Finger-link angles q.
+    pub hand_link: Vec<f64>,
+    /// Servo torques τ_s.
+    pub hand_torque: Vec<f64>,
+}
+
+/// One object's state for [`World::mirror`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct MirroredObject {
+    /// World pose.
+    pub pose: Pose,
+    /// Per pair: contacts with its hand and their summed normal force (N).
+    pub hand: Vec<(usize, f64)>,
+    /// The table's normal force (N).
+    pub table_force: f64,
+}
+
+/// A control period's state measured by another physics engine ([`World::mirror`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Mirrored {
+    /// Per pair.
+    pub pairs: Vec<MirroredPair>,
+    /// Per object.
+    pub objects: Vec<MirroredObject>,
+}
+
 /// The initial state of one pair.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PairInit {
@@ -674,6 +707,70 @@ impl World {
     }
 
     /// Pick-ups, slip and drops, once per control period.
+    /// Takes one control period's state from another physics engine instead of stepping: the
+    /// arms' joints, the hands' motor and link angles and servo torques, each object's pose and
+    /// the contacts it has (per pair: contacts and normal force; the table's normal force).
+    /// What the task judges and the scripted operator read is derived as [`World::step`] would
+    /// derive it: an object is held by the pair touching it when it touches no table and is more
+    /// than 1 mm up; `max_lift` while held; dropped when let go more than 1 cm up after a lift
+    /// of more than 1 cm; `slip` is the largest displacement of the object in the palm frame
+    /// since the hold began. Objects are never crushed here.
+    pub fn mirror(&mut self, observed: &Mirrored) {
+        let period = 1.0 / self.config.rate_hz;
+        for (k, p) in self.pairs.iter_mut().enumerate() {
+            let o = &observed.pairs[k];
+            p.arm_q.clone_from(&o.arm_q);
+            p.hand.motor.clone_from(&o.hand_motor);
+            p.hand.link.clone_from(&o.hand_link);
+            p.hand.servo_torque.clone_from(&o.hand_torque);
+            p.hand_commanded = false;
+            Self::update_kinematics(&self.arm_tree, &self.hand_tree, self.flange, p);
+        }
+        for (obj, o) in self.objects.iter_mut().zip(&observed.objects) {
+            obj.vel = (o.pose.pos - obj.pose.pos) / period;
+            obj.pose = o.pose;
+            obj.normal_force = o.hand.iter().map(|h| h.1).sum();
+            obj.peak_force = obj.peak_force.max(obj.normal_force);
+            obj.contacts = o.hand.iter().map(|h| h.0).sum();
+            obj.table_force = o.table_force;
+            let holder = o
+                .hand
+                .iter()
+                .enumerate()
+                .filter(|(_, h)| h.0 > 0)
+                .max_by(|a, b| a.1.1.total_cmp(&b.1.1))
+                .map(|(k, _)| k);
+            let lifted = obj.lift() > 1e-3;
+            let was_held = obj.held_by.is_some();
+            obj.held_by = holder.filter(|_| lifted && o.table_force == 0.0);
+            obj.support = match (obj.held_by, obj.support) {
+                (Some(k), Support::Held { pair, rel, .. }) if pair == k => {
+                    let now = self.pairs[k].palm.inverse().compose(&obj.pose);
+                    obj.slip = obj.slip.max((now.pos - rel.pos).norm());
+                    Support::Held {
+                        pair,
+                        rel,
+                        slip_speed: 0.0,
+                    }
+                }
+                (Some(k), _) => Support::Held {
+                    pair: k,
+                    rel: self.pairs[k].palm.inverse().compose(&obj.pose),
+                    slip_speed: 0.0,
+                },
+                (None, _) if o.table_force > 0.0 => Support::Resting,
+                (None, _) => Support::Falling { vz: obj.vel.z },
+            };
+            if let Some(_k) = obj.held_by {
+                obj.max_lift = obj.max_lift.max(obj.lift());
+            } else if was_held && obj.contacts == 0 && obj.max_lift > 0.01 && obj.lift() > 0.01 {
+                obj.dropped = true;
+            }
+        }
+        self.time += period;
+        self.steps += 1;
+    }
+
     fn update_holds(&mut self) {
         let period = 1.0 / self.config.rate_hz;
         for o in 0..self.objects.len() {

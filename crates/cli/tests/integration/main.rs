@@ -11,6 +11,7 @@ mod demos;
 mod embed;
 mod fuzz;
 mod learn;
+mod mujoco;
 mod pipeline;
 mod retarget;
 mod sim;

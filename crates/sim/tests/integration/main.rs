@@ -5,5 +5,7 @@
 mod demos;
 mod devices;
 mod human;
+#[cfg(feature = "mujoco")]
+mod mujoco;
 mod physics;
 mod tasks;

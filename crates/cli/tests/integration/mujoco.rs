@@ -1,0 +1,103 @@
+//! `--platform mujoco`: the simulator's tasks on MuJoCo physics through the command line (a build
+//! with `--features mujoco`), and a clear refusal in a build without it.
+
+use crate::common::run_json as nestdex;
+
+#[cfg(not(feature = "mujoco"))]
+#[test]
+fn a_build_without_mujoco_refuses_the_platform_and_says_how_to_get_it() {
+    let out = std::env::temp_dir().join(format!("nestdex-cli-nomj-{}", std::process::id()));
+    let (code, _, err) = nestdex(&[
+        "collect",
+        "--platform",
+        "mujoco",
+        "--task",
+        "bottle-grasp",
+        "--skills",
+        "none.json",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--features mujoco"), "{err}");
+    assert!(!out.exists(), "nothing is written");
+}
+
+#[cfg(feature = "mujoco")]
+#[test]
+fn skill_demos_to_a_copilot_collection_on_mujoco() {
+    use nestdex_data::Dataset;
+    let root = std::env::temp_dir().join(format!("nestdex-cli-mujoco-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let p = |name: &str| root.join(name).to_str().unwrap().to_string();
+    let (code, _, err) = nestdex(&[
+        "skill-demos",
+        "--skill",
+        "grasp",
+        "--demos",
+        "6",
+        "--out",
+        &p("demos"),
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = nestdex(&[
+        "train-inner",
+        "--dataset",
+        &p("demos"),
+        "--skill",
+        "grasp",
+        "--out",
+        &p("grasp"),
+        "--preset",
+        "tiny",
+        "--steps",
+        "200",
+        "--history",
+        "10",
+        "--horizon",
+        "10",
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    std::fs::write(
+        root.join("skills.json"),
+        r#"{"skills": [{"name": "grasp", "description": "close the hand around the object", "checkpoint": "grasp"}]}"#,
+    )
+    .unwrap();
+    let (code, v, err) = nestdex(&[
+        "collect",
+        "--platform",
+        "mujoco",
+        "--task",
+        "bottle-grasp",
+        "--episodes",
+        "2",
+        "--skills",
+        &p("skills.json"),
+        "--out",
+        &p("task"),
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(v["summary"]["faults"], 0, "{v}");
+    let ds = Dataset::open(root.join("task")).unwrap();
+    assert_eq!(ds.len(), 2);
+    assert_eq!(ds.description().name, "mujoco-bottle-grasp");
+    let eps = ds.load_all().unwrap();
+    for ep in &eps {
+        // Every attempt judged from MuJoCo's state, its wrist frames recorded, its hand's
+        // efforts MuJoCo's actuator forces (they rise when the fingers meet the bottle).
+        assert!(ep.success.is_some());
+        assert_eq!(ep.cameras["wrist0"].len(), ep.len().div_ceil(5));
+        let e = ep.pairs[0].hand_effort.as_slice();
+        assert!(e.iter().all(|v| v.is_finite()));
+        assert!(e.iter().any(|v| v.abs() > 0.01));
+    }
+    eprintln!("MuJoCo collection: {}", v["summary"]);
+}

@@ -1,0 +1,332 @@
+//! The simulator's tasks on MuJoCo physics (feature `mujoco`): [`MujocoPlatform`] draws each
+//! episode exactly as [`SimPlatform`] does — the same scene from the same seed, the same
+//! scripted operator (leader and clutch) — but the follower arm, hand and wrist camera are
+//! `nestdex-mujoco`'s devices over a MuJoCo model of that scene ([`scene_spec`]). After every
+//! control period MuJoCo's state is mirrored into the simulator's world ([`World::mirror`]), so
+//! the task's own success check and the scripted operator's looks (did the object come up?) read
+//! MuJoCo's physics. The direct-retargeting baseline (`operator_hands`) is not offered here yet.
+
+use nestdex_copilot::collect::Diagnosis as RunDiagnosis;
+use nestdex_copilot::{OperatorIntent, Platform, TaskJudge, Tasks};
+use nestdex_data::DatasetDescription;
+use nestdex_hardware::{DeviceFactory, OperatorPairs, PairDevices, RobotPair, RobotPairs};
+use nestdex_kinematics::robots;
+use nestdex_mujoco::devices::{CameraSpec, MjArm, MjCamera, MjHand, SharedMjWorld, share_observed};
+use nestdex_mujoco::engine::MjWorld;
+use nestdex_mujoco::scene::{
+    ArmDrive, HandDrive, JointDrive, ObjectBody, PairBody, Placement, SceneSpec, Solid, TargetDisc,
+};
+
+use crate::camera::CameraConfig;
+use crate::devices::SharedWorld;
+use crate::geometry::{Pose, Shape};
+use crate::platform::{SimPlatform, UnknownTask, run_diagnosis};
+use crate::reactive::{ReactiveClutch, ReactiveLeader};
+use crate::tasks::TaskKind;
+use crate::world::{Mirrored, MirroredObject, MirroredPair, World, palm_mount};
+
+fn placement(p: &Pose) -> Placement {
+    Placement {
+        rot: p.rot,
+        pos: p.pos,
+    }
+}
+
+/// The MuJoCo scene of a simulator world as it stands: its pairs at their current joints, its
+/// objects where they are (shape, mass, friction, colour), its targets, and its hand and arm
+/// drive parameters; 2 kHz physics as the world's substeps give.
+pub fn scene_spec(world: &World) -> SceneSpec {
+    let config = world.config();
+    let dof = world.hand_tree().dof();
+    SceneSpec {
+        pairs: world
+            .pairs()
+            .iter()
+            .map(|p| PairBody {
+                base: placement(&p.base),
+                arm_q: p.arm_q.clone(),
+                hand_q: p.hand.link.clone(),
+            })
+            .collect(),
+        objects: world
+            .objects()
+            .iter()
+            .enumerate()
+            .map(|(i, o)| ObjectBody {
+                name: format!("{}{i}", o.spec.kind.name()),
+                solid: match o.spec.shape {
+                    Shape::Sphere { radius } => Solid::Sphere { radius },
+                    Shape::Cylinder {
+                        radius,
+                        half_height,
+                    } => Solid::Cylinder {
+                        radius,
+                        half_height,
+                    },
+                    Shape::Box { half } => Solid::Box { half },
+                    Shape::Capsule {
+                        radius,
+                        half_length,
+                    } => Solid::Capsule {
+                        radius,
+                        half_length,
+                    },
+                },
+                pose: placement(&o.pose),
+                mass: o.spec.mass,
+                friction: o.spec.friction,
+                rgb: o.spec.colour,
+            })
+            .collect(),
+        targets: world
+            .targets()
+            .iter()
+            .map(|t| TargetDisc {
+                centre: t.centre,
+                radius: t.radius,
+                rgb: t.colour,
+            })
+            .collect(),
+        hand: HandDrive {
+            joints: (0..dof)
+                .map(|j| {
+                    let s = config.hand.roles[j % 4];
+                    JointDrive {
+                        kp: s.kp,
+                        kd: s.kd,
+                        torque_limit: s.torque_limit,
+                        transmission_k: s.transmission_k,
+                        transmission_b: s.transmission_b,
+                        motor_inertia: s.motor_inertia,
+                        link_inertia: s.link_inertia,
+                        link_damping: s.link_damping,
+                    }
+                })
+                .collect(),
+            command_lag_s: config.hand.command_lag_s,
+            urdf_link_inertia: false,
+        },
+        arm: ArmDrive {
+            omega: config.arm.omega,
+            zeta: config.arm.zeta,
+            inertia: config.arm.inertia,
+        },
+        palm_mount: placement(&palm_mount()),
+        flange: "flange".into(),
+        timestep: 1.0 / (config.rate_hz * config.substeps as f64),
+        table_half: [1.0, 1.0],
+        table_rgb: [180, 150, 110],
+    }
+}
+
+/// The wrist camera of `config` as a MuJoCo camera.
+pub fn camera_spec(config: &CameraConfig) -> CameraSpec {
+    CameraSpec {
+        width: config.width,
+        height: config.height,
+        fov_deg: config.fov_deg,
+        pose_in_palm: placement(&config.pose_in_palm()),
+    }
+}
+
+/// MuJoCo's state after a control period, as [`World::mirror`] takes it.
+pub fn mirrored(mj: &MjWorld) -> Mirrored {
+    let n = robots::hand().dof();
+    let arm = robots::arm().dof();
+    Mirrored {
+        pairs: (0..mj.pair_count())
+            .map(|k| {
+                let mut p = MirroredPair {
+                    arm_q: vec![0.0; arm],
+                    hand_motor: vec![0.0; n],
+                    hand_link: vec![0.0; n],
+                    hand_torque: vec![0.0; n],
+                };
+                mj.arm_positions(k, &mut p.arm_q);
+                mj.hand_motor_positions(k, &mut p.hand_motor);
+                mj.hand_link_positions(k, &mut p.hand_link);
+                mj.hand_efforts(k, &mut p.hand_torque);
+                p
+            })
+            .collect(),
+        objects: (0..mj.object_count())
+            .map(|i| {
+                let p = mj.object_pose(i);
+                MirroredObject {
+                    pose: Pose::new(p.rot, p.pos),
+                    hand: (0..mj.pair_count())
+                        .map(|k| mj.hand_object_contacts(k, i))
+                        .collect(),
+                    table_force: mj.table_force(i),
+                }
+            })
+            .collect(),
+    }
+}
+
+/// A simulator task on MuJoCo physics.
+pub struct MujocoPlatform {
+    sim: SimPlatform,
+    camera: CameraConfig,
+}
+
+impl MujocoPlatform {
+    /// `sim`'s task, scenes and operator on MuJoCo.
+    pub fn new(sim: SimPlatform) -> Self {
+        MujocoPlatform {
+            sim,
+            camera: CameraConfig::default(),
+        }
+    }
+
+    /// Task `task` with scenes drawn from `seed`.
+    pub fn named(task: &str, seed: u64) -> Result<Self, UnknownTask> {
+        Ok(Self::new(SimPlatform::named(task, seed)?))
+    }
+
+    /// The simulator platform whose episodes this one plays.
+    pub fn sim(&self) -> &SimPlatform {
+        &self.sim
+    }
+
+    /// The task.
+    pub fn kind(&self) -> TaskKind {
+        self.sim.kind()
+    }
+
+    /// A MuJoCo model of `world`'s scene whose state is mirrored into `world` after every
+    /// control period.
+    fn physics(world: &SharedWorld) -> Result<SharedMjWorld, nestdex_mujoco::Error> {
+        let spec = {
+            let w = world.lock().map_err(|_| {
+                nestdex_mujoco::Error::Scene("the simulator's world is poisoned".into())
+            })?;
+            scene_spec(&w)
+        };
+        let (arm, hand) = (robots::arm(), robots::hand());
+        let substeps = {
+            let w = world.lock().map_err(|_| {
+                nestdex_mujoco::Error::Scene("the simulator's world is poisoned".into())
+            })?;
+            w.config().substeps
+        };
+        let mj = MjWorld::new(&spec, &arm, &hand, &robots::hand_capsules(&hand), substeps)?;
+        let mirror = world.clone();
+        Ok(share_observed(
+            mj,
+            Box::new(move |mj: &MjWorld| {
+                if let Ok(mut w) = mirror.lock() {
+                    w.mirror(&mirrored(mj));
+                }
+            }),
+        ))
+    }
+
+    fn robot(&self, mj: &SharedMjWorld, k: usize) -> RobotPair<MjArm, MjHand, MjCamera> {
+        RobotPair {
+            arm: MjArm::new(mj.clone(), k, robots::arm().dof()),
+            hand: MjHand::new(mj.clone(), k, robots::hand().limits()),
+            camera: MjCamera::new(mj.clone(), k, camera_spec(&self.camera)),
+        }
+    }
+}
+
+impl DeviceFactory for MujocoPlatform {
+    type Leader = ReactiveLeader;
+    type Clutch = ReactiveClutch;
+    type Arm = MjArm;
+    type Hand = MjHand;
+    type Camera = MjCamera;
+    type Error = nestdex_mujoco::Error;
+
+    fn operator_episode(&mut self, episode: u64) -> Result<OperatorPairs<Self>, Self::Error> {
+        let (world, scripts) = self.sim.operator_scripts(episode);
+        let mj = Self::physics(&world)?;
+        let dof = robots::arm().dof();
+        Ok(scripts
+            .into_iter()
+            .enumerate()
+            .map(|(k, script)| {
+                let r = self.robot(&mj, k);
+                PairDevices {
+                    leader: ReactiveLeader::new(script.clone(), k, dof),
+                    clutch: ReactiveClutch::new(script, k),
+                    arm: r.arm,
+                    hand: r.hand,
+                    camera: r.camera,
+                }
+            })
+            .collect())
+    }
+
+    fn robot_episode(&mut self, episode: u64) -> Result<RobotPairs<Self>, Self::Error> {
+        let (world, pairs) = self.sim.robot_world(episode);
+        let mj = Self::physics(&world)?;
+        Ok((0..pairs).map(|k| self.robot(&mj, k)).collect())
+    }
+
+    fn arm_limits(&self, pair: usize) -> Vec<(f64, f64)> {
+        self.sim.arm_limits(pair)
+    }
+}
+
+impl TaskJudge<MjArm, MjHand> for MujocoPlatform {
+    /// The simulator's success check on the mirrored state.
+    fn judge(&mut self, step: usize, _arms: &[&MjArm], _hands: &[&MjHand]) -> Option<bool> {
+        self.sim.judge_step(step)
+    }
+
+    fn diagnosis(&self, success: bool) -> Option<RunDiagnosis> {
+        self.sim.sim_diagnosis(success).map(|d| run_diagnosis(&d))
+    }
+}
+
+impl Platform for MujocoPlatform {
+    fn task(&self) -> &str {
+        self.sim.task()
+    }
+
+    fn description(&self) -> DatasetDescription {
+        let mut d = self.sim.description();
+        d.name = format!("mujoco-{}", self.sim.task());
+        d
+    }
+
+    fn max_steps(&self) -> usize {
+        self.sim.max_steps()
+    }
+
+    fn scene_seed(&self, episode: u64) -> u64 {
+        self.sim.scene_seed(episode)
+    }
+
+    fn skill_order(&self) -> Option<Vec<String>> {
+        self.sim.skill_order()
+    }
+
+    fn scene_state(&self) -> Option<Vec<f64>> {
+        self.sim.scene_state()
+    }
+
+    fn operator_intent(&self) -> Option<std::sync::Arc<dyn OperatorIntent>> {
+        self.sim.operator_intent()
+    }
+}
+
+/// Every simulator task on MuJoCo ([`Tasks`]).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct MujocoTasks;
+
+impl Tasks for MujocoTasks {
+    type Platform = MujocoPlatform;
+    type Error = UnknownTask;
+    fn names(&self) -> Vec<String> {
+        crate::platform::SimTasks.names()
+    }
+    fn platform(&self, task: &str, seed: u64) -> Result<MujocoPlatform, UnknownTask> {
+        MujocoPlatform::named(task, seed)
+    }
+    fn selection_tasks(&self) -> Vec<String> {
+        crate::platform::SimTasks.selection_tasks()
+    }
+}
