@@ -175,7 +175,10 @@ fn on_platform<J: PlatformJob>(
         PlatformKind::Stub => job.run_with_faults(platform::stub(task, seed)?, inject, seed),
         PlatformKind::Sim => job.run_with_faults(sim()?, inject, seed),
         #[cfg(feature = "mujoco")]
-        PlatformKind::Mujoco => job.run_with_faults(MujocoPlatform::new(sim()?), inject, seed),
+        PlatformKind::Mujoco => {
+            let mj = MujocoPlatform::named(task, seed)?.with_scene_seeds(scene_seeds.to_vec());
+            job.run_with_faults(mj, inject, seed)
+        }
         #[cfg(not(feature = "mujoco"))]
         PlatformKind::Mujoco => return usage(NO_MUJOCO),
     }?)

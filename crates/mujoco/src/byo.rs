@@ -232,8 +232,15 @@ impl Edit<'_> {
             }
         }
         for c in &mut body.children {
-            if c.name == "body" {
-                self.body(c)?;
+            match c.name.as_str() {
+                "body" => self.body(c)?,
+                // A <frame> groups bodies (and geoms) without being one.
+                "frame" => {
+                    for b in c.children.iter_mut().filter(|b| b.name == "body") {
+                        self.body(b)?;
+                    }
+                }
+                _ => {}
             }
         }
         Ok(())
@@ -334,8 +341,6 @@ pub fn prepare(root: &Element, mesh_dir: &Path, mapping: &HandMapping) -> Result
             actuators.push(name.clone());
             continue;
         };
-        let range = pair(joint.get("range"))
-            .ok_or_else(|| Error::Scene(format!("joint '{j}' has no range to servo within")))?;
         let limit = match servo.force_limit {
             Some(f) => f,
             None => pair(joint.get("actuatorfrcrange"))
@@ -353,14 +358,19 @@ pub fn prepare(root: &Element, mesh_dir: &Path, mapping: &HandMapping) -> Result
                 .with("joint", j.clone())
                 .with("kp", servo.kp.to_string())
                 .with("kv", servo.kv.to_string())
-                .with("ctrlrange", format!("{} {}", range.0, range.1))
+                // The joint's range, in whatever unit the document's compiler reads angles.
+                .with("inheritrange", "1")
                 .with("forcerange", format!("{} {}", -limit, limit)),
         );
         actuators.push(name);
     }
     doc.child_mut_or_insert("actuator").children.extend(added);
-    doc.child_mut_or_insert("option")
-        .set("timestep", mapping.timestep.to_string());
+    let option = doc.child_mut_or_insert("option");
+    option.set("timestep", mapping.timestep.to_string());
+    // A diverging state is reported, not silently reset to the initial one.
+    option
+        .child_mut_or_insert("flag")
+        .set("autoreset", "disable");
     Ok(PreparedHand {
         mjcf: doc.to_xml(),
         joints: mapping.joints.clone(),
@@ -441,7 +451,7 @@ mod tests {
         assert!(doc.child("asset").unwrap().children.is_empty());
         let act = &doc.child("actuator").unwrap().children[0];
         assert_eq!(act.get("joint"), Some("j1"));
-        assert_eq!(act.get("ctrlrange"), Some("0 1.5"));
+        assert_eq!(act.get("inheritrange"), Some("1"));
         assert_eq!(act.get("forcerange"), Some("-0.3 0.3"));
         assert_eq!(doc.child("option").unwrap().get("timestep"), Some("0.0005"));
     }

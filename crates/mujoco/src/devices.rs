@@ -81,36 +81,69 @@ fn lock<'a>(
     })
 }
 
-fn check(device: &'static str, pair: usize, q: &[f64], dof: usize) -> Result<(), MjDeviceError> {
-    let fail = |message: String| MjDeviceError {
+/// Refuses a command of the wrong length, with a non-finite value (`InvalidCommand`) or outside
+/// the joint limits (`LimitViolation`), as `nestdex-sim`'s devices do.
+fn check(
+    device: &'static str,
+    pair: usize,
+    q: &[f64],
+    limits: &[(f64, f64)],
+) -> Result<(), MjDeviceError> {
+    let fail = |message: String, kind| MjDeviceError {
         device,
         pair,
         message,
-        kind: ErrorKind::InvalidCommand,
+        kind,
     };
-    if q.len() != dof {
-        return Err(fail(format!(
-            "command of {} values for {dof} joints",
-            q.len()
-        )));
+    if q.len() != limits.len() {
+        return Err(fail(
+            format!("command of {} values for {} joints", q.len(), limits.len()),
+            ErrorKind::InvalidCommand,
+        ));
     }
     if let Some(i) = q.iter().position(|v| !v.is_finite()) {
-        return Err(fail(format!("joint {i}'s command is not finite")));
+        return Err(fail(
+            format!("joint {i}'s command is not finite"),
+            ErrorKind::InvalidCommand,
+        ));
+    }
+    let outside = |j: usize| q[j] < limits[j].0 - 1e-9 || q[j] > limits[j].1 + 1e-9;
+    if let Some(j) = (0..q.len()).find(|&j| outside(j)) {
+        return Err(fail(
+            format!(
+                "joint {j} command {} outside [{}, {}]",
+                q[j], limits[j].0, limits[j].1
+            ),
+            ErrorKind::LimitViolation,
+        ));
     }
     Ok(())
 }
 
-/// Pair `pair`'s arm.
+fn engine_error(device: &'static str, pair: usize, e: crate::Error) -> MjDeviceError {
+    MjDeviceError {
+        device,
+        pair,
+        message: e.to_string(),
+        kind: ErrorKind::Other,
+    }
+}
+
+/// Pair `pair`'s arm (its effort read-out is zero: MuJoCo's arm servos are not instrumented).
 pub struct MjArm {
     world: SharedMjWorld,
     pair: usize,
-    dof: usize,
+    limits: Vec<(f64, f64)>,
 }
 
 impl MjArm {
-    /// The arm of pair `pair` (with `dof` joints) in `world`.
-    pub fn new(world: SharedMjWorld, pair: usize, dof: usize) -> Self {
-        MjArm { world, pair, dof }
+    /// The arm of pair `pair`, with these joint limits, in `world`.
+    pub fn new(world: SharedMjWorld, pair: usize, limits: Vec<(f64, f64)>) -> Self {
+        MjArm {
+            world,
+            pair,
+            limits,
+        }
     }
 }
 
@@ -120,19 +153,20 @@ impl ErrorType for MjArm {
 
 impl FollowerArm for MjArm {
     fn dof(&self) -> usize {
-        self.dof
+        self.limits.len()
     }
     fn command(&mut self, q: &[f64]) -> Result<(), MjDeviceError> {
-        check("arm", self.pair, q, self.dof)?;
+        check("arm", self.pair, q, &self.limits)?;
         lock(&self.world, "arm", self.pair)?
             .world
-            .command_arm(self.pair, q);
-        Ok(())
+            .command_arm(self.pair, q)
+            .map_err(|e| engine_error("arm", self.pair, e))
     }
     fn read_state(&mut self, state: &mut JointState) -> Result<(), MjDeviceError> {
         let s = lock(&self.world, "arm", self.pair)?;
-        state.q.resize(self.dof, 0.0);
-        state.effort.resize(self.dof, 0.0);
+        let n = self.limits.len();
+        state.q.resize(n, 0.0);
+        state.effort.resize(n, 0.0);
         s.world.arm_positions(self.pair, &mut state.q);
         state.effort.fill(0.0);
         Ok(())
@@ -171,18 +205,17 @@ impl DexterousHand for MjHand {
     /// Sets the hand's targets; when every pair's hand has been commanded, runs one control
     /// period.
     fn command(&mut self, q: &[f64]) -> Result<(), MjDeviceError> {
-        check("hand", self.pair, q, self.limits.len())?;
+        check("hand", self.pair, q, &self.limits)?;
         let mut s = lock(&self.world, "hand", self.pair)?;
-        s.world.command_hand(self.pair, q);
+        s.world
+            .command_hand(self.pair, q)
+            .map_err(|e| engine_error("hand", self.pair, e))?;
         s.commanded[self.pair] = true;
         if s.commanded.iter().all(|c| *c) {
             s.commanded.fill(false);
-            s.world.step().map_err(|e| MjDeviceError {
-                device: "hand",
-                pair: self.pair,
-                message: e.to_string(),
-                kind: ErrorKind::Other,
-            })?;
+            s.world
+                .step()
+                .map_err(|e| engine_error("hand", self.pair, e))?;
             let Shared {
                 world, observer, ..
             } = &mut *s;

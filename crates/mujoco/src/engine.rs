@@ -17,8 +17,10 @@ use crate::scene::{Placement, SceneSpec, motor_name, object_body, pair_prefix, w
 struct PairIndex {
     arm_act: Vec<usize>,
     arm_qadr: Vec<usize>,
+    /// Control addresses (`ctrl` indices) of the arm's and the hand's actuators.
     hand_act: Vec<usize>,
     hand_out: Vec<usize>,
+    hand_actadr: Vec<i32>,
     motor_qadr: Vec<usize>,
     link_qadr: Vec<usize>,
     palm_body: usize,
@@ -77,6 +79,7 @@ impl MjWorld {
                 arm_qadr: Vec::new(),
                 hand_act: Vec::new(),
                 hand_out: Vec::new(),
+                hand_actadr: Vec::new(),
                 motor_qadr: Vec::new(),
                 link_qadr: Vec::new(),
                 palm_body: id(
@@ -94,16 +97,17 @@ impl MjWorld {
             for name in arm.dof_names() {
                 let full = format!("{prefix}{name}");
                 p.arm_qadr.push(qadr(&full)?);
-                p.arm_act
-                    .push(id(&model, MjtObjBase::mjOBJ_ACTUATOR, "actuator", &full)?);
+                let a = id(&model, MjtObjBase::mjOBJ_ACTUATOR, "actuator", &full)?;
+                p.arm_act.push(model.actuator_ctrladr()[a] as usize);
             }
             for name in hand.dof_names() {
                 let motor = motor_name(&prefix, name);
                 p.link_qadr.push(qadr(&format!("{prefix}{name}"))?);
                 p.motor_qadr.push(qadr(&motor)?);
                 let a = id(&model, MjtObjBase::mjOBJ_ACTUATOR, "actuator", &motor)?;
-                p.hand_act.push(a);
+                p.hand_act.push(model.actuator_ctrladr()[a] as usize);
                 p.hand_out.push(model.actuator_outadr()[a] as usize);
+                p.hand_actadr.push(model.actuator_actadr()[a]);
             }
             pairs.push(p);
         }
@@ -143,9 +147,8 @@ impl MjWorld {
                 let q = init.hand_q[j].clamp(limits[j].0, limits[j].1);
                 data.qpos_mut()[m] = q;
                 data.qpos_mut()[l] = q;
-                let a = p.hand_act[j];
-                data.ctrl_mut()[a] = q;
-                let act = model.actuator_actadr()[a];
+                data.ctrl_mut()[p.hand_act[j]] = q;
+                let act = p.hand_actadr[j];
                 if act >= 0 {
                     data.act_mut()[act as usize] = q;
                 }
@@ -228,20 +231,28 @@ impl MjWorld {
         &self.pairs[k]
     }
 
-    /// Sets pair `k`'s arm joint targets (rad).
-    pub fn command_arm(&mut self, k: usize, q: &[f64]) {
+    /// Sets pair `k`'s arm joint targets (rad). A command of the wrong length or with a
+    /// non-finite value is refused and changes nothing.
+    pub fn command_arm(&mut self, k: usize, q: &[f64]) -> Result<()> {
         let acts = self.pairs[k].arm_act.clone();
-        for (a, v) in acts.iter().zip(q) {
-            self.data.ctrl_mut()[*a] = *v;
-        }
+        set_ctrl(&mut self.data, &acts, q, "arm")
     }
 
-    /// Sets pair `k`'s hand joint targets (rad; MuJoCo clamps them to the joint ranges).
-    pub fn command_hand(&mut self, k: usize, q: &[f64]) {
+    /// Sets pair `k`'s hand joint targets (rad; MuJoCo clamps them to the joint ranges). A
+    /// command of the wrong length or with a non-finite value is refused and changes nothing.
+    pub fn command_hand(&mut self, k: usize, q: &[f64]) -> Result<()> {
         let acts = self.pairs[k].hand_act.clone();
-        for (a, v) in acts.iter().zip(q) {
-            self.data.ctrl_mut()[*a] = *v;
-        }
+        set_ctrl(&mut self.data, &acts, q, "hand")
+    }
+
+    /// Pair `k`'s number of arm joints.
+    pub fn arm_dof(&self, k: usize) -> usize {
+        self.pairs[k].arm_qadr.len()
+    }
+
+    /// Pair `k`'s number of hand joints.
+    pub fn hand_dof(&self, k: usize) -> usize {
+        self.pairs[k].motor_qadr.len()
     }
 
     /// Pair `k`'s arm joint positions.
@@ -329,6 +340,27 @@ impl MjWorld {
     }
 }
 
+/// Writes `q` into the controls at `adr`, after checking its length and finiteness.
+fn set_ctrl(data: &mut MjData<Arc<MjModel>>, adr: &[usize], q: &[f64], what: &str) -> Result<()> {
+    if q.len() != adr.len() {
+        return Err(Error::Command(format!(
+            "{what} command of {} values for {} joints",
+            q.len(),
+            adr.len()
+        )));
+    }
+    if let Some(i) = q.iter().position(|v| !v.is_finite()) {
+        return Err(Error::Command(format!(
+            "{what} joint {i}'s command is not finite"
+        )));
+    }
+    let ctrl = data.ctrl_mut();
+    for (&a, &v) in adr.iter().zip(q) {
+        ctrl[a] = v;
+    }
+    Ok(())
+}
+
 fn body_pose(data: &MjData<Arc<MjModel>>, body: usize) -> Placement {
     let p = data.xpos()[body];
     let m = data.xmat()[body];
@@ -373,7 +405,7 @@ impl MjHandModel {
             let r = model.jnt_range()[jid];
             limits.push((r[0], r[1]));
             let aid = id(&model, MjtObjBase::mjOBJ_ACTUATOR, "actuator", a)?;
-            act.push(aid);
+            act.push(model.actuator_ctrladr()[aid] as usize);
             out.push(model.actuator_outadr()[aid] as usize);
         }
         let mut data = MjData::new(Arc::clone(&model));
@@ -408,11 +440,10 @@ impl MjHandModel {
         self.data.ncon() as usize
     }
 
-    /// Sets the joint targets (command order).
-    pub fn command(&mut self, q: &[f64]) {
-        for (&a, &v) in self.act.iter().zip(q) {
-            self.data.ctrl_mut()[a] = v;
-        }
+    /// Sets the joint targets (command order). A command of the wrong length or with a
+    /// non-finite value is refused and changes nothing.
+    pub fn command(&mut self, q: &[f64]) -> Result<()> {
+        set_ctrl(&mut self.data, &self.act, q, "hand")
     }
 
     /// One control period; a non-finite state afterwards is an error.

@@ -30,6 +30,9 @@ pub enum Error {
         /// The body whose geom uses it.
         body: String,
     },
+    /// A command of the wrong length or with a non-finite value (refused; nothing changed).
+    #[error("MuJoCo: refused {0}")]
+    Command(String),
     /// The simulation became unstable (a non-finite state); MuJoCo's warning, if any.
     #[error("MuJoCo simulation diverged at t = {time:.4} s: {message}")]
     Diverged {

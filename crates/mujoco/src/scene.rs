@@ -347,6 +347,31 @@ pub fn check_spec(
         finite(&format!("pair {k}'s initial joints"), &p.arm_q)?;
         finite(&format!("pair {k}'s initial joints"), &p.hand_q)?;
     }
+    if let Some(j) = hand
+        .joints()
+        .iter()
+        .find(|j| !matches!(j.kind, JointKind::Revolute | JointKind::Fixed))
+    {
+        return Err(Error::Scene(format!(
+            "hand joint '{}' is {:?}; the motor-and-transmission hand model takes revolute joints",
+            j.name, j.kind
+        )));
+    }
+    let unsafe_name = |n: &str| n.is_empty() || n.contains(['"', '<', '>', '&']);
+    for tree in [arm, hand] {
+        if let Some(n) = tree
+            .link_names()
+            .iter()
+            .map(String::as_str)
+            .chain(tree.joints().iter().map(|j| j.name.as_str()))
+            .find(|n| unsafe_name(n))
+        {
+            return Err(Error::Scene(format!(
+                "'{n}' of '{}' cannot be an MJCF name (empty, or a quote, <, > or &)",
+                tree.name()
+            )));
+        }
+    }
     for tree in [arm, hand] {
         if let Some(j) = tree
             .joints()
@@ -645,7 +670,7 @@ pub fn write_mjcf(
     w.line(
         1,
         &format!(
-            r#"<option timestep="{}" integrator="implicitfast" gravity="0 0 -9.81"/>"#,
+            r#"<option timestep="{}" integrator="implicitfast" gravity="0 0 -9.81"><flag autoreset="disable"/></option>"#,
             spec.timestep
         ),
     );
@@ -835,6 +860,8 @@ mod tests {
         );
         assert_eq!(x.matches(r#"forcerange="-0.6 0.6""#).count(), hand.dof());
         assert_eq!(x.matches(r#"timeconst="0.015""#).count(), hand.dof());
+        // A diverging state is reported (MuJoCo's reset of a bad state is off).
+        assert!(x.contains(r#"<flag autoreset="disable"/>"#));
         // The palm's three capsules are the only ones in the camera-hidden group.
         assert_eq!(x.matches(r#"group="3""#).count(), 3);
         assert!(x.contains(r#"<freejoint name="object_cup"/>"#));

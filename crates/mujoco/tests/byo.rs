@@ -82,7 +82,7 @@ fn track(shared: &Path, map: &HandMapping) -> Tracking {
         prev.copy_from_slice(&q);
         // Each frame held for 3 control periods (30 ms), as a 33 Hz hand tracker feeds a
         // 100 Hz loop.
-        mj.command(&q);
+        mj.command(&q).unwrap();
         for _ in 0..3 {
             mj.step().unwrap();
         }

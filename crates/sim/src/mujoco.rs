@@ -131,11 +131,10 @@ pub fn camera_spec(config: &CameraConfig) -> CameraSpec {
 
 /// MuJoCo's state after a control period, as [`World::mirror`] takes it.
 pub fn mirrored(mj: &MjWorld) -> Mirrored {
-    let n = robots::hand().dof();
-    let arm = robots::arm().dof();
     Mirrored {
         pairs: (0..mj.pair_count())
             .map(|k| {
+                let (arm, n) = (mj.arm_dof(k), mj.hand_dof(k));
                 let mut p = MirroredPair {
                     arm_q: vec![0.0; arm],
                     hand_motor: vec![0.0; n],
@@ -181,7 +180,20 @@ impl MujocoPlatform {
 
     /// Task `task` with scenes drawn from `seed`.
     pub fn named(task: &str, seed: u64) -> Result<Self, UnknownTask> {
-        Ok(Self::new(SimPlatform::named(task, seed)?))
+        let sim = SimPlatform::named(task, seed).map_err(|e| UnknownTask {
+            platform: "mujoco",
+            ..e
+        })?;
+        Ok(Self::new(sim))
+    }
+
+    /// Plays these scenes instead of drawing them from the seed (as
+    /// [`SimPlatform::with_scene_seeds`]).
+    pub fn with_scene_seeds(self, seeds: Vec<u64>) -> Self {
+        MujocoPlatform {
+            sim: self.sim.with_scene_seeds(seeds),
+            ..self
+        }
     }
 
     /// The simulator platform whose episodes this one plays.
@@ -224,7 +236,7 @@ impl MujocoPlatform {
 
     fn robot(&self, mj: &SharedMjWorld, k: usize) -> RobotPair<MjArm, MjHand, MjCamera> {
         RobotPair {
-            arm: MjArm::new(mj.clone(), k, robots::arm().dof()),
+            arm: MjArm::new(mj.clone(), k, robots::arm().limits()),
             hand: MjHand::new(mj.clone(), k, robots::hand().limits()),
             camera: MjCamera::new(mj.clone(), k, camera_spec(&self.camera)),
         }

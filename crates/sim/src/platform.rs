@@ -42,10 +42,12 @@ use crate::world::WorldConfig;
 
 /// A task name the simulator does not know.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("unknown task '{name}' on platform sim (known: {})", known.join(", "))]
+#[error("unknown task '{name}' on platform {platform} (known: {})", known.join(", "))]
 pub struct UnknownTask {
     /// The name asked for.
     pub name: String,
+    /// The platform asked (`sim`, `mujoco`).
+    pub platform: &'static str,
     /// The simulator's tasks.
     pub known: Vec<&'static str>,
 }
@@ -138,6 +140,7 @@ impl SimPlatform {
             Some(t) => Ok(SimPlatform::new(t, seed)),
             None => Err(UnknownTask {
                 name: task.to_string(),
+                platform: "sim",
                 known: TaskKind::ALL
                     .iter()
                     .chain(&TaskKind::SELECTION)

@@ -706,17 +706,25 @@ impl World {
         }
     }
 
-    /// Pick-ups, slip and drops, once per control period.
     /// Takes one control period's state from another physics engine instead of stepping: the
     /// arms' joints, the hands' motor and link angles and servo torques, each object's pose and
     /// the contacts it has (per pair: contacts and normal force; the table's normal force).
     /// What the task judges and the scripted operator read is derived as [`World::step`] would
     /// derive it: an object is held by the pair touching it when it touches no table and is more
     /// than 1 mm up; `max_lift` while held; dropped when let go more than 1 cm up after a lift
-    /// of more than 1 cm; `slip` is the largest displacement of the object in the palm frame
-    /// since the hold began. Objects are never crushed here.
+    /// of more than 1 cm; `slip` is the furthest the object has slid down from where the palm
+    /// would have carried it since the hold began. Objects are never crushed here, and the
+    /// per-capsule contact forces of the embedded model read zero.
     pub fn mirror(&mut self, observed: &Mirrored) {
         let period = 1.0 / self.config.rate_hz;
+        self.capsule_force.fill(0.0);
+        self.contact_count.fill(0);
+        for row in &mut self.force_by_pair {
+            row.fill(0.0);
+        }
+        for f in &mut self.object_force {
+            *f = Vector3::zeros();
+        }
         for (k, p) in self.pairs.iter_mut().enumerate() {
             let o = &observed.pairs[k];
             p.arm_q.clone_from(&o.arm_q);
@@ -745,8 +753,10 @@ impl World {
             obj.held_by = holder.filter(|_| lifted && o.table_force == 0.0);
             obj.support = match (obj.held_by, obj.support) {
                 (Some(k), Support::Held { pair, rel, .. }) if pair == k => {
-                    let now = self.pairs[k].palm.inverse().compose(&obj.pose);
-                    obj.slip = obj.slip.max((now.pos - rel.pos).norm());
+                    // Where the palm would have carried the object, less where it is: how far
+                    // it slid down in the hand.
+                    let carried = self.pairs[k].palm.compose(&rel);
+                    obj.slip = obj.slip.max(carried.pos.z - obj.pose.pos.z);
                     Support::Held {
                         pair,
                         rel,
@@ -771,6 +781,7 @@ impl World {
         self.steps += 1;
     }
 
+    /// Pick-ups, slip and drops, once per control period.
     fn update_holds(&mut self) {
         let period = 1.0 / self.config.rate_hz;
         for o in 0..self.objects.len() {

@@ -7,5 +7,7 @@ mod devices;
 mod human;
 #[cfg(feature = "mujoco")]
 mod mujoco;
+#[cfg(feature = "mujoco")]
+mod mujoco_engine;
 mod physics;
 mod tasks;

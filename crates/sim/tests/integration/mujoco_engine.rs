@@ -1,7 +1,5 @@
-//! The scenes on MuJoCo physics, against the embedded simulator where both model the same thing.
-#![cfg(feature = "engine")]
-
-mod common;
+//! `nestdex-mujoco`'s scenes and devices against the embedded simulator where both model the
+//! same thing (feature `mujoco`).
 
 use nestdex_core::JointState;
 use nestdex_hardware::{Camera, DexterousHand, FollowerArm, Frame};
@@ -10,6 +8,7 @@ use nestdex_mujoco::devices::{CameraSpec, MjArm, MjCamera, MjHand, share};
 use nestdex_mujoco::engine::MjWorld;
 use nestdex_sim::camera::CameraConfig;
 use nestdex_sim::hand::{HandParams, HandState};
+use nestdex_sim::mujoco::{camera_spec, scene_spec};
 use nestdex_sim::objects::ObjectKind;
 use nestdex_sim::scene::{GraspScene, closing_command};
 use nestdex_sim::world::{World, WorldConfig};
@@ -23,7 +22,7 @@ fn bottle_world(seed: u64) -> (GraspScene, World) {
 fn mujoco(world: &World, substeps: usize) -> MjWorld {
     let (arm, hand) = (robots::arm(), robots::hand());
     let capsules = robots::hand_capsules(&hand);
-    MjWorld::new(&common::spec_of(world), &arm, &hand, &capsules, substeps).unwrap()
+    MjWorld::new(&scene_spec(world), &arm, &hand, &capsules, substeps).unwrap()
 }
 
 #[test]
@@ -66,7 +65,7 @@ fn step_response(read: &mut dyn FnMut(f64) -> f64) -> (f64, f64, f64) {
 fn one_finger_steps_as_on_the_embedded_hand() {
     // MuJoCo: the scene without objects, one physics step per read.
     let (_, mut world) = bottle_world(7);
-    let mut spec = common::spec_of(&world);
+    let mut spec = scene_spec(&world);
     spec.objects.clear();
     let (arm, hand) = (robots::arm(), robots::hand());
     let capsules = robots::hand_capsules(&hand);
@@ -78,7 +77,7 @@ fn one_finger_steps_as_on_the_embedded_hand() {
         let mut out = vec![0.0; 20];
         step_response(&mut |target| {
             cmd[index_mcp] = target;
-            mj.command_hand(0, &cmd);
+            mj.command_hand(0, &cmd).unwrap();
             mj.step().unwrap();
             mj.hand_motor_positions(0, &mut out);
             out[index_mcp]
@@ -116,7 +115,7 @@ fn one_finger_steps_as_on_the_embedded_hand() {
 fn close_on_the_bottle(seed: u64, steps: usize) -> (Vec<[f64; 12]>, JointState) {
     let (_, world) = bottle_world(seed);
     let shared = share(mujoco(&world, 20));
-    let mut arm = MjArm::new(shared.clone(), 0, 7);
+    let mut arm = MjArm::new(shared.clone(), 0, robots::arm().limits());
     let mut hand = MjHand::new(shared.clone(), 0, robots::hand().limits());
     let close = closing_command(0.5);
     let open = world.pairs()[0].hand.link.clone();
@@ -154,7 +153,7 @@ fn a_bottle_left_alone_rests_on_the_table() {
     let mut mj = mujoco(&world, 20);
     let open = world.pairs()[0].hand.link.clone();
     for _ in 0..200 {
-        mj.command_hand(0, &open);
+        mj.command_hand(0, &open).unwrap();
         mj.step().unwrap();
     }
     let p = mj.object_pose(0);
@@ -202,17 +201,7 @@ fn the_wrist_camera_sees_what_the_embedded_camera_sees() {
     let mut sim_rgb = Vec::new();
     nestdex_sim::camera::render(&world, 0, &config, &mut sim_rgb);
     let shared = share(mujoco(&world, 20));
-    let pose = config.pose_in_palm();
-    let mut camera = MjCamera::new(
-        shared,
-        0,
-        CameraSpec {
-            width: config.width,
-            height: config.height,
-            fov_deg: config.fov_deg,
-            pose_in_palm: common::placement(&pose),
-        },
-    );
+    let mut camera = MjCamera::new(shared, 0, camera_spec(&config));
     let mut frame = Frame::black(config.width, config.height);
     camera.read_frame(&mut frame).unwrap();
     assert_eq!(frame.image.rgb.len(), sim_rgb.len());
@@ -268,4 +257,41 @@ fn a_scene_camera_from_above_sees_the_bottle_top_at_its_centre() {
     assert_eq!(centre, expect);
     // A corner of the view is the table (1.3 m wide at this distance, no bottle).
     assert!(corner[0] > corner[2], "{corner:?}");
+}
+
+#[test]
+fn the_devices_refuse_what_the_simulators_devices_refuse_and_change_nothing() {
+    use nestdex_hardware::{Error as _, ErrorKind};
+    let (_, world) = bottle_world(7);
+    let shared = share(mujoco(&world, 20));
+    let limits = robots::arm().limits();
+    let mut arm = MjArm::new(shared.clone(), 0, limits.clone());
+    let mut hand = MjHand::new(shared.clone(), 0, robots::hand().limits());
+    let mut q = world.pairs()[0].arm_q.clone();
+    q[3] = limits[3].1 + 0.1;
+    assert_eq!(
+        arm.command(&q).unwrap_err().kind(),
+        ErrorKind::LimitViolation
+    );
+    q[3] = f64::NAN;
+    assert_eq!(
+        arm.command(&q).unwrap_err().kind(),
+        ErrorKind::InvalidCommand
+    );
+    assert_eq!(
+        hand.command(&[0.0; 3]).unwrap_err().kind(),
+        ErrorKind::InvalidCommand
+    );
+    // Nothing reached MuJoCo and no period ran.
+    let w = shared.lock().unwrap();
+    assert_eq!(w.world.steps(), 0);
+    let arm_ctrl: Vec<f64> = w.world.data().ctrl()[..7].to_vec();
+    assert_eq!(arm_ctrl, world.pairs()[0].arm_q);
+    drop(w);
+    // The library call refuses a wrong length too.
+    let mut mj = mujoco(&world, 20);
+    assert!(matches!(
+        mj.command_hand(0, &[0.0; 19]),
+        Err(nestdex_mujoco::Error::Command(_))
+    ));
 }

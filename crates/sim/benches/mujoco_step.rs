@@ -3,22 +3,19 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nestdex_kinematics::robots;
-use nestdex_mujoco::devices::CameraSpec;
 use nestdex_mujoco::engine::MjWorld;
 use nestdex_sim::camera::CameraConfig;
+use nestdex_sim::mujoco::{camera_spec, scene_spec};
 use nestdex_sim::objects::ObjectKind;
 use nestdex_sim::scene::{GraspScene, closing_command};
 use nestdex_sim::world::WorldConfig;
-
-#[path = "../tests/common/mod.rs"]
-mod common;
 
 fn bench(c: &mut Criterion) {
     let scene = GraspScene::new(ObjectKind::Bottle, 7, 0.0, 0.0);
     let mut sim = scene.world(WorldConfig::default(), 7);
     let (arm, hand) = (robots::arm(), robots::hand());
     let mut mj = MjWorld::new(
-        &common::spec_of(&sim),
+        &scene_spec(&sim),
         &arm,
         &hand,
         &robots::hand_capsules(&hand),
@@ -37,7 +34,7 @@ fn bench(c: &mut Criterion) {
         }
         sim.pair_mut(0).hand.command.copy_from_slice(&close);
         sim.step();
-        mj.command_hand(0, &close);
+        mj.command_hand(0, &close).unwrap();
         mj.step().unwrap();
     }
     eprintln!(
@@ -48,7 +45,7 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("control_step_hand_on_bottle");
     g.bench_function("mujoco", |b| {
         b.iter(|| {
-            mj.command_hand(0, &close);
+            mj.command_hand(0, &close).unwrap();
             mj.step().unwrap();
         })
     });
@@ -60,12 +57,7 @@ fn bench(c: &mut Criterion) {
     });
     g.finish();
     let config = CameraConfig::default();
-    let spec = CameraSpec {
-        width: config.width,
-        height: config.height,
-        fov_deg: config.fov_deg,
-        pose_in_palm: common::placement(&config.pose_in_palm()),
-    };
+    let spec = camera_spec(&config);
     let mut rgb = Vec::new();
     let mut g = c.benchmark_group("camera_frame_64x64");
     g.bench_function("mujoco_multiray", |b| {
