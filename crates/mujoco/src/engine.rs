@@ -234,15 +234,13 @@ impl MjWorld {
     /// Sets pair `k`'s arm joint targets (rad). A command of the wrong length or with a
     /// non-finite value is refused and changes nothing.
     pub fn command_arm(&mut self, k: usize, q: &[f64]) -> Result<()> {
-        let acts = self.pairs[k].arm_act.clone();
-        set_ctrl(&mut self.data, &acts, q, "arm")
+        set_ctrl(&mut self.data, &self.pairs[k].arm_act, q, "arm")
     }
 
     /// Sets pair `k`'s hand joint targets (rad; MuJoCo clamps them to the joint ranges). A
     /// command of the wrong length or with a non-finite value is refused and changes nothing.
     pub fn command_hand(&mut self, k: usize, q: &[f64]) -> Result<()> {
-        let acts = self.pairs[k].hand_act.clone();
-        set_ctrl(&mut self.data, &acts, q, "hand")
+        set_ctrl(&mut self.data, &self.pairs[k].hand_act, q, "hand")
     }
 
     /// Pair `k`'s number of arm joints.

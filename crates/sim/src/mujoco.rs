@@ -209,19 +209,13 @@ impl MujocoPlatform {
     /// A MuJoCo model of `world`'s scene whose state is mirrored into `world` after every
     /// control period.
     fn physics(world: &SharedWorld) -> Result<SharedMjWorld, nestdex_mujoco::Error> {
-        let spec = {
+        let (spec, substeps) = {
             let w = world.lock().map_err(|_| {
                 nestdex_mujoco::Error::Scene("the simulator's world is poisoned".into())
             })?;
-            scene_spec(&w)
+            (scene_spec(&w), w.config().substeps)
         };
         let (arm, hand) = (robots::arm(), robots::hand());
-        let substeps = {
-            let w = world.lock().map_err(|_| {
-                nestdex_mujoco::Error::Scene("the simulator's world is poisoned".into())
-            })?;
-            w.config().substeps
-        };
         let mj = MjWorld::new(&spec, &arm, &hand, &robots::hand_capsules(&hand), substeps)?;
         let mirror = world.clone();
         Ok(share_observed(
