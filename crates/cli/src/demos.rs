@@ -8,9 +8,9 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::choices::{HumanArgs, SkillChoice, name};
+use crate::choices::{HumanArgs, PlatformChoice, SkillChoice, name};
 use nestdex_nn::CountProgress;
-use nestdex_sim::demo_set::{SkillDemosSpec, write_skill_demos};
+use nestdex_sim::demo_set::{DemoEngine, SkillDemosSpec, write_skill_demos};
 
 use crate::{CliResult, Output};
 
@@ -40,6 +40,10 @@ pub struct SkillDemosArgs {
     /// The demonstrator's hand.
     #[command(flatten)]
     human: HumanArgs,
+    /// Physics: `sim` or `mujoco` (MuJoCo, the hand placed as the MuJoCo platform's operator
+    /// places it; a build with --features mujoco).
+    #[arg(long, value_enum, default_value = "sim")]
+    platform: PlatformChoice,
     /// Hide the progress bar.
     #[arg(long)]
     quiet: bool,
@@ -56,6 +60,7 @@ pub fn skill_demos_cmd(a: SkillDemosArgs) -> CliResult<Output> {
             seed: a.seed,
             out: a.out,
             human: nestdex_sim::platform::human_model(&a.human.model()),
+            engine: DemoEngine::named(&name(&a.platform))?,
         },
         &mut |demo| bar.inc(demo.object.name()),
     )?;

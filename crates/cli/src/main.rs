@@ -88,13 +88,8 @@ impl CliError {
         match self {
             CliError::Paper(e) => e.exit_code(),
             CliError::UnknownTask(_) => 2,
-            CliError::Demos(e) => {
-                if e.is_setting() {
-                    2
-                } else {
-                    1
-                }
-            }
+            CliError::Demos(e) if e.is_setting() => 2,
+            CliError::Demos(_) => 1,
         }
     }
 }

@@ -25,6 +25,9 @@ struct PairIndex {
     link_qadr: Vec<usize>,
     palm_body: usize,
     hand_geoms: Vec<usize>,
+    /// The hand tree's link index of each of `hand_geoms` (`None` for a geom on a body that is
+    /// no link of the tree).
+    hand_geom_link: Vec<Option<usize>>,
 }
 
 /// Where one object lives in the model.
@@ -89,6 +92,7 @@ impl MjWorld {
                     &format!("{prefix}{}", hand.link_names()[hand.root()]),
                 )?,
                 hand_geoms: Vec::new(),
+                hand_geom_link: Vec::new(),
             };
             let qadr = |name: &str| -> Result<usize> {
                 let j = id(&model, MjtObjBase::mjOBJ_JOINT, "joint", name)?;
@@ -122,9 +126,26 @@ impl MjWorld {
             }
             b = body_parent[b] as usize;
         };
-        for p in &mut pairs {
+        let link_body: Vec<Vec<Option<usize>>> = (0..pairs.len())
+            .map(|k| {
+                let prefix = pair_prefix(k);
+                hand.link_names()
+                    .iter()
+                    .map(|l| model.name_to_id(MjtObjBase::mjOBJ_BODY, &format!("{prefix}{l}")))
+                    .collect()
+            })
+            .collect();
+        for (p, links) in pairs.iter_mut().zip(&link_body) {
             p.hand_geoms = (0..model.ngeom() as usize)
                 .filter(|&g| in_subtree(model.geom_bodyid()[g] as usize, p.palm_body))
+                .collect();
+            p.hand_geom_link = p
+                .hand_geoms
+                .iter()
+                .map(|&g| {
+                    let body = model.geom_bodyid()[g] as usize;
+                    links.iter().position(|&b| b == Some(body))
+                })
                 .collect();
         }
         let mut objects = Vec::new();
@@ -295,27 +316,48 @@ impl MjWorld {
         body_pose(&self.data, self.objects[i].body)
     }
 
-    /// Contacts between pair `k`'s hand and object `i`, and the sum of their normal forces (N).
-    pub fn hand_object_contacts(&self, k: usize, i: usize) -> (usize, f64) {
+    /// Each contact of object `i` with pair `k`'s hand: the slot of the hand geom in
+    /// `hand_geoms` and the contact's normal force (N).
+    fn hand_contacts_of(&self, k: usize, i: usize) -> impl Iterator<Item = (usize, f64)> + '_ {
         let obj = self.objects[i].geom as i32;
         let hand = &self.pair(k).hand_geoms;
-        let mut n = 0;
-        let mut force = 0.0;
-        for (c, contact) in self.data.contact().iter().enumerate() {
-            let (g1, g2) = (contact.geom[0], contact.geom[1]);
-            let other = if g1 == obj {
-                g2
-            } else if g2 == obj {
-                g1
-            } else {
-                continue;
-            };
-            if other >= 0 && hand.contains(&(other as usize)) {
-                n += 1;
-                force += self.data.contact_force(c)[0].abs();
+        self.data
+            .contact()
+            .iter()
+            .enumerate()
+            .filter_map(move |(c, contact)| {
+                let (g1, g2) = (contact.geom[0], contact.geom[1]);
+                let other = match (g1 == obj, g2 == obj) {
+                    (true, _) => g2,
+                    (_, true) => g1,
+                    _ => return None,
+                };
+                let slot = hand
+                    .iter()
+                    .position(|&g| other >= 0 && g == other as usize)?;
+                Some((slot, self.data.contact_force(c)[0].abs()))
+            })
+    }
+
+    /// The normal forces (N) of object `i` on each link of pair `k`'s hand, by the hand
+    /// tree's link index (`out` has one entry per link; links without contact get 0).
+    ///
+    /// # Panics
+    /// If `out` is shorter than the hand's link count.
+    pub fn hand_link_forces(&self, k: usize, i: usize, out: &mut [f64]) {
+        out.fill(0.0);
+        let links = &self.pair(k).hand_geom_link;
+        for (slot, f) in self.hand_contacts_of(k, i) {
+            if let Some(link) = links[slot] {
+                out[link] += f;
             }
         }
-        (n, force)
+    }
+
+    /// Contacts between pair `k`'s hand and object `i`, and the sum of their normal forces (N).
+    pub fn hand_object_contacts(&self, k: usize, i: usize) -> (usize, f64) {
+        self.hand_contacts_of(k, i)
+            .fold((0, 0.0), |(n, force), (_, f)| (n + 1, force + f))
     }
 }
 

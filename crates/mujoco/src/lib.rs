@@ -24,7 +24,7 @@
 //! ```
 //! use nestdex_kinematics::robots;
 //! use nestdex_mujoco::scene::{
-//!     ArmDrive, HandDrive, JointDrive, ObjectBody, PairBody, Placement, SceneSpec, Solid,
+//!     ArmDrive, Contacts, HandDrive, JointDrive, ObjectBody, PairBody, Placement, SceneSpec, Solid,
 //!     write_mjcf,
 //! };
 //!
@@ -59,6 +59,7 @@
 //!     timestep: 5e-4,
 //!     table_half: [1.0, 1.0],
 //!     table_rgb: [180, 150, 110],
+//!     contacts: Contacts::default(),
 //! };
 //! let capsules = robots::hand_capsules(&hand);
 //! let mjcf = write_mjcf(&spec, &arm, &hand, &capsules).unwrap();

@@ -215,6 +215,28 @@ pub struct SceneSpec {
     pub table_half: [f64; 2],
     /// The table's colour.
     pub table_rgb: [u8; 3],
+    /// The friction model ([`Contacts::default`]: MuJoCo's defaults).
+    pub contacts: Contacts,
+}
+
+/// MuJoCo's friction model for the whole scene (`<option cone impratio>`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Contacts {
+    /// Elliptic friction cones instead of MuJoCo's default pyramidal ones.
+    pub elliptic: bool,
+    /// The ratio of frictional to normal constraint impedance (MuJoCo's default 1; larger
+    /// makes friction stiffer than the normal force, so a held object creeps less).
+    pub impratio: f64,
+}
+
+impl Default for Contacts {
+    /// MuJoCo's defaults: pyramidal cones, impratio 1.
+    fn default() -> Self {
+        Contacts {
+            elliptic: false,
+            impratio: 1.0,
+        }
+    }
 }
 
 /// The prefix of pair `k`'s MJCF names.
@@ -290,6 +312,12 @@ pub fn check_spec(
 ) -> Result<()> {
     if spec.pairs.is_empty() {
         return Err(Error::Scene("the scene has no arm–hand pair".into()));
+    }
+    if !(spec.contacts.impratio.is_finite() && spec.contacts.impratio >= 1.0) {
+        return Err(Error::Scene(format!(
+            "impratio {} is not a finite value ≥ 1",
+            spec.contacts.impratio
+        )));
     }
     if !(spec.timestep.is_finite() && spec.timestep > 0.0 && spec.timestep <= 0.01) {
         return Err(Error::Scene(format!(
@@ -670,8 +698,14 @@ pub fn write_mjcf(
     w.line(
         1,
         &format!(
-            r#"<option timestep="{}" integrator="implicitfast" gravity="0 0 -9.81"><flag autoreset="disable"/></option>"#,
-            spec.timestep
+            r#"<option timestep="{}" integrator="implicitfast" gravity="0 0 -9.81" cone="{}" impratio="{}"><flag autoreset="disable"/></option>"#,
+            spec.timestep,
+            if spec.contacts.elliptic {
+                "elliptic"
+            } else {
+                "pyramidal"
+            },
+            spec.contacts.impratio
         ),
     );
     w.line(1, "<default>");
@@ -820,6 +854,7 @@ mod tests {
             timestep: 5e-4,
             table_half: [1.0, 1.0],
             table_rgb: [180, 150, 110],
+            contacts: Contacts::default(),
         };
         let capsules = robots::hand_capsules(&hand);
         (spec, arm, hand, capsules)

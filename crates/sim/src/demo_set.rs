@@ -9,10 +9,11 @@ use nestdex_data::{Dataset, DatasetDescription, Episode, META_TASK, Signal};
 use nestdex_kinematics::robots;
 use serde::Serialize;
 
-use crate::demos::{DemoError, HAND_DOF, SkillDemo, SkillDemoConfig, skill_demo};
+use crate::demos::{DemoError, HAND_DOF, SkillDemo, SkillDemoConfig, Squeeze, skill_demo};
 use crate::hand_model::HumanModel;
 use crate::human::HumanSkill;
 use crate::objects::ObjectKind;
+use crate::scene::GraspTechnique;
 
 /// What `nestdex skill-demos` is asked for.
 #[derive(Clone, Debug)]
@@ -29,6 +30,73 @@ pub struct SkillDemosSpec {
     pub out: PathBuf,
     /// The demonstrator's hand (contact cue, reaction time, finger wander).
     pub human: HumanModel,
+    /// The physics the demonstrations are recorded on.
+    pub engine: DemoEngine,
+}
+
+/// The physics skill demonstrations are recorded on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DemoEngine {
+    /// The embedded simulator, the hand placed with [`GraspTechnique::Wrap`].
+    #[default]
+    Embedded,
+    /// MuJoCo (nestdex-sim's `mujoco` feature; [`crate::mujoco::MujocoDemo`]), the hand placed
+    /// with [`GraspTechnique::ThumbPost`], the technique the MuJoCo platform's operator uses.
+    Mujoco,
+}
+
+impl DemoEngine {
+    /// The engine of `--platform NAME`: `sim` or `mujoco`.
+    pub fn named(name: &str) -> Result<Self, DemoSetError> {
+        match name {
+            "sim" => Ok(DemoEngine::Embedded),
+            "mujoco" => Ok(DemoEngine::Mujoco),
+            other => Err(DemoSetError::UnknownPlatform(other.to_string())),
+        }
+    }
+
+    /// The simulator's name in the dataset's metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            DemoEngine::Embedded => "nestdex-sim",
+            DemoEngine::Mujoco => "mujoco",
+        }
+    }
+
+    /// The technique its demonstrations place the hand with.
+    pub fn technique(self) -> GraspTechnique {
+        match self {
+            DemoEngine::Embedded => GraspTechnique::Wrap,
+            DemoEngine::Mujoco => GraspTechnique::ThumbPost,
+        }
+    }
+
+    /// The demonstrator's squeeze margins on this engine: [`Squeeze::default`] on the embedded
+    /// simulator; on MuJoCo the bottle's is 0.20 instead of 0.10 (measured,
+    /// `tests/integration/mujoco.rs`: two MuJoCo demonstrations' recorded positions replayed
+    /// through the clutch, two episodes each, let the bottle slip 5 mm in 4 of 4 at 0.10 and
+    /// held it in 4 of 4 at 0.20).
+    pub fn squeeze(self) -> Squeeze {
+        match self {
+            DemoEngine::Embedded => Squeeze::default(),
+            DemoEngine::Mujoco => Squeeze {
+                bottle: 0.20,
+                ..Squeeze::default()
+            },
+        }
+    }
+
+    /// Records demo `index` of `config`.
+    fn record(self, config: &SkillDemoConfig, index: usize) -> Result<SkillDemo, DemoSetError> {
+        match self {
+            DemoEngine::Embedded => Ok(skill_demo(config, index)?),
+            #[cfg(feature = "mujoco")]
+            DemoEngine::Mujoco => Ok(crate::mujoco::mujoco_skill_demo(config, index)?.0),
+            #[cfg(not(feature = "mujoco"))]
+            DemoEngine::Mujoco => Err(DemoSetError::NoMujoco),
+        }
+    }
 }
 
 /// Metadata key of an episode's skill (what `train-inner --skill` selects on).
@@ -60,6 +128,14 @@ pub enum DemoSetError {
     /// No objects given.
     #[error("--objects: no objects given")]
     NoObjects,
+    /// A platform without hand physics to record on.
+    #[error("--platform {0}: skill demonstrations are recorded on `sim` or `mujoco`")]
+    UnknownPlatform(String),
+    /// MuJoCo asked for in a build without it.
+    #[error(
+        "--platform mujoco: built without MuJoCo (nestdex-sim's `mujoco` feature; `nestdex` built with --features mujoco; docs/simulator.md)"
+    )]
+    NoMujoco,
     /// Zero demonstrations asked for.
     #[error("--demos must be at least 1")]
     NoDemos,
@@ -87,6 +163,8 @@ impl DemoSetError {
                 | DemoSetError::UnknownObject { .. }
                 | DemoSetError::NoObjects
                 | DemoSetError::NoDemos
+                | DemoSetError::NoMujoco
+                | DemoSetError::UnknownPlatform(_)
         )
     }
 }
@@ -154,10 +232,15 @@ pub fn write_skill_demos(
     if a.demos == 0 {
         return Err(DemoSetError::NoDemos);
     }
+    if cfg!(not(feature = "mujoco")) && a.engine == DemoEngine::Mujoco {
+        return Err(DemoSetError::NoMujoco);
+    }
     let mut config = SkillDemoConfig::new(skill, objects.clone());
     config.demos = a.demos;
     config.seed = a.seed;
     config.human = a.human;
+    config.technique = a.engine.technique();
+    config.squeeze = a.engine.squeeze();
     config.validate()?;
 
     let hand_joints: Vec<String> = robots::hand().dof_names().map(str::to_string).collect();
@@ -172,7 +255,8 @@ pub fn write_skill_demos(
         "generator".into(),
         serde_json::json!({
             "command": "nestdex skill-demos",
-            "simulator": "nestdex-sim",
+            "simulator": a.engine.name(),
+            "technique": config.technique.name(),
             "seed": a.seed,
             "objects": objects.iter().map(|k| k.name()).collect::<Vec<_>>(),
             "jitter_m": config.jitter_m,
@@ -192,7 +276,7 @@ pub fn write_skill_demos(
     let (mut steps, mut crushed, mut seconds) = (0usize, 0usize, 0.0);
     let mut per_object: Vec<(ObjectKind, usize)> = Vec::new();
     for i in 0..a.demos {
-        let demo = skill_demo(&config, i)?;
+        let demo = a.engine.record(&config, i)?;
         ds.append(&episode(&demo)?)
             .map_err(|source| DemoSetError::Data {
                 context: "writing dataset",
@@ -292,6 +376,7 @@ mod tests {
             seed: 4,
             out,
             human: HumanModel::default(),
+            engine: DemoEngine::Embedded,
         }
     }
 
@@ -334,5 +419,41 @@ mod tests {
         assert_eq!(ep.metadata[META_OBJECT], "cup");
         assert_eq!(made.steps, ds.episode(0).unwrap().len() + ep.len());
         std::fs::remove_dir_all(&out).unwrap();
+    }
+}
+
+#[cfg(test)]
+mod engine_tests {
+    use super::*;
+
+    #[test]
+    fn the_engines_are_named_and_a_platform_without_physics_is_refused() {
+        assert_eq!(DemoEngine::named("sim").unwrap(), DemoEngine::Embedded);
+        assert_eq!(DemoEngine::named("mujoco").unwrap(), DemoEngine::Mujoco);
+        let e = DemoEngine::named("stub").unwrap_err();
+        assert!(e.is_setting() && e.to_string().contains("stub"), "{e}");
+        assert_eq!(DemoEngine::Embedded.technique(), GraspTechnique::Wrap);
+        assert_eq!(DemoEngine::Mujoco.technique(), GraspTechnique::ThumbPost);
+        assert_eq!(DemoEngine::Embedded.squeeze(), Squeeze::default());
+        let mj = DemoEngine::Mujoco.squeeze();
+        assert_eq!((mj.bottle, mj.cup), (0.20, Squeeze::default().cup));
+    }
+
+    #[cfg(not(feature = "mujoco"))]
+    #[test]
+    fn mujoco_demos_without_mujoco_are_refused_before_anything_is_written() {
+        let out = std::env::temp_dir().join(format!("nestdex-demos-nomj-{}", std::process::id()));
+        let a = SkillDemosSpec {
+            skill: "grasp".into(),
+            objects: vec!["bottle".into()],
+            demos: 1,
+            seed: 0,
+            out: out.clone(),
+            human: HumanModel::default(),
+            engine: DemoEngine::Mujoco,
+        };
+        let e = write_skill_demos(&a, &mut |_| {}).unwrap_err();
+        assert!(matches!(e, DemoSetError::NoMujoco) && e.is_setting(), "{e}");
+        assert!(!out.exists());
     }
 }

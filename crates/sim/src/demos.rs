@@ -75,7 +75,7 @@ use crate::hand_model::{HandController, HumanModel};
 use crate::human::{HumanHand, HumanSkill, HumanTiming};
 use crate::objects::ObjectKind;
 use crate::rng::Rng;
-use crate::scene::{GraspScene, open_hand};
+use crate::scene::{GraspScene, GraspTechnique, open_hand};
 use crate::world::{World, WorldConfig};
 
 /// Joints of the built-in hand (the columns of every recorded row).
@@ -181,6 +181,11 @@ pub struct SkillDemoConfig {
     pub human: HumanModel,
     /// The simulated world's settings (its rate is the recording rate).
     pub world: WorldConfig,
+    /// How the hand is placed on upright objects and what the thumb does
+    /// ([`GraspTechnique`]; with [`GraspTechnique::ThumbPost`] the thumb is held at
+    /// [`crate::scene::THUMB_POST`] on upright objects instead of retargeted).
+    #[serde(default)]
+    pub technique: GraspTechnique,
 }
 
 impl SkillDemoConfig {
@@ -198,6 +203,7 @@ impl SkillDemoConfig {
             squeeze: Squeeze::default(),
             human: HumanModel::default(),
             world: WorldConfig::default(),
+            technique: GraspTechnique::Wrap,
         }
     }
 
@@ -333,6 +339,42 @@ pub fn skill_demos(config: &SkillDemoConfig) -> Result<Vec<SkillDemo>> {
 /// Like [`skill_demo`], and also the world as the demo left it (the hand still closed on the
 /// object, commanded with the last command), e.g. to lift the object afterwards.
 pub fn skill_demo_with_world(config: &SkillDemoConfig, index: usize) -> Result<(SkillDemo, World)> {
+    skill_demo_on(config, index, |world| {
+        Ok::<_, std::convert::Infallible>(world)
+    })
+}
+
+/// The physics a demonstration is recorded on: the embedded [`World`], or another engine that
+/// mirrors its state into one after every control period ([`World::mirror`]), so the
+/// demonstrator reads the hand and sees finger contacts the same way on both.
+pub trait DemoPhysics {
+    /// What can go wrong stepping it.
+    type Error: std::fmt::Display;
+    /// The world the demonstrator reads (hand read-outs, finger forces, the object).
+    fn world_mut(&mut self) -> &mut World;
+    /// Commands pair 0's hand with `command` and advances one control period.
+    fn advance(&mut self, command: &[f64; HAND_DOF]) -> Result<(), Self::Error>;
+}
+
+impl DemoPhysics for World {
+    type Error = std::convert::Infallible;
+    fn world_mut(&mut self) -> &mut World {
+        self
+    }
+    fn advance(&mut self, command: &[f64; HAND_DOF]) -> Result<(), Self::Error> {
+        self.pair_mut(0).hand.command.copy_from_slice(command);
+        self.step();
+        Ok(())
+    }
+}
+
+/// Demo `index` of `config` recorded on the physics `physics` builds from the demo's world
+/// (the scene at its initial state); returns the demo and the physics as the demo left it.
+pub fn skill_demo_on<P: DemoPhysics, E: std::fmt::Display>(
+    config: &SkillDemoConfig,
+    index: usize,
+    physics: impl FnOnce(World) -> std::result::Result<P, E>,
+) -> Result<(SkillDemo, P)> {
     config.validate()?;
     let Some(object) = config.object(index) else {
         return Err(DemoError::Config("no objects".into()));
@@ -346,8 +388,17 @@ pub fn skill_demo_with_world(config: &SkillDemoConfig, index: usize) -> Result<(
     let human = HumanHand::new(human_size)
         .ok_or_else(|| setup(format!("hand size {human_size} out of range")))?;
     let timing = HumanTiming::sample(timing_seed);
-    let scene = GraspScene::new(object, scene_seed, config.jitter_m, config.size_variation);
-    let mut world = scene.world(config.world.clone(), world_seed);
+    let scene = GraspScene::with_technique(
+        object,
+        scene_seed,
+        config.jitter_m,
+        config.size_variation,
+        config.technique,
+    );
+    let thumb = config.technique.thumb(&scene.spec);
+    let mut physics = physics(scene.world(config.world.clone(), world_seed))
+        .map_err(|e| setup(format!("physics: {e}")))?;
+    let world = physics.world_mut();
 
     let mut rcfg = RetargetConfig::builtin_hand();
     rcfg.scaling_factor = NOMINAL_ALPHA / human_size;
@@ -403,14 +454,14 @@ pub fn skill_demo_with_world(config: &SkillDemoConfig, index: usize) -> Result<(
             message,
         };
         let t = step as f64 / rate;
-        world.read_hand(0, &mut q, &mut e);
+        physics.world_mut().read_hand(0, &mut q, &mut e);
         demo.time.push(t);
         demo.q.push(q);
         demo.effort.push(e);
 
         let mut touching = [false; 5];
         for (f, touch) in touching.iter_mut().enumerate() {
-            *touch = world.finger_force(0, f) > config.human.contact_threshold_n;
+            *touch = physics.world_mut().finger_force(0, f) > config.human.contact_threshold_n;
             if *touch && demo.contact_s[f].is_none() {
                 demo.contact_s[f] = Some(t);
                 demo.contact[f] = true;
@@ -433,16 +484,21 @@ pub fn skill_demo_with_world(config: &SkillDemoConfig, index: usize) -> Result<(
         for (j, c) in command.iter_mut().enumerate() {
             *c = solution[j].clamp(lower[j], upper[j]);
         }
+        if let Some(t) = thumb {
+            command[..4].copy_from_slice(&t);
+        }
         if let Some(j) = command.iter().position(|c| !c.is_finite()) {
             return Err(fail(format!(
                 "retargeted command of joint {j} is not finite"
             )));
         }
         last.copy_from_slice(&solution);
-        world.pair_mut(0).hand.command.copy_from_slice(&command);
         demo.commands.push(command);
-        world.step();
+        physics
+            .advance(&command)
+            .map_err(|e| fail(format!("physics: {e}")))?;
     }
+    let world = physics.world_mut();
     for (f, force) in demo.final_finger_force.iter_mut().enumerate() {
         *force = world.finger_force(0, f);
     }
@@ -468,5 +524,5 @@ pub fn skill_demo_with_world(config: &SkillDemoConfig, index: usize) -> Result<(
         }
         demo.duration_s -= t0;
     }
-    Ok((demo, world))
+    Ok((demo, physics))
 }

@@ -14,14 +14,17 @@ use nestdex_kinematics::robots;
 use nestdex_mujoco::devices::{CameraSpec, MjArm, MjCamera, MjHand, SharedMjWorld, share_observed};
 use nestdex_mujoco::engine::MjWorld;
 use nestdex_mujoco::scene::{
-    ArmDrive, HandDrive, JointDrive, ObjectBody, PairBody, Placement, SceneSpec, Solid, TargetDisc,
+    ArmDrive, Contacts, HandDrive, JointDrive, ObjectBody, PairBody, Placement, SceneSpec, Solid,
+    TargetDisc,
 };
 
 use crate::camera::CameraConfig;
+use crate::demos::{DemoError, DemoPhysics, HAND_DOF, SkillDemo, SkillDemoConfig, skill_demo_on};
 use crate::devices::SharedWorld;
 use crate::geometry::{Pose, Shape};
 use crate::platform::{SimPlatform, UnknownTask, run_diagnosis};
 use crate::reactive::{ReactiveClutch, ReactiveLeader};
+use crate::scene::GraspTechnique;
 use crate::tasks::TaskKind;
 use crate::world::{Mirrored, MirroredObject, MirroredPair, World, palm_mount};
 
@@ -116,8 +119,20 @@ pub fn scene_spec(world: &World) -> SceneSpec {
         timestep: 1.0 / (config.rate_hz * config.substeps as f64),
         table_half: [1.0, 1.0],
         table_rgb: [180, 150, 110],
+        contacts: CONTACTS,
     }
 }
+
+/// The friction model of the simulator's scenes on MuJoCo: elliptic cones with impratio 10
+/// (MuJoCo's defaults are pyramidal cones and 1), the one contact setting changed from MuJoCo's
+/// defaults. Measured (`tests/integration/mujoco.rs`, `docs/simulator.md`): a MuJoCo grasp
+/// demonstration replayed through the clutch on the bottle task holds the bottle 5.1 s at
+/// least 5 cm up in 3 of 3 episodes with these; with MuJoCo's defaults the same grasp lets it
+/// creep 5 mm through the fingers after 0.7–0.9 s up, failing all 3 on slip.
+pub const CONTACTS: Contacts = Contacts {
+    elliptic: true,
+    impratio: 10.0,
+};
 
 /// The wrist camera of `config` as a MuJoCo camera.
 pub fn camera_spec(config: &CameraConfig) -> CameraSpec {
@@ -129,8 +144,9 @@ pub fn camera_spec(config: &CameraConfig) -> CameraSpec {
     }
 }
 
-/// MuJoCo's state after a control period, as [`World::mirror`] takes it.
-pub fn mirrored(mj: &MjWorld) -> Mirrored {
+/// MuJoCo's state after a control period, as [`World::mirror`] takes it (`links`: the hand
+/// tree's link count).
+pub fn mirrored(mj: &MjWorld, links: usize) -> Mirrored {
     Mirrored {
         pairs: (0..mj.pair_count())
             .map(|k| {
@@ -156,6 +172,13 @@ pub fn mirrored(mj: &MjWorld) -> Mirrored {
                     hand: (0..mj.pair_count())
                         .map(|k| mj.hand_object_contacts(k, i))
                         .collect(),
+                    hand_links: (0..mj.pair_count())
+                        .map(|k| {
+                            let mut f = vec![0.0; links];
+                            mj.hand_link_forces(k, i, &mut f);
+                            f
+                        })
+                        .collect(),
                     table_force: mj.table_force(i),
                 }
             })
@@ -167,15 +190,31 @@ pub fn mirrored(mj: &MjWorld) -> Mirrored {
 pub struct MujocoPlatform {
     sim: SimPlatform,
     camera: CameraConfig,
+    contacts: Contacts,
 }
 
 impl MujocoPlatform {
-    /// `sim`'s task, scenes and operator on MuJoCo.
+    /// `sim`'s task, scenes and operator on MuJoCo, the operator grasping upright objects
+    /// with [`GraspTechnique::ThumbPost`] (the technique that lifts them on MuJoCo; see
+    /// [`crate::scene::GraspTechnique`]).
     pub fn new(sim: SimPlatform) -> Self {
+        Self::with_grasp(sim, GraspTechnique::ThumbPost)
+    }
+
+    /// [`MujocoPlatform::new`] with the operator grasping upright objects as `technique` does
+    /// (e.g. [`GraspTechnique::Wrap`] to measure the embedded simulator's grasp on MuJoCo).
+    pub fn with_grasp(sim: SimPlatform, technique: GraspTechnique) -> Self {
         MujocoPlatform {
-            sim,
+            sim: sim.with_grasp(technique),
             camera: CameraConfig::default(),
+            contacts: CONTACTS,
         }
+    }
+
+    /// Plays the scenes with the friction model `contacts` instead of [`CONTACTS`] (e.g.
+    /// [`Contacts::default`], MuJoCo's own defaults, to measure what they change).
+    pub fn with_contacts(self, contacts: Contacts) -> Self {
+        MujocoPlatform { contacts, ..self }
     }
 
     /// Task `task` with scenes drawn from `seed`.
@@ -208,21 +247,23 @@ impl MujocoPlatform {
 
     /// A MuJoCo model of `world`'s scene whose state is mirrored into `world` after every
     /// control period.
-    fn physics(world: &SharedWorld) -> Result<SharedMjWorld, nestdex_mujoco::Error> {
-        let (spec, substeps) = {
+    fn physics(&self, world: &SharedWorld) -> Result<SharedMjWorld, nestdex_mujoco::Error> {
+        let (mut spec, substeps) = {
             let w = world.lock().map_err(|_| {
                 nestdex_mujoco::Error::Scene("the simulator's world is poisoned".into())
             })?;
             (scene_spec(&w), w.config().substeps)
         };
+        spec.contacts = self.contacts;
         let (arm, hand) = (robots::arm(), robots::hand());
         let mj = MjWorld::new(&spec, &arm, &hand, &robots::hand_capsules(&hand), substeps)?;
         let mirror = world.clone();
+        let links = hand.link_count();
         Ok(share_observed(
             mj,
             Box::new(move |mj: &MjWorld| {
                 if let Ok(mut w) = mirror.lock() {
-                    w.mirror(&mirrored(mj));
+                    w.mirror(&mirrored(mj, links));
                 }
             }),
         ))
@@ -247,7 +288,7 @@ impl DeviceFactory for MujocoPlatform {
 
     fn operator_episode(&mut self, episode: u64) -> Result<OperatorPairs<Self>, Self::Error> {
         let (world, scripts) = self.sim.operator_scripts(episode);
-        let mj = Self::physics(&world)?;
+        let mj = self.physics(&world)?;
         let dof = robots::arm().dof();
         Ok(scripts
             .into_iter()
@@ -267,7 +308,7 @@ impl DeviceFactory for MujocoPlatform {
 
     fn robot_episode(&mut self, episode: u64) -> Result<RobotPairs<Self>, Self::Error> {
         let (world, pairs) = self.sim.robot_world(episode);
-        let mj = Self::physics(&world)?;
+        let mj = self.physics(&world)?;
         Ok((0..pairs).map(|k| self.robot(&mj, k)).collect())
     }
 
@@ -335,4 +376,92 @@ impl Tasks for MujocoTasks {
     fn selection_tasks(&self) -> Vec<String> {
         crate::platform::SimTasks.selection_tasks()
     }
+}
+
+/// A skill demonstration's physics on MuJoCo ([`DemoPhysics`]): the demonstration's scene (the
+/// hand at the grasp pose, the object free on the table) as a MuJoCo model, its state mirrored
+/// into the demonstration's world after every control period, so the demonstrator reads the
+/// hand and sees each finger's contact force from MuJoCo.
+pub struct MujocoDemo {
+    mj: MjWorld,
+    world: World,
+    links: usize,
+}
+
+impl MujocoDemo {
+    /// `world`'s scene on MuJoCo.
+    pub fn new(world: World) -> Result<Self, nestdex_mujoco::Error> {
+        let (arm, hand) = (robots::arm(), robots::hand());
+        let mj = MjWorld::new(
+            &scene_spec(&world),
+            &arm,
+            &hand,
+            &robots::hand_capsules(&hand),
+            world.config().substeps,
+        )?;
+        Ok(MujocoDemo {
+            mj,
+            world,
+            links: hand.link_count(),
+        })
+    }
+
+    /// The MuJoCo model and its state.
+    pub fn mujoco(&self) -> &MjWorld {
+        &self.mj
+    }
+
+    /// The MuJoCo model and its state, to go on after the demonstration (lift the arm).
+    pub fn mujoco_mut(&mut self) -> &mut MjWorld {
+        &mut self.mj
+    }
+
+    /// The simulator's world as last mirrored.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// One control period with the arm commanded to `arm_q` and the hand to `hand_q`, then
+    /// the mirror.
+    pub fn step_with(
+        &mut self,
+        arm_q: &[f64],
+        hand_q: &[f64],
+    ) -> Result<(), nestdex_mujoco::Error> {
+        self.mj.command_arm(0, arm_q)?;
+        self.mj.command_hand(0, hand_q)?;
+        self.mj.step()?;
+        self.world.mirror(&mirrored(&self.mj, self.links));
+        Ok(())
+    }
+}
+
+impl DemoPhysics for MujocoDemo {
+    type Error = nestdex_mujoco::Error;
+    fn world_mut(&mut self) -> &mut World {
+        &mut self.world
+    }
+    fn advance(&mut self, command: &[f64; HAND_DOF]) -> Result<(), Self::Error> {
+        self.mj.command_hand(0, command)?;
+        self.mj.step()?;
+        self.world.mirror(&mirrored(&self.mj, self.links));
+        Ok(())
+    }
+}
+
+/// Demo `index` of `config` recorded on MuJoCo physics ([`MujocoDemo`]), and the physics as
+/// the demo left it.
+pub fn mujoco_skill_demo(
+    config: &SkillDemoConfig,
+    index: usize,
+) -> Result<(SkillDemo, MujocoDemo), DemoError> {
+    skill_demo_on(config, index, MujocoDemo::new)
+}
+
+/// All `config.demos` demonstrations recorded on MuJoCo, in index order.
+pub fn mujoco_skill_demos(config: &SkillDemoConfig) -> Result<Vec<SkillDemo>, DemoError> {
+    config.validate()?;
+    (0..config.demos)
+        .map(|i| mujoco_skill_demo(config, i).map(|(d, _)| d))
+        .collect()
 }

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::geometry::Pose;
 use crate::ik::Ik;
 use crate::rng::Rng;
-use crate::scene::arm_for;
+use crate::scene::{GraspTechnique, arm_for};
 
 /// How the simulated operator moves.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -22,6 +22,10 @@ pub struct OperatorStyle {
     /// Probability that a clutch ramp partly reverses (back by 15–30 % of its travel) before
     /// going on.
     pub reversal_probability: f64,
+    /// How the operator places the hand on upright objects (and the thumb the episode starts
+    /// with): [`GraspTechnique::Wrap`] unless a platform asks for another.
+    #[serde(default)]
+    pub grasp: GraspTechnique,
 }
 
 impl Default for OperatorStyle {
@@ -31,6 +35,7 @@ impl Default for OperatorStyle {
             position_noise_m: 0.002,
             hesitation_probability: 0.3,
             reversal_probability: 0.2,
+            grasp: GraspTechnique::Wrap,
         }
     }
 }
@@ -43,6 +48,7 @@ impl OperatorStyle {
             position_noise_m: 0.0,
             hesitation_probability: 0.0,
             reversal_probability: 0.0,
+            grasp: GraspTechnique::Wrap,
         }
     }
 }

@@ -34,6 +34,7 @@ use crate::devices::{SharedWorld, SimArm, SimCamera, SimHand};
 use crate::hand_model::HumanModel;
 use crate::operator::{OperatorScript, OperatorStyle};
 use crate::reactive::{ReactiveClutch, ReactiveLeader, ReactiveScript, SharedScript};
+use crate::scene::GraspTechnique;
 use crate::scene::arm_base;
 use crate::tasks::OperatorPlan;
 use crate::tasks::{Diagnosis, Judge, ScenePerturbation, TaskInstance, TaskKind};
@@ -155,6 +156,18 @@ impl SimPlatform {
     pub fn with_scene_seeds(mut self, seeds: Vec<u64>) -> Self {
         self.scene_seeds = seeds;
         self
+    }
+
+    /// The operator places the hand on upright objects, and the episodes start with the thumb,
+    /// as `technique` does ([`GraspTechnique`]; the default is [`GraspTechnique::Wrap`]).
+    pub fn with_grasp(mut self, technique: GraspTechnique) -> Self {
+        self.style.grasp = technique;
+        self
+    }
+
+    /// How the operator places the hand on upright objects.
+    pub fn grasp(&self) -> GraspTechnique {
+        self.style.grasp
     }
 
     /// Perturbs every scene by `p` (objects moved and scaled after the operator planned for
@@ -322,6 +335,7 @@ pub fn run_diagnosis(d: &Diagnosis) -> RunDiagnosis {
             measure("first_hold_s", d.first_hold_s, 2),
             measure("max_lift_m", Some(d.max_lift_m), 4),
             measure("peak_force_n", Some(d.peak_force_n), 2),
+            measure("up_5cm_s", Some(d.up_5cm_s), 2),
         ],
     }
 }

@@ -276,7 +276,12 @@ impl ReactiveScript {
         let clutch = self.clutch.get(cycle).copied().unwrap_or(0.0);
         let lift = self.plan.picks[k].lift_segment;
         let mut segments = vec![Segment::new("release", None, 0.0, RELEASE_S)];
-        segments.extend(pick(spec, pose, self.plan.picks[k].lift_m));
+        segments.extend(pick(
+            spec,
+            pose,
+            self.plan.picks[k].lift_m,
+            self.style.grasp,
+        ));
         // Original segment j > lift is new segment j + offset.
         let offset = segments.len() - (lift + 1);
         segments.extend(self.plan.segments[lift + 1..].iter().cloned());

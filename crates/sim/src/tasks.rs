@@ -20,7 +20,7 @@ use crate::geometry::Pose;
 use crate::objects::{ObjectKind, ObjectSpec};
 use crate::operator::{OperatorScript, OperatorStyle, Segment, script};
 use crate::rng::Rng;
-use crate::scene::{ARM_SEED, arm_base, arm_for, grasp_pose, open_hand, palm_ik};
+use crate::scene::{ARM_SEED, GraspTechnique, arm_base, arm_for, grasp_pose_with, palm_ik};
 use crate::world::{PairInit, Target, World, WorldConfig};
 
 /// The tasks.
@@ -159,10 +159,16 @@ fn object_at(kind: ObjectKind, rng: &mut Rng, x: f64, y: f64, jitter: f64) -> (O
     (spec, pose)
 }
 
-/// Segments that pick `spec` at `pose`: approach, reach, close, settle, lift.
-pub(crate) fn pick(spec: &ObjectSpec, pose: &Pose, lift: f64) -> Vec<Segment> {
-    let reach = grasp_pose(spec, pose, 0.0);
-    let approach = grasp_pose(spec, pose, 0.06);
+/// Segments that pick `spec` at `pose` (the hand placed as `technique` places it): approach,
+/// reach, close, settle, lift.
+pub(crate) fn pick(
+    spec: &ObjectSpec,
+    pose: &Pose,
+    lift: f64,
+    technique: GraspTechnique,
+) -> Vec<Segment> {
+    let reach = grasp_pose_with(spec, pose, 0.0, technique);
+    let approach = grasp_pose_with(spec, pose, 0.06, technique);
     let mut up = reach;
     up.pos.z += lift;
     vec![
@@ -178,8 +184,14 @@ pub(crate) fn pick(spec: &ObjectSpec, pose: &Pose, lift: f64) -> Vec<Segment> {
 
 /// Segments that carry what the hand holds from above `from` to above `to`, lower it, open the
 /// hand and retreat.
-fn place(spec: &ObjectSpec, from: &Pose, to: [f64; 2], lift: f64) -> Vec<Segment> {
-    let mut over = grasp_pose(spec, from, 0.0);
+fn place(
+    spec: &ObjectSpec,
+    from: &Pose,
+    to: [f64; 2],
+    lift: f64,
+    technique: GraspTechnique,
+) -> Vec<Segment> {
+    let mut over = grasp_pose_with(spec, from, 0.0, technique);
     over.pos.x += to[0] - from.pos.x;
     over.pos.y += to[1] - from.pos.y;
     over.pos.z += lift;
@@ -254,6 +266,7 @@ impl TaskInstance {
     ) -> Self {
         let mut rng = Rng::stream(seed, 0x7A5C);
         let jitter = 0.015;
+        let g = style.grasp;
         let mut objects = Vec::new();
         let mut targets = Vec::new();
         let mut stages = Vec::new();
@@ -276,7 +289,7 @@ impl TaskInstance {
         match kind {
             TaskKind::BottleGrasp => {
                 let (spec, pose) = object_at(ObjectKind::Bottle, &mut rng, 0.40, 0.0, jitter);
-                pick_into(&mut plans[0], 0, 0, 0, pick(&spec, &pose, 0.10));
+                pick_into(&mut plans[0], 0, 0, 0, pick(&spec, &pose, 0.10, g));
                 plans[0].push(Segment::new("hold", None, 1.0, 7.0));
                 objects.push(perturb.place(spec, pose));
                 stages.push(Stage {
@@ -289,8 +302,8 @@ impl TaskInstance {
             TaskKind::PickPlace => {
                 let (spec, pose) = object_at(ObjectKind::Radish, &mut rng, 0.43, -0.10, jitter);
                 let target = [0.42, 0.12];
-                pick_into(&mut plans[0], 0, 0, 0, pick(&spec, &pose, 0.10));
-                plans[0].extend(place(&spec, &pose, target, 0.10));
+                pick_into(&mut plans[0], 0, 0, 0, pick(&spec, &pose, 0.10, g));
+                plans[0].extend(place(&spec, &pose, target, 0.10, g));
                 objects.push(perturb.place(spec, pose));
                 targets.push(Target {
                     centre: target,
@@ -309,10 +322,10 @@ impl TaskInstance {
                 let (scallion, sp) = object_at(ObjectKind::Scallion, &mut rng, 0.47, 0.02, jitter);
                 let (ta, tb) = ([0.34, 0.16], [0.48, 0.20]);
                 let mut p = Vec::new();
-                pick_into(&mut p, 0, 0, 0, pick(&radish, &rp, 0.10));
-                p.extend(place(&radish, &rp, ta, 0.10));
-                pick_into(&mut p, 0, 1, 1, pick(&scallion, &sp, 0.10));
-                p.extend(place(&scallion, &sp, tb, 0.10));
+                pick_into(&mut p, 0, 0, 0, pick(&radish, &rp, 0.10, g));
+                p.extend(place(&radish, &rp, ta, 0.10, g));
+                pick_into(&mut p, 0, 1, 1, pick(&scallion, &sp, 0.10, g));
+                p.extend(place(&scallion, &sp, tb, 0.10, g));
                 objects.push(perturb.place(radish, rp));
                 objects.push(perturb.place(scallion, sp));
                 let mut placed = vec![(ta, green), (tb, yellow)];
@@ -322,8 +335,8 @@ impl TaskInstance {
                     let (second, rp2) =
                         object_at(ObjectKind::Radish, &mut rng, 0.50, -0.22, jitter);
                     let tc = [0.42, 0.06];
-                    pick_into(&mut p, 0, 2, 2, pick(&second, &rp2, 0.10));
-                    p.extend(place(&second, &rp2, tc, 0.10));
+                    pick_into(&mut p, 0, 2, 2, pick(&second, &rp2, 0.10, g));
+                    p.extend(place(&second, &rp2, tc, 0.10, g));
                     objects.push(perturb.place(second, rp2));
                     placed.push((tc, [90, 140, 230]));
                 }
@@ -346,7 +359,7 @@ impl TaskInstance {
                 for (k, plan) in plans.iter_mut().enumerate() {
                     let y = arm_base(k).pos.y;
                     let (spec, pose) = object_at(ObjectKind::Bottle, &mut rng, 0.40, y, jitter);
-                    pick_into(plan, k, k, 0, pick(&spec, &pose, 0.10));
+                    pick_into(plan, k, k, 0, pick(&spec, &pose, 0.10, g));
                     plan.push(Segment::new("hold", None, 1.0, 4.5));
                     objects.push(perturb.place(spec, pose));
                     stages.push(Stage {
@@ -358,6 +371,8 @@ impl TaskInstance {
                 }
             }
         }
+        let plans_objects: Vec<Option<usize>> =
+            picks.iter().map(|p| p.first().map(|p| p.object)).collect();
         let mut ik = palm_ik();
         let mut pairs = Vec::new();
         let mut scripts = Vec::new();
@@ -374,10 +389,16 @@ impl TaskInstance {
                 &mut srng,
                 config.rate_hz,
             ));
+            // The hand starts open as the technique holds it for the pair's first object.
+            let first = plans_objects[k].map(|o| objects[o].0);
+            let hand_q = match first {
+                Some(spec) => g.open_hand(&spec),
+                None => crate::scene::open_hand(),
+            };
             pairs.push(PairInit {
                 base,
                 arm_q: start,
-                hand_q: open_hand(),
+                hand_q,
             });
         }
         let world = World::new(config, pairs, objects, targets, seed);
@@ -404,6 +425,8 @@ pub struct Judge {
     /// Per stage: the step its object was first held off the table.
     closure_step: Vec<Option<u64>>,
     together_since: Option<u64>,
+    /// Steps the first stage's object was held at least 5 cm above its resting height.
+    up_5cm_steps: u64,
 }
 
 impl Judge {
@@ -414,6 +437,7 @@ impl Judge {
             stages: instance.stages.clone(),
             closure_step: vec![None; instance.stages.len()],
             together_since: None,
+            up_5cm_steps: 0,
         }
     }
 
@@ -426,6 +450,10 @@ impl Judge {
             if objects[s.object].is_held() && self.closure_step[k].is_none() {
                 self.closure_step[k] = Some(step);
             }
+        }
+        if let Some(s) = self.stages.first() {
+            let o = &objects[s.object];
+            self.up_5cm_steps += u64::from(o.is_held() && o.lift() >= 0.05);
         }
         if self.stages.iter().any(|s| objects[s.object].crushed) {
             return Some(false);
@@ -492,6 +520,10 @@ pub struct Diagnosis {
     pub max_lift_m: f64,
     /// Largest contact normal force on the first stage's object (N).
     pub peak_force_n: f64,
+    /// Seconds the first stage's object was held at least 5 cm above its resting height (the
+    /// steps the judge saw, until it decided).
+    #[serde(default)]
+    pub up_5cm_s: f64,
 }
 
 /// The ways a simulated task fails, checked in this order.
@@ -612,6 +644,7 @@ impl Judge {
             first_hold_s,
             max_lift_m: first.map_or(0.0, |o| o.max_lift),
             peak_force_n: first.map_or(0.0, |o| o.peak_force),
+            up_5cm_s: self.up_5cm_steps as f64 / rate,
         }
     }
 }

@@ -249,6 +249,9 @@ pub struct MirroredObject {
     pub pose: Pose,
     /// Per pair: contacts with its hand and their summed normal force (N).
     pub hand: Vec<(usize, f64)>,
+    /// Per pair: the normal force (N) on each link of its hand, by the hand tree's link
+    /// index (empty: not measured; [`World::finger_force`] then reads 0).
+    pub hand_links: Vec<Vec<f64>>,
     /// The table's normal force (N).
     pub table_force: f64,
 }
@@ -733,6 +736,19 @@ impl World {
             p.hand.servo_torque.clone_from(&o.hand_torque);
             p.hand_commanded = false;
             Self::update_kinematics(&self.arm_tree, &self.hand_tree, self.flange, p);
+        }
+        let n_caps = self.capsules.len();
+        for o in &observed.objects {
+            for (k, links) in o.hand_links.iter().enumerate() {
+                for (l, &f) in links.iter().enumerate() {
+                    // A link's force goes to its first capsule (finger forces sum them).
+                    if f != 0.0
+                        && let Some(ci) = self.capsules.iter().position(|c| c.link == Some(l))
+                    {
+                        self.capsule_force[k * n_caps + ci] += f;
+                    }
+                }
+            }
         }
         for (obj, o) in self.objects.iter_mut().zip(&observed.objects) {
             obj.vel = (o.pose.pos - obj.pose.pos) / period;

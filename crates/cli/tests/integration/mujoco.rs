@@ -32,18 +32,28 @@ fn skill_demos_to_a_copilot_collection_on_mujoco() {
     let _ = std::fs::remove_dir_all(&root);
     std::fs::create_dir_all(&root).unwrap();
     let p = |name: &str| root.join(name).to_str().unwrap().to_string();
+    // Grasp demonstrations recorded on MuJoCo (the thumb-post technique, on the bottle), the
+    // quick pipeline's sizes: 10 demos, a tiny inner policy trained 400 steps at h = H = 10.
     let (code, _, err) = nestdex(&[
         "skill-demos",
         "--skill",
         "grasp",
+        "--platform",
+        "mujoco",
+        "--objects",
+        "bottle",
         "--demos",
-        "6",
+        "10",
         "--out",
         &p("demos"),
         "--quiet",
         "--json",
     ]);
     assert_eq!(code, 0, "{err}");
+    let demos = Dataset::open(root.join("demos")).unwrap();
+    let generator = &demos.description().meta["generator"];
+    assert_eq!(generator["simulator"], "mujoco");
+    assert_eq!(generator["technique"], "thumb_post");
     let (code, _, err) = nestdex(&[
         "train-inner",
         "--dataset",
@@ -55,7 +65,7 @@ fn skill_demos_to_a_copilot_collection_on_mujoco() {
         "--preset",
         "tiny",
         "--steps",
-        "200",
+        "400",
         "--history",
         "10",
         "--horizon",
@@ -76,7 +86,7 @@ fn skill_demos_to_a_copilot_collection_on_mujoco() {
         "--task",
         "bottle-grasp",
         "--episodes",
-        "2",
+        "4",
         "--skills",
         &p("skills.json"),
         "--out",
@@ -87,7 +97,7 @@ fn skill_demos_to_a_copilot_collection_on_mujoco() {
     assert_eq!(code, 0, "{err}");
     assert_eq!(v["summary"]["faults"], 0, "{v}");
     let ds = Dataset::open(root.join("task")).unwrap();
-    assert_eq!(ds.len(), 2);
+    assert_eq!(ds.len(), 4);
     assert_eq!(ds.description().name, "mujoco-bottle-grasp");
     let eps = ds.load_all().unwrap();
     for ep in &eps {
@@ -100,4 +110,14 @@ fn skill_demos_to_a_copilot_collection_on_mujoco() {
         assert!(e.iter().any(|v| v.abs() > 0.01));
     }
     eprintln!("MuJoCo collection: {}", v["summary"]);
+    // The grasps succeed on MuJoCo physics: the bottle at least 5 cm above where it stood
+    // for at least 1 s (measured in MuJoCo's state, the episode's `up_5cm_s`) in at least two
+    // of the four attempts, and the task's own judge (held 5.5 s, no slip) agrees.
+    let up: Vec<f64> = eps
+        .iter()
+        .map(|ep| ep.metadata["up_5cm_s"].parse().unwrap())
+        .collect();
+    eprintln!("seconds ≥ 5 cm up per attempt: {up:?}");
+    assert!(up.iter().filter(|s| **s >= 1.0).count() >= 2, "{up:?}");
+    assert!(v["summary"]["successes"].as_u64().unwrap() >= 2, "{v}");
 }

@@ -295,3 +295,38 @@ fn the_devices_refuse_what_the_simulators_devices_refuse_and_change_nothing() {
         Err(nestdex_mujoco::Error::Command(_))
     ));
 }
+
+#[test]
+fn the_link_forces_sum_to_the_hands_contact_force_and_reach_the_mirrored_fingers() {
+    use nestdex_sim::mujoco::MujocoDemo;
+    use nestdex_sim::scene::GraspTechnique;
+    let scene =
+        GraspScene::with_technique(ObjectKind::Bottle, 3, 0.0, 0.0, GraspTechnique::ThumbPost);
+    let world = scene.world(WorldConfig::default(), 3);
+    let mut mj = MujocoDemo::new(world).unwrap();
+    let arm = mj.world().pairs()[0].arm_q.clone();
+    let mut hand = GraspTechnique::ThumbPost.open_hand(&scene.spec);
+    let links = robots::hand().link_count();
+    let mut touched = 0;
+    for step in 0..80 {
+        let f = (step as f64 / 60.0).min(1.0);
+        for j in 4..20 {
+            hand[j] = closing_command(0.6)[j] * f;
+        }
+        mj.step_with(&arm, &hand).unwrap();
+        let mut per_link = vec![0.0; links];
+        mj.mujoco().hand_link_forces(0, 0, &mut per_link);
+        let (_, total) = mj.mujoco().hand_object_contacts(0, 0);
+        assert!((per_link.iter().sum::<f64>() - total).abs() < 1e-9 * total.max(1.0));
+        let fingers: f64 = (0..5).map(|f| mj.world().finger_force(0, f)).sum();
+        assert!(
+            (fingers - total).abs() < 1e-9 * total.max(1.0),
+            "{fingers} vs {total}"
+        );
+        touched += usize::from(total > 0.5);
+    }
+    assert!(
+        touched > 10,
+        "the closing fingers pressed on the bottle ({touched} steps)"
+    );
+}

@@ -274,3 +274,39 @@ fn letting_go_high_is_a_drop_and_letting_go_just_above_the_table_is_a_placement(
     let (placed_dropped, at) = let_go(0.075);
     assert!(!placed_dropped && at < 0.01, "{at}");
 }
+
+#[test]
+fn a_mirrored_link_force_is_the_fingers_contact_force() {
+    use nestdex_sim::world::{Mirrored, MirroredObject, MirroredPair};
+    let scene =
+        nestdex_sim::scene::GraspScene::new(nestdex_sim::objects::ObjectKind::Bottle, 2, 0.0, 0.0);
+    let mut world = scene.world(nestdex_sim::world::WorldConfig::default(), 2);
+    let names = world.hand_tree().link_names().to_vec();
+    let link = |n: &str| names.iter().position(|l| l == n).unwrap();
+    let mut links = vec![0.0; names.len()];
+    links[link("index_link3")] = 2.5;
+    links[link("index_link4")] = 0.5;
+    links[link("thumb_link4")] = 4.0;
+    let p = &world.pairs()[0];
+    let observed = Mirrored {
+        pairs: vec![MirroredPair {
+            arm_q: p.arm_q.clone(),
+            hand_motor: p.hand.motor.clone(),
+            hand_link: p.hand.link.clone(),
+            hand_torque: p.hand.servo_torque.clone(),
+        }],
+        objects: vec![MirroredObject {
+            pose: world.objects()[0].pose,
+            hand: vec![(3, 7.0)],
+            hand_links: vec![links],
+            table_force: 4.4,
+        }],
+    };
+    world.mirror(&observed);
+    // Thumb, index, middle, ring, little.
+    let f: Vec<f64> = (0..5).map(|f| world.finger_force(0, f)).collect();
+    assert_eq!(f, [4.0, 3.0, 0.0, 0.0, 0.0]);
+    // A second period replaces, not adds.
+    world.mirror(&observed);
+    assert_eq!(world.finger_force(0, 1), 3.0);
+}

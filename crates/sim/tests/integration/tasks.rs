@@ -84,6 +84,10 @@ fn the_bottle_grasp_succeeds_with_a_firm_hand_and_fails_with_a_weak_one() {
         "{held} s, step {step}"
     );
     assert!(d.max_lift_m >= 0.03 && d.peak_force_n > 0.0, "{d:?}");
+    // The 10 cm lift takes 1 s of the 5.5 s hold: at least 5 cm up for most of the hold, never
+    // longer than the hold itself.
+    assert!(d.max_lift_m >= 0.05, "{d:?}");
+    assert!(d.up_5cm_s > 4.0 && d.up_5cm_s <= 5.5, "{d:?}");
     let (weak, _, d) = run(TaskKind::BottleGrasp, 1, &[0.15]);
     assert_ne!(weak, Some(true));
     // A weak hand touches the bottle but cannot carry its weight.
@@ -92,7 +96,7 @@ fn the_bottle_grasp_succeeds_with_a_firm_hand_and_fails_with_a_weak_one() {
     let (open, _, d) = run(TaskKind::BottleGrasp, 1, &[0.0]);
     assert_ne!(open, Some(true));
     assert_eq!(d.failure, Some(FailureMode::NeverHeld), "{d:?}");
-    assert_eq!((d.first_hold_s, d.max_lift_m), (None, 0.0));
+    assert_eq!((d.first_hold_s, d.max_lift_m, d.up_5cm_s), (None, 0.0, 0.0));
 }
 
 #[test]
