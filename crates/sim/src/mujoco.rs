@@ -4,7 +4,8 @@
 //! `nestdex-mujoco`'s devices over a MuJoCo model of that scene ([`scene_spec`]). After every
 //! control period MuJoCo's state is mirrored into the simulator's world ([`World::mirror`]), so
 //! the task's own success check and the scripted operator's looks (did the object come up?) read
-//! MuJoCo's physics. The direct-retargeting baseline (`operator_hands`) is not offered here yet.
+//! MuJoCo's physics; the direct-retargeting baseline's operator sees MuJoCo's contacts the same
+//! way.
 
 use nestdex_copilot::collect::Diagnosis as RunDiagnosis;
 use nestdex_copilot::{OperatorIntent, Platform, TaskJudge, Tasks};
@@ -19,6 +20,7 @@ use nestdex_mujoco::scene::{
 };
 
 use crate::camera::CameraConfig;
+use crate::demo_set::DemoEngine;
 use crate::demos::{DemoError, DemoPhysics, HAND_DOF, SkillDemo, SkillDemoConfig, skill_demo_on};
 use crate::devices::SharedWorld;
 use crate::geometry::{Pose, Shape};
@@ -26,6 +28,7 @@ use crate::platform::{SimPlatform, UnknownTask, run_diagnosis};
 use crate::reactive::{ReactiveClutch, ReactiveLeader};
 use crate::scene::GraspTechnique;
 use crate::tasks::TaskKind;
+use crate::teleop::RetargetedOperators;
 use crate::world::{Mirrored, MirroredObject, MirroredPair, World, palm_mount};
 
 fn placement(p: &Pose) -> Placement {
@@ -357,6 +360,22 @@ impl Platform for MujocoPlatform {
 
     fn operator_intent(&self) -> Option<std::sync::Arc<dyn OperatorIntent>> {
         self.sim.operator_intent()
+    }
+
+    /// The direct-retargeting baseline's operator ([`RetargetedOperators`]) seeing MuJoCo's
+    /// contacts through the mirrored world, grasping as the MuJoCo demonstrator does: the
+    /// thumb post on upright objects and the MuJoCo squeeze ([`DemoEngine::Mujoco`]), so the
+    /// baseline and the copilot's demonstrations use the same technique.
+    fn operator_hands(
+        &self,
+        model: &nestdex_copilot::OperatorModel,
+    ) -> Option<Box<dyn nestdex_copilot::OperatorHands>> {
+        Some(Box::new(RetargetedOperators {
+            model: crate::platform::human_model(model),
+            world: self.sim.current_world(),
+            technique: self.sim.grasp(),
+            squeeze: DemoEngine::Mujoco.squeeze(),
+        }))
     }
 }
 

@@ -170,6 +170,11 @@ impl SimPlatform {
         self.style.grasp
     }
 
+    /// The world of the episode drawn last (what the retargeted operators look at).
+    pub(crate) fn current_world(&self) -> CurrentWorld {
+        self.current.clone()
+    }
+
     /// Perturbs every scene by `p` (objects moved and scaled after the operator planned for
     /// them; see [`ScenePerturbation`]).
     pub fn with_perturbation(mut self, p: ScenePerturbation) -> Self {
@@ -409,6 +414,8 @@ impl Platform for SimPlatform {
         Some(Box::new(RetargetedOperators {
             model: human_model(model),
             world: self.current.clone(),
+            technique: GraspTechnique::Wrap,
+            squeeze: crate::demos::Squeeze::default(),
         }))
     }
 }

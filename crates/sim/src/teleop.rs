@@ -47,7 +47,7 @@ use crate::devices::SharedWorld;
 use crate::hand_model::{HandController, HumanModel};
 use crate::human::{HumanHand, HumanSkill, Tremor};
 use crate::rng::Rng;
-use crate::scene::open_hand;
+use crate::scene::{GraspTechnique, open_hand};
 
 /// The retargeting scaling factor α of a size-1 operator.
 const NOMINAL_ALPHA: f64 = 1.05;
@@ -120,6 +120,7 @@ pub struct RetargetedOperator {
     tremor: Tremor,
     contacts: Option<ContactView>,
     squeeze: Squeeze,
+    technique: GraspTechnique,
     cycle: usize,
     solver: VectorRetargeter,
     ws: Workspace,
@@ -182,6 +183,7 @@ impl RetargetedOperator {
             tremor: Tremor::sample(&mut Rng::stream(seed, 0x7E1E)),
             contacts: None,
             squeeze,
+            technique: GraspTechnique::Wrap,
             cycle: 0,
             solver,
             ws,
@@ -196,6 +198,16 @@ impl RetargetedOperator {
     /// The operator sees the robot hand's contacts through `view`.
     pub fn with_contacts(mut self, view: ContactView) -> Self {
         self.contacts = Some(view);
+        self
+    }
+
+    /// The operator squeezes by `squeeze` and grasps as `technique` does: with
+    /// [`GraspTechnique::ThumbPost`] the thumb is held at the post while the object nearest the
+    /// palm stands upright (the fingers stay retargeted), as the MuJoCo platform's
+    /// demonstrator does.
+    pub fn with_technique(mut self, technique: GraspTechnique, squeeze: Squeeze) -> Self {
+        self.technique = technique;
+        self.squeeze = squeeze;
         self
     }
 
@@ -255,6 +267,9 @@ impl ChunkPolicy for RetargetedOperator {
             *v = v.clamp(self.lower[j], self.upper[j]);
         }
         self.last.copy_from_slice(&self.solution);
+        if let Some(t) = nearest.and_then(|k| self.technique.thumb(&k.spec())) {
+            self.solution[..4].copy_from_slice(&t);
+        }
         for r in 0..self.horizon {
             out.row_mut(r).copy_from_slice(&self.solution);
         }
@@ -417,6 +432,10 @@ pub struct RetargetedOperators {
     pub model: HumanModel,
     /// The episode's world (set by the platform when it draws the episode).
     pub world: CurrentWorld,
+    /// How the operator grasps upright objects ([`RetargetedOperator::with_technique`]).
+    pub technique: GraspTechnique,
+    /// The operator's squeeze margins.
+    pub squeeze: Squeeze,
 }
 
 impl nestdex_copilot::OperatorHands for RetargetedOperators {
@@ -445,7 +464,8 @@ impl nestdex_copilot::OperatorHands for RetargetedOperators {
             self.world.clone(),
             slot.pair,
             self.model.contact_threshold_n,
-        ));
+        ))
+        .with_technique(self.technique, self.squeeze);
         Ok(Box::new(op))
     }
 }
