@@ -157,7 +157,7 @@ pub fn collect_cmd(a: CollectArgs) -> CliResult<Output> {
 }
 
 #[cfg(not(feature = "mujoco"))]
-const NO_MUJOCO: &str = "--platform mujoco: this nestdex was built without MuJoCo (cargo build --features mujoco; docs/simulator.md)";
+pub(crate) const NO_MUJOCO: &str = "--platform mujoco: this nestdex was built without MuJoCo (cargo build --features mujoco; docs/simulator.md)";
 
 /// Runs `job` on the platform `common` names (its scenes `scene_seeds` when given), behind
 /// the fault injector when `inject` asks for faults.

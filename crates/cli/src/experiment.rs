@@ -102,21 +102,35 @@ pub struct Q4Args {
     t_max: Option<usize>,
 }
 
-/// Runs `nestdex experiment …`.
+/// Runs `nestdex experiment …` on the platform the run directory's plan names.
 pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
+    use ExperimentCommand as E;
+    let dir = match &cmd {
+        E::Q1(a) | E::Q1Sweep(a) | E::Q2q3(a) | E::Q5(a) | E::Report(a) => &a.run,
+        E::Q4(a) => &a.run.run,
+        E::Q4Perturbation(a) => &a.run.run,
+        E::Q6(a) => &a.run.run,
+        E::AutonomyDiagnostics(a) => &a.run.run,
+    };
+    match (Layout { root: dir.clone() }).platform()?.as_str() {
+        #[cfg(feature = "mujoco")]
+        "mujoco" => run_on(cmd, &nestdex_sim::mujoco::MujocoTasks),
+        #[cfg(not(feature = "mujoco"))]
+        "mujoco" => crate::usage(crate::collect::NO_MUJOCO),
+        _ => run_on(cmd, &SimTasks),
+    }
+}
+
+fn run_on<T: nestdex_copilot::Tasks>(cmd: ExperimentCommand, tasks: &T) -> CliResult<Output> {
     let stop = || Some(nestdex_paper::interrupt::stop_flag());
     Ok(match cmd {
         ExperimentCommand::Q1(a) => {
             let layout = Layout { root: a.run };
-            Output::of(&experiment::q1(&layout, &layout.read_plan()?, &SimTasks)?)
+            Output::of(&experiment::q1(&layout, &layout.read_plan()?, tasks)?)
         }
         ExperimentCommand::Q1Sweep(a) => {
             let layout = Layout { root: a.run };
-            Output::of(&experiment::q1_sweep(
-                &layout,
-                &layout.read_plan()?,
-                &SimTasks,
-            )?)
+            Output::of(&experiment::q1_sweep(&layout, &layout.read_plan()?, tasks)?)
         }
         ExperimentCommand::Q2q3(a) => {
             let layout = Layout { root: a.run };
@@ -131,7 +145,7 @@ pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
                 quiet: a.run.quiet,
                 stop: stop(),
             },
-            &SimTasks,
+            tasks,
         )?),
         ExperimentCommand::Q4Perturbation(a) => Output::of(&experiment::q4_perturbations(
             &Layout { root: a.run.run },
@@ -158,7 +172,7 @@ pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
             &Layout { root: a.run.run },
             a.run.quiet,
             stop(),
-            &SimTasks,
+            tasks,
             a.vlm.vlm_url.is_some().then(|| a.vlm.config()).as_ref(),
         )?),
         ExperimentCommand::AutonomyDiagnostics(a) => Output::of(&experiment::autonomy_diagnostics(
@@ -169,10 +183,10 @@ pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
                 oracle: !a.no_oracle,
             },
             &mut InProcess,
-            &SimTasks,
+            tasks,
         )?),
         ExperimentCommand::Report(a) => {
-            Output::of(&experiment::report(&Layout { root: a.run }, &SimTasks)?)
+            Output::of(&experiment::report(&Layout { root: a.run }, tasks)?)
         }
     })
 }

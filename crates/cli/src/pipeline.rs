@@ -8,6 +8,7 @@ use nestdex_paper::pipeline::{self, PipelineSpec};
 use nestdex_paper::seeds;
 use nestdex_sim::platform::SimTasks;
 
+use crate::choices::{PlatformChoice, name};
 use crate::{CliResult, InProcess, Output};
 
 /// Arguments of `nestdex pipeline`.
@@ -37,6 +38,9 @@ pub struct PipelineArgs {
     /// Run the plan for seeds --seed, --seed + 1, … in OUT/seed-S/; medians in OUT/seeds.md.
     #[arg(long, default_value_t = 1)]
     seeds: usize,
+    /// Platform: `sim` or `mujoco` (a build with --features mujoco).
+    #[arg(long, value_enum, default_value = "sim")]
+    platform: PlatformChoice,
 }
 
 /// Runs `nestdex pipeline`.
@@ -50,10 +54,21 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
         fresh: a.fresh,
         quiet: a.quiet,
         stop: Some(nestdex_paper::interrupt::stop_flag()),
+        platform: name(&a.platform),
     };
-    Ok(if a.seeds == 1 {
-        Output::of(&pipeline::run(&spec, &SimTasks, &mut InProcess)?)
+    match a.platform {
+        #[cfg(feature = "mujoco")]
+        PlatformChoice::Mujoco => on(&spec, a.seeds, &nestdex_sim::mujoco::MujocoTasks),
+        #[cfg(not(feature = "mujoco"))]
+        PlatformChoice::Mujoco => crate::usage(crate::collect::NO_MUJOCO),
+        _ => on(&spec, a.seeds, &SimTasks),
+    }
+}
+
+fn on<T: nestdex_copilot::Tasks>(spec: &PipelineSpec, n: usize, tasks: &T) -> CliResult<Output> {
+    Ok(if n == 1 {
+        Output::of(&pipeline::run(spec, tasks, &mut InProcess)?)
     } else {
-        Output::of(&seeds::run(&spec, a.seeds, &SimTasks, &mut InProcess)?)
+        Output::of(&seeds::run(spec, n, tasks, &mut InProcess)?)
     })
 }

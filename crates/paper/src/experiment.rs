@@ -147,6 +147,7 @@ fn task_skills<T: Tasks>(tasks: &T, task: &str, seed: u64) -> Result<Vec<String>
 }
 
 const SIM_NOTE: &str = "These numbers come from the embedded simulator (`nestdex-sim`), not from the paper's hardware; compare their shape, not their values.";
+const MUJOCO_NOTE: &str = "These numbers come from the simulator's tasks on MuJoCo physics (`nestdex-mujoco`, the thumb-post grasp: docs/simulator.md), not from the paper's hardware; compare their shape, not their values.";
 
 // ---------------------------------------------------------------------------------------------
 // Q1: collection.
@@ -1161,6 +1162,11 @@ pub fn q4_perturbations<P: Platform>(
     if a.trials == 0 {
         return usage("--trials must be at least 1");
     }
+    if layout.platform()? == "mujoco" {
+        return usage(
+            "q4-perturbation on a MuJoCo run: its perturbed scenes are the embedded simulator's (not offered on MuJoCo yet)",
+        );
+    }
     let t0 = std::time::Instant::now();
     let plan = layout.read_plan()?;
     let (manifest, grasp) = grasp_skill(layout, "the perturbation sweep")?;
@@ -1854,6 +1860,11 @@ pub struct ObjectSpread {
 /// Q5: one grasp policy on the four objects: distances between final commanded postures.
 pub fn q5<B: GraspBench>(layout: &Layout, bench: &mut B) -> Result<Section<Q5>> {
     let plan = layout.read_plan()?;
+    if plan.on_mujoco() {
+        return usage(
+            "q5 on a MuJoCo run: the grasp bench is the embedded hand's (not offered on MuJoCo yet)",
+        );
+    }
     let dir = layout.experiment("q5");
     let (manifest, grasp) = grasp_skill(layout, "Q5")?;
     let load = || load_inner(&manifest, grasp);
@@ -3228,11 +3239,16 @@ fn read_section(layout: &Layout, name: &str) -> Result<Option<(Value, String)>> 
 pub fn report<T: Tasks>(layout: &Layout, tasks: &T) -> Result<Reported> {
     let plan = layout.read_plan()?;
     let mut md = format!(
-        "# NestDex pipeline report\n\nRun `{}` ({} mode, seed {}; tasks: {}). {SIM_NOTE}\n\n",
+        "# NestDex pipeline report\n\nRun `{}` ({} mode, seed {}; tasks: {}). {}\n\n",
         layout.root.display(),
         plan.mode,
         plan.seed,
-        plan.tasks.join(", ")
+        plan.tasks.join(", "),
+        if plan.on_mujoco() {
+            MUJOCO_NOTE
+        } else {
+            SIM_NOTE
+        }
     );
     let mut results = serde_json::Map::new();
     results.insert(
@@ -3324,6 +3340,7 @@ pub fn report<T: Tasks>(layout: &Layout, tasks: &T) -> Result<Reported> {
             }
             None if name == "q1-sweep" => md.push_str("## Q1 over the simulated person\n\nNot run: the plan has no sweep (`nestdex experiment q1-sweep --run DIR` after its stages).\n\n"),
             None if name == "q6" => md.push_str("## Q6: skill selection\n\nNot run: the plan has no Q6 tasks (`nestdex experiment q6 --run DIR` after its stages).\n\n"),
+            None if name == "q5" && plan.on_mujoco() => md.push_str("## Q5: one grasp policy on four objects\n\nNot run on MuJoCo: Q5's grasp bench is the embedded hand's (`nestdex_sim::bench::SimGraspBench`).\n\n"),
             None if name == "autonomy" => md.push_str("## Autonomy diagnostics\n\nNot run (outside the pipeline's budget): `nestdex experiment autonomy-diagnostics --run DIR`.\n\n"),
             None if name == "q4-perturbation" => md.push_str("## Q4 under scene perturbations\n\nNot run (outside the pipeline's budget): `nestdex experiment q4-perturbation --run DIR`.\n\n"),
             None => md.push_str(&format!("## {}\n\nNot run yet (`nestdex experiment {name} --run DIR`).\n\n", name.to_uppercase())),

@@ -68,6 +68,31 @@ pub struct Plan {
     /// Q6's episodes per task and selector.
     #[serde(default)]
     pub q6_episodes: usize,
+    /// The platform every stage runs on: `sim` (the embedded simulator) or `mujoco` (its tasks
+    /// on MuJoCo physics). Plans written before it existed read `sim`.
+    #[serde(default = "sim_platform")]
+    pub platform: String,
+}
+
+fn sim_platform() -> String {
+    "sim".into()
+}
+
+impl Plan {
+    /// Whether the stages run on MuJoCo.
+    pub fn on_mujoco(&self) -> bool {
+        self.platform == "mujoco"
+    }
+
+    /// The `--platform` arguments of a stage that plays episodes or records demonstrations
+    /// (none on the embedded simulator, the commands' default).
+    pub fn platform_args(&self) -> Vec<String> {
+        if self.platform == "sim" {
+            Vec::new()
+        } else {
+            vec!["--platform".into(), self.platform.clone()]
+        }
+    }
 }
 
 /// Hand noise levels of Q1's sweep (default and `--full` plans), each with the contact cue on
@@ -181,6 +206,7 @@ impl Plan {
                 q6_tasks,
                 q6_skills,
                 q6_episodes: 1,
+                platform: sim_platform(),
             }
         } else {
             Plan {
@@ -205,6 +231,7 @@ impl Plan {
                 q6_tasks,
                 q6_skills,
                 q6_episodes: Q6_EPISODES,
+                platform: sim_platform(),
             }
         })
     }
@@ -348,6 +375,15 @@ impl Layout {
                 "{e} (is {} a pipeline run directory?)",
                 self.root.display()
             ))
+        })
+    }
+
+    /// The platform of the run here: its plan's, or `sim` where no plan was written yet.
+    pub fn platform(&self) -> Result<String> {
+        Ok(if self.plan().exists() {
+            self.read_plan()?.platform
+        } else {
+            sim_platform()
         })
     }
 

@@ -44,6 +44,9 @@ pub struct PipelineSpec {
     pub quiet: bool,
     /// A stop request (Ctrl-C): the stage in progress is not recorded as finished.
     pub stop: Option<StopFlag>,
+    /// The platform every stage runs on: `sim` (also when empty) or `mujoco`; `tasks` must be
+    /// that platform's catalogue.
+    pub platform: String,
 }
 
 /// Runs the stages in order, skipping finished ones.
@@ -198,7 +201,23 @@ pub fn run<T: nestdex_copilot::Tasks>(
     tasks: &T,
     commands: &mut dyn CommandRunner,
 ) -> Result<PipelineRun> {
-    let plan = Plan::for_tasks(a.quick, a.full, a.seed, tasks, &a.tasks)?;
+    let mut plan = Plan::for_tasks(a.quick, a.full, a.seed, tasks, &a.tasks)?;
+    match a.platform.as_str() {
+        "" | "sim" => {}
+        "mujoco" => {
+            plan.platform = a.platform.clone();
+            // Q6's selection tasks are the embedded simulator's multi-skill ones: not planned
+            // on MuJoCo yet.
+            plan.q6_tasks.clear();
+            plan.q6_skills.clear();
+            plan.q6_episodes = 0;
+        }
+        other => {
+            return usage(format!(
+                "--platform {other}: the pipeline runs on sim or mujoco"
+            ));
+        }
+    }
     let layout = Layout {
         root: a.out.clone(),
     };
@@ -262,7 +281,10 @@ pub fn run<T: nestdex_copilot::Tasks>(
                 s(plan.seed.wrapping_add(HELD_OUT_SEED_OFFSET)),
                 s("--out"),
                 path_str(&held_out),
-            ],
+            ]
+            .into_iter()
+            .chain(plan.platform_args())
+            .collect(),
             std::slice::from_ref(&held_out),
         )?;
         if successes[0] == 0 {
@@ -319,6 +341,7 @@ pub fn run<T: nestdex_copilot::Tasks>(
             if variant == Variant::CopilotHvae {
                 args.extend([s("--hvae"), path_str(&hvae)]);
             }
+            args.extend(plan.platform_args());
             r.stage(
                 &format!("rollout-{task}-{}", variant.name()),
                 args,
@@ -350,11 +373,18 @@ pub fn run<T: nestdex_copilot::Tasks>(
             &[layout.experiment("q1-sweep")],
         )?;
     }
-    r.stage(
-        "experiment-q5",
-        vec![s("experiment"), s("q5"), s("--run"), run_dir.clone()],
-        &[layout.experiment("q5")],
-    )?;
+    if plan.on_mujoco() {
+        r.skip(
+            "experiment-q5",
+            "Q5's grasp bench is the embedded hand's (nestdex_sim::bench::SimGraspBench), not MuJoCo's yet",
+        )?;
+    } else {
+        r.stage(
+            "experiment-q5",
+            vec![s("experiment"), s("q5"), s("--run"), run_dir.clone()],
+            &[layout.experiment("q5")],
+        )?;
+    }
     if plan.q6_episodes > 0 && !plan.q6_tasks.is_empty() {
         q6_skills_stages(&mut r, &plan, &layout)?;
         r.stage(
@@ -484,6 +514,13 @@ fn skill_stages(
         path_str(&demos),
     ];
     args.extend(human_args(human));
+    args.extend(plan.platform_args());
+    if plan.on_mujoco() && skill == "grasp" {
+        // On MuJoCo the grasp is demonstrated on the upright objects (docs/simulator.md,
+        // "Grasping on MuJoCo": the thumb post applies to them only, and a policy trained on
+        // lying objects too holds the thumb half-way).
+        args.extend([s("--objects"), s("bottle,cup")]);
+    }
     r.stage(
         &format!("{prefix}skill-demos-{skill}"),
         args,
@@ -562,6 +599,7 @@ fn collection_stages(
             args.extend([s("--hand"), s("operator")]);
             args.extend(human_args(human));
         }
+        args.extend(plan.platform_args());
         let name = if baseline { "baseline" } else { "collect" };
         let v = r.stage(
             &format!("{prefix}{name}-{task}"),

@@ -171,6 +171,7 @@ impl SimPlatform {
     }
 
     /// The world of the episode drawn last (what the retargeted operators look at).
+    #[cfg(feature = "mujoco")]
     pub(crate) fn current_world(&self) -> CurrentWorld {
         self.current.clone()
     }

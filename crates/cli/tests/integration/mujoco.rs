@@ -121,3 +121,79 @@ fn skill_demos_to_a_copilot_collection_on_mujoco() {
     assert!(up.iter().filter(|s| **s >= 1.0).count() >= 2, "{up:?}");
     assert!(v["summary"]["successes"].as_u64().unwrap() >= 2, "{v}");
 }
+
+#[cfg(feature = "mujoco")]
+#[test]
+fn the_quick_pipeline_runs_on_mujoco_and_its_grasps_succeed_on_mujoco_physics() {
+    use nestdex_data::Dataset;
+    use serde_json::Value;
+    let root = std::env::temp_dir().join(format!("nestdex-cli-mjpipe-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let out = root.to_str().unwrap().to_string();
+    let t0 = std::time::Instant::now();
+    let (code, v, err) = nestdex(&[
+        "pipeline",
+        "--platform",
+        "mujoco",
+        "--quick",
+        "--out",
+        &out,
+        "--quiet",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    eprintln!("MuJoCo quick pipeline: {:.0} s", t0.elapsed().as_secs_f64());
+    assert_eq!(v["plan"]["platform"], "mujoco", "{v}");
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(root.join("results.json")).unwrap()).unwrap();
+    let stage = |name: &str| &r["stages"][name]["output"];
+    // The demonstrations were recorded on MuJoCo, on the upright objects.
+    let demos = Dataset::open(root.join("datasets/skill-demos/grasp")).unwrap();
+    assert_eq!(demos.description().meta["generator"]["simulator"], "mujoco");
+    assert_eq!(
+        demos.description().meta["generator"]["technique"],
+        "thumb_post"
+    );
+    // The grasps succeed on MuJoCo physics: in the copilot collection (fixed seeds), at least
+    // two attempts with the bottle at least 5 cm above where it stood for at least 1 s,
+    // measured in MuJoCo's state, and the task's judge counts them successes.
+    let ds = Dataset::open(root.join("datasets/bottle-grasp/copilot")).unwrap();
+    assert_eq!(ds.description().name, "mujoco-bottle-grasp");
+    let up: Vec<f64> = ds
+        .load_all()
+        .unwrap()
+        .iter()
+        .map(|ep| ep.metadata["up_5cm_s"].parse().unwrap())
+        .collect();
+    eprintln!("copilot collection, seconds ≥ 5 cm up per attempt: {up:?}");
+    assert!(up.iter().filter(|s| **s >= 1.0).count() >= 2, "{up:?}");
+    let collect = &stage("collect-bottle-grasp")["summary"];
+    assert!(collect["successes"].as_u64().unwrap() >= 2, "{collect}");
+    // Every stage ran on MuJoCo: the collections and rollouts name it; Q4 ran its trials there;
+    // Q5 (the embedded hand's bench) is skipped with its reason; the report says where the
+    // numbers come from.
+    for (dir, name) in [
+        ("datasets/bottle-grasp/baseline", "mujoco-bottle-grasp"),
+        ("datasets/bottle-grasp/held-out", "mujoco-bottle-grasp"),
+        ("rollouts/bottle-grasp/copilot", "mujoco-bottle-grasp"),
+    ] {
+        assert_eq!(
+            Dataset::open(root.join(dir)).unwrap().description().name,
+            name,
+            "{dir}"
+        );
+    }
+    assert!(r["q4"].is_object(), "{}", r["q4"]);
+    assert!(
+        r["stages"]["experiment-q5"]["skipped"]
+            .as_str()
+            .unwrap()
+            .contains("embedded"),
+        "{}",
+        r["stages"]["experiment-q5"]
+    );
+    let report = std::fs::read_to_string(root.join("report.md")).unwrap();
+    assert!(report.contains("MuJoCo physics"), "{report}");
+    assert!(report.contains("Not run on MuJoCo"), "{report}");
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -199,6 +199,14 @@ fn a_mujoco_grasp_demo_replayed_through_the_clutch_lifts_and_holds_the_bottle_on
             );
         }
     }
+    // The same seed gives the same episode: a second platform replays episode 0 to the same
+    // verdict and the same measures, bit for bit (first hold, lift, peak force, time up).
+    let again = replay_skill(
+        &mut MujocoPlatform::named("bottle-grasp", 0).unwrap(),
+        &demo.q,
+        1,
+    );
+    assert_eq!(again[0], runs[0]);
     // The task's own judge on MuJoCo's state: held 5.5 s after closure, lifted, no slip.
     for (v, d) in &runs {
         assert_eq!(*v, Some(true), "{d:?}");

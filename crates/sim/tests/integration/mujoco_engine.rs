@@ -308,10 +308,11 @@ fn the_link_forces_sum_to_the_hands_contact_force_and_reach_the_mirrored_fingers
     let mut hand = GraspTechnique::ThumbPost.open_hand(&scene.spec);
     let links = robots::hand().link_count();
     let mut touched = 0;
+    let close = closing_command(0.6);
     for step in 0..80 {
         let f = (step as f64 / 60.0).min(1.0);
-        for j in 4..20 {
-            hand[j] = closing_command(0.6)[j] * f;
+        for (h, c) in hand.iter_mut().zip(&close).skip(4) {
+            *h = c * f;
         }
         mj.step_with(&arm, &hand).unwrap();
         let mut per_link = vec![0.0; links];
