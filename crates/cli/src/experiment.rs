@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
+use nestdex_hardware::bench::GraspBench;
 use nestdex_paper::experiment::{self, DiagnosticsSpec, Q4Spec, SweepSpec};
 use nestdex_paper::layout::Layout;
 use nestdex_sim::bench::SimGraspBench;
@@ -114,14 +115,21 @@ pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
     };
     match (Layout { root: dir.clone() }).platform()?.as_str() {
         #[cfg(feature = "mujoco")]
-        "mujoco" => run_on(cmd, &nestdex_sim::mujoco::MujocoTasks),
+        "mujoco" => {
+            use nestdex_sim::mujoco::{MujocoGraspBench, MujocoTasks};
+            run_on(cmd, &MujocoTasks, &mut MujocoGraspBench)
+        }
         #[cfg(not(feature = "mujoco"))]
         "mujoco" => crate::usage(crate::collect::NO_MUJOCO),
-        _ => run_on(cmd, &SimTasks),
+        _ => run_on(cmd, &SimTasks, &mut SimGraspBench),
     }
 }
 
-fn run_on<T: nestdex_copilot::Tasks>(cmd: ExperimentCommand, tasks: &T) -> CliResult<Output> {
+fn run_on<T: nestdex_copilot::Tasks, B: GraspBench>(
+    cmd: ExperimentCommand,
+    tasks: &T,
+    bench: &mut B,
+) -> CliResult<Output> {
     let stop = || Some(nestdex_paper::interrupt::stop_flag());
     Ok(match cmd {
         ExperimentCommand::Q1(a) => {
@@ -164,10 +172,7 @@ fn run_on<T: nestdex_copilot::Tasks>(cmd: ExperimentCommand, tasks: &T) -> CliRe
                     .with_perturbation(perturbation))
             },
         )?),
-        ExperimentCommand::Q5(a) => Output::of(&experiment::q5(
-            &Layout { root: a.run },
-            &mut SimGraspBench,
-        )?),
+        ExperimentCommand::Q5(a) => Output::of(&experiment::q5(&Layout { root: a.run }, bench)?),
         ExperimentCommand::Q6(a) => Output::of(&experiment::q6(
             &Layout { root: a.run.run },
             a.run.quiet,

@@ -189,6 +189,16 @@ impl MjHand {
             limits,
         }
     }
+
+    /// The world it drives.
+    pub fn world(&self) -> &SharedMjWorld {
+        &self.world
+    }
+
+    /// Its pair.
+    pub fn pair(&self) -> usize {
+        self.pair
+    }
 }
 
 impl ErrorType for MjHand {

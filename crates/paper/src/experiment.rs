@@ -1860,11 +1860,6 @@ pub struct ObjectSpread {
 /// Q5: one grasp policy on the four objects: distances between final commanded postures.
 pub fn q5<B: GraspBench>(layout: &Layout, bench: &mut B) -> Result<Section<Q5>> {
     let plan = layout.read_plan()?;
-    if plan.on_mujoco() {
-        return usage(
-            "q5 on a MuJoCo run: the grasp bench is the embedded hand's (not offered on MuJoCo yet)",
-        );
-    }
     let dir = layout.experiment("q5");
     let (manifest, grasp) = grasp_skill(layout, "Q5")?;
     let load = || load_inner(&manifest, grasp);
@@ -3340,7 +3335,6 @@ pub fn report<T: Tasks>(layout: &Layout, tasks: &T) -> Result<Reported> {
             }
             None if name == "q1-sweep" => md.push_str("## Q1 over the simulated person\n\nNot run: the plan has no sweep (`nestdex experiment q1-sweep --run DIR` after its stages).\n\n"),
             None if name == "q6" => md.push_str("## Q6: skill selection\n\nNot run: the plan has no Q6 tasks (`nestdex experiment q6 --run DIR` after its stages).\n\n"),
-            None if name == "q5" && plan.on_mujoco() => md.push_str("## Q5: one grasp policy on four objects\n\nNot run on MuJoCo: Q5's grasp bench is the embedded hand's (`nestdex_sim::bench::SimGraspBench`).\n\n"),
             None if name == "autonomy" => md.push_str("## Autonomy diagnostics\n\nNot run (outside the pipeline's budget): `nestdex experiment autonomy-diagnostics --run DIR`.\n\n"),
             None if name == "q4-perturbation" => md.push_str("## Q4 under scene perturbations\n\nNot run (outside the pipeline's budget): `nestdex experiment q4-perturbation --run DIR`.\n\n"),
             None => md.push_str(&format!("## {}\n\nNot run yet (`nestdex experiment {name} --run DIR`).\n\n", name.to_uppercase())),

@@ -373,18 +373,11 @@ pub fn run<T: nestdex_copilot::Tasks>(
             &[layout.experiment("q1-sweep")],
         )?;
     }
-    if plan.on_mujoco() {
-        r.skip(
-            "experiment-q5",
-            "Q5's grasp bench is the embedded hand's (nestdex_sim::bench::SimGraspBench), not MuJoCo's yet",
-        )?;
-    } else {
-        r.stage(
-            "experiment-q5",
-            vec![s("experiment"), s("q5"), s("--run"), run_dir.clone()],
-            &[layout.experiment("q5")],
-        )?;
-    }
+    r.stage(
+        "experiment-q5",
+        vec![s("experiment"), s("q5"), s("--run"), run_dir.clone()],
+        &[layout.experiment("q5")],
+    )?;
     if plan.q6_episodes > 0 && !plan.q6_tasks.is_empty() {
         q6_skills_stages(&mut r, &plan, &layout)?;
         r.stage(

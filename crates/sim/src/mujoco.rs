@@ -10,9 +10,12 @@
 use nestdex_copilot::collect::Diagnosis as RunDiagnosis;
 use nestdex_copilot::{OperatorIntent, Platform, TaskJudge, Tasks};
 use nestdex_data::DatasetDescription;
+use nestdex_hardware::bench::{GraspBench, Placement as BenchPlacement};
 use nestdex_hardware::{DeviceFactory, OperatorPairs, PairDevices, RobotPair, RobotPairs};
 use nestdex_kinematics::robots;
-use nestdex_mujoco::devices::{CameraSpec, MjArm, MjCamera, MjHand, SharedMjWorld, share_observed};
+use nestdex_mujoco::devices::{
+    CameraSpec, MjArm, MjCamera, MjHand, SharedMjWorld, share, share_observed,
+};
 use nestdex_mujoco::engine::MjWorld;
 use nestdex_mujoco::scene::{
     ArmDrive, Contacts, HandDrive, JointDrive, ObjectBody, PairBody, Placement, SceneSpec, Solid,
@@ -137,6 +140,16 @@ pub const CONTACTS: Contacts = Contacts {
     impratio: 10.0,
 };
 
+/// A MuJoCo model of `world`'s scene as it stands ([`scene_spec`]) with the friction model
+/// `contacts`, the built-in arm and hand, the world's substeps per control period.
+fn model_of(world: &World, contacts: Contacts) -> Result<MjWorld, nestdex_mujoco::Error> {
+    let mut spec = scene_spec(world);
+    spec.contacts = contacts;
+    let (arm, hand) = (robots::arm(), robots::hand());
+    let capsules = robots::hand_capsules(&hand);
+    MjWorld::new(&spec, &arm, &hand, &capsules, world.config().substeps)
+}
+
 /// The wrist camera of `config` as a MuJoCo camera.
 pub fn camera_spec(config: &CameraConfig) -> CameraSpec {
     CameraSpec {
@@ -251,15 +264,13 @@ impl MujocoPlatform {
     /// A MuJoCo model of `world`'s scene whose state is mirrored into `world` after every
     /// control period.
     fn physics(&self, world: &SharedWorld) -> Result<SharedMjWorld, nestdex_mujoco::Error> {
-        let (mut spec, substeps) = {
+        let mj = {
             let w = world.lock().map_err(|_| {
                 nestdex_mujoco::Error::Scene("the simulator's world is poisoned".into())
             })?;
-            (scene_spec(&w), w.config().substeps)
+            model_of(&w, self.contacts)?
         };
-        spec.contacts = self.contacts;
-        let (arm, hand) = (robots::arm(), robots::hand());
-        let mj = MjWorld::new(&spec, &arm, &hand, &robots::hand_capsules(&hand), substeps)?;
+        let hand = robots::hand();
         let mirror = world.clone();
         let links = hand.link_count();
         Ok(share_observed(
@@ -410,18 +421,10 @@ pub struct MujocoDemo {
 impl MujocoDemo {
     /// `world`'s scene on MuJoCo.
     pub fn new(world: World) -> Result<Self, nestdex_mujoco::Error> {
-        let (arm, hand) = (robots::arm(), robots::hand());
-        let mj = MjWorld::new(
-            &scene_spec(&world),
-            &arm,
-            &hand,
-            &robots::hand_capsules(&hand),
-            world.config().substeps,
-        )?;
         Ok(MujocoDemo {
-            mj,
+            mj: model_of(&world, CONTACTS)?,
             world,
-            links: hand.link_count(),
+            links: robots::hand().link_count(),
         })
     }
 
@@ -483,4 +486,61 @@ pub fn mujoco_skill_demos(config: &SkillDemoConfig) -> Result<Vec<SkillDemo>, De
     (0..config.demos)
         .map(|i| mujoco_skill_demo(config, i).map(|(d, _)| d))
         .collect()
+}
+
+/// Why [`MujocoGraspBench`] could not place an object.
+#[derive(Debug, thiserror::Error)]
+pub enum MujocoBenchError {
+    /// An object the simulator does not have.
+    #[error(transparent)]
+    Unknown(#[from] crate::bench::UnknownObject),
+    /// The scene did not build on MuJoCo.
+    #[error(transparent)]
+    Mujoco(#[from] nestdex_mujoco::Error),
+}
+
+/// Q5's grasp bench on MuJoCo ([`GraspBench`]): the grasp scene of
+/// [`crate::bench::SimGraspBench`] (the hand on its arm at one object's grasp pose, the
+/// object resting on the table) placed as the MuJoCo platform's operator places it
+/// ([`GraspTechnique::ThumbPost`]), on MuJoCo physics ([`CONTACTS`]); the normal force is
+/// MuJoCo's hand–object contact force.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct MujocoGraspBench;
+
+impl GraspBench for MujocoGraspBench {
+    type Hand = MjHand;
+    type Error = MujocoBenchError;
+
+    fn objects(&self) -> Vec<String> {
+        crate::bench::SimGraspBench.objects()
+    }
+
+    fn demonstration_placement(&self, seed: u64) -> BenchPlacement {
+        crate::bench::SimGraspBench.demonstration_placement(seed)
+    }
+
+    fn place(&mut self, object: &str, at: &BenchPlacement) -> Result<MjHand, MujocoBenchError> {
+        let kind = crate::objects::ObjectKind::named(object).ok_or_else(|| {
+            crate::bench::UnknownObject {
+                name: object.to_string(),
+                known: self.objects().join(", "),
+            }
+        })?;
+        let scene = crate::scene::GraspScene::with_technique(
+            kind,
+            at.seed,
+            at.jitter_m,
+            at.size_variation,
+            GraspTechnique::ThumbPost,
+        );
+        let world = scene.world(crate::world::WorldConfig::default(), at.seed);
+        let mj = model_of(&world, CONTACTS)?;
+        Ok(MjHand::new(share(mj), 0, robots::hand().limits()))
+    }
+
+    fn normal_force(&self, hand: &MjHand) -> f64 {
+        hand.world()
+            .lock()
+            .map_or(f64::NAN, |s| s.world.hand_object_contacts(hand.pair(), 0).1)
+    }
 }

@@ -169,9 +169,8 @@ fn the_quick_pipeline_runs_on_mujoco_and_its_grasps_succeed_on_mujoco_physics() 
     assert!(up.iter().filter(|s| **s >= 1.0).count() >= 2, "{up:?}");
     let collect = &stage("collect-bottle-grasp")["summary"];
     assert!(collect["successes"].as_u64().unwrap() >= 2, "{collect}");
-    // Every stage ran on MuJoCo: the collections and rollouts name it; Q4 ran its trials there;
-    // Q5 (the embedded hand's bench) is skipped with its reason; the report says where the
-    // numbers come from.
+    // Every stage ran on MuJoCo: the collections and rollouts name it; Q4 ran its trials and Q5
+    // its grasp bench there; the report says where the numbers come from.
     for (dir, name) in [
         ("datasets/bottle-grasp/baseline", "mujoco-bottle-grasp"),
         ("datasets/bottle-grasp/held-out", "mujoco-bottle-grasp"),
@@ -184,16 +183,11 @@ fn the_quick_pipeline_runs_on_mujoco_and_its_grasps_succeed_on_mujoco_physics() 
         );
     }
     assert!(r["q4"].is_object(), "{}", r["q4"]);
-    assert!(
-        r["stages"]["experiment-q5"]["skipped"]
-            .as_str()
-            .unwrap()
-            .contains("embedded"),
-        "{}",
-        r["stages"]["experiment-q5"]
-    );
+    assert!(r["q5"].is_object(), "{}", r["q5"]);
     let report = std::fs::read_to_string(root.join("report.md")).unwrap();
-    assert!(report.contains("MuJoCo physics"), "{report}");
-    assert!(report.contains("Not run on MuJoCo"), "{report}");
+    assert!(
+        report.contains("MuJoCo physics") && report.contains("## Q5: contact adaptation"),
+        "{report}"
+    );
     let _ = std::fs::remove_dir_all(&root);
 }

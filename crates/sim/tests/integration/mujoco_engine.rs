@@ -331,3 +331,31 @@ fn the_link_forces_sum_to_the_hands_contact_force_and_reach_the_mirrored_fingers
         "the closing fingers pressed on the bottle ({touched} steps)"
     );
 }
+
+#[test]
+fn the_mujoco_grasp_bench_places_each_object_and_reads_mujocos_contact_force() {
+    use nestdex_hardware::DexterousHand;
+    use nestdex_hardware::bench::{GraspBench, Placement};
+    use nestdex_sim::mujoco::MujocoGraspBench;
+    let mut bench = MujocoGraspBench;
+    assert_eq!(bench.objects(), ["scallion", "bottle", "radish", "cup"]);
+    assert!(bench.place("teapot", &Placement::nominal(7)).is_err());
+    let mut hand = bench.place("bottle", &Placement::nominal(7)).unwrap();
+    // Open (the thumb at the post): no contact.
+    assert_eq!(bench.normal_force(&hand), 0.0);
+    let open = nestdex_sim::scene::GraspTechnique::ThumbPost.open_hand(&ObjectKind::Bottle.spec());
+    let close = closing_command(0.6);
+    let mut peak: f64 = 0.0;
+    for step in 0..100 {
+        let f = (step as f64 / 60.0).min(1.0);
+        let cmd: Vec<f64> = open
+            .iter()
+            .zip(&close)
+            .enumerate()
+            .map(|(j, (o, c))| if j < 4 { *o } else { o + f * (c - o) })
+            .collect();
+        hand.command(&cmd).unwrap();
+        peak = peak.max(bench.normal_force(&hand));
+    }
+    assert!(peak > 1.0, "{peak}");
+}
