@@ -1,4 +1,5 @@
-//! The hardware traits over one shared [`MjWorld`]: [`MjArm`], [`MjHand`] and [`MjCamera`].
+//! The hardware traits over one shared [`MjWorld`]: [`MjArm`], [`MjHand`] and [`MjCamera`];
+//! and a user's own hand running alone ([`MjByoHand`]).
 //!
 //! As on `nestdex-sim`, the world advances one control period when every pair's hand has been
 //! commanded since the last period (the copilot and the autonomous runner command each pair's
@@ -11,7 +12,7 @@ use nalgebra::Vector3;
 use nestdex_core::JointState;
 use nestdex_hardware::{Camera, DexterousHand, ErrorKind, ErrorType, FollowerArm, Frame};
 
-use crate::engine::MjWorld;
+use crate::engine::{MjHandModel, MjWorld};
 use crate::scene::Placement;
 
 /// A MuJoCo device's error.
@@ -242,6 +243,63 @@ impl DexterousHand for MjHand {
         state.effort.resize(n, 0.0);
         s.world.hand_motor_positions(self.pair, &mut state.q);
         s.world.hand_efforts(self.pair, &mut state.effort);
+        Ok(())
+    }
+}
+
+/// A user's own hand ([`MjHandModel`], an MJCF prepared by [`crate::byo`]) as a
+/// [`DexterousHand`], for the copilot or the autonomous runner: every accepted command runs one
+/// control period; reads return the state after the last one (the joint angles and the actuator
+/// forces, in the mapping's command order). Commands of the wrong length, non-finite or outside
+/// the joints' ranges are refused as [`MjHand`] refuses them, and change nothing.
+pub struct MjByoHand {
+    model: MjHandModel,
+    limits: Vec<(f64, f64)>,
+}
+
+impl MjByoHand {
+    /// The device over `model`, limited to its joints' ranges.
+    pub fn new(model: MjHandModel) -> Self {
+        let limits = model.limits().to_vec();
+        MjByoHand { model, limits }
+    }
+
+    /// The running model.
+    pub fn model(&self) -> &MjHandModel {
+        &self.model
+    }
+
+    /// The running model, to read what the device does not (contacts, MuJoCo's data).
+    pub fn model_mut(&mut self) -> &mut MjHandModel {
+        &mut self.model
+    }
+}
+
+impl ErrorType for MjByoHand {
+    type Error = MjDeviceError;
+}
+
+impl DexterousHand for MjByoHand {
+    fn dof(&self) -> usize {
+        self.limits.len()
+    }
+    fn limits(&self) -> &[(f64, f64)] {
+        &self.limits
+    }
+    /// Sets the targets and runs one control period.
+    fn command(&mut self, q: &[f64]) -> Result<(), MjDeviceError> {
+        check("hand", 0, q, &self.limits)?;
+        self.model
+            .command(q)
+            .and_then(|()| self.model.step())
+            .map_err(|e| engine_error("hand", 0, e))
+    }
+    fn read_state(&mut self, state: &mut JointState) -> Result<(), MjDeviceError> {
+        let n = self.limits.len();
+        state.q.resize(n, 0.0);
+        state.effort.resize(n, 0.0);
+        self.model.positions(&mut state.q);
+        self.model.efforts(&mut state.effort);
         Ok(())
     }
 }

@@ -14,7 +14,7 @@
 //!   period (20 substeps of 0.5 ms at 100 Hz) at a time;
 //! * `devices` (feature `engine`): [`devices::MjArm`], [`devices::MjHand`] and
 //!   [`devices::MjCamera`] (a ray-cast wrist camera through `mj_multiRay`, no GL context) over
-//!   one shared world.
+//!   one shared world, and [`devices::MjByoHand`], a user's own hand as the copilot's hand.
 //!
 //! The `engine` feature links MuJoCo 3.17.0 through `mujoco-rs` 7.0.0. MuJoCo's shared library
 //! comes from PyPI's `mujoco==3.17.0` wheel; point `MUJOCO_DYNAMIC_LINK_DIR` at a directory
