@@ -35,8 +35,21 @@ pub enum ExperimentCommand {
     /// Why autonomy succeeds or fails: outer policies on their training scenes, at several step
     /// counts, loss curves, open-loop replay (merged into the report when present).
     AutonomyDiagnostics(DiagnosticsArgs),
+    /// Q4 and Q5 of a MuJoCo run beside the embedded simulator's run of the same plan, and
+    /// the paper's Q4/Q5 findings checked on both (merged into the MuJoCo run's report).
+    Platforms(BesideArgs),
     /// Gather the experiments into DIR/report.md and DIR/results.json.
     Report(RunArgs),
+}
+
+/// Arguments of `nestdex experiment platforms`.
+#[derive(Args, Debug)]
+pub struct BesideArgs {
+    #[command(flatten)]
+    run: RunArgs,
+    /// The embedded simulator's run of the same plan (mode, seed and tasks).
+    #[arg(long)]
+    beside: PathBuf,
 }
 
 /// Arguments of `nestdex experiment autonomy-diagnostics`.
@@ -112,6 +125,8 @@ pub fn run(cmd: ExperimentCommand) -> CliResult<Output> {
         E::Q4Perturbation(a) => &a.run.run,
         E::Q6(a) => &a.run.run,
         E::AutonomyDiagnostics(a) => &a.run.run,
+        // Reads two finished runs' results: no platform needed.
+        E::Platforms(a) => return platforms(a),
     };
     match (Layout { root: dir.clone() }).platform()?.as_str() {
         #[cfg(feature = "mujoco")]
@@ -193,5 +208,18 @@ fn run_on<T: nestdex_copilot::Tasks, B: GraspBench>(
         ExperimentCommand::Report(a) => {
             Output::of(&experiment::report(&Layout { root: a.run }, tasks)?)
         }
+        ExperimentCommand::Platforms(a) => return platforms(&a),
     })
+}
+
+/// `nestdex experiment platforms`.
+fn platforms(a: &BesideArgs) -> CliResult<Output> {
+    Ok(Output::of(&nestdex_paper::beside::platforms(
+        &Layout {
+            root: a.run.run.clone(),
+        },
+        &Layout {
+            root: a.beside.clone(),
+        },
+    )?))
 }

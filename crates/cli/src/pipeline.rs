@@ -41,6 +41,10 @@ pub struct PipelineArgs {
     /// Platform: `sim` or `mujoco` (a build with --features mujoco).
     #[arg(long, value_enum, default_value = "sim")]
     platform: PlatformChoice,
+    /// With --platform mujoco: the embedded simulator's run of the same settings (its --out),
+    /// whose Q4 and Q5 the report sets beside MuJoCo's (with --seeds: its seed-S directories).
+    #[arg(long)]
+    beside: Option<PathBuf>,
 }
 
 /// Runs `nestdex pipeline`.
@@ -55,6 +59,7 @@ pub fn run(a: PipelineArgs) -> CliResult<Output> {
         quiet: a.quiet,
         stop: Some(nestdex_paper::interrupt::stop_flag()),
         platform: name(&a.platform),
+        beside: a.beside,
     };
     match a.platform {
         #[cfg(feature = "mujoco")]

@@ -123,7 +123,7 @@ impl<F> fmt::Display for Section<F> {
 
 impl<F: Serialize> Section<F> {
     /// Saves the section (`result.json` and `section.md`) under the experiment's directory.
-    fn save(self, layout: &Layout, name: &str) -> Result<Self> {
+    pub(crate) fn save(self, layout: &Layout, name: &str) -> Result<Self> {
         let dir = layout.experiment(name);
         write_json(&dir.join("result.json"), &value(name, &self.figures)?)?;
         write_atomic(&dir.join("section.md"), self.markdown.as_bytes())?;
@@ -3217,7 +3217,8 @@ pub fn autonomy_diagnostics<T: Tasks>(
     .save(layout, "autonomy")
 }
 
-fn read_section(layout: &Layout, name: &str) -> Result<Option<(Value, String)>> {
+/// An experiment's saved `result.json` and `section.md` (`None` when it has not run).
+pub(crate) fn read_section(layout: &Layout, name: &str) -> Result<Option<(Value, String)>> {
     let dir = layout.experiment(name);
     let (j, m) = (dir.join("result.json"), dir.join("section.md"));
     if !j.exists() || !m.exists() {
@@ -3326,7 +3327,15 @@ pub fn report<T: Tasks>(layout: &Layout, tasks: &T) -> Result<Reported> {
     md.push_str(&s23.markdown);
     md.push('\n');
     results.insert("q2q3".into(), value("q2q3", &s23.figures)?);
-    for name in ["q1-sweep", "autonomy", "q4", "q4-perturbation", "q5", "q6"] {
+    for name in [
+        "q1-sweep",
+        "autonomy",
+        "q4",
+        "q4-perturbation",
+        "q5",
+        "q6",
+        "platforms",
+    ] {
         match read_section(layout, name)? {
             Some((j, m)) => {
                 md.push_str(&m);
@@ -3336,6 +3345,8 @@ pub fn report<T: Tasks>(layout: &Layout, tasks: &T) -> Result<Reported> {
             None if name == "q1-sweep" => md.push_str("## Q1 over the simulated person\n\nNot run: the plan has no sweep (`nestdex experiment q1-sweep --run DIR` after its stages).\n\n"),
             None if name == "q6" => md.push_str("## Q6: skill selection\n\nNot run: the plan has no Q6 tasks (`nestdex experiment q6 --run DIR` after its stages).\n\n"),
             None if name == "autonomy" => md.push_str("## Autonomy diagnostics\n\nNot run (outside the pipeline's budget): `nestdex experiment autonomy-diagnostics --run DIR`.\n\n"),
+            None if name == "platforms" && !plan.on_mujoco() => {}
+            None if name == "platforms" => md.push_str("## Q4 and Q5 on both platforms\n\nNot run: `nestdex experiment platforms --run DIR --beside SIM_RUN` (SIM_RUN: the same plan on the embedded simulator; `pipeline --platform mujoco --beside SIM_RUN` runs it).\n\n"),
             None if name == "q4-perturbation" => md.push_str("## Q4 under scene perturbations\n\nNot run (outside the pipeline's budget): `nestdex experiment q4-perturbation --run DIR`.\n\n"),
             None => md.push_str(&format!("## {}\n\nNot run yet (`nestdex experiment {name} --run DIR`).\n\n", name.to_uppercase())),
         }

@@ -43,6 +43,7 @@
 //! # Ok::<(), nestdex_paper::Error>(())
 //! ```
 
+pub mod beside;
 pub mod drive;
 pub mod experiment;
 pub mod interrupt;

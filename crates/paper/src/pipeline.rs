@@ -47,6 +47,10 @@ pub struct PipelineSpec {
     /// The platform every stage runs on: `sim` (also when empty) or `mujoco`; `tasks` must be
     /// that platform's catalogue.
     pub platform: String,
+    /// A MuJoCo run only: the embedded simulator's run of the same plan (mode, seed, tasks),
+    /// whose Q4 and Q5 the report sets beside this run's
+    /// ([`crate::beside::platforms`], the stage `experiment-platforms`).
+    pub beside: Option<PathBuf>,
 }
 
 /// Runs the stages in order, skipping finished ones.
@@ -218,6 +222,20 @@ pub fn run<T: nestdex_copilot::Tasks>(
             ));
         }
     }
+    if let Some(b) = &a.beside {
+        if !plan.on_mujoco() {
+            return usage(format!(
+                "--beside {}: sets the embedded simulator's run beside a MuJoCo run; add --platform mujoco",
+                b.display()
+            ));
+        }
+        if !b.join("plan.json").exists() {
+            return usage(format!(
+                "--beside {}: holds no pipeline run (no plan.json); run `nestdex pipeline` with the same settings there first",
+                b.display()
+            ));
+        }
+    }
     let layout = Layout {
         root: a.out.clone(),
     };
@@ -384,6 +402,20 @@ pub fn run<T: nestdex_copilot::Tasks>(
             "experiment-q6",
             vec![s("experiment"), s("q6"), s("--run"), run_dir.clone()],
             &[layout.experiment("q6")],
+        )?;
+    }
+    if let Some(b) = &a.beside {
+        r.stage(
+            "experiment-platforms",
+            vec![
+                s("experiment"),
+                s("platforms"),
+                s("--run"),
+                run_dir.clone(),
+                s("--beside"),
+                path_str(b),
+            ],
+            &[layout.experiment("platforms")],
         )?;
     }
     let total = t0.elapsed().as_secs_f64();

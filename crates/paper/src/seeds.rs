@@ -434,6 +434,7 @@ pub fn run<T: nestdex_copilot::Tasks>(
         let spec = PipelineSpec {
             out: dir.clone(),
             seed,
+            beside: a.beside.as_ref().map(|b| b.join(format!("seed-{seed}"))),
             ..a.clone()
         };
         runs.push(crate::pipeline::run(&spec, tasks, commands)?);

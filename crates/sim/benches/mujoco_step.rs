@@ -7,11 +7,13 @@ use nestdex_mujoco::engine::MjWorld;
 use nestdex_sim::camera::CameraConfig;
 use nestdex_sim::mujoco::{camera_spec, scene_spec};
 use nestdex_sim::objects::ObjectKind;
-use nestdex_sim::scene::{GraspScene, closing_command};
+use nestdex_sim::scene::{GraspScene, GraspTechnique, closing_command};
 use nestdex_sim::world::WorldConfig;
 
 fn bench(c: &mut Criterion) {
-    let scene = GraspScene::new(ObjectKind::Bottle, 7, 0.0, 0.0);
+    // The MuJoCo platform's grasp: the thumb held at the post, the bottle nearer the palm.
+    let scene =
+        GraspScene::with_technique(ObjectKind::Bottle, 7, 0.0, 0.0, GraspTechnique::ThumbPost);
     let mut sim = scene.world(WorldConfig::default(), 7);
     let (arm, hand) = (robots::arm(), robots::hand());
     let mut mj = MjWorld::new(
@@ -22,8 +24,8 @@ fn bench(c: &mut Criterion) {
         20,
     )
     .unwrap();
-    // Close the fingers over 0.5 s on both (the thumb stays open: closing it first pushes the
-    // free bottle out of the hand on MuJoCo), so the hand touches the bottle on both.
+    // Close the fingers over 0.5 s on both against the thumb's post, so the hand touches the
+    // bottle on both.
     let open = sim.pairs()[0].hand.link.clone();
     let full = closing_command(0.5);
     let mut close = open.clone();

@@ -128,8 +128,20 @@ fn the_quick_pipeline_runs_on_mujoco_and_its_grasps_succeed_on_mujoco_physics() 
     use nestdex_data::Dataset;
     use serde_json::Value;
     let root = std::env::temp_dir().join(format!("nestdex-cli-mjpipe-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&root);
-    let out = root.to_str().unwrap().to_string();
+    let sim_root =
+        std::env::temp_dir().join(format!("nestdex-cli-mjpipe-sim-{}", std::process::id()));
+    for d in [&root, &sim_root] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+    let (out, sim_out) = (
+        root.to_str().unwrap().to_string(),
+        sim_root.to_str().unwrap().to_string(),
+    );
+    // The same plan on the embedded simulator first, for the report's side-by-side section.
+    let (code, _, err) = nestdex(&[
+        "pipeline", "--quick", "--out", &sim_out, "--quiet", "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
     let t0 = std::time::Instant::now();
     let (code, v, err) = nestdex(&[
         "pipeline",
@@ -138,6 +150,8 @@ fn the_quick_pipeline_runs_on_mujoco_and_its_grasps_succeed_on_mujoco_physics() 
         "--quick",
         "--out",
         &out,
+        "--beside",
+        &sim_out,
         "--quiet",
         "--json",
     ]);
@@ -189,5 +203,40 @@ fn the_quick_pipeline_runs_on_mujoco_and_its_grasps_succeed_on_mujoco_physics() 
         report.contains("MuJoCo physics") && report.contains("## Q5: contact adaptation"),
         "{report}"
     );
-    let _ = std::fs::remove_dir_all(&root);
+    // Q4 and Q5 beside the embedded simulator's run: each finding carries both runs' own
+    // numbers.
+    let sim: Value =
+        serde_json::from_str(&std::fs::read_to_string(sim_root.join("results.json")).unwrap())
+            .unwrap();
+    let beside = &r["platforms"];
+    assert_eq!(beside["findings"].as_array().unwrap().len(), 9, "{beside}");
+    let q5 = beside["findings"].as_array().unwrap().last().unwrap();
+    for (run, value) in [(&sim, &q5["sim_value"]), (&r, &q5["mujoco_value"])] {
+        let floor = &run["q5"]["noise_floor"];
+        assert_eq!(
+            value.as_str().unwrap(),
+            format!(
+                "{:.3} vs {:.3} rad",
+                floor["between_min_rad"].as_f64().unwrap(),
+                floor["within_max_rad"].as_f64().unwrap()
+            )
+        );
+    }
+    let temporal =
+        |run: &Value| run["q4"]["comparison"]["conditions"]["temporal"]["successes"].clone();
+    assert_eq!(
+        beside["q4"]["sim"]["conditions"]["temporal"]["successes"],
+        temporal(&sim)
+    );
+    assert_eq!(
+        beside["q4"]["mujoco"]["conditions"]["temporal"]["successes"],
+        temporal(&r)
+    );
+    assert!(
+        report.contains("## Q4 and Q5 on both platforms"),
+        "{report}"
+    );
+    for d in [&root, &sim_root] {
+        let _ = std::fs::remove_dir_all(d);
+    }
 }

@@ -473,6 +473,14 @@ fn pipeline_tasks_pick_the_plan_and_refuse_unknown_names() {
     assert!(err.contains("unknown task 'juggling'"), "{err}");
     assert!(err.contains("bottle-grasp, pick-place"), "{err}");
     assert!(!dir.exists(), "nothing may be written for a refused plan");
+    // --beside sets an embedded run beside a MuJoCo run only.
+    let (code, _, err) = common::run(&["pipeline", "--quick", "--beside", "/tmp", "--out", &out]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("beside a MuJoCo run; add --platform mujoco"),
+        "{err}"
+    );
+    assert!(!dir.exists(), "nothing may be written for a refused plan");
     let plan = nestdex_paper::layout::Plan::for_tasks(
         false,
         false,
