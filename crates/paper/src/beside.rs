@@ -37,6 +37,37 @@ pub struct Beside {
     pub findings: Vec<Finding>,
     /// Experiments one of the runs lacks, as `q4: not on the MuJoCo run`.
     pub missing: Vec<String>,
+    /// The objects each run's grasp demonstrations were recorded on (its `skill-demos-grasp`
+    /// stage; empty where the run has none): the embedded simulator's.
+    pub sim_grasp_demo_objects: Vec<String>,
+    /// The same for the MuJoCo run.
+    pub mujoco_grasp_demo_objects: Vec<String>,
+}
+
+/// The objects of a run's grasp demonstrations, from its `stages/skill-demos-grasp.json`.
+fn grasp_demo_objects(layout: &Layout) -> Vec<String> {
+    let path = layout.root.join("stages").join("skill-demos-grasp.json");
+    let Some(v) = std::fs::read_to_string(path)
+        .ok()
+        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+    else {
+        return Vec::new();
+    };
+    v["output"]["objects"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|o| o["object"].as_str().map(String::from))
+        .collect()
+}
+
+/// A p-value in words: three decimals, or two significant digits below 0.001.
+fn p_text(p: f64) -> String {
+    if p < 1e-3 {
+        format!("{p:.1e}")
+    } else {
+        format!("{p:.3}")
+    }
 }
 
 /// Q4's comparison on each platform.
@@ -173,7 +204,7 @@ fn more_successes(
         Some(((sa, na), (sb, nb))) => (
             format!(
                 "{sa}/{na} vs {sb}/{nb}{}",
-                p.map_or(String::new(), |p| format!(" (Fisher p {p:.3})"))
+                p.map_or(String::new(), |p| format!(" (Fisher p {})", p_text(p)))
             ),
             Some(sa * nb as u64 > sb * na as u64),
         ),
@@ -187,7 +218,10 @@ fn ratio_above_one(r: Option<Contrast>, or_equal: bool) -> (String, Option<bool>
         Some((x, p)) => (
             format!(
                 "{x:.2}×{}",
-                p.map_or(String::new(), |p| format!(" (Mann–Whitney p {p:.3})"))
+                p.map_or(String::new(), |p| format!(
+                    " (Mann–Whitney p {})",
+                    p_text(p)
+                ))
             ),
             Some(if or_equal { x >= 1.0 } else { x > 1.0 }),
         ),
@@ -292,6 +326,18 @@ fn markdown(b: &Beside) -> String {
         "## Q4 and Q5 on both platforms\n\nThis MuJoCo run beside the embedded simulator's run `{}` (seed {}, {} mode), the same plan on both; every number measured, each platform's own trials.\n\n",
         b.sim_run, b.seed, b.mode
     );
+    let objects = |o: &[String]| {
+        if o.is_empty() {
+            "none recorded by the run".to_string()
+        } else {
+            o.join(", ")
+        }
+    };
+    md.push_str(&format!(
+        "The grasp skill's demonstrations were recorded on: {} (embedded simulator); {} (MuJoCo).\n\n",
+        objects(&b.sim_grasp_demo_objects),
+        objects(&b.mujoco_grasp_demo_objects)
+    ));
     md.push_str("| finding | paper (hardware) | embedded simulator | MuJoCo | verdict |\n|---|---|---|---|---|\n");
     for f in &b.findings {
         let mark = |h: Option<bool>| match h {
@@ -486,6 +532,8 @@ pub fn platforms(mujoco: &Layout, sim: &Layout) -> Result<Section<Beside>> {
         q5,
         findings,
         missing,
+        sim_grasp_demo_objects: grasp_demo_objects(sim),
+        mujoco_grasp_demo_objects: grasp_demo_objects(mujoco),
     };
     let markdown = markdown(&figures);
     Section { figures, markdown }.save(mujoco, "platforms")
@@ -594,6 +642,10 @@ mod tests {
             "{}",
             jerk.mujoco_value
         );
+        assert_eq!(p_text(1.8267e-4), "1.8e-4");
+        assert_eq!(p_text(0.2730), "0.273");
+        // Neither constructed run recorded grasp demonstrations.
+        assert!(b.sim_grasp_demo_objects.is_empty());
         // Temporal 3/3 vs replay 0/3 on both.
         let succ = finding(&b, "Q4: closed loop with temporal");
         assert_eq!(succ.verdict(), "agree: holds on both");
