@@ -321,6 +321,12 @@ fn findings(q4: [Option<&Comparison>; 2], q5: [Option<&Q5Figures>; 2]) -> Vec<Fi
     out
 }
 
+/// The keys of either map, in order, each once.
+fn union_keys<'a>(a: &'a BTreeMap<String, f64>, b: &'a BTreeMap<String, f64>) -> Vec<&'a String> {
+    let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    keys.into_iter().collect()
+}
+
 fn markdown(b: &Beside) -> String {
     let mut md = format!(
         "## Q4 and Q5 on both platforms\n\nThis MuJoCo run beside the embedded simulator's run `{}` (seed {}, {} mode), the same plan on both; every number measured, each platform's own trials.\n\n",
@@ -399,14 +405,7 @@ fn markdown(b: &Beside) -> String {
     }
     if let Some(q5) = &b.q5 {
         md.push_str("\nQ5: distances between the objects' final commanded postures (closed loop, rad) and final normal forces (N).\n\n| | embedded simulator | MuJoCo |\n|---|---:|---:|\n");
-        let names: Vec<&String> = q5
-            .sim
-            .pairs_rad
-            .keys()
-            .chain(q5.mujoco.pairs_rad.keys())
-            .collect::<std::collections::BTreeSet<_>>()
-            .into_iter()
-            .collect();
+        let names = union_keys(&q5.sim.pairs_rad, &q5.mujoco.pairs_rad);
         let cell = |m: &BTreeMap<String, f64>, k: &str| {
             m.get(k).map_or("—".into(), |v| format!("{v:.3}"))
         };
@@ -421,14 +420,7 @@ fn markdown(b: &Beside) -> String {
             "| within one object, largest | {:.3} | {:.3} |\n",
             q5.sim.within_max_rad, q5.mujoco.within_max_rad
         ));
-        let objects: Vec<&String> = q5
-            .sim
-            .normal_force_n
-            .keys()
-            .chain(q5.mujoco.normal_force_n.keys())
-            .collect::<std::collections::BTreeSet<_>>()
-            .into_iter()
-            .collect();
+        let objects = union_keys(&q5.sim.normal_force_n, &q5.mujoco.normal_force_n);
         for o in objects {
             md.push_str(&format!(
                 "| normal force, {o} (N) | {} | {} |\n",
