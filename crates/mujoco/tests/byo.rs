@@ -263,9 +263,9 @@ fn rms(a: &[f64], b: &[f64]) -> f64 {
 ///
 /// Measured while writing it (not asserted): with demos 1.2× slower or more (56–77 steps and
 /// up) the policy's hand stops a fifth to a third of the way, at the rows where the demos'
-/// finger links begin to touch each other (MuJoCo's contact count rising from 2 to 10): it
-/// commands the measured postures it was shown, which lead the hand too little to push its
-/// links past each other.
+/// finger links begin to touch each other (MuJoCo's contact count rising from 2 to 10), its
+/// actuator forces there a fraction of the demos' at the same rows. Untested guess: the measured
+/// postures it learned to command lead the hand too little to push its links past each other.
 #[test]
 fn a_copilot_episode_closes_and_reopens_the_wuji_hand_on_mujoco() {
     let Some(shared) = nestdex_testkit::shared_dir("a_copilot_episode_on_the_wuji_hand") else {
