@@ -217,10 +217,11 @@ fn collect_then_train_then_roll_out_on_the_stub() {
     // on disk and readable, the episode in progress saved up to its last step with an
     // operator-stop event and the `interrupted` outcome. The signal is sent once the first
     // episode is on disk; if it lands between two episodes, no episode is in progress, so the
-    // run is repeated (at most eight times: under load a signal can miss several times) until
-    // one is interrupted mid-way.
+    // run is repeated (at most twenty times, the signal's delay varied from 13 to 260 ms:
+    // under load a signal can miss several times — one CI run missed all of eight at 37–111
+    // ms) until one is interrupted mid-way.
     let mut mid_episode = false;
-    for attempt in 0..8 {
+    for attempt in 0..20 {
         let out = root.join(format!("sigint-{attempt}"));
         let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_nestdex"))
             .args([
@@ -244,7 +245,9 @@ fn collect_then_train_then_roll_out_on_the_stub() {
             assert!(std::time::Instant::now() < deadline, "no episode recorded");
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
-        std::thread::sleep(std::time::Duration::from_millis(37 * (attempt % 3 + 1)));
+        std::thread::sleep(std::time::Duration::from_millis(
+            13 * (attempt * 7 % 20 + 1),
+        ));
         let status = std::process::Command::new("kill")
             .args(["-INT", &child.id().to_string()])
             .status()
@@ -293,7 +296,7 @@ fn collect_then_train_then_roll_out_on_the_stub() {
         }
         assert_eq!(summary["interrupted"], 0, "{v}");
     }
-    assert!(mid_episode, "eight signals, none landed in an episode");
+    assert!(mid_episode, "twenty signals, none landed in an episode");
 
     // Train a tiny outer policy on them and roll it out.
     let outer = root.join("outer");
